@@ -1,0 +1,29 @@
+# Two entry points: `make demo` (the main job) and `make test` (the suite). Both create .venv.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: venv demo test lint bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+venv: $(BIN)/python
+	$(BIN)/pip install -q -e '.[test]'
+
+demo: venv
+	$(BIN)/gcs scenario run square
+
+test: venv
+	$(BIN)/python -m pytest -q tests
+
+lint: venv
+	$(BIN)/ruff check .
+
+bench: venv
+	$(BIN)/python bench/sim_speed.py
+	$(BIN)/python bench/mpc_solve.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
