@@ -1,0 +1,448 @@
+"""Record every MAVLink message seen to MCAP, plus Foxglove-ready derived channels.
+
+Channels
+--------
+- ``/mavlink/{sysid}/{compid}/{NAME}``: every message, JSON per :mod:`groundstation.schemas`
+  (schema ``mavlink.{NAME}``); ``NAMED_VALUE_FLOAT``/``NAMED_VALUE_INT`` get one channel per
+  name, ``/mavlink/{sysid}/{compid}/NAMED_VALUE_FLOAT/{name}``. ``sequence`` = MAVLink seq,
+  ``log_time`` = ``publish_time`` = receive time (ns since the Unix epoch by default).
+- ``/vehicle/pose``, ``/truth/pose`` (``foxglove.PoseInFrame``): the estimate (1/1) and the
+  emulator's truth (1/25) ``LOCAL_POSITION_NED`` with the latest attitude of the same
+  component (``ATTITUDE_QUATERNION``/``HIL_STATE_QUATERNION``/``ATTITUDE``).
+- ``/tf`` (``foxglove.FrameTransform``): ``world`` -> ``base_link`` (estimate) and
+  ``world`` -> ``truth`` (truth).
+- ``/mpc/horizon`` (``foxglove.PosesInFrame``): the predicted horizon, emitted when
+  ``DEBUG_FLOAT_ARRAY`` ``HZN_N``, ``HZN_E`` and ``HZN_A`` with the same ``time_usec`` have all
+  arrived; points end at the first NaN.
+- ``/events`` (``foxglove.Log``): every ``STATUSTEXT``.
+
+Frame of the derived channels: Foxglove draws z up, so positions are given in the thesis's
+frame ``world`` = x north, y west, z up: ``(x, y, z) = (n, -e, -d)``, a rotation by 180 deg
+about north. The body frame is likewise FLU: the FRD->NED quaternion ``(w, x, y, z)``
+becomes ``(w, x, -y, -z)`` (conjugation by the same rotation).
+
+The writer runs on one thread; :meth:`McapRecorder.record` only appends to a bounded queue
+(drops are counted, never silent), the chunk is closed and the file flushed at least every
+``flush_interval_s`` so a killed recorder loses at most about that much.
+"""
+
+from __future__ import annotations
+
+import atexit
+import collections
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from mcap.writer import CompressionType, Writer
+
+from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
+
+__all__ = ["McapRecorder", "RecorderError", "install_signal_handlers"]
+
+_NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
+_HORIZON_NAMES = ("HZN_N", "HZN_E", "HZN_A")
+# MAV_SEVERITY 0..7 -> foxglove.LogLevel (1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL)
+_LOG_LEVEL = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
+_STOP = object()
+
+
+class RecorderError(RuntimeError):
+    """Misuse of the recorder (record before start, bad metadata)."""
+
+
+def _time(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def _stringify(meta: dict[str, Any], name: str) -> dict[str, str]:
+    if not isinstance(meta, dict):
+        raise RecorderError(f"metadata {name!r} must be a dict, got {type(meta).__name__}")
+    return {
+        str(k): v if isinstance(v, str) else json.dumps(v, default=str) for k, v in meta.items()
+    }
+
+
+class McapRecorder:
+    """Thread-safe MCAP sink for MAVLink messages.
+
+    Parameters
+    ----------
+    out : str, Path or binary file object
+        Where to write. A path is opened (and closed by :meth:`finish`); a file object is
+        written and flushed but left open (tests use ``io.BytesIO``).
+    metadata : dict, optional
+        Metadata records to write at start, ``{record_name: {key: value}}``, e.g.
+        ``{"vehicle": {...}, "parameters": {...}, "mission": {...}}``. Non-string values are
+        stored as JSON.
+    flush_interval_s : float
+        Longest time, in s, between chunk closes / file flushes (crash-loss bound).
+    queue_size : int
+        Bound of the record queue; messages beyond it are counted in ``dropped``.
+    derived : bool
+        Also write the Foxglove channels described in the module docstring.
+    compression : str
+        ``"zstd"``, ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(
+        self,
+        out: str | Path | BinaryIO,
+        metadata: dict[str, dict[str, Any]] | None = None,
+        flush_interval_s: float = 1.0,
+        *,
+        queue_size: int = 500_000,
+        derived: bool = True,
+        compression: str = "zstd",
+    ) -> None:
+        if not flush_interval_s > 0:
+            raise RecorderError(f"flush_interval_s must be > 0, got {flush_interval_s}")
+        if queue_size < 1:
+            raise RecorderError(f"queue_size must be >= 1, got {queue_size}")
+        comp = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }
+        if compression not in comp:
+            raise RecorderError(f"compression must be zstd, lz4 or none, got {compression!r}")
+        self._out = out
+        self._initial_meta = dict(metadata or {})
+        for name, meta in self._initial_meta.items():
+            _stringify(meta, name)
+        self.flush_interval_s = float(flush_interval_s)
+        self.queue_size = int(queue_size)
+        self.derived = derived
+        self._compression = comp[compression]
+        self._queue: collections.deque[Any] = collections.deque()
+        self._thread: threading.Thread | None = None
+        self._writer: Writer | None = None
+        self._file: BinaryIO | None = None
+        self._own_file = False
+        self._finished = False
+        self._started = False
+        self._lock = threading.Lock()
+        self._error: BaseException | None = None
+        # writer-thread state
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[Any, ...], int] = {}
+        self._attitude: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+        self._horizon: dict[str, tuple[int, list[float]]] = {}
+        self._quat_seen: set[tuple[int, int]] = set()
+        # counters
+        self.counts: dict[str, int] = collections.defaultdict(int)
+        self.dropped = 0
+        self.unrecorded = 0
+        self.recorded = 0
+        self.derived_written = 0
+        self.flushes = 0
+        self.queue_high_water = 0
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> McapRecorder:
+        """Open the output, write the header and metadata, start the writer thread."""
+        if self._started:
+            raise RecorderError("recorder already started")
+        if isinstance(self._out, str | Path):
+            path = Path(self._out)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(path, "wb")  # noqa: SIM115 - closed in finish()
+            self._own_file = True
+        else:
+            self._file = self._out
+        self._writer = Writer(self._file, compression=self._compression)
+        self._writer.start(profile="", library="qball-mpc groundstation")
+        self._writer.add_metadata(
+            "recording",
+            {"start_time_ns": str(time.time_ns()), "writer": "groundstation.recorder",
+             "frame": "derived channels: world = x north, y west, z up (thesis frame)"},
+        )
+        for name, meta in self._initial_meta.items():
+            self._writer.add_metadata(name, _stringify(meta, name))
+        self._file.flush()
+        self._started = True
+        self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
+        self._thread.start()
+        return self
+
+    def __enter__(self) -> McapRecorder:
+        return self if self._started else self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.finish()
+
+    def record(self, msg: Any, log_time_ns: int | None = None) -> bool:
+        """Enqueue one pymavlink message (cheap, thread safe).
+
+        Returns False when the message was dropped (queue full or recorder not running).
+        """
+        q = self._queue
+        if not self._started or self._finished or len(q) >= self.queue_size:
+            self.dropped += 1
+            return False
+        q.append((msg, time.time_ns() if log_time_ns is None else log_time_ns))
+        return True
+
+    def set_metadata(self, name: str, meta: dict[str, Any]) -> None:
+        """Write a metadata record ``name`` (e.g. ``"parameters"``) from any thread."""
+        if not self._started or self._finished:
+            raise RecorderError("set_metadata needs a started, unfinished recorder")
+        self._queue.append((_META, (name, _stringify(meta, name))))
+
+    def finish(self) -> None:
+        """Drain the queue, write summary and index, close what we opened. Idempotent."""
+        with self._lock:
+            if self._finished or not self._started:
+                self._finished = True
+                return
+            self._finished = True
+        self._queue.append((_STOP, None))
+        if self._thread is not None:
+            self._thread.join()
+        assert self._writer is not None and self._file is not None
+        self._writer.finish()
+        self._file.flush()
+        if self._own_file:
+            self._file.close()
+        if self._error is not None:
+            raise RecorderError(f"writer thread failed: {self._error!r}") from self._error
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Counters: recorded, dropped (must stay 0), unrecorded, per-topic counts, flushes."""
+        return {
+            "recorded": self.recorded,
+            "dropped": self.dropped,
+            "unrecorded": self.unrecorded,
+            "derived": self.derived_written,
+            "flushes": self.flushes,
+            "queue_high_water": self.queue_high_water,
+            "topics": dict(self.counts),
+        }
+
+    # -- writer thread ---------------------------------------------------------------------
+    def _run(self) -> None:
+        q = self._queue
+        w = self._writer
+        assert w is not None and self._file is not None
+        last_flush = time.monotonic()
+        dirty = False
+        try:
+            while True:
+                if not q:
+                    now = time.monotonic()
+                    if dirty and now - last_flush >= self.flush_interval_s:
+                        w.flush()
+                        self.flushes += 1
+                        last_flush, dirty = now, False
+                    time.sleep(0.002)
+                    continue
+                self.queue_high_water = max(self.queue_high_water, len(q))
+                # batch: at most ~flush interval of work between flush checks
+                for _ in range(min(len(q), 2000)):
+                    item, t_ns = q.popleft()
+                    if item is _STOP:
+                        return
+                    if item is _META:
+                        w.add_metadata(*t_ns)
+                        continue
+                    self._write(item, t_ns)
+                    dirty = True
+                now = time.monotonic()
+                if dirty and now - last_flush >= self.flush_interval_s:
+                    w.flush()
+                    self.flushes += 1
+                    last_flush, dirty = now, False
+        except BaseException as exc:  # keep the error for finish(); never die silently
+            self._error = exc
+            # keep draining so record() callers are not blocked forever
+            while q:
+                item, _ = q.popleft()
+                if item is _STOP:
+                    return
+
+    def _schema_id(self, name: str, data: bytes) -> int:
+        sid = self._schemas.get(name)
+        if sid is None:
+            assert self._writer is not None
+            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
+            self._schemas[name] = sid
+        return sid
+
+    def _channel(self, key: tuple[Any, ...], topic: str, schema_name: str, data: bytes) -> int:
+        cid = self._channels.get(key)
+        if cid is None:
+            assert self._writer is not None
+            sid = self._schema_id(schema_name, data)
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[key] = cid
+        return cid
+
+    def _write(self, msg: Any, t_ns: int) -> None:
+        try:
+            name = msg.get_type()
+            sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+            data = message_to_json(msg)
+        except (SchemaError, AttributeError, TypeError, ValueError):
+            self.unrecorded += 1  # BAD_DATA, UNKNOWN_nnn or not a MAVLink message
+            return
+        if name in _NAMED:
+            vname = str(msg.name)
+            key: tuple[Any, ...] = (sysid, compid, name, vname)
+            topic = f"/mavlink/{sysid}/{compid}/{name}/{vname}"
+        else:
+            key = (sysid, compid, name)
+            topic = f"/mavlink/{sysid}/{compid}/{name}"
+        cid = self._channels.get(key)
+        if cid is None:
+            cid = self._channel(key, topic, f"mavlink.{name}", schema_bytes_for(name))
+        assert self._writer is not None
+        self._writer.add_message(cid, t_ns, data, t_ns, msg.get_seq())
+        self.recorded += 1
+        self.counts[topic] += 1
+        if self.derived:
+            self._derive(name, sysid, compid, msg, t_ns)
+
+    # -- derived Foxglove channels ---------------------------------------------------------
+    def _emit(self, topic: str, schema: str, obj: dict[str, Any], t_ns: int) -> None:
+        key = ("derived", topic)
+        cid = self._channels.get(key)
+        if cid is None:
+            cid = self._channel(key, topic, schema, json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
+        assert self._writer is not None
+        data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        self._writer.add_message(cid, t_ns, data, t_ns, 0)
+        self.derived_written += 1
+
+    def _derive(self, name: str, sysid: int, compid: int, msg: Any, t_ns: int) -> None:
+        src = (sysid, compid)
+        if name in ("ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION"):
+            if name == "ATTITUDE_QUATERNION":
+                q = (msg.q1, msg.q2, msg.q3, msg.q4)
+            else:
+                q = tuple(msg.attitude_quaternion)
+            if all(math.isfinite(v) for v in q):
+                self._attitude[src] = q
+                self._quat_seen.add(src)
+        elif name == "ATTITUDE":
+            # Euler attitude only when this component sends no quaternion
+            vals = (msg.roll, msg.pitch, msg.yaw)
+            if src not in self._quat_seen and all(math.isfinite(v) for v in vals):
+                self._attitude[src] = _quat_from_euler(*vals)
+        elif name == "LOCAL_POSITION_NED":
+            pos = (msg.x, msg.y, msg.z)
+            if not all(math.isfinite(v) for v in pos):
+                return
+            w, x, y, z = self._attitude.get(src, (1.0, 0.0, 0.0, 0.0))
+            # NED -> world (x north, y west, z up); FRD -> FLU: q -> (w, x, -y, -z)
+            position = {"x": pos[0], "y": -pos[1], "z": -pos[2]}
+            orientation = {"x": x, "y": -y, "z": -z, "w": w}
+            truth = compid != 1
+            self._emit(
+                "/truth/pose" if truth else "/vehicle/pose",
+                "foxglove.PoseInFrame",
+                {"timestamp": _time(t_ns), "frame_id": "world",
+                 "pose": {"position": position, "orientation": orientation}},
+                t_ns,
+            )
+            self._emit(
+                "/tf",
+                "foxglove.FrameTransform",
+                {"timestamp": _time(t_ns), "parent_frame_id": "world",
+                 "child_frame_id": "truth" if truth else "base_link",
+                 "translation": position, "rotation": orientation},
+                t_ns,
+            )
+        elif name == "STATUSTEXT":
+            self._emit(
+                "/events",
+                "foxglove.Log",
+                {"timestamp": _time(t_ns), "level": _LOG_LEVEL.get(int(msg.severity), 0),
+                 "message": str(msg.text), "name": f"{sysid}/{compid}", "file": "", "line": 0},
+                t_ns,
+            )
+        elif name == "DEBUG_FLOAT_ARRAY" and str(msg.name) in _HORIZON_NAMES:
+            self._horizon[str(msg.name)] = (int(msg.time_usec), list(msg.data))
+            stamps = {self._horizon[n][0] for n in _HORIZON_NAMES if n in self._horizon}
+            if len(self._horizon) == 3 and len(stamps) == 1:
+                self._emit_horizon(t_ns)
+                self._horizon.clear()
+
+    def _emit_horizon(self, t_ns: int) -> None:
+        axes = []
+        for n in _HORIZON_NAMES:
+            vals = self._horizon[n][1][1:]
+            pts = []
+            for v in vals:
+                if not math.isfinite(v):
+                    break
+                pts.append(float(v))
+            axes.append(pts)
+        count = min(len(a) for a in axes)
+        ident = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+        poses = [
+            {"position": {"x": axes[0][i], "y": -axes[1][i], "z": axes[2][i]},
+             "orientation": ident}
+            for i in range(count)
+        ]
+        self._emit(
+            "/mpc/horizon",
+            "foxglove.PosesInFrame",
+            {"timestamp": _time(t_ns), "frame_id": "world", "poses": poses},
+            t_ns,
+        )
+
+
+_META = object()
+
+
+def install_signal_handlers(
+    recorder: McapRecorder, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
+) -> Callable[[], None]:
+    """Finish ``recorder`` on SIGINT/SIGTERM and at exit; returns a function that uninstalls.
+
+    After finishing, the previous handler runs (SIGINT raises KeyboardInterrupt as usual;
+    SIGTERM with the default handler exits with status 128 + 15). Call from the main thread.
+    """
+    previous: dict[int, Any] = {}
+
+    def handler(signum: int, frame: Any) -> None:
+        try:
+            recorder.finish()
+        finally:
+            prev = previous.get(signum)
+            if callable(prev):
+                prev(signum, frame)
+            elif prev == signal.SIG_IGN:
+                pass
+            else:
+                sys.exit(128 + signum)
+
+    for s in signals:
+        previous[s] = signal.signal(s, handler)
+    atexit.register(recorder.finish)
+
+    def uninstall() -> None:
+        for s, prev in previous.items():
+            signal.signal(s, prev)
+        atexit.unregister(recorder.finish)
+
+    return uninstall
