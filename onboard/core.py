@@ -1,0 +1,783 @@
+"""The autopilot core: one synchronous, pure ``tick(now, inputs) -> outputs``.
+
+Everything the autopilot decides lives here: estimation, modes, commands with their
+COMMAND_ACKs, set-points, missions, parameters, failsafes, outer loops at the MPC sample time,
+the attitude loop and the mixer at the tick rate, and telemetry. It owns no socket and reads no
+clock: the process around it (``onboard.process``) moves bytes and passes both clocks in.
+
+Two clocks (DESIGN section 2): ``now.vehicle_s`` (the emulator's simulation time in lockstep)
+drives control, missions, hold times and telemetry timestamps; ``now.wall_s``
+(``time.monotonic``) drives link liveness: ground heartbeats, the set-point stream, the
+emulator link.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference
+from onboard.estimator import Estimate, Estimator
+from onboard.mission import MissionProtocol
+from onboard.outer import build_axis_controller
+from onboard.params import SPECS, ParamError, ParamStore
+from qball_common.frames import quat_from_euler
+from qball_common.ids import GCS_COMPID, HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODE_NAMES, MODES, SIM_COMPID
+from qball_common.link import mavlink
+
+G_M_S2 = 9.81
+PWM_STOP = 0.06
+PWM_IDLE = 0.0605
+PWM_MAX = 0.1
+SERVO_HOLD = 1.0
+SERVO_RELEASE = -1.0
+PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
+MIN_STREAM_HZ = 2.0
+FORCE_DISARM_MAGIC = 21196
+
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Now:
+    vehicle_s: float
+    wall_s: float
+
+
+@dataclasses.dataclass(slots=True)
+class TickInputs:
+    """What arrived since the last tick.
+
+    ``gyro_rad_s`` is set when a new HIL_SENSOR frame arrived (a control tick); None for a
+    housekeeping tick (messages and link failsafes only, no actuator output).
+    """
+
+    gyro_rad_s: np.ndarray | None = None
+    accel_m_s2: np.ndarray | None = None
+    mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
+    battery_v: float | None = None
+    ground: list[Any] = dataclasses.field(default_factory=list)
+    sim: list[Any] = dataclasses.field(default_factory=list)
+    late_us: float = 0.0
+
+
+@dataclasses.dataclass(slots=True)
+class TickOutputs:
+    duty: np.ndarray | None  # 4 motor duties (0..0.1) or None on a housekeeping tick
+    servo: float
+    armed: bool
+    to_ground: list[Any]
+    to_sim: list[Any]
+
+    def actuator_message(self, time_usec: int, lockstep: bool) -> Any:
+        controls = [0.0] * 16
+        duty = self.duty if self.duty is not None else np.full(4, PWM_STOP)
+        for i in range(4):
+            controls[i] = float(duty[i]) / 0.1
+        controls[4] = self.servo
+        return mavlink.MAVLink_hil_actuator_controls_message(
+            time_usec, controls, HIL_MODE_ARMED if self.armed else 0,
+            HIL_FLAG_LOCKSTEP if lockstep else 0)
+
+
+@dataclasses.dataclass(slots=True)
+class Target:
+    """The position set-point in NED, with an optional velocity feed-forward."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    alt_m: float = 0.0
+    vel_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class Autopilot:
+    """The pure core. See the module docstring.
+
+    Parameters
+    ----------
+    params : ParamStore
+        The live parameter table.
+    rate_hz : float
+        Tick rate (Hz); the MPCs run every ``MPC_TS_S`` inside it.
+    inner : attitude controller
+        Built from ``vehicle`` when None.
+    vehicle : dict
+        Model constants: mass_kg, inertia, arm_m, c, k_motor_n, w_motor_rad_s.
+    """
+
+    def __init__(self, params: ParamStore, rate_hz: float = 100.0, vehicle: dict[str, float] | None = None,
+                 sysid: int = 1, compid: int = 1) -> None:
+        from onboard.control.attitude import AttitudeController
+
+        self.params = params
+        self.rate_hz = rate_hz
+        self.dt_s = 1.0 / rate_hz
+        self.sysid, self.compid = sysid, compid
+        v = {"ixx": 0.03, "iyy": 0.04, "izz": 0.03, "arm_m": 0.2, "c": 1.0, "k_motor_n": 120.0,
+             "w_motor_rad_s": 15.0}
+        v.update(vehicle or {})
+        self.vehicle = v
+        self.attitude = AttitudeController(
+            inertia=(v["ixx"], v["iyy"], v["izz"]), arm_m=v["arm_m"], c=v["c"],
+            k_motor_n=v["k_motor_n"], w_motor_rad_s=v["w_motor_rad_s"], rate_hz=rate_hz)
+        self.estimator = Estimator(self.dt_s)
+        self.missions = MissionProtocol()
+        # state
+        self.armed = False
+        self.mode = MODES["STABILIZE"]
+        self.flying = False
+        self.payload_attached = params["MDL_PAYLOAD_KG"] > 0
+        self.servo = SERVO_HOLD
+        self.target = Target()
+        self.home = (0.0, 0.0)
+        self.ramp: tuple[float, float] | None = None  # (alt target, rate m/s) for take-off/land
+        self.ref_alt_m = 0.0
+        self.controllers: dict[str, AxisController] = {}
+        self.u = {"north": 0.0, "east": 0.0, "alt": 0.0}
+        self.last_cmd: dict[str, AxisCommand] = {}
+        self._params_version = params.version
+        self._next_mpc_s = 0.0
+        self._vehicle_s = 0.0
+        self._duty = np.full(4, PWM_STOP)
+        self._events: list[tuple[int, str]] = []
+        self._last_gcs_hb_wall: float | None = None
+        self._last_sp_wall: float | None = None
+        self._sp_stream_started = False
+        self._pending_sp: Target | None = None
+        self._last_frame_wall: float | None = None
+        self._sim_link_lost = False
+        self._next_telem_s = 0.0
+        self._next_hb_wall = -math.inf
+        self._next_slow_s = 0.0
+        self._mission_seq = -1
+        self._mission_hold_until: float | None = None
+        self._mission_reached_sent = -1
+        self._recovering = False
+        self._effectiveness = 1.0
+        self._qp_us = 0.0
+        self._qp_it = 0
+        self._tick_us = 0.0
+        self._late_us_max = 0.0
+        self._fence_breached = False
+        self._batt_low = False
+        self._battery_v = math.nan
+        self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0}
+
+    # ------------------------------------------------------------------ public API
+    def tick(self, now: Now, inputs: TickInputs) -> TickOutputs:
+        t0 = time.perf_counter()  # measures compute time for telemetry only; drives no logic
+        to_ground: list[Any] = []
+        to_sim: list[Any] = []
+        self._late_us_max = max(self._late_us_max, inputs.late_us)
+        control_tick = inputs.gyro_rad_s is not None
+        if control_tick:
+            self._vehicle_s = now.vehicle_s
+            self._last_frame_wall = now.wall_s
+            if self._sim_link_lost:
+                self._sim_link_lost = False
+                self._event(mavlink.MAV_SEVERITY_INFO, "vehicle link restored")
+        for msg in inputs.ground:
+            self._handle_ground(msg, now, to_ground, to_sim)
+        for msg in inputs.sim:
+            self._handle_sim(msg, now)
+        to_ground.extend(self.missions.service(now.wall_s))
+        if inputs.battery_v is not None:
+            self._battery_v = inputs.battery_v
+        self._check_link_failsafes(now)
+        duty = None
+        if control_tick:
+            self.estimator.predict(now.vehicle_s, inputs.gyro_rad_s)
+            for t_s, pos, quat in inputs.mocap:
+                self.estimator.correct_mocap(t_s, pos, quat)
+            est = self.estimator.estimate()
+            self._apply_param_changes(est)
+            self._check_vehicle_failsafes(est)
+            self._run_mission(est)
+            duty = self._control(now.vehicle_s, est)
+            self._duty = duty
+            self.counters["ticks"] += 1
+            self._tick_us = (time.perf_counter() - t0) * 1e6
+            self._telemetry(now, est, to_ground)
+        if now.wall_s >= self._next_hb_wall:
+            self._next_hb_wall = now.wall_s + 1.0
+            to_ground.append(self._heartbeat())
+            to_ground.append(self._sys_status())
+            to_sim.append(self._heartbeat())
+        for severity, text in self._events:
+            to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
+        self._events.clear()
+        return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
+
+    # ------------------------------------------------------------------ events
+    def _event(self, severity: int, text: str) -> None:
+        self._events.append((severity, text))
+
+    # ------------------------------------------------------------------ ground messages
+    def _handle_ground(self, msg: Any, now: Now, to_ground: list[Any], to_sim: list[Any]) -> None:
+        t = msg.get_type()
+        src_sys = msg.get_srcSystem()
+        allowed = src_sys == self.params.get_int("GCS_SYSID")
+        if t == "HEARTBEAT":
+            if allowed:
+                self._last_gcs_hb_wall = now.wall_s
+            return
+        target_sys = getattr(msg, "target_system", self.sysid)
+        if target_sys not in (0, self.sysid):
+            return
+        if not allowed:
+            self.counters["foreign_commands"] += 1
+            if t in ("COMMAND_LONG", "COMMAND_INT"):
+                to_ground.append(self._ack(msg, mavlink.MAV_RESULT_DENIED))
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            to_ground.append(self._command(msg, now, to_sim))
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(msg, now)
+        elif t.startswith("MISSION_"):
+            to_ground.extend(self.missions.handle(msg, now.wall_s))
+        elif t == "PARAM_REQUEST_LIST":
+            n = len(SPECS)
+            for i, (name, value) in enumerate(self.params.items()):
+                to_ground.append(self._param_value(name, value, i, n))
+        elif t == "PARAM_REQUEST_READ":
+            try:
+                if msg.param_index >= 0:
+                    name, value = self.params.by_index(msg.param_index)
+                else:
+                    name = _param_id(msg.param_id)
+                    value = self.params[name]
+                to_ground.append(self._param_value(name, value, self.params.index_of(name), len(SPECS)))
+            except (ParamError, KeyError):
+                self._event(mavlink.MAV_SEVERITY_WARNING, f"param read: no {_param_id(msg.param_id)!r}")
+        elif t == "PARAM_SET":
+            name = _param_id(msg.param_id)
+            try:
+                self.params.set(name, float(msg.param_value))
+            except ParamError as exc:
+                self._event(mavlink.MAV_SEVERITY_WARNING, f"param refused: {exc}"[:50])
+                if name not in self._param_names():
+                    return
+            to_ground.append(self._param_value(name, self.params[name], self.params.index_of(name), len(SPECS)))
+
+    def _param_names(self) -> set[str]:
+        return {s.name for s in SPECS}
+
+    def _param_value(self, name: str, value: float, index: int, count: int) -> Any:
+        return mavlink.MAVLink_param_value_message(
+            name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, count, index)
+
+    def _ack(self, msg: Any, result: int) -> Any:
+        return mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    # ------------------------------------------------------------------ commands
+    def _command(self, msg: Any, now: Now, to_sim: list[Any]) -> Any:
+        cmd = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if msg.get_type() == "COMMAND_INT":
+            p += [msg.x, msg.y, msg.z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        R = mavlink
+        if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                return self._ack(msg, self._arm())
+            if p[0] == 0.0:
+                return self._ack(msg, self._disarm(force=int(p[1]) == FORCE_DISARM_MAGIC))
+            return self._ack(msg, R.MAV_RESULT_DENIED)
+        if cmd == R.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & CUSTOM:
+                return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
+            return self._ack(msg, self._set_mode(int(p[1]), "command"))
+        if cmd == R.MAV_CMD_NAV_TAKEOFF:
+            return self._ack(msg, self._takeoff(p[6]))
+        if cmd == R.MAV_CMD_NAV_LAND:
+            if not self.armed:
+                return self._ack(msg, R.MAV_RESULT_TEMPORARILY_REJECTED)
+            return self._ack(msg, self._set_mode(MODES["LAND"], "command"))
+        if cmd == R.MAV_CMD_MISSION_START:
+            return self._ack(msg, self._set_mode(MODES["AUTO"], "command"))
+        if cmd == R.MAV_CMD_DO_GRIPPER:
+            if p[1] not in (0.0, 1.0):
+                return self._ack(msg, R.MAV_RESULT_DENIED)
+            self._gripper(p[1] == 1.0)
+            return self._ack(msg, R.MAV_RESULT_ACCEPTED)
+        if cmd == R.MAV_CMD_DO_SET_SERVO:
+            if int(p[0]) != PAYLOAD_SERVO_CHANNEL or not (math.isfinite(p[1]) and 800 <= p[1] <= 2200):
+                return self._ack(msg, R.MAV_RESULT_DENIED)
+            self.servo = max(-1.0, min(1.0, (p[1] - 1500.0) / 500.0))
+            return self._ack(msg, R.MAV_RESULT_ACCEPTED)
+        if cmd == R.MAV_CMD_INJECT_FAILURE:
+            if self.params.get_int("SYS_FAILURE_EN") != 1 or not self.armed:
+                return self._ack(msg, R.MAV_RESULT_DENIED)
+            if int(p[0]) != R.FAILURE_UNIT_SYSTEM_MOTOR or int(p[1]) not in (R.FAILURE_TYPE_OK, R.FAILURE_TYPE_OFF) \
+                    or not 0 <= int(p[2]) <= 4:
+                return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
+            to_sim.append(mavlink.MAVLink_command_long_message(
+                self.sysid, SIM_COMPID, cmd, 0, *[float(v) for v in p]))
+            self._event(R.MAV_SEVERITY_WARNING, f"failure injected: motor {int(p[2])} type {int(p[1])}")
+            return self._ack(msg, R.MAV_RESULT_ACCEPTED)
+        if cmd == R.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
+        return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
+
+    def _arm(self) -> int:
+        if self.armed:
+            return mavlink.MAV_RESULT_ACCEPTED
+        est = self.estimator.estimate()
+        if not est.valid or est.mocap_age_s > 0.5:
+            self._event(mavlink.MAV_SEVERITY_WARNING, "arm refused: no position estimate")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if est.alt_m > 0.1:
+            return mavlink.MAV_RESULT_DENIED
+        self.armed = True
+        self.flying = False
+        self.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
+        self.target = Target(self.home[0], self.home[1], 0.0)
+        self._event(mavlink.MAV_SEVERITY_INFO, "armed")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _disarm(self, force: bool) -> int:
+        if not self.armed:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if self.flying and not force:
+            self._event(mavlink.MAV_SEVERITY_WARNING, "disarm refused: in flight")
+            return mavlink.MAV_RESULT_DENIED
+        self._do_disarm("command")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _do_disarm(self, why: str) -> None:
+        self.armed = False
+        self.flying = False
+        self.ramp = None
+        self.controllers = {}
+        self._event(mavlink.MAV_SEVERITY_INFO, f"disarmed ({why})")
+
+    def _set_mode(self, mode: int, why: str) -> int:
+        if mode not in MODE_NAMES:
+            return mavlink.MAV_RESULT_DENIED
+        if mode == self.mode:
+            return mavlink.MAV_RESULT_ACCEPTED
+        est = self.estimator.estimate()
+        if mode == MODES["AUTO"]:
+            if not self.missions.items:
+                self._event(mavlink.MAV_SEVERITY_WARNING, "AUTO refused: no mission")
+                return mavlink.MAV_RESULT_DENIED
+            if not self.armed:
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            self._mission_seq = 0
+            self._mission_hold_until = None
+            self._mission_item_started = False
+        elif mode == MODES["STABILIZE"]:
+            if self.flying:
+                return mavlink.MAV_RESULT_DENIED  # no pilot sticks: STABILIZE only on the ground
+        elif mode in (MODES["LOITER"], MODES["GUIDED"]):
+            if self.flying:
+                self._hold_here(est)
+            self._sp_stream_started = False
+            self._pending_sp = None
+        elif mode == MODES["LAND"]:
+            if self.flying:
+                self._hold_here(est)
+                self.ramp = (0.0, self.params["LAND_RATE_MS"])
+        elif mode == MODES["RTL"]:
+            if self.flying:
+                self.target = Target(self.home[0], self.home[1], self.ref_alt_m)
+        self.mode = mode
+        self._event(mavlink.MAV_SEVERITY_INFO, f"mode {MODE_NAMES[mode]} ({why})")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _hold_here(self, est: Estimate) -> None:
+        self.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), self.ref_alt_m)
+        self.ramp = None
+
+    def _takeoff(self, alt_m: float) -> int:
+        if not math.isfinite(alt_m) or not 0.1 <= alt_m <= self.params["FENCE_ALT_M"]:
+            return mavlink.MAV_RESULT_DENIED
+        if not self.armed:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.flying:
+            if self.ramp is not None and abs(self.ramp[0] - alt_m) < 1e-6:
+                return mavlink.MAV_RESULT_ACCEPTED  # a retry of the same take-off
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode not in (MODES["GUIDED"], MODES["AUTO"]):
+            self.mode = MODES["GUIDED"]
+            self._event(mavlink.MAV_SEVERITY_INFO, "mode GUIDED (takeoff)")
+        self._start_flight()
+        self.ramp = (alt_m, self.params["TKOFF_RATE_MS"])
+        self._event(mavlink.MAV_SEVERITY_INFO, f"takeoff to {alt_m:.2f} m")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _start_flight(self) -> None:
+        est = self.estimator.estimate()
+        self.flying = True
+        self.ref_alt_m = max(0.0, est.alt_m)
+        self.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), self.ref_alt_m)
+        self._build_controllers(est, fresh=True)
+        self._next_mpc_s = self._vehicle_s
+
+    def _gripper(self, grab: bool) -> None:
+        self.servo = SERVO_HOLD if grab else SERVO_RELEASE
+        if not grab and self.payload_attached:
+            self.payload_attached = False
+            self._event(mavlink.MAV_SEVERITY_INFO, f"payload release commanded t={self._vehicle_s:.2f}")
+            if self.params.get_int("MDL_PLD_UPD"):
+                self._rebuild_controllers()
+
+    # ------------------------------------------------------------------ set-points
+    def _setpoint(self, msg: Any, now: Now) -> None:
+        if self.mode != MODES["GUIDED"] or not self.flying:
+            self.counters["refused_setpoints"] += 1
+            return
+        mask = msg.type_mask
+        ignore_pos = mask & 0b111 == 0b111
+        ignore_vel = mask & 0b111000 == 0b111000
+        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED,):
+            self.counters["refused_setpoints"] += 1
+            self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: frame")
+            return
+        vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]
+        if (not ignore_pos and not all(math.isfinite(v) for v in vals[:3])) or \
+                (not ignore_vel and not all(math.isfinite(v) for v in vals[3:])) or (ignore_pos and ignore_vel):
+            self.counters["refused_setpoints"] += 1
+            self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: not finite")
+            return
+        if not ignore_pos:
+            fence = self.params["FENCE_XY_M"]
+            if abs(msg.x - self.home[0]) > fence or abs(msg.y - self.home[1]) > fence or \
+                    not 0.0 <= -msg.z <= self.params["FENCE_ALT_M"]:
+                self.counters["refused_setpoints"] += 1
+                self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: outside fence")
+                return
+        if ignore_pos:
+            est = self.estimator.estimate()
+            tgt = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), est.alt_m,
+                         (msg.vx, msg.vy, msg.vz))
+        else:
+            vel = (0.0, 0.0, 0.0) if ignore_vel else (msg.vx, msg.vy, msg.vz)
+            tgt = Target(msg.x, msg.y, -msg.z, vel)
+        # A stream slower than 2 Hz is refused: a set-point applies once the one before it
+        # came within 0.5 s (wall clock).
+        prev = self._last_sp_wall
+        self._last_sp_wall = now.wall_s
+        if prev is None or now.wall_s - prev > 1.0 / MIN_STREAM_HZ:
+            self._pending_sp = tgt
+            return
+        self._sp_stream_started = True
+        self._pending_sp = None
+        self.target = tgt
+        self.ramp = None
+
+    # ------------------------------------------------------------------ sim messages
+    def _handle_sim(self, msg: Any, now: Now) -> None:
+        pass  # routed by the process; nothing the controller may use
+
+    # ------------------------------------------------------------------ failsafes
+    def _check_link_failsafes(self, now: Now) -> None:
+        p = self.params
+        if self._last_frame_wall is not None and not self._sim_link_lost and \
+                now.wall_s - self._last_frame_wall > p["FS_SIM_TMO_S"]:
+            self._sim_link_lost = True
+            self._event(mavlink.MAV_SEVERITY_CRITICAL, "vehicle link lost")
+        if not (self.armed and self.flying):
+            return
+        if self.mode == MODES["GUIDED"] and self._sp_stream_started and self._last_sp_wall is not None and \
+                now.wall_s - self._last_sp_wall > p["FS_SP_TMO_S"]:
+            self._sp_stream_started = False
+            self._event(mavlink.MAV_SEVERITY_WARNING, "failsafe: setpoint stream lost -> LOITER")
+            self._set_mode(MODES["LOITER"], "failsafe")
+        if p.get_int("FS_GCS_ENABLE") and self._last_gcs_hb_wall is not None and \
+                now.wall_s - self._last_gcs_hb_wall > p["FS_GCS_TMO_S"] and self.mode != MODES["LAND"]:
+            self._event(mavlink.MAV_SEVERITY_CRITICAL, "failsafe: ground link lost -> LAND")
+            self._set_mode(MODES["LAND"], "failsafe")
+
+    def _check_vehicle_failsafes(self, est: Estimate) -> None:
+        p = self.params
+        if not (self.armed and self.flying):
+            return
+        tilt = max(abs(est.euler_rad[0]), abs(est.euler_rad[1]))
+        if not self._recovering and tilt > p["FS_TILT_RAD"]:
+            self._recovering = True
+            self._event(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: tilt {tilt:.2f} rad -> attitude recovery")
+        elif self._recovering and tilt < 0.5 * p["ENV_TILT_RAD"]:
+            self._recovering = False
+            self._event(mavlink.MAV_SEVERITY_INFO, "attitude recovered")
+            self._rebuild_controllers()
+        if p.get_int("FENCE_ENABLE"):
+            fence = p["FENCE_XY_M"]
+            n, e = est.pos_ned_m[0] - self.home[0], est.pos_ned_m[1] - self.home[1]
+            out = abs(n) > fence or abs(e) > fence or est.alt_m > p["FENCE_ALT_M"]
+            if out and not self._fence_breached:
+                self._fence_breached = True
+                self._event(mavlink.MAV_SEVERITY_CRITICAL, "failsafe: geofence -> LOITER")
+                self._set_mode(MODES["LOITER"], "fence")
+                clip = lambda v: max(-fence, min(fence, v))  # noqa: E731
+                self.target = Target(self.home[0] + clip(n), self.home[1] + clip(e),
+                                     min(self.ref_alt_m, p["FENCE_ALT_M"]))
+            elif not out:
+                self._fence_breached = False
+        vmin = p["FS_BATT_V"]
+        if vmin > 0 and math.isfinite(self._battery_v) and self._battery_v < vmin and not self._batt_low:
+            self._batt_low = True
+            self._event(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: battery {self._battery_v:.2f} V -> LAND")
+            self._set_mode(MODES["LAND"], "battery")
+
+    # ------------------------------------------------------------------ missions
+    def _run_mission(self, est: Estimate) -> None:
+        if self.mode != MODES["AUTO"] or not self.armed:
+            return
+        items = self.missions.items
+        if not 0 <= self._mission_seq < len(items):
+            return
+        item = items[self._mission_seq]
+        R = mavlink
+        t = self._vehicle_s
+        if not getattr(self, "_mission_item_started", False):
+            self._mission_item_started = True
+            self._mission_current_changed = True
+            if item.command == R.MAV_CMD_NAV_TAKEOFF:
+                if not self.flying:
+                    self._start_flight()
+                self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m)
+                self.ramp = (item.alt_m, self.params["TKOFF_RATE_MS"])
+                self._event(R.MAV_SEVERITY_INFO, f"takeoff to {item.alt_m:.2f} m (mission)")
+            elif item.command == R.MAV_CMD_NAV_WAYPOINT:
+                self.target = Target(item.north_m, item.east_m, item.alt_m)
+                self.ramp = None
+            elif item.command == R.MAV_CMD_NAV_LAND:
+                self.target = Target(item.north_m, item.east_m, self.ref_alt_m)
+                self.ramp = (0.0, self.params["LAND_RATE_MS"])
+            elif item.command == R.MAV_CMD_DO_GRIPPER:
+                self._gripper(item.param2 == 1.0)
+                self._advance_mission()
+                return
+        if item.command == R.MAV_CMD_NAV_TAKEOFF:
+            if self.ramp is None and abs(est.alt_m - item.alt_m) < self.params["WP_RADIUS_M"]:
+                self._advance_mission()
+        elif item.command == R.MAV_CMD_NAV_WAYPOINT:
+            if self._mission_hold_until is None:
+                d = math.dist((est.pos_ned_m[0], est.pos_ned_m[1], est.alt_m),
+                              (item.north_m, item.east_m, item.alt_m))
+                if d < self.params["WP_RADIUS_M"]:
+                    self._mission_hold_until = t + item.param1
+            elif t >= self._mission_hold_until:
+                self._advance_mission()
+        elif item.command == R.MAV_CMD_NAV_LAND:
+            if not self.flying:
+                self._advance_mission()
+
+    def _advance_mission(self) -> None:
+        self._mission_reached = self._mission_seq
+        self._mission_seq += 1
+        self._mission_hold_until = None
+        self._mission_item_started = False
+        if self._mission_seq >= len(self.missions.items):
+            self._event(mavlink.MAV_SEVERITY_INFO, "mission complete")
+            if self.flying:
+                self._set_mode(MODES["LOITER"], "mission complete")
+
+    # ------------------------------------------------------------------ control
+    def _model_mass(self) -> float:
+        m = self.params["MDL_MASS_KG"]
+        if self.payload_attached or not self.params.get_int("MDL_PLD_UPD"):
+            m += self.params["MDL_PAYLOAD_KG"]
+        return m
+
+    def _build_controllers(self, est: Estimate, fresh: bool) -> None:
+        mass = self._model_mass()
+        y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
+        if fresh:
+            self.u = {"north": 0.0, "east": 0.0, "alt": self.params["MPC_LIFT_MIN"]}
+        for axis in AXES:
+            ctrl = build_axis_controller(self.params, axis, mass)
+            ctrl.reset(y[axis], self.u[axis])
+            if self._effectiveness < 1.0:
+                ctrl.set_effectiveness(self._effectiveness, bool(self.params.get_int("FTC_RELAX")))
+            self.controllers[axis] = ctrl
+
+    def _rebuild_controllers(self) -> None:
+        if self.flying:
+            self._build_controllers(self.estimator.estimate(), fresh=False)
+
+    def _apply_param_changes(self, est: Estimate) -> None:
+        if self.params.version == self._params_version:
+            return
+        self._params_version = self.params.version
+        eff = self.params["FTC_EFF"]
+        if eff != self._effectiveness:
+            self._effectiveness = eff
+            self._event(mavlink.MAV_SEVERITY_WARNING, f"fault notice: effectiveness {eff:.2f}")
+        if self.flying:
+            self._build_controllers(est, fresh=False)
+
+    def _references(self, t_s: float) -> dict[str, AxisReference]:
+        ctrl = self.controllers["alt"]
+        ts = ctrl.ts_s
+        n_h = 80
+        tgt = self.target
+        alt_traj = None
+        if self.ramp is not None:
+            goal, rate = self.ramp
+            step = rate * ts * (1 if goal > self.ref_alt_m else -1)
+            k = np.arange(1, n_h + 1)
+            alt_traj = self.ref_alt_m + step * k
+            alt_traj = np.minimum(alt_traj, goal) if step > 0 else np.maximum(alt_traj, goal)
+        return {
+            "north": AxisReference(tgt.north_m, None, tgt.vel_ned_m_s[0]),
+            "east": AxisReference(tgt.east_m, None, tgt.vel_ned_m_s[1]),
+            "alt": AxisReference(self.ref_alt_m, alt_traj, -tgt.vel_ned_m_s[2]),
+        }
+
+    def _advance_reference(self, ts: float) -> None:
+        if self.ramp is not None:
+            goal, rate = self.ramp
+            if goal > self.ref_alt_m:
+                self.ref_alt_m = min(goal, self.ref_alt_m + rate * ts)
+            else:
+                self.ref_alt_m = max(goal, self.ref_alt_m - rate * ts)
+            if self.ref_alt_m == goal:
+                self.ramp = None
+            self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s)
+        else:
+            self.ref_alt_m = self.target.alt_m
+            if any(self.target.vel_ned_m_s):
+                vn, ve, vd = self.target.vel_ned_m_s
+                self.target = Target(self.target.north_m + vn * ts, self.target.east_m + ve * ts,
+                                     self.target.alt_m - vd * ts, self.target.vel_ned_m_s)
+                self.ref_alt_m = self.target.alt_m
+
+    def _control(self, t_s: float, est: Estimate) -> np.ndarray:
+        if not self.armed:
+            return np.full(4, PWM_STOP)
+        if not self.flying:
+            return np.full(4, PWM_IDLE)
+        # Landing complete: near the floor with the reference at the floor.
+        if self.ramp is not None and self.ramp[0] == 0.0 and self.ref_alt_m <= 0.0 and est.alt_m < 0.05:
+            self.flying = False
+            self.ramp = None
+            self._event(mavlink.MAV_SEVERITY_INFO, "landed")
+            self._do_disarm("landed")
+            if self.mode == MODES["AUTO"]:
+                self._advance_mission()
+            return np.full(4, PWM_STOP)
+        if t_s + 1e-9 >= self._next_mpc_s:
+            ts = self.controllers["alt"].ts_s
+            self._next_mpc_s += ts
+            if self._next_mpc_s < t_s:  # fell behind (e.g. a rate change): no catch-up burst
+                self._next_mpc_s = t_s + ts
+            self._advance_reference(ts)
+            refs = self._references(t_s)
+            y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
+            qp_s, qp_it = 0.0, 0
+            for axis in AXES:
+                cmd = self.controllers[axis].update(t_s, y[axis], refs[axis])
+                self.u[axis] = cmd.u
+                self.last_cmd[axis] = cmd
+                if cmd.solution is not None:
+                    qp_s += cmd.solution.solve_time_s
+                    qp_it += cmd.solution.iterations
+            self._qp_us, self._qp_it = qp_s * 1e6, qp_it
+        return self._inner(est)
+
+    def _inner(self, est: Estimate) -> np.ndarray:
+        mass = self._model_mass()
+        env = self.params["ENV_TILT_RAD"]
+        if self._recovering:
+            roll_c, pitch_c = 0.0, 0.0
+        else:
+            # Eq. (3.9)-(3.10): u_north = sin(theta_thesis) = -sin(pitch), u_east = sin(roll),
+            # rotated from NED into the heading frame.
+            yaw = float(est.euler_rad[2])
+            un, ue = self.u["north"], self.u["east"]
+            fwd = math.cos(yaw) * un + math.sin(yaw) * ue
+            right = -math.sin(yaw) * un + math.cos(yaw) * ue
+            pitch_c = -math.asin(max(-1.0, min(1.0, fwd)))
+            roll_c = math.asin(max(-1.0, min(1.0, right)))
+            pitch_c = max(-env, min(env, pitch_c))
+            roll_c = max(-env, min(env, roll_c))
+        roll, pitch = float(est.euler_rad[0]), float(est.euler_rad[1])
+        tilt_comp = max(0.5, math.cos(roll) * math.cos(pitch))
+        thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
+        if self._effectiveness < 1.0 and not self._ctrl_scales_gain():
+            thrust_n /= self._effectiveness
+        mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
+        return np.clip(np.asarray(mc.duty, dtype=float), PWM_STOP, PWM_MAX)
+
+    def _ctrl_scales_gain(self) -> bool:
+        return True  # the outer controllers take the effectiveness into their model gain
+
+    # ------------------------------------------------------------------ telemetry
+    def _heartbeat(self) -> Any:
+        base = CUSTOM | (ARMED_FLAG if self.armed else 0)
+        if self._sim_link_lost or self._recovering:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif self.armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, self.mode, status, 3)
+
+    def _sys_status(self) -> Any:
+        sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+        healthy = 0 if self._sim_link_lost else sensors
+        volt = int(self._battery_v * 1000) if math.isfinite(self._battery_v) else 65535
+        return mavlink.MAVLink_sys_status_message(sensors, sensors, healthy, int(min(1000, self._tick_us / 10)),
+                                                  volt, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _telemetry(self, now: Now, est: Estimate, out: list[Any]) -> None:
+        t = now.vehicle_s
+        if t + 1e-9 < self._next_telem_s:
+            return
+        self._next_telem_s = max(self._next_telem_s + 1.0 / self.params["TELEM_RATE_HZ"], t)
+        ms = int(round(t * 1000))
+        p, v, e, w = est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.rates_rad_s
+        out.append(mavlink.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, v)))
+        out.append(mavlink.MAVLink_attitude_message(ms, *map(float, e), *map(float, w)))
+        q = quat_from_euler(*map(float, e))
+        out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *map(float, w), [0.0] * 4))
+        tg = self.target
+        out.append(mavlink.MAVLink_position_target_local_ned_message(
+            ms, mavlink.MAV_FRAME_LOCAL_NED, 0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
+            tg.north_m, tg.east_m, -self.ref_alt_m, *tg.vel_ned_m_s, 0.0, 0.0, 0.0, 0.0, 0.0))
+        pwm = [int(round(d * 20000)) for d in self._duty] + [int(round(1500 + 500 * self.servo))] + [0] * 3
+        out.append(mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8)))
+        for name, value in (("TICK_US", self._tick_us), ("QP_US", self._qp_us), ("QP_IT", float(self._qp_it)),
+                            ("LATE_US", self._late_us_max)):
+            out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
+        self._late_us_max = 0.0
+        if self.flying:
+            for i, axis in enumerate(AXES):
+                cmd = self.last_cmd.get(axis)
+                if cmd is None:
+                    continue
+                out.append(mavlink.MAVLink_named_value_float_message(ms, f"U_{axis[:3].upper()}".encode(), cmd.u))
+                if cmd.predicted is not None and t + 1e-9 >= self._next_slow_s:
+                    data = [float(self.controllers[axis].ts_s)] + [float(x) for x in cmd.predicted[:57]]
+                    data += [0.0] * (58 - len(data))
+                    out.append(mavlink.MAVLink_debug_float_array_message(
+                        int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data))
+        if t + 1e-9 >= self._next_slow_s:
+            self._next_slow_s = t + 0.2
+            if self.missions.items and self.mode == MODES["AUTO"]:
+                out.append(mavlink.MAVLink_mission_current_message(
+                    max(0, self._mission_seq), len(self.missions.items), 0, 0))
+        reached = getattr(self, "_mission_reached", -1)
+        if reached >= 0 and reached != self._mission_reached_sent:
+            self._mission_reached_sent = reached
+            out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+
+def _param_id(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+__all__ = ["Autopilot", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]

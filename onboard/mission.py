@@ -1,0 +1,178 @@
+"""Missions on the vehicle: item validation and the MAVLink mission protocol, as pure state machines.
+
+Upload (ground -> vehicle): MISSION_COUNT, then we request each item with MISSION_REQUEST_INT,
+re-requesting on a timeout (wall clock), and close with MISSION_ACK. Download: MISSION_REQUEST_LIST
+-> MISSION_COUNT, then answer each MISSION_REQUEST_INT / MISSION_REQUEST with MISSION_ITEM_INT.
+Local-frame items only (MAV_FRAME_LOCAL_NED: x north, y east, z down; x/y as int32 m * 1e4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from qball_common.link import mavlink
+
+SUPPORTED_COMMANDS = {
+    mavlink.MAV_CMD_NAV_TAKEOFF,
+    mavlink.MAV_CMD_NAV_WAYPOINT,
+    mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_DO_GRIPPER,
+}
+LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+XY_SCALE = 1e4  # MISSION_ITEM_INT local frames: x/y = metres * 1e4
+REQUEST_TIMEOUT_S = 0.25
+MAX_RETRIES = 8
+MAX_ITEMS = 500
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Item:
+    """One mission item in the local NED frame (metres)."""
+
+    seq: int
+    command: int
+    frame: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    north_m: float
+    east_m: float
+    down_m: float
+    autocontinue: int = 1
+
+    @property
+    def alt_m(self) -> float:
+        return -self.down_m
+
+
+def item_from_msg(msg: object) -> tuple[Item | None, int]:
+    """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
+    frame = int(getattr(msg, "frame"))
+    command = int(getattr(msg, "command"))
+    params = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
+    if msg.get_type() == "MISSION_ITEM_INT":  # type: ignore[attr-defined]
+        x = float(getattr(msg, "x")) / XY_SCALE
+        y = float(getattr(msg, "y")) / XY_SCALE
+    else:
+        x = float(getattr(msg, "x"))
+        y = float(getattr(msg, "y"))
+    z = float(getattr(msg, "z"))
+    if command not in SUPPORTED_COMMANDS:
+        return None, mavlink.MAV_MISSION_UNSUPPORTED
+    if command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LAND):
+        if frame not in LOCAL_FRAMES:
+            return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            return None, mavlink.MAV_MISSION_INVALID
+        if abs(x) > 1e4 or abs(y) > 1e4 or abs(z) > 1e4:
+            return None, mavlink.MAV_MISSION_INVALID
+    if command == mavlink.MAV_CMD_NAV_WAYPOINT and (not math.isfinite(params[0]) or not 0 <= params[0] <= 3600):
+        return None, mavlink.MAV_MISSION_INVALID_PARAM1
+    if command == mavlink.MAV_CMD_NAV_TAKEOFF and not (-z > 0.05):
+        return None, mavlink.MAV_MISSION_INVALID_PARAM7
+    if command == mavlink.MAV_CMD_DO_GRIPPER and params[1] not in (0.0, 1.0):
+        return None, mavlink.MAV_MISSION_INVALID_PARAM2
+    seq = int(getattr(msg, "seq"))
+    item = Item(seq, command, frame, *params, north_m=x, east_m=y, down_m=z,
+                autocontinue=int(getattr(msg, "autocontinue")))
+    return item, mavlink.MAV_MISSION_ACCEPTED
+
+
+def item_to_msg(item: Item, target_sysid: int, target_compid: int) -> object:
+    return mavlink.MAVLink_mission_item_int_message(
+        target_sysid, target_compid, item.seq, item.frame, item.command, 0, item.autocontinue,
+        item.param1, item.param2, item.param3, item.param4,
+        int(round(item.north_m * XY_SCALE)), int(round(item.east_m * XY_SCALE)), item.down_m,
+        mavlink.MAV_MISSION_TYPE_MISSION,
+    )
+
+
+class MissionProtocol:
+    """Vehicle side of the mission protocol. Feed it messages and the wall clock; it returns replies."""
+
+    def __init__(self) -> None:
+        self.items: list[Item] = []
+        self.version = 0  # bumps on every completed upload or clear
+        self._upload: dict[int, Item] | None = None
+        self._upload_count = 0
+        self._upload_peer = (0, 0)
+        self._next_seq = 0
+        self._last_request_s = 0.0
+        self._retries = 0
+
+    @property
+    def uploading(self) -> bool:
+        return self._upload is not None
+
+    def handle(self, msg: object, wall_s: float) -> list[object]:
+        t = msg.get_type()  # type: ignore[attr-defined]
+        src = (msg.get_srcSystem(), msg.get_srcComponent())  # type: ignore[attr-defined]
+        if getattr(msg, "mission_type", 0) not in (0, mavlink.MAV_MISSION_TYPE_MISSION):
+            return [self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0))]
+        if t == "MISSION_COUNT":
+            count = int(getattr(msg, "count"))
+            if count > MAX_ITEMS:
+                return [self._ack(src, mavlink.MAV_MISSION_NO_SPACE)]
+            if count == 0:
+                self.items = []
+                self.version += 1
+                self._upload = None
+                return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)]
+            self._upload, self._upload_count, self._upload_peer = {}, count, src
+            self._next_seq, self._retries = 0, 0
+            return [self._request(wall_s)]
+        if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if self._upload is None:
+                return []
+            seq = int(getattr(msg, "seq"))
+            if seq != self._next_seq:
+                return [self._request(wall_s)] if seq > self._next_seq else []
+            item, result = item_from_msg(msg)
+            if item is None:
+                self._upload = None
+                return [self._ack(src, result)]
+            self._upload[seq] = item
+            self._next_seq += 1
+            self._retries = 0
+            if self._next_seq == self._upload_count:
+                self.items = [self._upload[i] for i in range(self._upload_count)]
+                self.version += 1
+                self._upload = None
+                return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)]
+            return [self._request(wall_s)]
+        if t == "MISSION_REQUEST_LIST":
+            return [mavlink.MAVLink_mission_count_message(src[0], src[1], len(self.items),
+                                                          mavlink.MAV_MISSION_TYPE_MISSION)]
+        if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            seq = int(getattr(msg, "seq"))
+            if not 0 <= seq < len(self.items):
+                return [self._ack(src, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
+            return [item_to_msg(self.items[seq], src[0], src[1])]
+        if t == "MISSION_CLEAR_ALL":
+            self.items = []
+            self.version += 1
+            self._upload = None
+            return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)]
+        return []
+
+    def service(self, wall_s: float) -> list[object]:
+        """Re-request the awaited item on a timeout; give up after MAX_RETRIES."""
+        if self._upload is None or wall_s - self._last_request_s < REQUEST_TIMEOUT_S:
+            return []
+        self._retries += 1
+        if self._retries > MAX_RETRIES:
+            peer = self._upload_peer
+            self._upload = None
+            return [self._ack(peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)]
+        return [self._request(wall_s)]
+
+    def _request(self, wall_s: float) -> object:
+        self._last_request_s = wall_s
+        return mavlink.MAVLink_mission_request_int_message(
+            self._upload_peer[0], self._upload_peer[1], self._next_seq, mavlink.MAV_MISSION_TYPE_MISSION)
+
+    @staticmethod
+    def _ack(peer: tuple[int, int], result: int, mission_type: int = 0) -> object:
+        return mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)

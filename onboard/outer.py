@@ -1,0 +1,95 @@
+"""Builds the three outer-loop axis controllers from the parameter table.
+
+The controllers come from the control library (``onboard.control``); this module only maps
+parameters to their configurations, so a parameter change rebuilds them with the state carried
+over (``reset(y, u_prev)``: bumpless, no jump larger than the du bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from onboard.control.types import Axis, AxisController
+from onboard.params import ParamStore
+
+G_M_S2 = 9.81
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class OuterConfig:
+    """What the outer loop needs to know besides the parameter table."""
+
+    mass_kg: float
+    tick_dt_s: float
+
+
+def _limits(params: ParamStore, axis: Axis, setpoint: float | None):
+    from onboard.control.config import AxisLimits
+
+    if axis == "alt":
+        dmax = params["MPC_DLIFT_MAX"]
+        du = dmax if dmax > 0 else math.inf
+        ycon = params.get_int("MPC_ALT_YCON")
+        band = params["MPC_ALT_YBAND"]
+        return AxisLimits(
+            u_min=params["MPC_LIFT_MIN"], u_max=params["MPC_LIFT_MAX"], du_min=-du, du_max=du,
+            y_min=(setpoint - band) if (ycon and setpoint is not None) else None,
+            y_max=(setpoint + band) if (ycon and setpoint is not None) else None,
+            y_soft=ycon != 2,
+        )
+    umax, dumax = params["MPC_U_XY_MAX"], params["MPC_DU_XY_MAX"]
+    ycon = params.get_int("MPC_XY_YCON")
+    band = params["MPC_XY_YBAND"]
+    return AxisLimits(
+        u_min=-umax, u_max=umax, du_min=-dumax, du_max=dumax,
+        y_min=(setpoint - band) if (ycon and setpoint is not None) else None,
+        y_max=(setpoint + band) if (ycon and setpoint is not None) else None,
+        y_soft=ycon != 2,
+    )
+
+
+def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> AxisController:
+    """One axis controller of the type named by ``CTRL_TYPE``."""
+    kind = params.enum("CTRL_TYPE")
+    ts_s = params["MPC_TS_S"]
+    limits = _limits(params, axis, None)
+    xy = axis != "alt"
+    if kind in ("mpc", "mpc-efficient"):
+        from onboard.control.config import EfficientMpcConfig, MpcConfig
+        from onboard.control.models import axis_discrete
+
+        model = axis_discrete(axis, mass_kg, ts_s)
+        if kind == "mpc":
+            from onboard.control.mpc import IntegralMpc
+
+            cfg = MpcConfig(
+                np_=params.get_int("MPC_NP_XY" if xy else "MPC_NP_ALT"),
+                nc=params.get_int("MPC_NC_XY" if xy else "MPC_NC_ALT"),
+                r_w=params["MPC_RW_XY" if xy else "MPC_RW_ALT"],
+                ts_s=ts_s,
+                constraint_policy=params.enum("MPC_CON_POL"),
+                solver=params.enum("MPC_SOLVER"),
+            )
+            return IntegralMpc(axis, model, cfg, limits)
+        from onboard.control.efficient import EfficientMpc
+
+        ecfg = EfficientMpcConfig(
+            t_ref_s=params["EMPC_TREF_S"],
+            integral_gain=params["EMPC_KI"],
+            solver=params.enum("MPC_SOLVER"),
+        )
+        return EfficientMpc(axis, model, ecfg, limits)
+    if kind == "pid":
+        from onboard.control.pid import Pid, default_pid_config
+
+        return Pid(axis, default_pid_config(axis, mass_kg, ts_s, limits.u_min, limits.u_max))
+    if kind == "gs-pid":
+        from onboard.control.pid import GainScheduledPid, default_gs_pid
+
+        return default_gs_pid(axis, mass_kg, ts_s, limits.u_min, limits.u_max)
+    if kind == "lqr":
+        from onboard.control.lqr import LqrTracker, default_lqr_config
+
+        return LqrTracker(axis, mass_kg, default_lqr_config(axis, ts_s, limits.u_min, limits.u_max))
+    raise ValueError(f"unknown controller {kind!r}")

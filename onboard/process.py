@@ -1,0 +1,240 @@
+"""The onboard process: sockets, the loop and the clocks around the pure ``Autopilot.tick``.
+
+Lockstep: one tick per HIL_SENSOR frame from the emulator, answered by exactly one
+HIL_ACTUATOR_CONTROLS carrying the frame's ``time_usec``. Real time: ticks on absolute deadlines
+of ``time.monotonic_ns()`` (no drift) with the latest sensors; lateness and overruns counted.
+Routing: ground messages addressed to the emulator's component pass through unchanged; the
+emulator's truth, events and parameter replies are forwarded to the ground.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.core import Autopilot, Now, TickInputs
+from onboard.params import ParamError, ParamStore
+from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
+from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
+
+# Emulator messages the controller consumes and does not forward (sensors).
+SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}
+HOUSEKEEPING_S = 0.02
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Options:
+    sim_link: str
+    gcs_links: tuple[str, ...]
+    rate_hz: float
+    lockstep: bool
+    params: str | None
+    duration_s: float | None = None
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Options:
+    ap = argparse.ArgumentParser(prog="onboard", description="Qball-X4 MPC autopilot (MAVLink)")
+    ap.add_argument("--sim-link", default="udpout:127.0.0.1:14560",
+                    help="link to the vehicle (HIL), e.g. udpout:127.0.0.1:14560")
+    ap.add_argument("--gcs-link", action="append", default=None,
+                    help="link to a ground station (repeatable), e.g. udpout:127.0.0.1:14550")
+    ap.add_argument("--rate-hz", type=float, default=100.0, help="control loop rate Hz (default 100)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="tick once per emulator frame (default)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false",
+                      help="tick on wall-clock deadlines with the latest sensors")
+    ap.add_argument("--params", default=None, help="TOML file of parameter values")
+    ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
+    ns = ap.parse_args(argv)
+    gcs = tuple(ns.gcs_link or ["udpout:127.0.0.1:14550"])
+    try:
+        parse_endpoint(ns.sim_link)
+        for g in gcs:
+            parse_endpoint(g)
+    except EndpointError as exc:
+        ap.error(str(exc))
+    if not (math.isfinite(ns.rate_hz) and 10.0 <= ns.rate_hz <= 1000.0):
+        ap.error(f"--rate-hz {ns.rate_hz}: must be within 10..1000")
+    if ns.params is not None and not Path(ns.params).is_file():
+        ap.error(f"--params {ns.params}: no such file")
+    return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s)
+
+
+class OnboardProcess:
+    """Owns the links and runs the loop; ``run()`` returns when stopped."""
+
+    def __init__(self, opts: Options, params: ParamStore) -> None:
+        self.opts = opts
+        self.core = Autopilot(params, rate_hz=opts.rate_hz)
+        self.sim = UdpLink(opts.sim_link, VEHICLE_SYSID, AUTOPILOT_COMPID)
+        self.gcs = [UdpLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID) for g in opts.gcs_links]
+        self.stop = False
+        self._inputs = TickInputs()
+        self._latest_gyro = np.zeros(3)
+        self._have_sensor = False
+        self._frame_usec = 0
+        self._vehicle_s = 0.0
+        self.lateness_us: list[float] = []
+        self.overruns = 0
+        self._last_tick_wall = 0.0
+
+    # ---------------------------------------------------------------- I/O helpers
+    def _drain(self) -> bool:
+        """Read every waiting datagram; True when a new sensor frame is complete."""
+        frame = False
+        for link in self.gcs:
+            for msg in link.poll():
+                tc = getattr(msg, "target_component", None)
+                ts = getattr(msg, "target_system", None)
+                if tc == SIM_COMPID and ts in (VEHICLE_SYSID, 0):
+                    self.sim.forward(msg)
+                    if msg.get_type() == "HEARTBEAT":
+                        self._inputs.ground.append(msg)
+                    continue
+                if tc == 0 and msg.get_type() in ("PARAM_REQUEST_LIST",):
+                    self.sim.forward(msg)  # broadcast: both components answer
+                self._inputs.ground.append(msg)
+        for msg in self.sim.poll():
+            t = msg.get_type()
+            if t == "HIL_SENSOR":
+                self._latest_gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float)
+                self._inputs.accel_m_s2 = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
+                self._frame_usec = int(msg.time_usec)
+                self._vehicle_s = msg.time_usec * 1e-6
+                self._have_sensor = True
+                frame = True
+            elif t == "ATT_POS_MOCAP":
+                q = np.array(msg.q, dtype=float)
+                pos = np.array([msg.x, msg.y, msg.z], dtype=float)
+                self._inputs.mocap.append((msg.time_usec * 1e-6, pos, q))
+            elif t == "BATTERY_STATUS":
+                cells = [v for v in msg.voltages if v != 65535]
+                if cells:
+                    self._inputs.battery_v = sum(cells) / 1000.0
+            elif t == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE and \
+                    msg.target_component == AUTOPILOT_COMPID:
+                continue  # the ground got its ACK from us
+            else:
+                for link in self.gcs:
+                    link.forward(msg)
+        return frame
+
+    def _emit(self, out: Any) -> None:
+        for msg in out.to_ground:
+            for link in self.gcs:
+                link.send(msg)
+        for msg in out.to_sim:
+            self.sim.send(msg)
+
+    def _tick(self, control: bool, late_us: float = 0.0) -> Any:
+        inputs = self._inputs
+        self._inputs = TickInputs()
+        if control:
+            inputs.gyro_rad_s = self._latest_gyro
+        inputs.late_us = late_us
+        wall = time.monotonic()
+        self._last_tick_wall = wall
+        out = self.core.tick(Now(self._vehicle_s, wall), inputs)
+        return out
+
+    # ---------------------------------------------------------------- loops
+    def run(self) -> int:
+        with self.sim:
+            for link in self.gcs:
+                link.open()
+            try:
+                return self._run_lockstep() if self.opts.lockstep else self._run_realtime()
+            finally:
+                for link in self.gcs:
+                    link.close()
+
+    def _deadline_passed(self, t_end: float | None) -> bool:
+        return self.stop or (t_end is not None and time.monotonic() >= t_end)
+
+    def _run_lockstep(self) -> int:
+        t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
+        # Announce ourselves so the emulator knows its peer and sends the first frame.
+        out = self._tick(control=False)
+        self._emit(out)
+        last_hello = time.monotonic()
+        while not self._deadline_passed(t_end):
+            links = [self.sim, *self.gcs]
+            import select
+
+            select.select(links, [], [], HOUSEKEEPING_S)
+            if self._drain():
+                out = self._tick(control=True)
+                self.sim.send(out.actuator_message(self._frame_usec, lockstep=True))
+                self._emit(out)
+            elif time.monotonic() - self._last_tick_wall >= HOUSEKEEPING_S:
+                out = self._tick(control=False)
+                self._emit(out)
+                if not self._have_sensor and time.monotonic() - last_hello > 0.2:
+                    self.sim.send(self.core._heartbeat())
+                    last_hello = time.monotonic()
+        return 0
+
+    def _run_realtime(self) -> int:
+        import select
+
+        t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
+        period_ns = int(round(1e9 / self.opts.rate_hz))
+        start_ns = time.monotonic_ns()
+        k = 0
+        self.sim.send(self.core._heartbeat())
+        while not self._deadline_passed(t_end):
+            k += 1
+            deadline = start_ns + k * period_ns
+            while True:
+                remaining = (deadline - time.monotonic_ns()) / 1e9
+                if remaining <= 0:
+                    break
+                select.select([self.sim, *self.gcs], [], [], remaining)
+                self._drain()
+            now_ns = time.monotonic_ns()
+            late_us = (now_ns - deadline) / 1e3
+            if now_ns - deadline > period_ns:
+                self.overruns += 1
+                self.core.counters["overruns"] += 1
+                skipped = (now_ns - deadline) // period_ns
+                k += int(skipped)  # skip missed deadlines: no catch-up burst, no drift
+            self._drain()
+            self.lateness_us.append(late_us)
+            if self._have_sensor:
+                out = self._tick(control=True, late_us=late_us)
+                self.sim.send(out.actuator_message(self._frame_usec, lockstep=False))
+            else:
+                out = self._tick(control=False, late_us=late_us)
+            self._emit(out)
+        return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    opts = parse_args(argv)
+    try:
+        params = ParamStore.from_toml(opts.params) if opts.params else ParamStore()
+    except (ParamError, OSError, ValueError) as exc:
+        print(f"onboard: {exc}", file=sys.stderr)
+        return 2
+    proc = OnboardProcess(opts, params)
+
+    def _stop(signum: int, frame: Any) -> None:
+        proc.stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        return proc.run()
+    except OSError as exc:
+        print(f"onboard: {exc}", file=sys.stderr)
+        return 1

@@ -1,0 +1,51 @@
+"""The autopilot's parameter table and its validation."""
+
+import math
+
+import pytest
+
+from onboard.params import SPECS, ParamError, ParamStore
+
+
+def test_every_name_fits_mavlink_param_id_and_defaults_are_in_bounds():
+    names = [s.name for s in SPECS]
+    assert len(names) == len(set(names))
+    assert all(len(n) <= 16 for n in names)
+    store = ParamStore()
+    assert len(store) == len(SPECS)
+    for i, s in enumerate(SPECS):
+        assert store.by_index(i) == (s.name, float(s.default))
+        assert store.index_of(s.name) == i
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, 1e9])
+def test_bad_values_are_refused_and_change_nothing(value):
+    store = ParamStore()
+    before = store["MPC_RW_XY"]
+    with pytest.raises(ParamError, match="MPC_RW_XY"):
+        store.set("MPC_RW_XY", value)
+    assert store["MPC_RW_XY"] == before
+    assert store.version == 0
+
+
+def test_integer_params_refuse_fractions_and_unknown_names():
+    store = ParamStore()
+    with pytest.raises(ParamError, match="integer"):
+        store.set("MPC_NP_XY", 10.5)
+    with pytest.raises(ParamError, match="no parameter"):
+        store.set("NOPE", 1.0)
+    assert store.set("MPC_NP_XY", 30.0) is True
+    assert store.set("MPC_NP_XY", 30.0) is False
+    assert store.get_int("MPC_NP_XY") == 30
+
+
+def test_toml_loads_enums_by_name(tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text('[params]\nCTRL_TYPE = "lqr"\nMPC_SOLVER = "osqp"\nMDL_MASS_KG = 1.54\n')
+    store = ParamStore.from_toml(p)
+    assert store.enum("CTRL_TYPE") == "lqr"
+    assert store.enum("MPC_SOLVER") == "osqp"
+    assert store["MDL_MASS_KG"] == pytest.approx(1.54)
+    p.write_text('CTRL_TYPE = "fuzzy"\n')
+    with pytest.raises(ParamError, match="fuzzy"):
+        ParamStore.from_toml(p)
