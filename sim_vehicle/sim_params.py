@@ -1,0 +1,113 @@
+"""The emulator's own parameters (fault and world), as the PARAM protocol names them.
+
+Pure: a table of :class:`ParamSpec` that read and write a :class:`Simulator`. The process
+serves it over MAVLink (``PARAM_REQUEST_LIST``/``READ``/``SET``); tests drive it directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+from sim_vehicle.simulator import Simulator
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """One parameter: name (<= 16 chars), inclusive range, integer-valued or not, and its
+    accessors on a simulator."""
+
+    name: str
+    min_value: float
+    max_value: float
+    integer: bool
+    get: Callable[[Simulator], float]
+    set: Callable[[Simulator, float], None]
+    doc: str
+
+
+def _eff_getter(i: int) -> Callable[[Simulator], float]:
+    return lambda sim: sim.fault_effectiveness[i]
+
+
+def _eff_setter(i: int) -> Callable[[Simulator, float], None]:
+    return lambda sim, v: sim.set_motor_effectiveness(i + 1, v)
+
+
+def _set_fault_t(sim: Simulator, v: float) -> None:
+    if v < 0:
+        sim.clear_scheduled_fault()
+    else:
+        eff, mask = sim.fault_plan
+        sim.schedule_fault(v, eff, mask)
+
+
+def _set_fault_eff(sim: Simulator, v: float) -> None:
+    sim.set_fault_plan(effectiveness=v)
+
+
+def _set_fault_mask(sim: Simulator, v: float) -> None:
+    sim.set_fault_plan(mask=int(v))
+
+
+def _replace(field: str, conv: Callable[[float], object] = float
+             ) -> Callable[[Simulator, float], None]:
+    return lambda sim, v: sim.set_params(dataclasses.replace(sim.params, **{field: conv(v)}))
+
+
+PARAMS: tuple[ParamSpec, ...] = (
+    *(ParamSpec(f"SIM_MOT{i + 1}_EFF", 0.0, 1.0, False, _eff_getter(i), _eff_setter(i),
+                f"motor {i + 1} effectiveness (fault), applied now") for i in range(4)),
+    ParamSpec("SIM_FLT_T_S", -1.0, 1e6, False,
+              lambda s: s.scheduled_fault[0] if s.scheduled_fault is not None else -1.0,
+              _set_fault_t, "scheduled fault time, s of simulation (-1 = none)"),
+    ParamSpec("SIM_FLT_EFF", 0.0, 1.0, False, lambda s: s.fault_plan[0],
+              _set_fault_eff, "effectiveness applied at SIM_FLT_T_S"),
+    ParamSpec("SIM_FLT_MASK", 1.0, 15.0, True, lambda s: float(s.fault_plan[1]),
+              _set_fault_mask, "motors of the scheduled fault, bit 0 = motor 1"),
+    ParamSpec("SIM_PAYLOAD_KG", 0.0, 1.0, False, lambda s: s.params.payload_kg,
+              _replace("payload_kg"), "payload mass while attached, kg"),
+    ParamSpec("SIM_BATT_EN", 0.0, 1.0, True, lambda s: float(s.params.batt_enabled),
+              _replace("batt_enabled", lambda v: bool(round(v))),
+              "1 = motor effectiveness follows battery voltage"),
+    ParamSpec("SIM_NOISE_EN", 0.0, 1.0, True, lambda s: float(s.params.noise_enabled),
+              _replace("noise_enabled", lambda v: bool(round(v))), "1 = sensor noise and bias"),
+    ParamSpec("SIM_MASS_KG", 0.5, 5.0, False, lambda s: s.params.mass_kg,
+              _replace("mass_kg"), "body mass without payload, kg (model-error scenario)"),
+    ParamSpec("SIM_MOCAP_LAT_MS", 0.0, 500.0, False, lambda s: s.params.mocap_latency_ms,
+              _replace("mocap_latency_ms"), "mocap latency, ms (rounded to frames)"),
+    ParamSpec("SIM_MOCAP_DROP", 0.0, 1.0, False, lambda s: s.params.mocap_drop_prob,
+              _replace("mocap_drop_prob"), "mocap dropout probability per sample"),
+)
+PARAM_INDEX: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}
+
+
+class ParamError(ValueError):
+    """A refused PARAM_SET: unknown name, NaN or out of range (message says which)."""
+
+
+def get_param(sim: Simulator, name: str) -> float:
+    """Current value of parameter ``name``; raises :class:`ParamError` if unknown."""
+    if name not in PARAM_INDEX:
+        raise ParamError(f"{name}: unknown parameter")
+    return float(PARAMS[PARAM_INDEX[name]].get(sim))
+
+
+def set_param(sim: Simulator, name: str, value: float) -> float:
+    """Validate and apply; returns the value now held. Raises :class:`ParamError`."""
+    if name not in PARAM_INDEX:
+        raise ParamError(f"{name}: unknown parameter")
+    spec = PARAMS[PARAM_INDEX[name]]
+    if not isinstance(value, int | float) or not math.isfinite(value):
+        raise ParamError(f"{name}: {value!r} is not a finite number")
+    if not spec.min_value <= value <= spec.max_value:
+        raise ParamError(f"{name}: {value:g} outside {spec.min_value:g}..{spec.max_value:g}")
+    if spec.integer and value != round(value):
+        raise ParamError(f"{name}: {value:g} must be an integer")
+    try:
+        spec.set(sim, float(value))
+    except ValueError as exc:
+        raise ParamError(f"{name}: {exc}") from exc
+    sim.emit_event("param", f"{name}={value:g}")
+    return get_param(sim, name)
