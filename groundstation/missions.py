@@ -1,0 +1,290 @@
+"""Mission items and the "QGC WPL 110" text format.
+
+A mission is a list of :class:`MissionItem` in the vehicle's local frame, MAV_FRAME_LOCAL_NED:
+``x`` north m, ``y`` east m, ``z`` down m (altitude 0.8 m is ``z = -0.8``). The commands the
+autopilot flies are NAV_TAKEOFF (z = target), NAV_WAYPOINT (param1 = hold s), NAV_LAND and
+DO_GRIPPER (param2 0 = release).
+
+Frames read from a file from another tool:
+
+- MAV_FRAME_LOCAL_NED (1): taken as is.
+- MAV_FRAME_LOCAL_ENU (4): converted to NED on load (north = y_enu, east = x_enu,
+  down = -z_enu); the item is stored as LOCAL_NED.
+- MAV_FRAME_MISSION (2): taken as is (items whose x/y/z are not a position, e.g. DO_GRIPPER).
+- Global frames (0, 3, 5, 6, 10, 11): a DO_ command (no position) is re-tagged MAV_FRAME_MISSION;
+  a NAV_ item is refused with an error naming the line, because the Qball flies in the
+  OptiTrack room frame and has no geodetic origin to convert latitude/longitude against.
+
+This module holds data and text only; the MAVLink encoding lives in :mod:`groundstation.client`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+__all__ = [
+    "CMD_DO_GRIPPER",
+    "CMD_NAV_LAND",
+    "CMD_NAV_TAKEOFF",
+    "CMD_NAV_WAYPOINT",
+    "FRAME_LOCAL_ENU",
+    "FRAME_LOCAL_NED",
+    "FRAME_MISSION",
+    "MissionFileError",
+    "MissionItem",
+    "dumps_qgc_wpl",
+    "is_local_frame",
+    "load_qgc_wpl",
+    "loads_qgc_wpl",
+    "save_qgc_wpl",
+]
+
+# MAV_FRAME numbers (common.xml); a unit test checks them against pymavlink.
+FRAME_GLOBAL = 0
+FRAME_LOCAL_NED = 1
+FRAME_MISSION = 2
+FRAME_GLOBAL_RELATIVE_ALT = 3
+FRAME_LOCAL_ENU = 4
+FRAME_GLOBAL_INT = 5
+FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+FRAME_LOCAL_OFFSET_NED = 7
+FRAME_GLOBAL_TERRAIN_ALT = 10
+FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+GLOBAL_FRAMES = frozenset(
+    {
+        FRAME_GLOBAL,
+        FRAME_GLOBAL_RELATIVE_ALT,
+        FRAME_GLOBAL_INT,
+        FRAME_GLOBAL_RELATIVE_ALT_INT,
+        FRAME_GLOBAL_TERRAIN_ALT,
+        FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+LOCAL_FRAMES = frozenset({FRAME_LOCAL_NED, FRAME_LOCAL_ENU, FRAME_LOCAL_OFFSET_NED})
+ACCEPTED_FRAMES = frozenset({FRAME_LOCAL_NED, FRAME_MISSION, FRAME_LOCAL_ENU})
+
+# MAV_CMD numbers (common.xml)
+CMD_NAV_WAYPOINT = 16
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_GRIPPER = 211
+COMMAND_NAMES = {
+    CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    CMD_NAV_LAND: "NAV_LAND",
+    CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+    CMD_DO_GRIPPER: "DO_GRIPPER",
+}
+NAV_COMMANDS = frozenset({CMD_NAV_WAYPOINT, CMD_NAV_LAND, CMD_NAV_TAKEOFF})
+
+WPL_HEADER = "QGC WPL 110"
+
+
+class MissionFileError(ValueError):
+    """A mission file that cannot be read; the message names the file and line."""
+
+
+def is_local_frame(frame: int) -> bool:
+    """True for frames whose x/y are metres (MISSION_ITEM_INT scales them by 1e4)."""
+    return frame in LOCAL_FRAMES or frame in (8, 9, 12, 20, 21, 22, 23, 24, 25)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MissionItem:
+    """One mission item, as MAVLink carries it (floats; metres in local frames).
+
+    Parameters
+    ----------
+    seq : int
+        Index in the mission, 0-based, no gaps.
+    frame : int
+        MAV_FRAME; LOCAL_NED (1) for positions, MISSION (2) for DO_ commands.
+    command : int
+        MAV_CMD: NAV_TAKEOFF 22, NAV_WAYPOINT 16, NAV_LAND 21, DO_GRIPPER 211.
+    current : int
+        1 on the item to start from (QGC marks item 0), else 0.
+    autocontinue : int
+        1 to go on to the next item when this one completes.
+    param1, param2, param3, param4 : float
+        Command parameters (NAV_WAYPOINT param1 = hold time s; DO_GRIPPER param2 0 = release).
+        NaN means "default" in MAVLink and is allowed.
+    x, y, z : float
+        LOCAL_NED: north m, east m, down m. Must be finite.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (
+            ("seq", 0, 65535),
+            ("frame", 0, 255),
+            ("command", 0, 65535),
+            ("current", 0, 1),
+            ("autocontinue", 0, 1),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"MissionItem.{name} = {value!r}: expected an int in {lo}..{hi}")
+        for name in ("param1", "param2", "param3", "param4"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or math.isinf(value):
+                raise ValueError(f"MissionItem.{name} = {value!r}: expected a finite float or NaN")
+        for name in ("x", "y", "z"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"MissionItem.{name} = {value!r}: expected a finite float")
+
+    @property
+    def command_name(self) -> str:
+        return COMMAND_NAMES.get(self.command, str(self.command))
+
+    def to_dict(self) -> dict[str, float | int | str | None]:
+        """Plain dict for JSON (NaN written as None)."""
+        out: dict[str, float | int | str | None] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = None if isinstance(value, float) and math.isnan(value) else value
+        out["command_name"] = self.command_name
+        return out
+
+
+def _fmt(value: float) -> str:
+    """Shortest text that reads back to the same float."""
+    value = float(value)
+    if value.is_integer() and abs(value) < 1e15:
+        return f"{value:.1f}"
+    return repr(value)
+
+
+def dumps_qgc_wpl(items: Sequence[MissionItem]) -> str:
+    """The QGC WPL 110 text of ``items`` (tab-separated, one item a line)."""
+    lines = [WPL_HEADER]
+    for i, item in enumerate(items):
+        if item.seq != i:
+            raise ValueError(f"mission item {i} has seq {item.seq}: items must be numbered 0..n-1")
+        fields = [
+            str(item.seq),
+            str(item.current),
+            str(item.frame),
+            str(item.command),
+            *(_fmt(v) for v in (item.param1, item.param2, item.param3, item.param4)),
+            *(_fmt(v) for v in (item.x, item.y, item.z)),
+            str(item.autocontinue),
+        ]
+        lines.append("\t".join(fields))
+    return "\n".join(lines) + "\n"
+
+
+def save_qgc_wpl(path: str | Path, items: Sequence[MissionItem]) -> Path:
+    """Write ``items`` to ``path`` in QGC WPL 110; returns the path."""
+    path = Path(path)
+    path.write_text(dumps_qgc_wpl(items), encoding="utf-8")
+    return path
+
+
+def _parse_int(text: str, what: str, where: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise MissionFileError(f"{where}: {what} {text!r} is not a number") from None
+    if not value.is_integer():
+        raise MissionFileError(f"{where}: {what} {text!r} is not an integer")
+    return int(value)
+
+
+def _parse_float(text: str, what: str, where: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise MissionFileError(f"{where}: {what} {text!r} is not a number") from None
+
+
+def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
+    """Parse QGC WPL 110 text; see the module docstring for the frames accepted.
+
+    Raises
+    ------
+    MissionFileError
+        With ``source:line N:`` and what is wrong on that line.
+    """
+    lines = text.splitlines()
+    first = next((i for i, line in enumerate(lines) if line.strip()), None)
+    if first is None:
+        raise MissionFileError(f"{source}: empty file, expected the header {WPL_HEADER!r}")
+    header = lines[first].strip()
+    if header != WPL_HEADER:
+        raise MissionFileError(
+            f"{source}:line {first + 1}: header {header[:40]!r} is not {WPL_HEADER!r}"
+        )
+    items: list[MissionItem] = []
+    for lineno, line in enumerate(lines[first + 1 :], start=first + 2):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        where = f"{source}:line {lineno}"
+        fields = line.split()
+        if len(fields) != 12:
+            raise MissionFileError(
+                f"{where}: {len(fields)} fields, expected 12 (INDEX CURRENT FRAME COMMAND "
+                "P1 P2 P3 P4 X Y Z AUTOCONTINUE)"
+            )
+        seq = _parse_int(fields[0], "index", where)
+        current = _parse_int(fields[1], "current", where)
+        frame = _parse_int(fields[2], "frame", where)
+        command = _parse_int(fields[3], "command", where)
+        p = [_parse_float(f, f"param{i + 1}", where) for i, f in enumerate(fields[4:8])]
+        x, y, z = (_parse_float(f, n, where) for f, n in zip(fields[8:11], "xyz", strict=True))
+        autocontinue = _parse_int(fields[11], "autocontinue", where)
+        if seq != len(items):
+            raise MissionFileError(f"{where}: index {seq}, expected {len(items)} (no gaps)")
+        if command not in COMMAND_NAMES:
+            known = ", ".join(f"{k} {v}" for k, v in sorted(COMMAND_NAMES.items()))
+            raise MissionFileError(f"{where}: command {command} is not supported ({known})")
+        if frame in GLOBAL_FRAMES:
+            if command in NAV_COMMANDS:
+                raise MissionFileError(
+                    f"{where}: frame {frame} is a global (latitude/longitude) frame; this vehicle "
+                    f"flies the local mocap frame: write the item in MAV_FRAME_LOCAL_NED (1)"
+                )
+            frame = FRAME_MISSION  # a DO_ command carries no position
+        elif frame == FRAME_LOCAL_ENU:
+            x, y, z = y, x, -z  # ENU -> NED
+            frame = FRAME_LOCAL_NED
+        elif frame not in ACCEPTED_FRAMES:
+            raise MissionFileError(
+                f"{where}: frame {frame} is not supported (use 1 LOCAL_NED, 4 LOCAL_ENU or 2 MISSION)"
+            )
+        try:
+            items.append(
+                MissionItem(seq, frame, command, current, autocontinue, *p, x=x, y=y, z=z)
+            )
+        except ValueError as exc:
+            raise MissionFileError(f"{where}: {exc}") from None
+    return items
+
+
+def load_qgc_wpl(path: str | Path) -> list[MissionItem]:
+    """Read a QGC WPL 110 file; errors name the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MissionFileError(f"{path}: cannot read ({exc})") from None
+    return loads_qgc_wpl(text, source=str(path))
+
+
+def renumber(items: Iterable[MissionItem]) -> list[MissionItem]:
+    """Copies of ``items`` numbered 0..n-1."""
+    return [dataclasses.replace(item, seq=i) for i, item in enumerate(items)]
