@@ -1,0 +1,141 @@
+"""Re-send a recording's MAVLink onto a link, re-encoded from the stored fields.
+
+Each message on a ``/mavlink/{sysid}/{compid}/{NAME}[/{name}]`` channel is rebuilt with
+:func:`groundstation.schemas.json_to_message` and packed as MAVLink 2 with its original
+sysid, compid and seq, so its payload is byte-identical to the recorded one. Derived
+(Foxglove) channels are not sent. Pacing uses absolute deadlines on ``time.monotonic``
+(``start + (log_time - t0) / rate``), so timing errors do not accumulate.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from groundstation.logio import read_messages
+from groundstation.schemas import SchemaError, encode_frame, json_to_message
+from qball_common.ids import GCS_COMPID, GCS_SYSID
+from qball_common.link import UdpLink
+
+__all__ = ["ReplayError", "parse_topic", "replay"]
+
+
+class ReplayError(ValueError):
+    """Bad replay arguments."""
+
+
+def parse_topic(topic: str) -> tuple[int, int, str] | None:
+    """``(sysid, compid, NAME)`` of a ``/mavlink/...`` topic, None for other topics."""
+    parts = topic.split("/")
+    if len(parts) < 5 or parts[1] != "mavlink" or not parts[2].isdigit() or not parts[3].isdigit():
+        return None
+    return int(parts[2]), int(parts[3]), parts[4]
+
+
+def replay(
+    path: str | Path,
+    out: UdpLink | str,
+    rate: float = 1.0,
+    loop: bool = False,
+    topics: list[str] | None = None,
+    start_offset_s: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    stop: threading.Event | None = None,
+    max_loops: int | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> dict[str, Any]:
+    """Send the recorded MAVLink of ``path`` to ``out`` at the recorded pace.
+
+    Parameters
+    ----------
+    path : str or Path
+        MCAP recording (finished or not).
+    out : UdpLink or str
+        An open link, or an endpoint string (``udpout:127.0.0.1:14550``) opened and closed
+        here.
+    rate : float
+        Speed factor (1 = as recorded, 2 = twice as fast); 0 sends as fast as possible.
+    loop : bool
+        Start again at the end until ``stop`` is set (or ``max_loops`` passes).
+    topics : list of str, optional
+        Glob patterns on topics (``/mavlink/1/25/*``); None sends every MAVLink topic.
+    start_offset_s : float
+        Skip the first ``start_offset_s`` seconds (log time) of the recording.
+    progress : callable, optional
+        ``progress(sent, log_time_ns)`` after each message.
+    stop : threading.Event, optional
+        Set to end the replay early.
+
+    Returns
+    -------
+    dict
+        ``sent``, ``skipped`` (topics filtered out or not MAVLink), ``bad`` (stored fields
+        that no longer encode), ``send_failed``, ``loops``, ``wall_s``, ``max_late_s``.
+    """
+    if not rate >= 0:
+        raise ReplayError(f"rate must be >= 0, got {rate}")
+    if start_offset_s < 0:
+        raise ReplayError(f"start_offset_s must be >= 0, got {start_offset_s}")
+    if max_loops is not None and max_loops < 1:
+        raise ReplayError(f"max_loops must be >= 1, got {max_loops}")
+    own = isinstance(out, str)
+    link = UdpLink(out, GCS_SYSID, GCS_COMPID).open() if isinstance(out, str) else out
+    counts = {"sent": 0, "skipped": 0, "bad": 0, "send_failed": 0, "loops": 0}
+    max_late = 0.0
+    t_wall0 = clock()
+    try:
+        while True:
+            t0_log: int | None = None
+            t0_wall = clock()
+            first_ns: int | None = None
+            for topic, log_ns, seq, fields in read_messages(path):
+                if first_ns is None:
+                    first_ns = log_ns
+                if log_ns - first_ns < start_offset_s * 1e9:
+                    continue
+                ids = parse_topic(topic)
+                if ids is None or (
+                    topics is not None and not any(fnmatch.fnmatchcase(topic, p) for p in topics)
+                ):
+                    counts["skipped"] += 1
+                    continue
+                try:
+                    frame = encode_frame(json_to_message(ids[2], fields), ids[0], ids[1], seq)
+                except SchemaError:
+                    counts["bad"] += 1
+                    continue
+                if rate > 0:
+                    if t0_log is None:
+                        t0_log, t0_wall = log_ns, clock()
+                    deadline = t0_wall + (log_ns - t0_log) / 1e9 / rate
+                    delay = deadline - clock()
+                    if delay > 0:
+                        sleep(delay)
+                    max_late = max(max_late, clock() - deadline)
+                if stop is not None and stop.is_set():
+                    return _done(counts, clock() - t_wall0, max_late)
+                if link.send_bytes(frame):
+                    counts["sent"] += 1
+                else:
+                    counts["send_failed"] += 1
+                if progress is not None:
+                    progress(counts["sent"], log_ns)
+            counts["loops"] += 1
+            if not loop or (max_loops is not None and counts["loops"] >= max_loops):
+                break
+            if stop is not None and stop.is_set():
+                break
+    finally:
+        if own:
+            link.close()
+    return _done(counts, clock() - t_wall0, max_late)
+
+
+def _done(counts: dict[str, int], wall_s: float, max_late_s: float) -> dict[str, Any]:
+    return {**counts, "wall_s": wall_s, "max_late_s": max_late_s}
