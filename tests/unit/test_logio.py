@@ -1,0 +1,87 @@
+"""logio: info, truncated files, recover, non-MCAP and corrupt files."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from groundstation import logio
+from groundstation.recorder import McapRecorder
+from qball_common.link import mavlink
+
+
+def _write(path: Path, n: int) -> None:
+    with McapRecorder(path, flush_interval_s=0.01, derived=False) as rec:
+        for i in range(n):
+            m = mavlink.MAVLink_attitude_message(i, 0.01 * i, 0, 0, 0, 0, 0)
+            m.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))
+            rec.record(m, 1_000_000_000 + i * 10_000_000)
+            if i % 100 == 99:
+                time.sleep(0.05)  # the writer drains and flushes: several chunks in the file
+
+
+def test_info_of_finished_file(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    _write(p, 500)
+    info = logio.log_info(p)
+    assert info["finished"] is True
+    assert info["topics"] == {"/mavlink/1/1/ATTITUDE": 500}
+    assert info["schemas"] == {"/mavlink/1/1/ATTITUDE": "mavlink.ATTITUDE"}
+    assert info["duration_s"] == pytest.approx(4.99)
+    assert info["metadata"] == ["recording"]
+    rows = list(logio.read_messages(p))
+    assert len(rows) == 500 and rows[3][3]["time_boot_ms"] == 3 and rows[3][2] == 0
+
+
+def test_truncated_file_scans_and_recovers(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    _write(p, 500)
+    data = p.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    info = logio.log_info(cut)
+    assert info["finished"] is False and "truncated" in info["reason"]
+    n = info["topics"]["/mavlink/1/1/ATTITUDE"]
+    assert 0 < n < 500
+    assert sum(1 for _ in logio.read_messages(cut)) == n
+    fixed = tmp_path / "fixed.mcap"
+    rep = logio.recover(cut, fixed)
+    assert rep["messages"] == n and rep["channels"] == 1 and rep["metadata"] == 1
+    with open(fixed, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        assert sum(1 for _ in r.iter_messages()) == n
+        assert r.get_summary().statistics.message_count == n  # type: ignore[union-attr]
+    with pytest.raises(logio.LogError, match="different output"):
+        logio.recover(fixed, fixed)
+
+
+def test_not_mcap_and_corrupt(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello, this is not a log file at all")
+    with pytest.raises(logio.LogError, match="not an MCAP file"):
+        logio.log_info(junk)
+    with pytest.raises(logio.LogError, match="not an MCAP file"):
+        list(logio.read_messages(junk))
+    with pytest.raises(logio.LogError, match="not an MCAP file"):
+        logio.recover(junk, tmp_path / "out.mcap")
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(logio.LogError, match="not an MCAP file"):
+        logio.log_info(empty)
+    with pytest.raises(logio.LogError, match="cannot open"):
+        logio.log_info(tmp_path / "missing.mcap")
+    # flip bytes inside a chunk of a finished file: CRC validation must catch it
+    good = tmp_path / "good.mcap"
+    _write(good, 300)
+    b = bytearray(good.read_bytes())
+    mid = len(b) // 3
+    b[mid : mid + 8] = bytes(x ^ 0xFF for x in b[mid : mid + 8])
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    with pytest.raises(logio.LogError, match="corrupt"):
+        list(logio.read_messages(bad))
+    info = logio.log_info(bad)  # the scan stops at the damaged record
+    assert info["finished"] is False and info["message_count"] < 300
