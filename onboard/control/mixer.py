@@ -46,10 +46,11 @@ MIX_MATRIX: FloatArray = np.array(
 )
 
 
-def _as_vec4(x: object, name: str) -> FloatArray:
-    a = np.asarray(x, dtype=float).reshape(-1)
+def _as_vec4(x: FloatArray | list[float] | tuple[float, ...], name: str) -> FloatArray:
+    raw = np.asarray(x, dtype=float)
+    a = raw.reshape(-1)
     if a.shape != (4,):
-        raise ValueError(f"{name} must have 4 elements, got shape {np.shape(x)}")
+        raise ValueError(f"{name} must have 4 elements, got shape {raw.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got {a.tolist()}")
     return a
