@@ -619,11 +619,13 @@ class MissionUploadTransaction(Transaction):
                 if len(self.requested) < len(self.items):
                     return self._fail(
                         MissionError(
-                            f"vehicle accepted after {len(self.requested)} of {len(self.items)} items"
+                            f"vehicle accepted after {len(self.requested)} of "
+                            f"{len(self.items)} items"
                         )
                     )
                 return self._finish(len(self.items))
-            return self._fail(MissionError(f"mission upload refused: {mission_result_name(msg.type)}"))
+            why = mission_result_name(msg.type)
+            return self._fail(MissionError(f"mission upload refused: {why}"))
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
@@ -716,7 +718,8 @@ class MissionDownloadTransaction(Transaction):
                 return self._out([self._ack_msg(mavlink.MAV_MISSION_ACCEPTED)])
             return self._out([self._request_msg()])
         if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
-            return self._fail(MissionError(f"mission download refused: {mission_result_name(msg.type)}"))
+            why = mission_result_name(msg.type)
+            return self._fail(MissionError(f"mission download refused: {why}"))
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
@@ -773,7 +776,9 @@ class MissionClearTransaction(Transaction):
         if self.done or now_s < self.deadline:
             return []
         if self.tries > self.retries:
-            return self._fail(ClientTimeout(f"no MISSION_ACK to MISSION_CLEAR_ALL after {self.tries} tries"))
+            return self._fail(
+                ClientTimeout(f"no MISSION_ACK to MISSION_CLEAR_ALL after {self.tries} tries")
+            )
         self.tries += 1
         self.deadline = now_s + self.timeout_s
         return self._out([self._msg()])
@@ -854,7 +859,8 @@ class GroundClient:
     def send_heartbeat(self) -> None:
         self.send(
             mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3
             )
         )
 
@@ -864,7 +870,8 @@ class GroundClient:
             if now_s >= task.next_s:
                 task.fn()
                 # Keep the phase; skip missed periods rather than bursting.
-                task.next_s += task.period_s * max(1, math.ceil((now_s - task.next_s) / task.period_s))
+                missed = math.ceil((now_s - task.next_s) / task.period_s)
+                task.next_s += task.period_s * max(1, missed)
             next_due = min(next_due, task.next_s)
         return next_due
 
@@ -1013,7 +1020,9 @@ class GroundClient:
     def param_get(self, name: str, component: int | None = None) -> float:
         return float(self.param_read(name, component)[1])
 
-    def param_read(self, name: str, component: int | None = None) -> tuple[str, float, int, int, int]:
+    def param_read(
+        self, name: str, component: int | None = None
+    ) -> tuple[str, float, int, int, int]:
         """``(name, value, param_type, index, count)`` of one parameter."""
         txn = ParamReadTransaction(
             self.target_sysid, self._comp(component), name=name,
@@ -1049,7 +1058,11 @@ class GroundClient:
         return list(self.run(txn))
 
     def mission_clear(self) -> None:
-        self.run(MissionClearTransaction(self.target_sysid, self.target_compid, self.timeout_s, self.retries))
+        self.run(
+            MissionClearTransaction(
+                self.target_sysid, self.target_compid, self.timeout_s, self.retries
+            )
+        )
 
     # -- setpoints -------------------------------------------------------------------------
     def send_position_target(

@@ -264,7 +264,8 @@ def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
             frame = FRAME_LOCAL_NED
         elif frame not in ACCEPTED_FRAMES:
             raise MissionFileError(
-                f"{where}: frame {frame} is not supported (use 1 LOCAL_NED, 4 LOCAL_ENU or 2 MISSION)"
+                f"{where}: frame {frame} is not supported "
+                "(use 1 LOCAL_NED, 4 LOCAL_ENU or 2 MISSION)"
             )
         try:
             items.append(

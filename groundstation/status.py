@@ -193,17 +193,20 @@ def format_status(snap: dict[str, Any]) -> str:
     att = snap["attitude"] or {}
     lines.append(
         f"attitude  roll {_f(att.get('roll_deg'), '{:+.1f}')} deg  "
-        f"pitch {_f(att.get('pitch_deg'), '{:+.1f}')} deg  yaw {_f(att.get('yaw_deg'), '{:+.1f}')} deg"
+        f"pitch {_f(att.get('pitch_deg'), '{:+.1f}')} deg  "
+        f"yaw {_f(att.get('yaw_deg'), '{:+.1f}')} deg"
     )
     bat = snap["battery"] or {}
     lines.append(
-        f"battery   {_f(bat.get('voltage_v'), '{:.2f}')} V  {_f(bat.get('current_a'), '{:.2f}')} A  "
+        f"battery   {_f(bat.get('voltage_v'), '{:.2f}')} V  "
+        f"{_f(bat.get('current_a'), '{:.2f}')} A  "
         f"{_f(bat.get('remaining_pct'), '{}')} %"
     )
     link = snap["link"]
     lines.append(
         f"link      heartbeat age {_f(link['heartbeat_age_s'], '{:.2f}')} s  "
-        f"loss {_f(link['loss_pct'], '{:.1f}')} % ({link['lost']}/{link['received'] + link['lost']})  "
+        f"loss {_f(link['loss_pct'], '{:.1f}')} % "
+        f"({link['lost']}/{link['received'] + link['lost']})  "
         f"{_f(link['messages_per_s'], '{:.0f}')} msg/s"
     )
     for text in snap["statustext"]:
