@@ -123,7 +123,7 @@ class Autopilot:
         v.update(vehicle or {})
         self.vehicle = v
         self.attitude = AttitudeController(
-            inertia=(v["ixx"], v["iyy"], v["izz"]), arm_m=v["arm_m"], c=v["c"],
+            inertia_kg_m2=(v["ixx"], v["iyy"], v["izz"]), arm_m=v["arm_m"], c=v["c"],
             k_motor_n=v["k_motor_n"], w_motor_rad_s=v["w_motor_rad_s"], rate_hz=rate_hz)
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
@@ -426,7 +426,11 @@ class Autopilot:
         if not grab and self.payload_attached:
             self.payload_attached = False
             self._event(mavlink.MAV_SEVERITY_INFO, f"payload release commanded t={self._vehicle_s:.2f}")
-            if self.params.get_int("MDL_PLD_UPD"):
+            alt = self.controllers.get("alt")
+            if hasattr(alt, "set_payload"):
+                for ctrl in self.controllers.values():
+                    ctrl.set_payload(False)  # type: ignore[attr-defined]
+            elif self.params.get_int("MDL_PLD_UPD"):
                 self._rebuild_controllers()
 
     # ------------------------------------------------------------------ set-points
@@ -552,6 +556,8 @@ class Autopilot:
             elif item.command == R.MAV_CMD_NAV_LAND:
                 self.target = Target(item.north_m, item.east_m, self.ref_alt_m)
                 self.ramp = (0.0, self.params["LAND_RATE_MS"])
+            elif item.command == R.MAV_CMD_NAV_DELAY:
+                self._mission_hold_until = item.delay_until_s(t)
             elif item.command == R.MAV_CMD_DO_GRIPPER:
                 self._gripper(item.param2 == 1.0)
                 self._advance_mission()
@@ -563,12 +569,16 @@ class Autopilot:
             if self._mission_hold_until is None:
                 d = math.dist((est.pos_ned_m[0], est.pos_ned_m[1], est.alt_m),
                               (item.north_m, item.east_m, item.alt_m))
-                if d < self.params["WP_RADIUS_M"]:
+                radius = item.param2 if item.param2 > 0 else self.params["WP_RADIUS_M"]  # p2: acceptance radius
+                if d < radius:
                     self._mission_hold_until = t + item.param1
             elif t >= self._mission_hold_until:
                 self._advance_mission()
         elif item.command == R.MAV_CMD_NAV_LAND:
             if not self.flying:
+                self._advance_mission()
+        elif item.command == R.MAV_CMD_NAV_DELAY:
+            if self._mission_hold_until is not None and t + 1e-9 >= self._mission_hold_until:
                 self._advance_mission()
 
     def _advance_mission(self) -> None:
@@ -583,16 +593,26 @@ class Autopilot:
 
     # ------------------------------------------------------------------ control
     def _model_mass(self) -> float:
+        """The mass the outer loops are designed for (kg)."""
         m = self.params["MDL_MASS_KG"]
+        if self.params.enum("CTRL_TYPE") == "gs-pid":
+            # Scheduled on the payload state the autopilot knows (it commands the gripper).
+            return m + (self.params["MDL_PAYLOAD_KG"] if self.payload_attached else 0.0)
         if self.payload_attached or not self.params.get_int("MDL_PLD_UPD"):
             m += self.params["MDL_PAYLOAD_KG"]
         return m
+
+    def _lift_base_mass(self) -> float:
+        """The mass that Lift = 4T - m g is referenced to (kg): the hover thrust feed-forward."""
+        if self.params.enum("CTRL_TYPE") == "gs-pid":
+            return self.params["MDL_MASS_KG"]  # the loaded schedule entry carries the payload as trim
+        return self._model_mass()
 
     def _build_controllers(self, est: Estimate, fresh: bool) -> None:
         mass = self._model_mass()
         y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
         if fresh:
-            self.u = {"north": 0.0, "east": 0.0, "alt": self.params["MPC_LIFT_MIN"]}
+            self.u = {"north": 0.0, "east": 0.0, "alt": 0.0}  # spool up to the hover thrust
         for axis in AXES:
             ctrl = build_axis_controller(self.params, axis, mass)
             ctrl.reset(y[axis], self.u[axis])
@@ -685,7 +705,7 @@ class Autopilot:
         return self._inner(est)
 
     def _inner(self, est: Estimate) -> np.ndarray:
-        mass = self._model_mass()
+        mass = self._lift_base_mass()
         env = self.params["ENV_TILT_RAD"]
         if self._recovering:
             roll_c, pitch_c = 0.0, 0.0

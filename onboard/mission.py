@@ -18,6 +18,7 @@ SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_WAYPOINT,
     mavlink.MAV_CMD_NAV_LAND,
     mavlink.MAV_CMD_DO_GRIPPER,
+    mavlink.MAV_CMD_NAV_DELAY,
 }
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
 XY_SCALE = 1e4  # MISSION_ITEM_INT local frames: x/y = metres * 1e4
@@ -46,6 +47,12 @@ class Item:
     def alt_m(self) -> float:
         return -self.down_m
 
+    def delay_until_s(self, started_s: float) -> float:
+        """NAV_DELAY: the vehicle time (s) at which the delay ends."""
+        if self.param1 == -1:
+            return self.param2 * 3600.0 + self.param3 * 60.0 + self.param4
+        return started_s + self.param1
+
 
 def item_from_msg(msg: object) -> tuple[Item | None, int]:
     """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
@@ -72,6 +79,16 @@ def item_from_msg(msg: object) -> tuple[Item | None, int]:
         return None, mavlink.MAV_MISSION_INVALID_PARAM1
     if command == mavlink.MAV_CMD_NAV_TAKEOFF and not (-z > 0.05):
         return None, mavlink.MAV_MISSION_INVALID_PARAM7
+    if command == mavlink.MAV_CMD_NAV_DELAY:
+        # param1 >= 0: wait that many seconds; param1 = -1: wait until the vehicle clock reads
+        # param2 h param3 min param4 s (the vehicle has no calendar: its day starts at boot).
+        if not all(math.isfinite(v) for v in params):
+            return None, mavlink.MAV_MISSION_INVALID
+        if params[0] == -1:
+            if not (0 <= params[1] <= 23 and 0 <= params[2] <= 59 and 0 <= params[3] < 60):
+                return None, mavlink.MAV_MISSION_INVALID_PARAM2
+        elif not 0 <= params[0] <= 86400:
+            return None, mavlink.MAV_MISSION_INVALID_PARAM1
     if command == mavlink.MAV_CMD_DO_GRIPPER and params[1] not in (0.0, 1.0):
         return None, mavlink.MAV_MISSION_INVALID_PARAM2
     seq = int(getattr(msg, "seq"))

@@ -80,16 +80,25 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
             solver=params.enum("MPC_SOLVER"),
         )
         return EfficientMpc(axis, model, ecfg, limits)
+    bounds = {"u_min": limits.u_min, "u_max": limits.u_max}
     if kind == "pid":
-        from onboard.control.pid import Pid, default_pid_config
+        from onboard.control.baselines_config import default_pid_config
+        from onboard.control.pid import Pid
 
-        return Pid(axis, default_pid_config(axis, mass_kg, ts_s, limits.u_min, limits.u_max))
+        return Pid(axis, dataclasses.replace(default_pid_config(axis, mass_kg, ts_s), **bounds))
     if kind == "gs-pid":
-        from onboard.control.pid import GainScheduledPid, default_gs_pid
+        from onboard.control.baselines_config import default_gs_pid_configs
+        from onboard.control.pid import GainScheduledPid
 
-        return default_gs_pid(axis, mass_kg, ts_s, limits.u_min, limits.u_max)
+        # Scheduled on the payload: Lift is referenced to the empty mass, the loaded entry
+        # carries the payload weight as trim (see baselines_config).
+        empty = params["MDL_MASS_KG"]
+        configs = default_gs_pid_configs(axis, empty, params["MDL_PAYLOAD_KG"], ts_s)
+        configs = {m: dataclasses.replace(c, **bounds) for m, c in configs.items()}
+        return GainScheduledPid(axis, configs, mass_kg=mass_kg)
     if kind == "lqr":
-        from onboard.control.lqr import LqrTracker, default_lqr_config
+        from onboard.control.baselines_config import default_lqr_config
+        from onboard.control.lqr import LqrTracker
 
-        return LqrTracker(axis, mass_kg, default_lqr_config(axis, ts_s, limits.u_min, limits.u_max))
+        return LqrTracker(axis, mass_kg, dataclasses.replace(default_lqr_config(axis, ts_s), **bounds))
     raise ValueError(f"unknown controller {kind!r}")

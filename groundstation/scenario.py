@@ -1,0 +1,385 @@
+"""The thesis's flights as one command each: ``gcs scenario list`` / ``gcs scenario run NAME``.
+
+A scenario is a data file (``groundstation/scenarios/NAME.toml``): emulator parameters,
+autopilot parameters, a mission and the metric windows. The runner starts ``sim-vehicle`` and
+``onboard`` as child processes on free loopback ports (lockstep unless ``--realtime``),
+configures both through MAVLink (PARAM_SET, through the autopilot's router for the emulator),
+uploads the mission, arms, switches to AUTO, records every message to MCAP, computes the
+metrics **from the MCAP**, writes the report and always ends its children.
+
+Timing is on the vehicle clock: missions use ``NAV_DELAY`` with an absolute vehicle time
+(param1 = -1), so a take-off "at 5 s" happens at 5 s of simulation time however fast the
+lockstep runs. Faults are scheduled in the emulator (``SIM_FLT_T_S``). The one thing the
+runner does on its own clock is the fault notice of ``fault-single``: like the diagnosis unit
+the thesis assumes, it tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from groundstation.client import ClientError, GroundClient
+from groundstation.missions import MissionItem, save_qgc_wpl
+from qball_common.ids import SIM_COMPID
+from qball_common.link import UdpLink, free_udp_port, mavlink
+
+CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
+SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
+METRIC_KEYS = (
+    "scenario", "controller", "solver", "seed", "completed", "sim_time_s", "wall_time_s",
+    "speed_x_realtime", "rms_tracking_error_m", "max_tracking_error_m", "payload_overshoot_pct",
+    "fault_max_alt_loss_m", "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad", "pwm_min",
+    "pwm_max", "constraint_violations", "floor_contacts_in_flight", "qp_solve_us_p50",
+    "qp_solve_us_p99", "tick_us_p99", "messages_recorded", "mcap_path",
+)
+CRASH_TILT_RAD = 1.2
+CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
+SIM_PARAM_PREFIX = "SIM_"
+
+
+class ScenarioError(RuntimeError):
+    """A scenario that could not be loaded, or a flight that failed (the message says why)."""
+
+
+class FlightFailed(ScenarioError):
+    """The flight ran but failed; ``result`` holds the metrics of what was recorded."""
+
+    def __init__(self, message: str, result: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str
+    description: str
+    figures: str
+    duration_s: float
+    tracking_window_s: tuple[float, float]
+    steady_window_s: tuple[float, float] | None
+    tilt_limit_rad: float
+    payload_kg: float
+    sim_params: dict[str, float]
+    onboard_params: dict[str, float]
+    mission: tuple[MissionItem, ...]
+    fault_notice_eff: float | None
+    takeoff_alt_m: float | None
+    source: str
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ScenarioError(f"{self.source}: duration_s must be > 0, got {self.duration_s}")
+        a, b = self.tracking_window_s
+        if not 0 <= a < b:
+            raise ScenarioError(f"{self.source}: tracking_window_s must be [start, end] with start < end")
+        if not self.mission:
+            raise ScenarioError(f"{self.source}: no mission items")
+
+
+def scenario_dir() -> Path:
+    return Path(str(resources.files("groundstation") / "scenarios"))
+
+
+def list_scenarios() -> list[Scenario]:
+    return [load_scenario(p.stem) for p in sorted(scenario_dir().glob("*.toml"))]
+
+
+def _mission_item(seq: int, entry: dict[str, Any], where: str) -> tuple[MissionItem, float | None]:
+    m = mavlink
+    cmd = entry.get("cmd")
+    local = m.MAV_FRAME_LOCAL_NED
+
+    def num(key: str, default: float | None = None) -> float:
+        v = entry.get(key, default)
+        if v is None or isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ScenarioError(f"{where}: mission item {seq} ({cmd}): {key} must be a finite number")
+        return float(v)
+
+    if cmd == "delay_until":
+        t = num("t_s")
+        h, rem = divmod(t, 3600.0)
+        mi, s = divmod(rem, 60.0)
+        return MissionItem(seq, local, m.MAV_CMD_NAV_DELAY, param1=-1, param2=h, param3=mi, param4=s), None
+    if cmd == "delay":
+        return MissionItem(seq, local, m.MAV_CMD_NAV_DELAY, param1=num("s")), None
+    if cmd == "takeoff":
+        alt = num("alt_m")
+        return MissionItem(seq, local, m.MAV_CMD_NAV_TAKEOFF, z=-alt), alt
+    if cmd == "waypoint":
+        return MissionItem(seq, local, m.MAV_CMD_NAV_WAYPOINT, param1=num("hold_s", 0.0),
+                           param2=num("radius_m", 0.0), x=num("n"), y=num("e"), z=-num("alt_m")), None
+    if cmd == "land":
+        return MissionItem(seq, local, m.MAV_CMD_NAV_LAND, x=num("n", 0.0), y=num("e", 0.0)), None
+    if cmd == "gripper":
+        release = entry.get("release", True)
+        if not isinstance(release, bool):
+            raise ScenarioError(f"{where}: mission item {seq}: release must be true or false")
+        return MissionItem(seq, local, m.MAV_CMD_DO_GRIPPER, param1=1, param2=0.0 if release else 1.0), None
+    raise ScenarioError(f"{where}: mission item {seq}: unknown cmd {cmd!r} "
+                        "(delay_until, delay, takeoff, waypoint, land, gripper)")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A scenario by name (shipped) or by path to a TOML file of the same form."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = scenario_dir() / f"{name_or_path}.toml"
+    if not path.is_file():
+        names = ", ".join(p.stem for p in sorted(scenario_dir().glob("*.toml")))
+        raise ScenarioError(f"no scenario {name_or_path!r} (known: {names})")
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
+    where = str(path)
+    items, takeoff = [], None
+    for seq, entry in enumerate(doc.get("mission", [])):
+        item, alt = _mission_item(seq, entry, where)
+        items.append(item)
+        takeoff = takeoff if alt is None else alt
+    sim = dict(doc.get("sim", {}))
+    payload = float(sim.pop("payload_kg", 0.0))
+    for table, name in ((sim, "sim"), (doc.get("onboard", {}), "onboard")):
+        for k, v in table.items():
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ScenarioError(f"{where}: [{name}] {k} must be a number")
+    for k in sim:
+        if not k.startswith(SIM_PARAM_PREFIX):
+            raise ScenarioError(f"{where}: [sim] {k}: emulator parameters start with {SIM_PARAM_PREFIX}")
+    steady = doc.get("steady_window_s")
+    try:
+        return Scenario(
+            name=str(doc.get("name", path.stem)),
+            description=str(doc.get("description", "")),
+            figures=str(doc.get("figures", "")),
+            duration_s=float(doc.get("duration_s", 60.0)),
+            tracking_window_s=tuple(float(x) for x in doc.get("tracking_window_s", (0.0, doc.get("duration_s", 60.0)))),  # type: ignore[arg-type]
+            steady_window_s=None if steady is None else (float(steady[0]), float(steady[1])),
+            tilt_limit_rad=float(doc.get("tilt_limit_rad", 0.2618)),
+            payload_kg=payload,
+            sim_params={k: float(v) for k, v in sim.items()},
+            onboard_params={k: float(v) for k, v in doc.get("onboard", {}).items()},
+            mission=tuple(items),
+            fault_notice_eff=None if "fault_notice_eff" not in doc else float(doc["fault_notice_eff"]),
+            takeoff_alt_m=takeoff,
+            source=where,
+        )
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ScenarioError(f"{where}: {exc}") from exc
+
+
+@dataclasses.dataclass(slots=True)
+class RunOptions:
+    controller: str = "mpc"
+    solver: str = "auto"
+    seed: int = 1
+    realtime: bool = False
+    out_dir: Path = Path("logs")
+    report: bool = True
+    wall_timeout_s: float | None = None
+    progress: Callable[[str], None] | None = None
+
+
+class _Children:
+    """The two child processes; ended in ``close()`` whatever happened."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+        self.log_dir = log_dir
+
+    def start(self, name: str, argv: list[str]) -> None:
+        log = self.log_dir / f"{name}.log"
+        self.logs[name] = log
+        with open(log, "wb") as f:
+            self.procs[name] = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def dead(self) -> str | None:
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None:
+                tail = self.logs[name].read_text(errors="replace").strip().splitlines()[-3:]
+                return f"{name} exited with code {code}" + (f": {' | '.join(tail)}" if tail else "")
+        return None
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 3.0
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=2.0)
+
+
+def _vehicle_time_s(client: GroundClient) -> float:
+    msg = client.state.get(1, 1, "LOCAL_POSITION_NED")
+    return -1.0 if msg is None else msg.time_boot_ms / 1000.0
+
+
+def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
+    """Fly one scenario; return the metrics dict (``METRIC_KEYS``). Raises ScenarioError on failure
+    (after ending the children and keeping what was recorded)."""
+    from groundstation.metrics import compute_metrics
+    from groundstation.recorder import McapRecorder
+
+    opts = opts or RunOptions()
+    if opts.controller not in CONTROLLERS:
+        raise ScenarioError(f"controller {opts.controller!r}: one of {', '.join(CONTROLLERS)}")
+    if opts.solver not in SOLVERS:
+        raise ScenarioError(f"solver {opts.solver!r}: one of {', '.join(SOLVERS)}")
+    sc = load_scenario(name)
+    say = opts.progress or (lambda s: None)
+    out_dir = Path(opts.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = f"{sc.name}-{opts.controller}-{stamp}-{os.getpid()}"
+    mcap_path = out_dir / f"{base}.mcap"
+    work = Path(tempfile.mkdtemp(prefix=f"scenario-{sc.name}-"))
+    save_qgc_wpl(work / "mission.waypoints", list(sc.mission))
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    py = sys.executable
+    sim_argv = [py, "-m", "sim_vehicle", "--link", f"udpin:127.0.0.1:{sim_port}",
+                "--realtime" if opts.realtime else "--lockstep", "--seed", str(opts.seed),
+                "--payload-kg", repr(sc.payload_kg)]
+    onb_argv = [py, "-m", "onboard", "--sim-link", f"udpout:127.0.0.1:{sim_port}",
+                "--gcs-link", f"udpout:127.0.0.1:{gcs_port}",
+                "--realtime" if opts.realtime else "--lockstep"]
+    onboard_params = {"CTRL_TYPE": CONTROLLERS.index(opts.controller),
+                      "MPC_SOLVER": SOLVERS.index(opts.solver), **sc.onboard_params}
+    metadata = {
+        "vehicle": {"name": "Qball-X4 (emulated)", "emulator": "sim_vehicle", "autopilot": "onboard"},
+        "scenario": {"name": sc.name, "description": sc.description, "figures": sc.figures,
+                     "controller": opts.controller, "solver": opts.solver, "seed": opts.seed,
+                     "mode": "realtime" if opts.realtime else "lockstep"},
+        "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
+        "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
+    }
+    children = _Children(work)
+    recorder = McapRecorder(mcap_path, metadata=metadata)
+    link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190)
+    wall0 = time.monotonic()
+    failure: str | None = None
+    completed = False
+    notice_sent = False
+    wall_timeout = opts.wall_timeout_s or (sc.duration_s * 1.5 + 30.0 if opts.realtime else
+                                           max(60.0, sc.duration_s * 3.0))
+    try:
+        link.open()
+        recorder.start()
+        client = GroundClient(link, timeout_s=0.5, retries=6)
+        client.add_listener(recorder.record)
+        fault_seen: list[float] = []
+
+        def _watch(msg: Any, _rx_ns: int) -> None:
+            if msg.get_type() == "STATUSTEXT" and msg.get_srcComponent() == SIM_COMPID \
+                    and "fault applied" in _text(msg):
+                fault_seen.append(time.monotonic())
+
+        client.add_listener(_watch)
+        children.start("sim-vehicle", sim_argv)
+        children.start("onboard", onb_argv)
+        say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
+        try:
+            client.wait_heartbeat(10.0)
+            for k, v in onboard_params.items():
+                client.param_set(k, v)
+            for k, v in sc.sim_params.items():
+                client.param_set(k, v, component=SIM_COMPID)
+            client.mission_upload(list(sc.mission))
+            client.arm(True)
+            client.set_mode("AUTO")
+        except ClientError as exc:
+            raise ScenarioError(f"configuration failed: {exc}") from exc
+        t_cfg = _vehicle_time_s(client)
+        if t_cfg > CONFIG_DEADLINE_S:
+            raise ScenarioError(f"configuration ended at vehicle time {t_cfg:.2f} s, after the "
+                                f"{CONFIG_DEADLINE_S} s deadline (machine too loaded?)")
+        say(f"{sc.name}: configured at t={t_cfg:.2f} s, flying {sc.duration_s:.0f} s "
+            f"with {opts.controller}")
+        next_say = 10.0
+        while True:
+            client.pump(0.05)
+            t = _vehicle_time_s(client)
+            if t >= sc.duration_s:
+                completed = True
+                break
+            if t >= next_say:
+                say(f"{sc.name}: t={t:.0f} s")
+                next_say += 10.0
+            dead = children.dead()
+            if dead:
+                failure = dead
+                break
+            att = client.state.get(1, SIM_COMPID, "ATTITUDE")
+            if att is not None and max(abs(att.roll), abs(att.pitch)) > CRASH_TILT_RAD:
+                failure = f"crash: truth tilt {max(abs(att.roll), abs(att.pitch)):.2f} rad at t={t:.1f} s"
+                break
+            if time.monotonic() - wall0 > wall_timeout:
+                failure = f"timeout: vehicle time {t:.1f} s of {sc.duration_s:.0f} s after {wall_timeout:.0f} s wall"
+                break
+            if sc.fault_notice_eff is not None and not notice_sent and fault_seen:
+                    notice_sent = True
+                client.param_set("FTC_EFF", sc.fault_notice_eff)
+                say(f"{sc.name}: fault notice FTC_EFF={sc.fault_notice_eff} at t={t:.2f} s")
+    finally:
+        wall_s = time.monotonic() - wall0
+        children.close()
+        link.close()
+        recorder.finish()
+    if failure is None and completed:
+        alt_max = max((-float(i.z) for i in sc.mission if i.command == mavlink.MAV_CMD_NAV_TAKEOFF), default=0.0)
+        if alt_max <= 0:
+            failure = "no take-off in the mission"
+    metrics = compute_metrics(
+        mcap_path, takeoff_alt_m=sc.takeoff_alt_m, window_s=sc.tracking_window_s,
+        tilt_limit_rad=sc.tilt_limit_rad,
+        steady_window_s=(sc.steady_window_s[1] - sc.steady_window_s[0]) if sc.steady_window_s else 5.0,
+        hold_end_s=sc.steady_window_s[1] if sc.steady_window_s else None,
+    )
+    sim_time = metrics.get("sim_time_s") or 0.0
+    if completed and failure is None and (metrics.get("rms_tracking_error_m") is None):
+        failure = "no take-off: the vehicle never left the floor"
+    result: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
+    result.update({k: metrics.get(k) for k in METRIC_KEYS if k in metrics})
+    result.update({
+        "scenario": sc.name, "controller": opts.controller, "solver": opts.solver, "seed": opts.seed,
+        "completed": completed and failure is None, "wall_time_s": wall_s,
+        "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
+        "mcap_path": str(mcap_path),
+    })
+    if opts.report:
+        from groundstation.report import write_report
+
+        write_report(mcap_path, out_dir / base, metrics=result)
+    if failure is not None:
+        raise FlightFailed(f"{sc.name} with {opts.controller}: {failure} (log: {mcap_path}, "
+                           f"children logs: {work})", result)
+    return result
+
+
+def _text(msg: Any) -> str:
+    t = msg.text
+    return t.decode(errors="replace") if isinstance(t, bytes) else str(t)
+
+
+def write_metrics_json(path: str | Path, result: dict[str, Any]) -> None:
+    Path(path).write_text(json.dumps({k: result.get(k) for k in METRIC_KEYS}, indent=2) + "\n")

@@ -1,0 +1,91 @@
+"""In-process closed loop: the emulator's physics and the autopilot core, no sockets.
+
+The same data path as the processes (sensor frame -> ``Autopilot.tick`` -> duties), with ground
+commands built by pymavlink's codec, so the tick's logic is tested without a network.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from onboard.core import Autopilot, Now, TickInputs
+from onboard.params import ParamStore
+from qball_common.ids import MODES
+from qball_common.link import mavlink
+from sim_vehicle.params import VehicleParams
+from sim_vehicle.simulator import Simulator
+from sim_vehicle.types import ActuatorCommand
+
+_GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+
+def ground(msg: Any, sysid: int = 255) -> Any:
+    """A message as the autopilot receives it from the ground (with a header)."""
+    _GCS.srcSystem = sysid
+    return mavlink.MAVLink(None).parse_buffer(msg.pack(_GCS))[0]
+
+
+def command(cmd: int, *params: float) -> Any:
+    p = list(params) + [0.0] * (7 - len(params))
+    return ground(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+
+
+class Loop:
+    """Runs ``sim`` and ``ap`` frame by frame at 100 Hz (vehicle time = wall time here)."""
+
+    def __init__(self, params: dict[str, float] | None = None, payload_kg: float = 0.0, seed: int = 1,
+                 vehicle: VehicleParams | None = None) -> None:
+        vp = vehicle if vehicle is not None else VehicleParams.load()
+        vp = vp.replace(payload_kg=payload_kg)
+        self.sim = Simulator(vp, seed=seed)
+        store = ParamStore({"MDL_PAYLOAD_KG": payload_kg, **(params or {})})
+        self.ap = Autopilot(store, rate_hz=100.0)
+        self.pending: list[Any] = []
+        self.out_msgs: list[Any] = []
+        self.acks: list[Any] = []
+        self.log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.events: list[str] = []
+
+    def send(self, msg: Any) -> None:
+        self.pending.append(msg)
+
+    def run(self, duration_s: float) -> None:
+        n = int(round(duration_s * 100))
+        for _ in range(n):
+            frame = self.sim.sensors()
+            t = frame.t_s
+            mocap = []
+            if frame.mocap is not None:
+                mocap.append((frame.mocap.capture_t_s, np.array(frame.mocap.pos_ned_m),
+                              np.array(frame.mocap.quat)))
+            inputs = TickInputs(gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s), mocap=mocap,
+                                battery_v=frame.battery.voltage_v, ground=self.pending)
+            self.pending = []
+            out = self.ap.tick(Now(t, t), inputs)
+            for m in out.to_ground:
+                self.out_msgs.append(m)
+                if m.get_type() == "COMMAND_ACK":
+                    self.acks.append(m)
+                if m.get_type() == "STATUSTEXT":
+                    self.events.append(m.text if isinstance(m.text, str) else m.text.decode())
+            duty = tuple(float(d) for d in out.duty)
+            self.sim.step(ActuatorCommand(duty, out.servo, out.armed))
+            tr = self.sim.truth
+            self.log.append((t, np.array(tr.pos_ned_m), np.array(tr.euler_rad), np.array(duty)))
+
+    def arm_and_takeoff(self, alt_m: float = 0.8, settle_s: float = 0.5) -> None:
+        self.run(settle_s)
+        self.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+        self.send(command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, alt_m))
+        self.run(0.02)
+
+    def set_mode(self, name: str) -> None:
+        self.send(command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[name]))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        t = np.array([r[0] for r in self.log])
+        return t, np.array([r[1] for r in self.log]), np.array([r[2] for r in self.log]), \
+            np.array([r[3] for r in self.log])
