@@ -40,6 +40,8 @@ from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
 __all__ = ["app", "main"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+# Commands with numeric arguments take "-1" as a number, not as an unknown option.
+NUMBERS = {"ignore_unknown_options": True}
 
 app = typer.Typer(
     name="gcs",
@@ -273,7 +275,7 @@ def _positive_alt(value: float) -> float:
     return value
 
 
-@app.command()
+@app.command(context_settings=NUMBERS)
 @_guard("takeoff")
 def takeoff(
     ctx: typer.Context,
@@ -312,7 +314,7 @@ def mode(
         _say(f"mode {name}", client.set_mode(name))
 
 
-@app.command()
+@app.command(context_settings=NUMBERS)
 @_guard("goto")
 def goto(
     ctx: typer.Context,
@@ -566,7 +568,7 @@ def param_get(
         typer.echo(f"{pid} = {format_param_value(value, ptype)}")
 
 
-@param_app.command("set")
+@param_app.command("set", context_settings=NUMBERS)
 @_guard("param set")
 def param_set(
     ctx: typer.Context,
