@@ -104,15 +104,28 @@ class HildrethSolver:
         Stop when max |l(m+1) - l(m)| <= rel_tol * max(max l, 1e-300) over a sweep and no
         inactive row is violated by more than ``feas_tol`` (relative to 1 + |b|).
     max_iter : int
-        Cap on full sweeps; reaching it gives status ``"max_iter"`` (or ``"infeasible"`` if
-        the best iterate still violates a row by more than 1e-6).
+        Cap on full sweeps; reaching it gives status ``"max_iter"`` with the last iterate
+        (which may violate rows: the controller clips the move). Diverging multipliers
+        (> 1e12) give ``"infeasible"``.
+    polish_every : int
+        Every this many sweeps without convergence, try an exact dual solve on the current
+        positive multipliers (accepted only if it satisfies the KKT conditions). Plain
+        coordinate descent is very slow on the correlated rows of full-horizon output
+        constraints; this keeps it exact there.
     """
 
     name = "hildreth"
 
-    def __init__(self, rel_tol: float = 1e-13, feas_tol: float = 1e-12, max_iter: int = 20000):
-        if not rel_tol > 0 or not feas_tol > 0 or max_iter < 1:
-            raise ValueError("rel_tol, feas_tol must be > 0 and max_iter >= 1")
+    def __init__(
+        self,
+        rel_tol: float = 1e-13,
+        feas_tol: float = 1e-12,
+        max_iter: int = 5000,
+        polish_every: int = 10,
+    ):
+        if not rel_tol > 0 or not feas_tol > 0 or max_iter < 1 or polish_every < 1:
+            raise ValueError("rel_tol, feas_tol must be > 0; max_iter, polish_every >= 1")
+        self.polish_every = polish_every
         self.rel_tol = rel_tol
         self.feas_tol = feas_tol
         self.max_iter = max_iter
@@ -131,6 +144,38 @@ class HildrethSolver:
         self._rows = [self._P[i] for i in range(A.shape[0])]
         self._H, self._A = H, A
         self._lam = np.zeros(A.shape[0])
+
+    def _polish(
+        self, K: FloatArray, lam: FloatArray, w: FloatArray, feas: FloatArray
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """Exact dual solve on a guessed active set: P_aa l_a = -K_a; accepted only if
+        l_a >= 0 and every row is then satisfied, i.e. the KKT conditions hold.
+
+        Guesses: rows with a positive multiplier and (near-)zero slack, then all rows with
+        a positive multiplier. Coordinate descent crawls when two rows are (nearly)
+        parallel, e.g. the u and du bounds of the first move; the guess fixes that.
+        """
+        pos = lam > 0.0
+        tight = pos & (w <= 1e-7 * (1.0 + np.abs(K)))
+        tol = 1e3 * feas  # round-off of the dense solve, still far below 1e-9
+        for guess in (tight, pos):
+            act = np.flatnonzero(guess)
+            for _ in range(3):
+                if act.size == 0:
+                    break
+                la = np.linalg.lstsq(self._P[np.ix_(act, act)], -K[act], rcond=None)[0]
+                neg = la < -1e-12 * max(1.0, float(np.max(np.abs(la))))
+                if np.any(neg):
+                    act = act[~neg]  # drop rows that want a negative multiplier, retry
+                    continue
+                la = np.maximum(la, 0.0)
+                w_new = K + self._P[:, act] @ la
+                if np.all(w_new >= -tol):
+                    out = np.zeros_like(lam)
+                    out[act] = la
+                    return out, w_new
+                break
+        return None
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
@@ -157,6 +202,7 @@ class HildrethSolver:
         while it < self.max_iter:
             # rows that can move: positive multipliers or violated constraints
             cand = np.flatnonzero((lam > 0.0) | (w < 0.0)).tolist()
+            converged = False
             while it < self.max_iter:
                 it += 1
                 big = 0.0
@@ -173,18 +219,24 @@ class HildrethSolver:
                             big = abs(dl)
                 lmax = float(lam.max())
                 if big <= self.rel_tol * max(lmax, 1e-300):
+                    converged = True
                     break
-                if lmax > 1e12:  # multipliers diverge: the dual is unbounded
+                if lmax > 1e12 or it % self.polish_every == 0:
                     break
-            if float(lam.max()) > 1e12:
+            if float(lam.max()) > 1e12:  # multipliers diverge: the dual is unbounded
                 status = "infeasible"
                 break
-            if np.all(w >= -feas):
+            if converged and np.all(w >= -feas):
                 status = "optimal"
                 break
+            if it >= self.polish_every:
+                pol = self._polish(K, lam, w, feas)
+                if pol is not None:
+                    lam, w = pol
+                    status = "optimal"
+                    break
+        self._lam = lam
         x = x_unc - self._HinvAt @ lam  # (B.21)
-        if status == "max_iter" and np.max(A @ x - b) > 1e-6 * (1.0 + np.max(np.abs(b))):
-            status = "infeasible"
         if status == "infeasible" or not np.all(np.isfinite(x)):
             self._lam = np.zeros(m)
             st = "infeasible" if status == "infeasible" else "error"
@@ -244,7 +296,7 @@ class OsqpSolver:
             self._prob.update(q=f, u=b)
         else:
             self._setup(H, f, A, b)
-        res = self._prob.solve()
+        res = self._prob.solve(raise_error=False)
         val = res.info.status_val
         its = int(res.info.iter)
         S = osqp.SolverStatus
