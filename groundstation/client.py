@@ -123,9 +123,10 @@ def format_param_value(value: float, param_type: int = mavlink.MAV_PARAM_TYPE_RE
         return repr(float(value))
     target = _f32(value)
     for digits in range(1, 10):
-        text = f"{target:.{digits}g}"
-        if _f32(float(text)) == target:
-            return text
+        short = float(f"{target:.{digits}g}")
+        if _f32(short) == target:
+            text = repr(short)  # positional for ordinary magnitudes: 100.0, not 1e+02
+            return text[:-2] if text.endswith(".0") else text
     return repr(target)
 
 

@@ -180,9 +180,10 @@ def test_param_commands(fake, tmp_path: Path) -> None:
     assert result.exit_code == 0 and result.output.strip() == "P05 = 3.5 (was 1.25)"
     assert vehicle.params[1]["P05"] == 3.5
     vehicle.reject_params = {"P06"}
-    result = runner.invoke(app, [*base, "param", "set", "P06", "9"])
+    result = runner.invoke(app, [*base, "--timeout", "0.6", "param", "set", "P06", "9"])
     assert result.exit_code == 1 and "P06 not set: vehicle kept 1.5" in result.output
-    result = runner.invoke(app, [*base, "param", "get", "NOPE", "--component", "25"])
+    result = runner.invoke(app, [*base, "--timeout", "0.6", "param", "get", "NOPE",
+                                 "--component", "25"])
     assert result.exit_code == 1 and "no PARAM_VALUE for NOPE from 1/25" in result.output
 
     path = tmp_path / "p.params"

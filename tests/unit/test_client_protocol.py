@@ -192,3 +192,6 @@ def test_format_param_value() -> None:
     assert format_param_value(20.0, mavlink.MAV_PARAM_TYPE_INT32) == "20"
     assert format_param_value(-0.03) == "-0.03"
     assert format_param_value(math.nan) == "nan"
+    assert format_param_value(100.0) == "100"
+    assert format_param_value(1e-5) == "1e-05"
+    assert format_param_value(0.2618) == "0.2618"
