@@ -223,9 +223,17 @@ class HildrethSolver:
                     break
                 if lmax > 1e12 or it % self.polish_every == 0:
                     break
-            if float(lam.max()) > 1e12:  # multipliers diverge: the dual is unbounded
+            lmax = float(lam.max())
+            if lmax > 1e12:  # multipliers diverge: the dual is unbounded
                 status = "infeasible"
                 break
+            if lmax > 1e6 and float(b @ lam) < 0.0:
+                # Farkas: any feasible x has b'l >= (A'l)'x >= -|A'l|_1 |x|_inf, so
+                # b'l < -|A'l|_1 X proves no feasible point within |x|_inf <= X
+                big_x = 1e3 * (1.0 + float(np.abs(x_unc).max()))
+                if float(b @ lam) < -float(np.abs(A.T @ lam).sum()) * big_x:
+                    status = "infeasible"
+                    break
             if converged and np.all(w >= -feas):
                 status = "optimal"
                 break
