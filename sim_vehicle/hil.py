@@ -8,8 +8,10 @@ then HIL_SENSOR last (it marks "frame complete"; its ``time_usec`` is the frame'
 
 from __future__ import annotations
 
+import binascii
 import dataclasses
 import math
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
@@ -102,6 +104,11 @@ def frame_messages(sim: Simulator, frame: SensorFrame) -> list[Any]:
 
     STATUSTEXTs for events are not included (the server adds them before HIL_SENSOR).
     """
+    return [cls(*args) for cls, args in frame_fields(sim, frame)]
+
+
+def frame_fields(sim: Simulator, frame: SensorFrame) -> list[tuple[Any, tuple[Any, ...]]]:
+    """(pymavlink message class, constructor arguments) of each message of one frame."""
     p = sim.params
     tr = frame.truth
     t_us = frame.time_usec
@@ -114,33 +121,115 @@ def frame_messages(sim: Simulator, frame: SensorFrame) -> list[Any]:
         e / (EARTH_RADIUS_M * math.cos(math.radians(p.origin_lat_deg))))
     ax, ay, az = tr.accel_ned_m_s2
     mg = 1000.0 / p.g_m_s2
-    out: list[Any] = [
-        mavlink.MAVLink_hil_state_quaternion_message(
+    out: list[tuple[Any, tuple[Any, ...]]] = [
+        (mavlink.MAVLink_hil_state_quaternion_message, (
             t_us, list(tr.quat), *tr.rates_frd_rad_s, round(lat * 1e7), round(lon * 1e7),
             round((p.origin_alt_m - d) * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
-            0, 0, _i16(ax * mg), _i16(ay * mg), _i16(az * mg)),
-        mavlink.MAVLink_local_position_ned_message(t_ms, n, e, d, vn, ve, vd),
-        mavlink.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *tr.rates_frd_rad_s),
+            0, 0, _i16(ax * mg), _i16(ay * mg), _i16(az * mg))),
+        (mavlink.MAVLink_local_position_ned_message, (t_ms, n, e, d, vn, ve, vd)),
+        (mavlink.MAVLink_attitude_message, (t_ms, roll, pitch, yaw, *tr.rates_frd_rad_s)),
     ]
     mc = frame.mocap
     if mc is not None:
-        out.append(mavlink.MAVLink_att_pos_mocap_message(
-            round(mc.capture_t_s * 1e6), list(mc.quat), *mc.pos_ned_m,
-            [math.nan] + [0.0] * 20))
+        out.append((mavlink.MAVLink_att_pos_mocap_message, (
+            round(mc.capture_t_s * 1e6), list(mc.quat), *mc.pos_ned_m, _NO_COVARIANCE)))
     if sim.frame % 10 == 0:
         b = frame.battery
         cell_mv = min(65534, round(b.voltage_v / b.cells * 1000))
         volts = [cell_mv] * b.cells + [65535] * (10 - b.cells)
-        out.append(mavlink.MAVLink_battery_status_message(
+        out.append((mavlink.MAVLink_battery_status_message, (
             0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, volts,
             _i16(b.current_a * 100), round(b.consumed_mah), -1, round(b.soc * 100),
-            0, mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0))
-        out.append(mavlink.MAVLink_named_value_float_message(t_ms, b"SIM_MASS", tr.mass_kg))
+            0, mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)))
+        out.append((mavlink.MAVLink_named_value_float_message, (t_ms, b"SIM_MASS", tr.mass_kg)))
     imu, baro = frame.imu, frame.baro
-    out.append(mavlink.MAVLink_hil_sensor_message(
+    out.append((mavlink.MAVLink_hil_sensor_message, (
         t_us, *imu.accel_frd_m_s2, *imu.gyro_frd_rad_s, *imu.mag_frd_gauss,
-        baro.pressure_hpa, 0.0, baro.pressure_alt_m, baro.temperature_c, 0x1FFF, 0))
+        baro.pressure_hpa, 0.0, baro.pressure_alt_m, baro.temperature_c, 0x1FFF, 0)))
     return out
+
+
+_NO_COVARIANCE = [math.nan] + [0.0] * 20
+_BITREV = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def mcrf4xx(data: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX at C speed: the reflected CRC-CCITT is the bit-reversed
+    ``binascii.crc_hqx`` of the bit-reversed bytes (init 0xFFFF is its own reverse)."""
+    c = binascii.crc_hqx(data.translate(_BITREV), 0xFFFF)
+    return int(f"{c:016b}"[::-1], 2)
+
+
+class FastEncoder:
+    """MAVLink 2 packing of the frame messages without building pymavlink objects.
+
+    Byte-identical to ``msg.pack(mav)`` (tested); shares ``mav``'s sequence number and
+    identity. Unsigned only (the HIL link is loopback).
+    """
+
+    def __init__(self, mav: Any) -> None:
+        self.mav = mav
+        self._specs: dict[Any, tuple[Any, list[int], list[int], int, int]] = {}
+
+    def _spec(self, cls: Any) -> tuple[Any, list[int], list[int], int, int]:
+        spec = self._specs.get(cls)
+        if spec is None:
+            names = list(cls.fieldnames)
+            order = [names.index(n) for n in cls.ordered_fieldnames]
+            spec = (cls.unpacker, order, list(cls.array_lengths), cls.id, cls.crc_extra)
+            self._specs[cls] = spec
+        return spec
+
+    def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
+        packer, order, arrays, msgid, crc_extra = self._spec(cls)
+        flat: list[Any] = []
+        for wire_i, arg_i in enumerate(order):
+            v = args[arg_i]
+            if arrays[wire_i] and not isinstance(v, bytes | str):
+                flat.extend(v)
+            else:
+                flat.append(v.encode() if isinstance(v, str) else v)
+        payload = packer.pack(*flat)
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        payload = payload[:plen]
+        mav = self.mav
+        head = _HEADER.pack(0xFD, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            msgid & 0xFFFF, msgid >> 16)
+        mav.seq = (mav.seq + 1) % 256
+        body = head + payload
+        return body + _CRC.pack(mcrf4xx(body[1:] + bytes((crc_extra,))))
+
+
+_ACT = mavlink.MAVLink_hil_actuator_controls_message
+_ACT_SIZE = _ACT.unpacker.size
+_ACT_CRC_EXTRA = bytes((_ACT.crc_extra,))
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ActuatorFrame:
+    """The fields of HIL_ACTUATOR_CONTROLS the emulator uses (fast path of the reader)."""
+
+    time_usec: int
+    controls: tuple[float, ...]
+    mode: int
+
+
+def fast_actuator(data: bytes) -> ActuatorFrame | None:
+    """Decode a datagram that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS with a
+    good CRC; None for anything else (the caller falls back to the full pymavlink parser)."""
+    if len(data) < 13 or data[0] != 0xFD or data[2] != 0:
+        return None
+    plen = data[1]
+    if len(data) != 12 + plen or plen > _ACT_SIZE or (data[7] | data[8] << 8 | data[9] << 16) != 93:
+        return None
+    if mcrf4xx(data[1:10 + plen] + _ACT_CRC_EXTRA) != _CRC.unpack_from(data, 10 + plen)[0]:
+        return None
+    fields = _ACT.unpacker.unpack(data[10:10 + plen] + bytes(_ACT_SIZE - plen))
+    return ActuatorFrame(fields[0], fields[2:18], fields[18])
 
 
 class HilServer:
@@ -174,6 +263,7 @@ class HilServer:
         self._esc_timed_out = False
         self._pending_text: list[tuple[int, str]] = []
         self._frame_buf = b""
+        self._enc = FastEncoder(self.link.mav)
 
     # -- sending --------------------------------------------------------------------------
     def _pack(self, msg: Any) -> bytes:
@@ -208,9 +298,10 @@ class HilServer:
             self.stats.retransmits += 1
         else:
             self._event_texts()
-            msgs = frame_messages(self.sim, self.sim.sensors())
-            body = b"".join(self._pack(m) for m in msgs[:-1])
-            self._frame_buf = body + self._texts_bytes() + self._pack(msgs[-1])
+            fields = frame_fields(self.sim, self.sim.sensors())
+            enc = self._enc.encode
+            body = b"".join([enc(cls, args) for cls, args in fields[:-1]])
+            self._frame_buf = body + self._texts_bytes() + enc(*fields[-1])
             self.link.send_bytes(self._frame_buf)
             self.stats.frames_sent += 1
         self._last_send = self.clock()
@@ -307,7 +398,23 @@ class HilServer:
         else:
             self._run_realtime(stop)
 
-    def _actuator(self, msg: Any) -> ActuatorCommand | None:
+    def _read(self) -> list[Any]:
+        """Every waiting message; actuator frames take the fast decoder."""
+        out: list[Any] = []
+        for data in self.link.recv_datagrams():
+            act = fast_actuator(data)
+            if act is not None:
+                self.link.stats.messages_in += 1
+                out.append(act)
+                continue
+            for msg in self.link.decode(data):
+                if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                    out.append(ActuatorFrame(msg.time_usec, tuple(msg.controls), msg.mode))
+                else:
+                    out.append(msg)
+        return out
+
+    def _actuator(self, msg: ActuatorFrame) -> ActuatorCommand | None:
         cmd, clamped = sanitize_controls(msg.controls, msg.mode)
         if cmd is None:
             self.stats.actuators_bad += 1
@@ -325,8 +432,8 @@ class HilServer:
             if send_due is not None:
                 timeout = max(0.0, min(timeout, send_due - now))
             if link.wait(timeout):
-                for msg in link.poll():
-                    if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                for msg in self._read():
+                    if isinstance(msg, ActuatorFrame):
                         if not self._started or send_due is not None:
                             self.stats.actuators_stale += 1
                         elif msg.time_usec != self.sim.time_usec:
@@ -370,8 +477,8 @@ class HilServer:
             due = wall0 + (self.sim.frame + 1 - frames0) * period / speed
             now = self.clock()
             if link.wait(max(0.0, min(0.1, due - now))):
-                for msg in link.poll():
-                    if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                for msg in self._read():
+                    if isinstance(msg, ActuatorFrame):
                         cmd = self._actuator(msg)
                         if cmd is not None:
                             self.stats.actuators_ok += 1
