@@ -34,21 +34,49 @@ class Estimate:
         return -float(self.pos_ned_m[2])
 
 
+def _floats(x: object, n: int) -> tuple[float, ...] | None:
+    """``n`` finite Python floats from a sequence or array, or None if it is not that."""
+    if isinstance(x, np.ndarray):
+        x = x.reshape(-1).tolist()
+    try:
+        v = tuple(float(a) for a in x)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        return None
+    if len(v) != n:
+        return None
+    for a in v:
+        if not math.isfinite(a):
+            return None
+    return v
+
+
 class Estimator:
     """Complementary attitude filter + per-axis position/velocity Kalman filter.
+
+    The gain is designed with scipy at construction; :meth:`predict` and
+    :meth:`correct_mocap` (every tick) run on Python floats. Samples that are not finite
+    (or have the wrong length) are dropped and counted in ``rejected_gyro`` /
+    ``rejected_mocap``; they never poison the state.
 
     Parameters
     ----------
     dt_s : float
-        Tick period (s).
+        Tick period (s), > 0.
     att_gain : float
-        Fraction of the mocap-minus-gyro attitude error corrected per mocap sample.
+        Fraction of the mocap-minus-gyro attitude error corrected per mocap sample, [0, 1].
     pos_noise_m, accel_noise_m_s2 : float
-        Measurement and process noise of the position filter.
+        Measurement (m) and process (m/s^2) noise of the position filter, > 0.
     """
 
     def __init__(self, dt_s: float, att_gain: float = 0.2, pos_noise_m: float = 0.001,
                  accel_noise_m_s2: float = 2.0) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"dt_s must be > 0 and finite, got {dt_s}")
+        if not (math.isfinite(att_gain) and 0.0 <= att_gain <= 1.0):
+            raise ValueError(f"att_gain must be in [0, 1], got {att_gain}")
+        for name, v in (("pos_noise_m", pos_noise_m), ("accel_noise_m_s2", accel_noise_m_s2)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be > 0 and finite, got {v}")
         self.dt_s = dt_s
         self.att_gain = att_gain
         A = np.array([[1.0, dt_s], [0.0, 1.0]])
@@ -59,56 +87,88 @@ class Estimator:
         P = solve_discrete_are(A.T, C.T, Q, R)
         self._K = (P @ C.T / (C @ P @ C.T + R)).ravel()  # steady-state filter gain
         self._A = A
+        self._k_pos, self._k_vel = (float(k) for k in self._K)
+        self.rejected_gyro = 0
+        self.rejected_mocap = 0
         self.reset()
 
+    @property
+    def gain(self) -> FloatArray:
+        """Steady-state Kalman gain [position, velocity] of each axis filter."""
+        return self._K.copy()
+
     def reset(self) -> None:
-        self._x = np.zeros((3, 2))  # per axis [pos, vel]
-        self._euler = np.zeros(3)
-        self._rates = np.zeros(3)
+        # per axis [pos, vel], kept as Python floats
+        self._pos = [0.0, 0.0, 0.0]
+        self._vel = [0.0, 0.0, 0.0]
+        self._euler = (0.0, 0.0, 0.0)
+        self._rates = (0.0, 0.0, 0.0)
         self._have_mocap = False
         self._last_mocap_s = -math.inf
         self._t_s = 0.0
 
     def predict(self, t_s: float, gyro_rad_s: FloatArray) -> None:
-        """Advance one tick with the gyro (body rates FRD)."""
+        """Advance one tick with the gyro (body rates FRD, rad/s) at time ``t_s`` (s).
+
+        A non-finite gyro sample is counted and skipped for the attitude (rates and Euler
+        angles are held); position still advances.
+        """
         self._t_s = t_s
-        self._rates = np.asarray(gyro_rad_s, dtype=float)
-        roll, pitch, _ = self._euler
-        p, q, r = self._rates
+        dt = self.dt_s
+        pos, vel = self._pos, self._vel
+        # constant-velocity model per axis: pos += dt vel
+        pos[0] = pos[0] + dt * vel[0]
+        pos[1] = pos[1] + dt * vel[1]
+        pos[2] = pos[2] + dt * vel[2]
+        g = _floats(gyro_rad_s, 3)
+        if g is None:
+            self.rejected_gyro += 1
+            return
+        self._rates = g
+        p, q, r = g
+        roll, pitch, yaw = self._euler
         cr, sr = math.cos(roll), math.sin(roll)
         cp = max(math.cos(pitch), 1e-3)
         tp = math.tan(pitch)
         # ZYX Euler kinematics
-        self._euler += self.dt_s * np.array(
-            [p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp]
+        qr = q * sr + r * cr
+        self._euler = (
+            roll + dt * (p + qr * tp), pitch + dt * (q * cr - r * sr), yaw + dt * (qr / cp)
         )
-        self._x = self._x @ self._A.T
 
     def correct_mocap(self, t_s: float, pos_ned_m: FloatArray, quat: FloatArray) -> None:
-        """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z])."""
-        pos = np.asarray(pos_ned_m, dtype=float)
-        euler = np.array(euler_from_quat(np.asarray(quat, dtype=float)))
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(euler))):
+        """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z]) taken at
+        ``t_s`` (s). A sample that is not 3 + 4 finite values is counted and dropped."""
+        pos = _floats(pos_ned_m, 3)
+        qt = _floats(quat, 4)
+        if pos is None or qt is None:
+            self.rejected_mocap += 1
             return
+        euler = euler_from_quat(qt)
         if not self._have_mocap:
-            self._x[:, 0] = pos
-            self._x[:, 1] = 0.0
+            self._pos = list(pos)
+            self._vel = [0.0, 0.0, 0.0]
             self._euler = euler
             self._have_mocap = True
         else:
-            innov = pos - self._x[:, 0]
-            self._x += np.outer(innov, self._K)
-            d = euler - self._euler
-            d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
-            self._euler += self.att_gain * d
+            kp, kv = self._k_pos, self._k_vel
+            xp, xv = self._pos, self._vel
+            for i in range(3):
+                innov = pos[i] - xp[i]
+                xp[i] = xp[i] + innov * kp
+                xv[i] = xv[i] + innov * kv
+            g = self.att_gain
+            e0, e1, e2 = self._euler
+            d2 = ((euler[2] - e2) + math.pi) % (2 * math.pi) - math.pi
+            self._euler = (e0 + g * (euler[0] - e0), e1 + g * (euler[1] - e1), e2 + g * d2)
         self._last_mocap_s = t_s
 
     def estimate(self) -> Estimate:
         return Estimate(
-            pos_ned_m=self._x[:, 0].copy(),
-            vel_ned_m_s=self._x[:, 1].copy(),
-            euler_rad=self._euler.copy(),
-            rates_rad_s=self._rates.copy(),
+            pos_ned_m=np.array(self._pos),
+            vel_ned_m_s=np.array(self._vel),
+            euler_rad=np.array(self._euler),
+            rates_rad_s=np.array(self._rates),
             mocap_age_s=self._t_s - self._last_mocap_s,
             valid=self._have_mocap,
         )

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from onboard.control.lqr import dlqr
-from onboard.control.mixer import allocate, thrust_from_duty, torques_from_thrusts
+from onboard.control.mixer import MotorLimits, allocate_fast, torques_fast
 from onboard.control.models import discretise
 from onboard.control.types import FloatArray
 
@@ -109,10 +109,6 @@ class MotorCommand:
     torque_frd_n_m: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(3))
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def attitude_axis_model(
     inertia_kg_m2: float, w_motor_rad_s: float, dt_s: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -123,11 +119,29 @@ def attitude_axis_model(
     return m.A, m.B
 
 
+def _vec3(v: object, name: str) -> tuple[float, float, float]:
+    """Three finite Python floats from a 3-sequence or array (the per-tick edge check)."""
+    if isinstance(v, np.ndarray):
+        v = v.reshape(-1).tolist()
+    try:
+        a, b, c = v  # type: ignore[misc]
+        a, b, c = float(a), float(b), float(c)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite values, got {v!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        raise ValueError(f"{name} must be 3 finite values, got {[a, b, c]}")
+    return a, b, c
+
+
 class AttitudeController:
     """Roll/pitch/yaw LQR with motor-lag model, Eq. (3.4)-(3.8).
 
     Build it from an :class:`AttitudeConfig` or from its fields as keywords, e.g.
     ``AttitudeController(inertia_kg_m2=(0.03, 0.04, 0.03), arm_m=0.2, rate_hz=100)``.
+
+    The gains come from ``dlqr`` (numpy) at construction; the per-tick :meth:`update` runs on
+    Python floats (gains, limits and the thrust estimate held as tuples), which on 3- and
+    4-vectors is several times cheaper than numpy's per-call overhead.
     """
 
     def __init__(self, config: AttitudeConfig | None = None, **overrides: Any) -> None:
@@ -135,14 +149,19 @@ class AttitudeController:
         if overrides:
             cfg = dataclasses.replace(cfg, **overrides)
         self.config = cfg
-        self._K = np.zeros((3, 3))
+        K = np.zeros((3, 3))
         for i in range(3):
             A, B = attitude_axis_model(cfg.inertia_kg_m2[i], cfg.w_motor_rad_s, cfg.dt_s)
             Q = np.diag([cfg.q_angle[i], cfg.q_rate[i], cfg.q_torque[i]])
-            self._K[i] = dlqr(A, B, Q, np.array([[cfg.r_torque[i]]]))[0]
+            K[i] = dlqr(A, B, Q, np.array([[cfg.r_torque[i]]]))[0]
+        self._K = K
+        # rows of K as float tuples for the per-tick path
+        self._k_rows: tuple[tuple[float, ...], ...] = tuple(tuple(r) for r in K.tolist())
         self._lag = math.exp(-cfg.w_motor_rad_s * cfg.dt_s)  # exact ZOH of Eq. (3.7)
-        self._eff = np.ones(4)
-        self._thrust_hat = np.zeros(4)
+        self._one_minus_lag = 1.0 - self._lag
+        self._consts = (cfg.arm_m, cfg.c, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
+        self._lim = MotorLimits.build(None, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
+        self._thrust_hat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @property
     def gains(self) -> FloatArray:
@@ -152,29 +171,35 @@ class AttitudeController:
     @property
     def thrust_estimate_n(self) -> FloatArray:
         """Internal estimate of the four motor thrusts (N)."""
-        return self._thrust_hat.copy()
+        return np.array(self._thrust_hat)
 
     @property
     def torque_estimate_n_m(self) -> FloatArray:
         """Estimated FRD torques (N m) from the thrust estimate, Eq. (3.8)."""
-        return torques_from_thrusts(self._thrust_hat, self.config.arm_m, self.config.c)
+        return np.array(torques_fast(self._thrust_hat, self.config.arm_m, self.config.c))
+
+    @property
+    def effectiveness(self) -> FloatArray:
+        """Per-motor effectiveness in use (4,), as last set by :meth:`set_effectiveness`."""
+        return np.array(self._lim.eff)
 
     def set_effectiveness(self, eff4: FloatArray) -> None:
         """Per-motor effectiveness in [0, 1] (fault notice, section 4.4.2)."""
-        e = np.asarray(eff4, dtype=float).reshape(-1)
-        if e.shape != (4,) or not np.all(np.isfinite(e)) or np.any(e < 0) or np.any(e > 1):
-            raise ValueError(f"eff4 must be 4 values in [0, 1], got {eff4}")
-        self._eff = e.copy()
+        cfg = self.config
+        try:
+            self._lim = MotorLimits.build(eff4, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
+        except ValueError:
+            raise ValueError(f"eff4 must be 4 values in [0, 1], got {eff4}") from None
 
     def reset(self, thrust_n: FloatArray | None = None) -> None:
         """Forget the thrust estimate: motors at rest, or at ``thrust_n`` (4, N)."""
         if thrust_n is None:
-            self._thrust_hat = np.zeros(4)
+            self._thrust_hat = (0.0, 0.0, 0.0, 0.0)
             return
         f = np.asarray(thrust_n, dtype=float).reshape(-1)
         if f.shape != (4,) or not np.all(np.isfinite(f)) or np.any(f < 0):
             raise ValueError(f"thrust_n must be 4 finite values >= 0, got {thrust_n}")
-        self._thrust_hat = f.copy()
+        self._thrust_hat = tuple(f.tolist())  # type: ignore[assignment]
 
     def update(
         self,
@@ -196,36 +221,42 @@ class AttitudeController:
         thrust_n : float
             Collective thrust u1 wanted (N), >= 0.
         """
-        cfg = self.config
-        ang = np.asarray(euler_rad, dtype=float).reshape(-1)
-        rat = np.asarray(rates_rad_s, dtype=float).reshape(-1)
-        cmd = np.asarray(cmd_euler_rad, dtype=float).reshape(-1)
-        for name, v in (("euler_rad", ang), ("rates_rad_s", rat), ("cmd_euler_rad", cmd)):
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"{name} must be 3 finite values, got {v.tolist()}")
-        if not (math.isfinite(thrust_n) and thrust_n >= 0):
+        a0, a1, a2 = _vec3(euler_rad, "euler_rad")
+        w0, w1, w2 = _vec3(rates_rad_s, "rates_rad_s")
+        c0, c1, c2 = _vec3(cmd_euler_rad, "cmd_euler_rad")
+        try:
+            thrust = float(thrust_n)
+        except (TypeError, ValueError):
+            raise ValueError(f"thrust_n must be finite and >= 0, got {thrust_n!r}") from None
+        if not (math.isfinite(thrust) and thrust >= 0):
             raise ValueError(f"thrust_n must be finite and >= 0, got {thrust_n}")
-        tau_hat = self.torque_estimate_n_m
-        tau_cmd = np.empty(3)
-        for i in range(3):
-            e_ang = _wrap_pi(ang[i] - cmd[i])
-            tau_cmd[i] = -(self._K[i] @ np.array([e_ang, rat[i], tau_hat[i]]))
-        alloc = allocate(
-            thrust_n,
-            tau_cmd,
-            arm_m=cfg.arm_m,
-            c=cfg.c,
-            k_motor_n=cfg.k_motor_n,
-            deadband=cfg.deadband,
-            duty_max=cfg.duty_max,
-            effectiveness=self._eff,
+        arm, c, k_motor, deadband, duty_max = self._consts
+        # torque estimate from the thrust estimate, Eq. (3.8)
+        t0, t1, t2 = torques_fast(self._thrust_hat, arm, c)
+        (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = self._k_rows
+        two_pi = 2.0 * math.pi
+        # u = -K x per axis, x = [wrapped angle error, rate, torque]
+        tau_r = -(k00 * ((a0 - c0 + math.pi) % two_pi - math.pi) + k01 * w0 + k02 * t0)
+        tau_p = -(k10 * ((a1 - c1 + math.pi) % two_pi - math.pi) + k11 * w1 + k12 * t1)
+        tau_y = -(k20 * ((a2 - c2 + math.pi) % two_pi - math.pi) + k21 * w2 + k22 * t2)
+        lim = self._lim
+        f, duty, saturated, _, _ = allocate_fast(
+            thrust, tau_r, tau_p, tau_y, arm, c, deadband, duty_max, lim
         )
-        # Eq. (3.7), exact ZOH, on the duties actually commanded
-        f_ss = self._eff * thrust_from_duty(alloc.duty, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
-        self._thrust_hat = self._lag * self._thrust_hat + (1.0 - self._lag) * f_ss
+        # Eq. (3.7), exact ZOH, on the duties actually commanded (the HiQ clips to [0, max])
+        lag, gain = self._lag, self._one_minus_lag
+        e0, e1, e2, e3 = lim.eff
+        h0, h1, h2, h3 = self._thrust_hat
+        d0, d1, d2, d3 = duty
+        self._thrust_hat = (
+            lag * h0 + gain * (e0 * (k_motor * max(0.0, min(max(d0, 0.0), duty_max) - deadband))),
+            lag * h1 + gain * (e1 * (k_motor * max(0.0, min(max(d1, 0.0), duty_max) - deadband))),
+            lag * h2 + gain * (e2 * (k_motor * max(0.0, min(max(d2, 0.0), duty_max) - deadband))),
+            lag * h3 + gain * (e3 * (k_motor * max(0.0, min(max(d3, 0.0), duty_max) - deadband))),
+        )
         return MotorCommand(
-            duty=alloc.duty,
-            thrust_n=alloc.thrust_n,
-            saturated=alloc.saturated,
-            torque_frd_n_m=alloc.torque_frd_n_m,
+            duty=np.array(duty),
+            thrust_n=np.array(f),
+            saturated=saturated,
+            torque_frd_n_m=np.array(torques_fast(f, arm, c)),
         )

@@ -22,7 +22,7 @@ dead band makes 0.06..0.1 the working range. Pure math: numpy only, no I/O.
 from __future__ import annotations
 
 import dataclasses
-import itertools
+import math
 
 import numpy as np
 
@@ -158,15 +158,161 @@ class Allocation:
     torque_frd_n_m: FloatArray
 
 
-def _max_scale(base: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray) -> float:
-    """Largest s in [0, 1] with lo <= base + s d <= hi elementwise (base within bounds)."""
-    s = 1.0
-    for bi, di, li, hi_i in zip(base, d, lo, hi, strict=True):
+Float4 = tuple[float, float, float, float]
+
+
+def _floats(x: object, n: int, name: str) -> tuple[float, ...]:
+    """``n`` finite Python floats from a sequence or array (any shape with ``n`` elements).
+
+    Cheap edge check for the per-tick path: one ``tolist`` and ``math.isfinite`` per value,
+    no numpy temporaries.
+    """
+    if isinstance(x, np.ndarray):
+        x = x.reshape(-1).tolist()
+    try:
+        v = tuple(float(a) for a in x)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {n} finite values, got {x!r}") from None
+    if len(v) != n:
+        raise ValueError(f"{name} must have {n} elements, got {len(v)}")
+    for a in v:
+        if not math.isfinite(a):
+            raise ValueError(f"{name} must be finite, got {list(v)}")
+    return v
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MotorLimits:
+    """Per-motor quantities of :func:`allocate` that only change with the configuration
+    or a fault notice, precomputed once (Python floats, for the per-tick path).
+
+    ``eff``: effectiveness in [0, 1]; ``eff_k_n``: eff_i * K_motor (N per unit duty);
+    ``f_hi_n``: eff_i * K_motor * (duty_max - deadband), the largest actual thrust (N).
+    """
+
+    eff: Float4
+    eff_k_n: Float4
+    f_hi_n: Float4
+
+    @staticmethod
+    def build(
+        effectiveness: object, k_motor_n: float, deadband: float, duty_max: float
+    ) -> MotorLimits:
+        """Validate ``effectiveness`` (4 values in [0, 1], or None for all 1) and precompute."""
+        if not (math.isfinite(k_motor_n) and k_motor_n > 0.0):
+            raise ValueError(f"k_motor_n must be > 0 and finite, got {k_motor_n}")
+        if not (math.isfinite(duty_max) and math.isfinite(deadband) and deadband < duty_max):
+            raise ValueError(f"need finite deadband < duty_max, got {deadband}, {duty_max}")
+        eff = (1.0, 1.0, 1.0, 1.0) if effectiveness is None else _floats(
+            effectiveness, 4, "effectiveness")
+        for e in eff:
+            if not 0.0 <= e <= 1.0:
+                raise ValueError(f"effectiveness must be in [0, 1], got {list(eff)}")
+        span = duty_max - deadband
+        ek = tuple(e * k_motor_n for e in eff)
+        # same evaluation order as eff * k_motor_n * (duty_max - deadband)
+        return MotorLimits(eff, ek, tuple(x * span for x in ek))  # type: ignore[arg-type]
+
+
+def allocate_fast(
+    thrust_n: float,
+    tau_roll: float,
+    tau_pitch: float,
+    tau_yaw: float,
+    arm_m: float,
+    c: float,
+    deadband: float,
+    duty_max: float,
+    lim: MotorLimits,
+) -> tuple[Float4, Float4, bool, float, float]:
+    """The arithmetic of :func:`allocate` on Python floats, without validation.
+
+    For the per-tick path; the caller guarantees finite inputs and a validated ``lim``.
+    Returns ``(thrust_n (4,), duty (4,), saturated, rp_scale, yaw_scale)``. Bit for bit the
+    same sequence of float operations as the documented algorithm of :func:`allocate`.
+    """
+    h0, h1, h2, h3 = lim.f_hi_n
+    # Eq. (3.8) inputs u2 (pitch), u3 (roll), u4 (yaw) from the FRD torques
+    u2 = -tau_pitch / arm_m
+    u3 = tau_roll / arm_m
+    u4 = -tau_yaw / c
+    # Per-motor differentials (unmix of Eq. 3.8, written out), split by axis.
+    r0 = 0.0 - 0.5 * u3
+    r1 = 0.0 - 0.5 * u2
+    r2 = 0.0 + 0.5 * u3
+    r3 = 0.0 + 0.5 * u2
+    y13 = 0.25 * (0.0 + u4)
+    y24 = 0.25 * (0.0 - u4)
+
+    # (1) roll/pitch scale: s (d_j - d_i) <= hi_j - 0 for all pairs; the binding i for each j
+    # is the smallest d_i (float subtraction and division are monotone, so this equals the
+    # min over all 16 pairs exactly).
+    rmin = min(r0, r1, r2, r3)
+    rp_scale = 1.0
+    for dj, hj in ((r0, h0), (r1, h1), (r2, h2), (r3, h3)):
+        gap = dj - rmin
+        if gap > 1e-15:
+            s = hj / gap
+            if s < rp_scale:
+                rp_scale = s
+    if rp_scale < 0.0:
+        rp_scale = 0.0
+    p0 = rp_scale * r0
+    p1 = rp_scale * r1
+    p2 = rp_scale * r2
+    p3 = rp_scale * r3
+    # (2) collective per motor t, moved into the feasible interval
+    t_lo = max(0.0 - p0, 0.0 - p1, 0.0 - p2, 0.0 - p3)
+    t_hi = min(h0 - p0, h1 - p1, h2 - p2, h3 - p3)
+    t_req = 0.25 * thrust_n
+    if t_lo <= t_hi:
+        t = t_hi if t_req > t_hi else (t_lo if t_req < t_lo else t_req)
+    else:
+        t = t_lo
+    b0 = t + p0
+    b1 = t + p1
+    b2 = t + p2
+    b3 = t + p3
+    # (3) yaw into the remaining headroom
+    yaw_scale = 1.0
+    for bi, di, hi in ((b0, y13, h0), (b1, y24, h1), (b2, y13, h2), (b3, y24, h3)):
         if di > 1e-15:
-            s = min(s, max(0.0, (hi_i - bi) / di))
+            s = (hi - bi) / di
         elif di < -1e-15:
-            s = min(s, max(0.0, (li - bi) / di))
-    return s
+            s = (0.0 - bi) / di
+        else:
+            continue
+        if s < 0.0:
+            s = 0.0
+        if s < yaw_scale:
+            yaw_scale = s
+    f0 = b0 + yaw_scale * y13
+    f1 = b1 + yaw_scale * y24
+    f2 = b2 + yaw_scale * y13
+    f3 = b3 + yaw_scale * y24
+    f0 = h0 if f0 > h0 else (0.0 if f0 < 0.0 else f0)
+    f1 = h1 if f1 > h1 else (0.0 if f1 < 0.0 else f1)
+    f2 = h2 if f2 > h2 else (0.0 if f2 < 0.0 else f2)
+    f3 = h3 if f3 > h3 else (0.0 if f3 < 0.0 else f3)
+
+    k0, k1, k2, k3 = lim.eff_k_n
+    d0 = deadband + f0 / k0 if k0 > 0.0 else deadband
+    d1 = deadband + f1 / k1 if k1 > 0.0 else deadband
+    d2 = deadband + f2 / k2 if k2 > 0.0 else deadband
+    d3 = deadband + f3 / k3 if k3 > 0.0 else deadband
+    d0 = duty_max if d0 > duty_max else (deadband if d0 < deadband else d0)
+    d1 = duty_max if d1 > duty_max else (deadband if d1 < deadband else d1)
+    d2 = duty_max if d2 > duty_max else (deadband if d2 < deadband else d2)
+    d3 = duty_max if d3 > duty_max else (deadband if d3 < deadband else d3)
+    saturated = rp_scale < 1.0 - 1e-12 or yaw_scale < 1.0 - 1e-12 or abs(t - t_req) > 1e-12
+    return (f0, f1, f2, f3), (d0, d1, d2, d3), saturated, rp_scale, yaw_scale
+
+
+def torques_fast(f: tuple[float, ...], arm_m: float, c: float) -> tuple[float, float, float]:
+    """:func:`torques_from_thrusts` on four Python floats (no validation): FRD torques (N m)."""
+    f0, f1, f2, f3 = f
+    # Eq. (3.8): roll = l u3, pitch = -l u2, yaw = -c u4
+    return arm_m * (f2 - f0), -arm_m * (f3 - f1), -c * (f0 - f1 + f2 - f3)
 
 
 def allocate(
@@ -202,51 +348,33 @@ def allocate(
     effectiveness : array (4,), optional
         Per-motor effectiveness in [0, 1] (section 4.4.2); duty is raised by 1/eff so the
         actual thrust is as asked. A motor with effectiveness 0 gets duty ``deadband``.
+
+    Notes
+    -----
+    The arithmetic is :func:`allocate_fast` on Python floats (numpy on 4-vectors costs more
+    in call overhead than in math); callers that already hold a :class:`MotorLimits` and
+    validated floats can call that directly.
     """
-    if not np.isfinite(thrust_n):
+    try:
+        thrust = float(thrust_n)
+    except (TypeError, ValueError):
+        raise ValueError(f"thrust_n must be a finite number, got {thrust_n!r}") from None
+    if not math.isfinite(thrust):
         raise ValueError(f"thrust_n must be finite, got {thrust_n}")
-    tau = np.asarray(torque_frd_n_m, dtype=float).reshape(-1)
-    if tau.shape != (3,) or not np.all(np.isfinite(tau)):
-        raise ValueError(f"torque_frd_n_m must be 3 finite values, got {torque_frd_n_m}")
-    eff = np.ones(4) if effectiveness is None else _as_vec4(effectiveness, "effectiveness")
-    if np.any(eff < 0.0) or np.any(eff > 1.0):
-        raise ValueError(f"effectiveness must be in [0, 1], got {eff.tolist()}")
-    f_hi = eff * k_motor_n * (duty_max - deadband)
-    f_lo = np.zeros(4)
-
-    u = u_from_thrust_torque(thrust_n, tau, arm_m, c)
-    # Per-motor differentials of the unmix (Eq. 3.8 inverse), split by axis.
-    d_rp = unmix(np.array([0.0, u[1], u[2], 0.0]))
-    d_yaw = unmix(np.array([0.0, 0.0, 0.0, u[3]]))
-
-    # (1) roll/pitch scale: exists t with lo <= t + s d_rp <= hi  <=>  s (d_j - d_i) <= hi_j - lo_i
-    rp_scale = 1.0
-    for i, j in itertools.product(range(4), range(4)):
-        gap = d_rp[j] - d_rp[i]
-        if gap > 1e-15:
-            rp_scale = min(rp_scale, max(0.0, (f_hi[j] - f_lo[i]) / gap))
-    rp = rp_scale * d_rp
-    # (2) collective per motor t, moved into the feasible interval
-    t_lo = float(np.max(f_lo - rp))
-    t_hi = float(np.min(f_hi - rp))
-    t_req = 0.25 * float(thrust_n)
-    t = min(max(t_req, t_lo), t_hi) if t_lo <= t_hi else t_lo
-    base = t + rp
-    # (3) yaw into the remaining headroom
-    yaw_scale = _max_scale(base, d_yaw, f_lo, f_hi)
-    f = np.clip(base + yaw_scale * d_yaw, f_lo, f_hi)
-
-    duty = np.full(4, deadband)
-    live = eff > 0.0
-    duty[live] = deadband + f[live] / (eff[live] * k_motor_n)
-    duty = np.clip(duty, deadband, duty_max)
-    saturated = bool(rp_scale < 1.0 - 1e-12 or yaw_scale < 1.0 - 1e-12 or abs(t - t_req) > 1e-12)
+    try:
+        tr, tp, ty = _floats(torque_frd_n_m, 3, "torque_frd_n_m")
+    except ValueError:
+        raise ValueError(f"torque_frd_n_m must be 3 finite values, got {torque_frd_n_m}") from None
+    lim = MotorLimits.build(effectiveness, k_motor_n, deadband, duty_max)
+    f, duty, saturated, rp_scale, yaw_scale = allocate_fast(
+        thrust, tr, tp, ty, arm_m, c, deadband, duty_max, lim
+    )
     return Allocation(
-        thrust_n=f,
-        duty=duty,
+        thrust_n=np.array(f),
+        duty=np.array(duty),
         saturated=saturated,
-        rp_scale=float(rp_scale),
-        yaw_scale=float(yaw_scale),
-        thrust_total_n=float(np.sum(f)),
-        torque_frd_n_m=torques_from_thrusts(f, arm_m, c),
+        rp_scale=rp_scale,
+        yaw_scale=yaw_scale,
+        thrust_total_n=f[0] + f[1] + f[2] + f[3],
+        torque_frd_n_m=np.array(torques_fast(f, arm_m, c)),
     )
