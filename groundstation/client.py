@@ -787,13 +787,13 @@ class MissionClearTransaction(Transaction):
 
 # --- the client -------------------------------------------------------------------------------
 
-Listener = Callable[[Any, int], None]
+Listener = Callable[[Any, int], object]
 
 
 @dataclasses.dataclass(slots=True)
 class _Periodic:
     period_s: float
-    fn: Callable[[], None]
+    fn: Callable[[], object]
     next_s: float
 
 
@@ -845,7 +845,7 @@ class GroundClient:
     def add_listener(self, fn: Listener) -> None:
         self.on_message.append(fn)
 
-    def add_periodic(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
+    def add_periodic(self, name: str, period_s: float, fn: Callable[[], object]) -> None:
         """Call ``fn`` every ``period_s`` from the pump loop (first call at once)."""
         if not period_s > 0:
             raise ValueError(f"period_s = {period_s!r}: must be > 0")

@@ -269,7 +269,9 @@ def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
             )
         try:
             items.append(
-                MissionItem(seq, frame, command, current, autocontinue, *p, x=x, y=y, z=z)
+                MissionItem(
+                    seq, frame, command, current, autocontinue, p[0], p[1], p[2], p[3], x, y, z
+                )
             )
         except ValueError as exc:
             raise MissionFileError(f"{where}: {exc}") from None

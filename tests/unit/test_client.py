@@ -126,6 +126,9 @@ def test_mission_round_trip_with_dropped_requests(rig) -> None:
     back = client.mission_download()
     assert back == items
     assert fake.download_requests.count(3) == 2  # we re-requested item 3
+    end = time.monotonic() + 1.0
+    while not fake.mission_acks and time.monotonic() < end:  # the ACK is in flight
+        time.sleep(0.01)
     assert fake.mission_acks[-1] == mavlink.MAV_MISSION_ACCEPTED
     client.mission_clear()
     assert client.mission_download() == []
