@@ -6,7 +6,8 @@ Prints one table, side by side:
    25 s, payload release at 30 s) integrated at the default step and at a 10x finer step,
    and the position difference at the end (must be <= 1 mm: this justifies the default);
 2. physics frames/s in process, as x real time;
-3. lockstep frames/s over loopback UDP against a minimal pymavlink client, as x real time.
+3. lockstep frames/s over loopback UDP against a minimal pymavlink client, as x real time,
+   once decoding every message (as an autopilot must) and once decoding only HIL_SENSOR.
 
 Run: ``.venv/bin/python bench/sim_speed.py [--frames-udp 3000]``
 """
@@ -82,8 +83,21 @@ def run_physics_only(frames: int) -> float:
     return frames / (time.perf_counter() - t0)
 
 
-def run_udp(frames: int) -> float:
-    """Lockstep frames/s over UDP with a minimal pymavlink client."""
+def _last_frame(data: bytes) -> bytes:
+    """The last MAVLink 2 frame of a datagram (HIL_SENSOR closes every sim frame)."""
+    i = last = 0
+    while i + 12 <= len(data) and data[i] == 0xFD:
+        last = i
+        i += 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+    return data[last:]
+
+
+def run_udp(frames: int, decode_all: bool = True) -> float:
+    """Lockstep frames/s over UDP with a minimal pymavlink client.
+
+    ``decode_all`` decodes every message as an autopilot must; otherwise only the closing
+    HIL_SENSOR of each datagram is decoded (measures the emulator rather than the client).
+    """
     port = free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "sim_vehicle", "--link",
                              f"udpin:127.0.0.1:{port}", "--lockstep"],
@@ -109,7 +123,11 @@ def run_udp(frames: int) -> float:
             while True:
                 if not link.wait(1.0):
                     raise RuntimeError("frame lost")
-                sensors = [m for m in link.poll() if m.get_type() == "HIL_SENSOR"]
+                if decode_all:
+                    msgs = link.poll()
+                else:
+                    msgs = [m for d in link.recv_datagrams() for m in link.decode(_last_frame(d))]
+                sensors = [m for m in msgs if m.get_type() == "HIL_SENSOR"]
                 if sensors and sensors[-1].time_usec != t_us:
                     t_us = sensors[-1].time_usec
                     break
@@ -136,7 +154,8 @@ def main() -> None:
     pos_b, wall_b, _ = run_excitation(default.substeps * 10)
     diff_mm = 1000 * math.dist(pos_a, pos_b)
     fps = run_physics_only(args.frames_physics)
-    udp_fps = run_udp(args.frames_udp)
+    udp_fps = run_udp(args.frames_udp, decode_all=True)
+    udp_min_fps = run_udp(args.frames_udp, decode_all=False)
     rate = 1.0 / default.frame_dt_s
     print(f"{'measurement':44s} {'default step':>14s} {'10x finer':>14s} {'ratio':>8s}")
     print(f"{'RK4 step (s)':44s} {h:14.4g} {h / 10:14.4g} {10.0:8.1f}")
@@ -150,9 +169,11 @@ def main() -> None:
     print(f"{'in-process physics, frames/s':44s} {fps:14.0f}")
     print(f"{'in-process physics, x real time (>= 100)':44s} {fps / rate:14.1f} {'':14s} "
           f"{'PASS' if fps / rate >= 100 else 'FAIL':>8s}")
-    print(f"{'lockstep over UDP, frames/s':44s} {udp_fps:14.0f}")
-    print(f"{'lockstep over UDP, x real time (>= 30)':44s} {udp_fps / rate:14.1f} {'':14s} "
+    print(f"{'lockstep UDP, client decodes all: frames/s':44s} {udp_fps:14.0f}")
+    print(f"{'lockstep UDP, client decodes all: x real time':44s} {udp_fps / rate:14.1f} {'':14s} "
           f"{'PASS' if udp_fps / rate >= 30 else 'FAIL':>8s}")
+    print(f"{'lockstep UDP, HIL_SENSOR-only client: x rt':44s} {udp_min_fps / rate:14.1f} "
+          f"{'':14s} {'PASS' if udp_min_fps / rate >= 30 else 'FAIL':>8s}")
     print(f"{'UDP lockstep / in-process physics':44s} {udp_fps / fps:14.2f}")
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
 
 from sim_vehicle.simulator import Simulator
 
@@ -51,9 +52,9 @@ def _set_fault_mask(sim: Simulator, v: float) -> None:
     sim.set_fault_plan(mask=int(v))
 
 
-def _replace(field: str, conv: Callable[[float], object] = float
+def _replace(field: str, conv: Callable[[float], Any] = float
              ) -> Callable[[Simulator, float], None]:
-    return lambda sim, v: sim.set_params(dataclasses.replace(sim.params, **{field: conv(v)}))
+    return lambda sim, v: sim.set_params(sim.params.replace(**{field: conv(v)}))
 
 
 PARAMS: tuple[ParamSpec, ...] = (

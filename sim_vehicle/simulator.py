@@ -14,7 +14,6 @@ in a fixed order each frame, so the same seed and command sequence give the same
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 
 import numpy as np
@@ -416,7 +415,3 @@ class Simulator:
         nq = math.sqrt(sum(c * c for c in qn))
         return MocapSample(t_cap, pos, (qn[0] / nq, qn[1] / nq, qn[2] / nq, qn[3] / nq))
 
-
-def sim_replace_params(sim: Simulator, **changes: object) -> None:
-    """Convenience: ``sim.set_params(dataclasses.replace(sim.params, **changes))``."""
-    sim.set_params(dataclasses.replace(sim.params, **changes))

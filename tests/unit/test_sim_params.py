@@ -105,3 +105,16 @@ def test_scheduled_fault_via_params() -> None:
     sim.step(ActuatorCommand.hover(0.07))
     assert sim.motor_effectiveness == (1.0, 0.9, 1.0, 1.0)
     assert get_param(sim, "SIM_FLT_T_S") == -1.0  # applied: nothing pending
+
+
+def test_sim_vehicle_imports_no_onboard_groundstation_or_io_in_math() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, sim_vehicle.simulator, sim_vehicle.sim_params; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in "
+            "('onboard', 'groundstation', 'pymavlink', 'socket', 'mcap', 'typer')]; "
+            "print(','.join(bad))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ""
