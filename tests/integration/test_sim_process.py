@@ -284,3 +284,20 @@ def test_struct_sanity_of_hil_sensor_time() -> None:
     assert struct.calcsize("<Q") == 8
     s.step(ActuatorCommand())
     assert s.time_usec == 123_460_000
+
+
+def test_lockstep_speed_cap_paces_frames() -> None:
+    proc, port = spawn("--lockstep", "--speed", "2")
+    c = Client(port)
+    try:
+        c.hello()
+        t = 0
+        t0 = time.monotonic()
+        for _ in range(40):  # 0.4 s of sim time at 2x real time: at least 0.2 s of wall
+            t = c.frame(t, STOP + [1.0]).time_usec
+        wall = time.monotonic() - t0
+        assert t == 400_000
+        assert 0.19 <= wall < 2.0
+    finally:
+        c.close()
+        kill(proc)
