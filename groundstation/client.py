@@ -471,9 +471,11 @@ class ParamListTransaction(Transaction):
     """PARAM_REQUEST_LIST, then every index 0..count-1 from the PARAM_VALUE stream.
 
     When the stream has been quiet for ``gap_s``, missing indices are re-requested one by one
-    with PARAM_REQUEST_READ (``param_index``), ``batch`` at a time, each up to ``retries``
-    times. If no value arrives at all, the list request itself is re-sent. ``result`` is a
-    list of :class:`ParamEntry` in index order.
+    with PARAM_REQUEST_READ (``param_index``), ``batch`` at a time, each up to
+    ``index_retries`` times (default ``2 * retries``: a long list on a lossy link loses some
+    index four times in a row too often, see bench/gcs_protocols.py). If no value arrives at
+    all, the list request itself is re-sent ``retries`` times. ``result`` is a list of
+    :class:`ParamEntry` in index order.
     """
 
     what = "PARAM_REQUEST_LIST"
@@ -486,8 +488,10 @@ class ParamListTransaction(Transaction):
         retries: int = 3,
         gap_s: float = 0.3,
         batch: int = 10,
+        index_retries: int | None = None,
     ) -> None:
         super().__init__(target_sysid, target_compid, timeout_s, retries)
+        self.index_retries = max(1, 2 * retries) if index_retries is None else index_retries
         self.gap_s = min(gap_s, timeout_s)
         self.batch = batch
         self.count: int | None = None
@@ -540,12 +544,12 @@ class ParamListTransaction(Transaction):
             self.deadline = now_s + self.timeout_s
             return self._out([self._list_msg()])
         missing = self.missing()
-        exhausted = [i for i in missing if self.index_tries.get(i, 0) >= self.retries]
+        exhausted = [i for i in missing if self.index_tries.get(i, 0) >= self.index_retries]
         if exhausted:
             return self._fail(
                 ParamError(
                     f"parameter list incomplete: {len(missing)} of {self.count} missing after "
-                    f"{self.retries} re-requests (indices {exhausted[:10]})"
+                    f"{self.index_retries} re-requests (indices {exhausted[:10]})"
                 )
             )
         out = []
@@ -643,13 +647,18 @@ class MissionUploadTransaction(Transaction):
         self.deadline = now_s + self.timeout_s
         if not self.requested:
             return self._out([self._count_msg()])
+        if len(self.requested) == len(self.items):
+            # All sent, no ACK: the ACK (or our last item) was lost; a vehicle answers a
+            # repeated last item with its MISSION_ACK again.
+            return self._out([self.msgs[-1]])
         return []
 
 
 class MissionDownloadTransaction(Transaction):
     """MISSION_REQUEST_LIST, MISSION_COUNT, then MISSION_REQUEST_INT for each seq; ACK at the end.
 
-    Each request is re-sent on timeout up to ``retries`` times. ``result`` is the list of
+    MISSION_REQUEST_LIST is re-sent up to ``retries`` times, each MISSION_REQUEST_INT up to
+    ``item_retries`` (default ``2 * retries``) times. ``result`` is the list of
     :class:`MissionItem`.
     """
 
@@ -662,8 +671,10 @@ class MissionDownloadTransaction(Transaction):
         timeout_s: float = 1.0,
         retries: int = 3,
         mission_type: int = 0,
+        item_retries: int | None = None,
     ) -> None:
         super().__init__(target_sysid, target_compid, timeout_s, retries)
+        self.item_retries = max(1, 2 * retries) if item_retries is None else item_retries
         self.mission_type = mission_type
         self.count: int | None = None
         self.items: list[MissionItem] = []
@@ -726,7 +737,7 @@ class MissionDownloadTransaction(Transaction):
     def on_tick(self, now_s: float) -> list[Any]:
         if self.done or now_s < self.deadline:
             return []
-        if self.tries > self.retries:
+        if self.tries > (self.retries if self.count is None else self.item_retries):
             where = (
                 "no MISSION_COUNT"
                 if self.count is None

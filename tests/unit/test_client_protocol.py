@@ -106,7 +106,7 @@ def test_param_list_re_requests_missing_indices_by_index() -> None:
 
 
 def test_param_list_fails_when_an_index_never_comes() -> None:
-    txn = ParamListTransaction(1, 1, timeout_s=0.5, retries=2, gap_s=0.1)
+    txn = ParamListTransaction(1, 1, timeout_s=0.5, retries=2, gap_s=0.1, index_retries=2)
     txn.start(0.0)
     txn.on_message(_pv_parsed("A0", 0.0, 2, 0), 0.0)
     txn.on_tick(0.2)
