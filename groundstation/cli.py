@@ -16,6 +16,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -141,6 +142,10 @@ def _guard(cmd: str) -> Callable[[F], F]:
                 raise
             except KeyboardInterrupt:
                 raise _fail(cmd, "interrupted", 130) from None
+            except BrokenPipeError:  # `gcs param list | head`: the reader left, not an error
+                with contextlib.suppress(OSError):
+                    sys.stdout = open(os.devnull, "w")  # no flush error at exit
+                raise typer.Exit(0) from None
             except ClientError as exc:
                 raise _fail(cmd, str(exc)) from None
             except (MissionFileError, ValueError, OSError) as exc:

@@ -171,6 +171,20 @@ def test_mission_upload_answers_re_requests_and_checks_ack() -> None:
     assert isinstance(txn.error, MissionError) and "NO_SPACE" in str(txn.error)
 
 
+def test_mission_upload_re_sends_last_item_when_the_ack_is_lost() -> None:
+    w = Wire()
+    items = [MissionItem(0, 1, 22, z=-0.8)]
+    txn = MissionUploadTransaction(1, 1, items, timeout_s=0.5, retries=1)
+    txn.start(0.0)
+    req = mavlink.MAVLink_mission_request_int_message(255, 190, 0, 0)
+    txn.on_message(w.down(req), 0.1)
+    again = w.up(txn.on_tick(0.61))  # no ACK: the last item goes again
+    assert [m.get_type() for m in again] == ["MISSION_ITEM_INT"] and again[0].seq == 0
+    ack = mavlink.MAVLink_mission_ack_message(255, 190, mavlink.MAV_MISSION_ACCEPTED, 0)
+    txn.on_message(w.down(ack), 0.7)
+    assert txn.done and txn.error is None and txn.result == 1
+
+
 def test_mission_download_re_requests_a_lost_item() -> None:
     w = Wire()
     txn = MissionDownloadTransaction(1, 1, timeout_s=0.5, retries=2)
