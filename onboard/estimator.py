@@ -15,7 +15,7 @@ import math
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from qball_common.frames import FloatArray, euler_from_quat
+from qball_common.frames import FloatArray
 
 
 @dataclasses.dataclass(slots=True)
@@ -34,20 +34,32 @@ class Estimate:
         return -float(self.pos_ned_m[2])
 
 
-def _floats(x: object, n: int) -> tuple[float, ...] | None:
-    """``n`` finite Python floats from a sequence or array, or None if it is not that."""
+def _finite3(x: object) -> tuple[float, float, float] | None:
+    """Three finite Python floats from a 3-sequence or array, or None if it is not that."""
     if isinstance(x, np.ndarray):
-        x = x.reshape(-1).tolist()
+        x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
     try:
-        v = tuple(float(a) for a in x)  # type: ignore[attr-defined]
+        a, b, c = x  # type: ignore[misc]
+        a, b, c = float(a), float(b), float(c)
     except (TypeError, ValueError):
         return None
-    if len(v) != n:
+    if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+        return a, b, c
+    return None
+
+
+def _finite4(x: object) -> tuple[float, float, float, float] | None:
+    """Four finite Python floats from a 4-sequence or array, or None if it is not that."""
+    if isinstance(x, np.ndarray):
+        x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
+    try:
+        a, b, c, d = x  # type: ignore[misc]
+        a, b, c, d = float(a), float(b), float(c), float(d)
+    except (TypeError, ValueError):
         return None
-    for a in v:
-        if not math.isfinite(a):
-            return None
-    return v
+    if math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d):
+        return a, b, c, d
+    return None
 
 
 class Estimator:
@@ -98,11 +110,9 @@ class Estimator:
         return self._K.copy()
 
     def reset(self) -> None:
-        # per axis [pos, vel], kept as Python floats
-        self._pos = [0.0, 0.0, 0.0]
-        self._vel = [0.0, 0.0, 0.0]
-        self._euler = (0.0, 0.0, 0.0)
-        self._rates = (0.0, 0.0, 0.0)
+        # the whole state as one list of Python floats:
+        # [pos N, E, D (m), vel N, E, D (m/s), roll, pitch, yaw (rad), p, q, r (rad/s)]
+        self._s = [0.0] * 12
         self._have_mocap = False
         self._last_mocap_s = -math.inf
         self._t_s = 0.0
@@ -115,60 +125,72 @@ class Estimator:
         """
         self._t_s = t_s
         dt = self.dt_s
-        pos, vel = self._pos, self._vel
+        x = self._s
         # constant-velocity model per axis: pos += dt vel
-        pos[0] = pos[0] + dt * vel[0]
-        pos[1] = pos[1] + dt * vel[1]
-        pos[2] = pos[2] + dt * vel[2]
-        g = _floats(gyro_rad_s, 3)
+        x[0] += dt * x[3]
+        x[1] += dt * x[4]
+        x[2] += dt * x[5]
+        g = _finite3(gyro_rad_s)
         if g is None:
             self.rejected_gyro += 1
             return
-        self._rates = g
         p, q, r = g
-        roll, pitch, yaw = self._euler
+        x[9], x[10], x[11] = g
+        roll, pitch = x[6], x[7]
         cr, sr = math.cos(roll), math.sin(roll)
         cp = max(math.cos(pitch), 1e-3)
         tp = math.tan(pitch)
         # ZYX Euler kinematics
         qr = q * sr + r * cr
-        self._euler = (
-            roll + dt * (p + qr * tp), pitch + dt * (q * cr - r * sr), yaw + dt * (qr / cp)
-        )
+        x[6] = roll + dt * (p + qr * tp)
+        x[7] = pitch + dt * (q * cr - r * sr)
+        x[8] += dt * (qr / cp)
 
     def correct_mocap(self, t_s: float, pos_ned_m: FloatArray, quat: FloatArray) -> None:
         """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z]) taken at
         ``t_s`` (s). A sample that is not 3 + 4 finite values is counted and dropped."""
-        pos = _floats(pos_ned_m, 3)
-        qt = _floats(quat, 4)
+        pos = _finite3(pos_ned_m)
+        qt = _finite4(quat)
         if pos is None or qt is None:
             self.rejected_mocap += 1
             return
-        euler = euler_from_quat(qt)
+        # qball_common.frames.euler_from_quat written out on floats (ZYX, q = [w, x, y, z])
+        qw, qx, qy, qz = qt
+        sp = 2.0 * (qw * qy - qz * qx)
+        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        pitch = math.asin(-1.0 if sp < -1.0 else (1.0 if sp > 1.0 else sp))
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        x = self._s
         if not self._have_mocap:
-            self._pos = list(pos)
-            self._vel = [0.0, 0.0, 0.0]
-            self._euler = euler
+            x[0], x[1], x[2] = pos
+            x[3] = x[4] = x[5] = 0.0
+            x[6], x[7], x[8] = roll, pitch, yaw
             self._have_mocap = True
         else:
             kp, kv = self._k_pos, self._k_vel
-            xp, xv = self._pos, self._vel
-            for i in range(3):
-                innov = pos[i] - xp[i]
-                xp[i] = xp[i] + innov * kp
-                xv[i] = xv[i] + innov * kv
+            # steady-state Kalman update per axis: [pos, vel] += K (y - pos)
+            i0, i1, i2 = pos[0] - x[0], pos[1] - x[1], pos[2] - x[2]
+            x[0] += i0 * kp
+            x[1] += i1 * kp
+            x[2] += i2 * kp
+            x[3] += i0 * kv
+            x[4] += i1 * kv
+            x[5] += i2 * kv
+            # complementary filter toward the mocap attitude (yaw error wrapped)
             g = self.att_gain
-            e0, e1, e2 = self._euler
-            d2 = ((euler[2] - e2) + math.pi) % (2 * math.pi) - math.pi
-            self._euler = (e0 + g * (euler[0] - e0), e1 + g * (euler[1] - e1), e2 + g * d2)
+            x[6] += g * (roll - x[6])
+            x[7] += g * (pitch - x[7])
+            x[8] += g * (((yaw - x[8]) + math.pi) % (2 * math.pi) - math.pi)
         self._last_mocap_s = t_s
 
     def estimate(self) -> Estimate:
+        """The current estimate; its arrays are fresh (views of one new 12-array)."""
+        a = np.array(self._s)
         return Estimate(
-            pos_ned_m=np.array(self._pos),
-            vel_ned_m_s=np.array(self._vel),
-            euler_rad=np.array(self._euler),
-            rates_rad_s=np.array(self._rates),
+            pos_ned_m=a[0:3],
+            vel_ned_m_s=a[3:6],
+            euler_rad=a[6:9],
+            rates_rad_s=a[9:12],
             mocap_age_s=self._t_s - self._last_mocap_s,
             valid=self._have_mocap,
         )

@@ -254,9 +254,7 @@ class AttitudeController:
             lag * h2 + gain * (e2 * (k_motor * max(0.0, min(max(d2, 0.0), duty_max) - deadband))),
             lag * h3 + gain * (e3 * (k_motor * max(0.0, min(max(d3, 0.0), duty_max) - deadband))),
         )
+        out = np.array((*duty, *f, *torques_fast(f, arm, c)))  # one allocation, three views
         return MotorCommand(
-            duty=np.array(duty),
-            thrust_n=np.array(f),
-            saturated=saturated,
-            torque_frd_n_m=np.array(torques_fast(f, arm, c)),
+            duty=out[0:4], thrust_n=out[4:8], saturated=saturated, torque_frd_n_m=out[8:11]
         )

@@ -22,6 +22,7 @@ dead band makes 0.06..0.1 the working range. Pure math: numpy only, no I/O.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -170,14 +171,13 @@ def _floats(x: object, n: int, name: str) -> tuple[float, ...]:
     if isinstance(x, np.ndarray):
         x = x.reshape(-1).tolist()
     try:
-        v = tuple(float(a) for a in x)  # type: ignore[attr-defined]
+        v = tuple(map(float, x))  # type: ignore[call-overload]
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be {n} finite values, got {x!r}") from None
     if len(v) != n:
         raise ValueError(f"{name} must have {n} elements, got {len(v)}")
-    for a in v:
-        if not math.isfinite(a):
-            raise ValueError(f"{name} must be finite, got {list(v)}")
+    if not all(map(math.isfinite, v)):
+        raise ValueError(f"{name} must be finite, got {list(v)}")
     return v
 
 
@@ -212,6 +212,14 @@ class MotorLimits:
         ek = tuple(e * k_motor_n for e in eff)
         # same evaluation order as eff * k_motor_n * (duty_max - deadband)
         return MotorLimits(eff, ek, tuple(x * span for x in ek))  # type: ignore[arg-type]
+
+
+@functools.lru_cache(maxsize=32)
+def _limits(
+    eff: tuple[float, ...] | None, k_motor_n: float, deadband: float, duty_max: float
+) -> MotorLimits:
+    """:meth:`MotorLimits.build`, cached: the limits change only on a fault notice."""
+    return MotorLimits.build(eff, k_motor_n, deadband, duty_max)
 
 
 def allocate_fast(
@@ -249,14 +257,19 @@ def allocate_fast(
     # min over all 16 pairs exactly).
     rmin = min(r0, r1, r2, r3)
     rp_scale = 1.0
-    for dj, hj in ((r0, h0), (r1, h1), (r2, h2), (r3, h3)):
-        gap = dj - rmin
-        if gap > 1e-15:
-            s = hj / gap
-            if s < rp_scale:
-                rp_scale = s
-    if rp_scale < 0.0:
-        rp_scale = 0.0
+    g = r0 - rmin
+    if g > 1e-15 and h0 / g < rp_scale:
+        rp_scale = h0 / g
+    g = r1 - rmin
+    if g > 1e-15 and h1 / g < rp_scale:
+        rp_scale = h1 / g
+    g = r2 - rmin
+    if g > 1e-15 and h2 / g < rp_scale:
+        rp_scale = h2 / g
+    g = r3 - rmin
+    if g > 1e-15 and h3 / g < rp_scale:
+        rp_scale = h3 / g
+    # (h_j >= 0 and gap > 0, so the scale is already >= 0)
     p0 = rp_scale * r0
     p1 = rp_scale * r1
     p2 = rp_scale * r2
@@ -273,19 +286,16 @@ def allocate_fast(
     b1 = t + p1
     b2 = t + p2
     b3 = t + p3
-    # (3) yaw into the remaining headroom
-    yaw_scale = 1.0
-    for bi, di, hi in ((b0, y13, h0), (b1, y24, h1), (b2, y13, h2), (b3, y24, h3)):
-        if di > 1e-15:
-            s = (hi - bi) / di
-        elif di < -1e-15:
-            s = (0.0 - bi) / di
-        else:
-            continue
-        if s < 0.0:
-            s = 0.0
-        if s < yaw_scale:
-            yaw_scale = s
+    # (3) yaw into the remaining headroom: motors 1, 3 move by y13, motors 2, 4 by
+    # y24 = -y13 (exactly), so one sign test picks which bound each motor meets.
+    if y13 > 1e-15:
+        yaw_scale = min(1.0, (h0 - b0) / y13, (0.0 - b1) / y24, (h2 - b2) / y13, (0.0 - b3) / y24)
+    elif y13 < -1e-15:
+        yaw_scale = min(1.0, (0.0 - b0) / y13, (h1 - b1) / y24, (0.0 - b2) / y13, (h3 - b3) / y24)
+    else:
+        yaw_scale = 1.0
+    if yaw_scale < 0.0:
+        yaw_scale = 0.0
     f0 = b0 + yaw_scale * y13
     f1 = b1 + yaw_scale * y24
     f2 = b2 + yaw_scale * y13
@@ -365,16 +375,18 @@ def allocate(
         tr, tp, ty = _floats(torque_frd_n_m, 3, "torque_frd_n_m")
     except ValueError:
         raise ValueError(f"torque_frd_n_m must be 3 finite values, got {torque_frd_n_m}") from None
-    lim = MotorLimits.build(effectiveness, k_motor_n, deadband, duty_max)
+    eff = None if effectiveness is None else _floats(effectiveness, 4, "effectiveness")
+    lim = _limits(eff, k_motor_n, deadband, duty_max)
     f, duty, saturated, rp_scale, yaw_scale = allocate_fast(
         thrust, tr, tp, ty, arm_m, c, deadband, duty_max, lim
     )
+    out = np.array((*f, *duty, *torques_fast(f, arm_m, c)))  # one allocation, three views
     return Allocation(
-        thrust_n=np.array(f),
-        duty=np.array(duty),
+        thrust_n=out[0:4],
+        duty=out[4:8],
         saturated=saturated,
         rp_scale=rp_scale,
         yaw_scale=yaw_scale,
         thrust_total_n=f[0] + f[1] + f[2] + f[3],
-        torque_frd_n_m=np.array(torques_fast(f, arm_m, c)),
+        torque_frd_n_m=out[8:11],
     )
