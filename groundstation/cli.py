@@ -65,7 +65,9 @@ app.add_typer(fault_app, name="fault")
 app.add_typer(payload_app, name="payload")
 app.add_typer(log_app, name="log")
 # --- SCENARIO SUB-COMMANDS: the lead registers them on the next line ------------------------
-# app.add_typer(scenario_app, name="scenario")
+from groundstation.scenario_cli import scenario_app  # noqa: E402
+
+app.add_typer(scenario_app, name="scenario")
 # ------------------------------------------------------------------------------------------
 
 

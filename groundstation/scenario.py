@@ -280,6 +280,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     failure: str | None = None
     completed = False
     notice_sent = False
+    t_flown: float | None = None
     wall_timeout = opts.wall_timeout_s or (sc.duration_s * 1.5 + 30.0 if opts.realtime else
                                            max(60.0, sc.duration_s * 3.0))
     try:
@@ -321,6 +322,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             t = _vehicle_time_s(client)
             if t >= sc.duration_s:
                 completed = True
+                t_flown = t
                 break
             if t >= next_say:
                 say(f"{sc.name}: t={t:.0f} s")
@@ -337,7 +339,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 failure = f"timeout: vehicle time {t:.1f} s of {sc.duration_s:.0f} s after {wall_timeout:.0f} s wall"
                 break
             if sc.fault_notice_eff is not None and not notice_sent and fault_seen:
-                    notice_sent = True
+                notice_sent = True
                 client.param_set("FTC_EFF", sc.fault_notice_eff)
                 say(f"{sc.name}: fault notice FTC_EFF={sc.fault_notice_eff} at t={t:.2f} s")
     finally:
@@ -355,6 +357,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         steady_window_s=(sc.steady_window_s[1] - sc.steady_window_s[0]) if sc.steady_window_s else 5.0,
         hold_end_s=sc.steady_window_s[1] if sc.steady_window_s else None,
     )
+    if t_flown is not None:
+        metrics["sim_time_s"] = t_flown
     sim_time = metrics.get("sim_time_s") or 0.0
     if completed and failure is None and (metrics.get("rms_tracking_error_m") is None):
         failure = "no take-off: the vehicle never left the floor"
