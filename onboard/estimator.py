@@ -38,6 +38,8 @@ def _finite3(x: object) -> tuple[float, float, float] | None:
     """Three finite Python floats from a 3-sequence or array, or None if it is not that."""
     if isinstance(x, np.ndarray):
         x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
+    elif isinstance(x, (str, bytes)):
+        return None
     try:
         a, b, c = x  # type: ignore[misc]
         a, b, c = float(a), float(b), float(c)
@@ -52,6 +54,8 @@ def _finite4(x: object) -> tuple[float, float, float, float] | None:
     """Four finite Python floats from a 4-sequence or array, or None if it is not that."""
     if isinstance(x, np.ndarray):
         x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
+    elif isinstance(x, (str, bytes)):
+        return None
     try:
         a, b, c, d = x  # type: ignore[misc]
         a, b, c, d = float(a), float(b), float(c), float(d)

@@ -122,8 +122,10 @@ def attitude_axis_model(
 def _vec3(v: object, name: str) -> tuple[float, float, float]:
     """Three finite Python floats from a 3-sequence or array (the per-tick edge check)."""
     if isinstance(v, np.ndarray):
-        v = v.reshape(-1).tolist()
+        v = (v if v.ndim == 1 else v.reshape(-1)).tolist()
     try:
+        if isinstance(v, (str, bytes)):
+            raise TypeError
         a, b, c = v  # type: ignore[misc]
         a, b, c = float(a), float(b), float(c)
     except (TypeError, ValueError):
@@ -225,6 +227,8 @@ class AttitudeController:
         w0, w1, w2 = _vec3(rates_rad_s, "rates_rad_s")
         c0, c1, c2 = _vec3(cmd_euler_rad, "cmd_euler_rad")
         try:
+            if isinstance(thrust_n, (str, bytes)):
+                raise TypeError
             thrust = float(thrust_n)
         except (TypeError, ValueError):
             raise ValueError(f"thrust_n must be finite and >= 0, got {thrust_n!r}") from None

@@ -170,6 +170,8 @@ def _floats(x: object, n: int, name: str) -> tuple[float, ...]:
     """
     if isinstance(x, np.ndarray):
         x = x.reshape(-1).tolist()
+    elif isinstance(x, (str, bytes)):
+        raise ValueError(f"{name} must be {n} finite values, got {x!r}")
     try:
         v = tuple(map(float, x))  # type: ignore[call-overload]
     except (TypeError, ValueError):
@@ -366,6 +368,8 @@ def allocate(
     validated floats can call that directly.
     """
     try:
+        if isinstance(thrust_n, (str, bytes)):
+            raise TypeError
         thrust = float(thrust_n)
     except (TypeError, ValueError):
         raise ValueError(f"thrust_n must be a finite number, got {thrust_n!r}") from None

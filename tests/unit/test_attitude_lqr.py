@@ -65,3 +65,117 @@ def test_keyword_construction_and_validation() -> None:
         ctl.update((0, 0, 0), (0, 0, 0), (0, 0, 0), -1.0)
     with pytest.raises(ValueError, match="eff4"):
         ctl.set_effectiveness([1.0, 1.0, 1.0])
+
+
+MIX = np.array([[1.0, 1.0, 1.0, 1.0], [0.0, -1.0, 0.0, 1.0], [-1.0, 0.0, 1.0, 0.0],
+                [1.0, -1.0, 1.0, -1.0]])  # Eq. (3.8), written here
+
+
+def _ref_allocate(thrust, tau, eff, arm=0.2, c=1.0, k=120.0, db=0.06, dmax=0.1):
+    """Numpy allocation, roll/pitch then collective then yaw (same as in test_mixer.py)."""
+    minv = np.linalg.inv(MIX)
+    u = np.array([thrust, -tau[1] / arm, tau[0] / arm, -tau[2] / c])
+    d_rp = minv @ np.array([0.0, u[1], u[2], 0.0])
+    d_yaw = minv @ np.array([0.0, 0.0, 0.0, u[3]])
+    hi = eff * k * (dmax - db)
+    gap = d_rp[None, :] - d_rp[:, None]  # gap[i, j] = d_j - d_i, needs s gap <= hi_j
+    pos = gap > 1e-15
+    ratio = np.where(pos, np.broadcast_to(hi[None, :], gap.shape) / np.where(pos, gap, 1.0), 1.0)
+    rp_scale = float(np.clip(ratio.min(), 0.0, 1.0))
+    rp = rp_scale * d_rp
+    t_lo, t_hi = np.max(-rp), np.min(hi - rp)
+    t_req = thrust / 4.0
+    t = float(np.clip(t_req, t_lo, t_hi)) if t_lo <= t_hi else float(t_lo)
+    base = t + rp
+    lim = np.where(d_yaw > 0, hi - base, -base)
+    big = np.abs(d_yaw) > 1e-15
+    ys = np.where(big, lim / np.where(big, d_yaw, 1.0), 1.0)
+    yaw_scale = float(np.clip(ys.min(), 0.0, 1.0)) if big.any() else 1.0
+    f = np.clip(base + yaw_scale * d_yaw, 0.0, hi)
+    duty = np.clip(db + f / (eff * k), db, dmax)  # eff > 0 here
+    u_f = MIX @ f
+    torque = np.array([arm * u_f[2], -arm * u_f[1], -c * u_f[3]])
+    sat = rp_scale < 1 - 1e-12 or yaw_scale < 1 - 1e-12 or abs(t - t_req) > 1e-12
+    return f, duty, torque, rp_scale, yaw_scale, sat
+
+
+class _RefAttitude:
+    """Straightforward numpy inner loop written here: u = -K x per axis, the allocation of
+    tests/unit/test_mixer.py, and the exact-ZOH motor lag of Eq. (3.7) on the duties."""
+
+    def __init__(self, K: np.ndarray, eff: np.ndarray, thrust_hat: np.ndarray) -> None:
+        self.K, self.eff, self.f_hat = K, eff.copy(), thrust_hat.copy()
+        self.lag = math.exp(-15.0 * 0.01)
+
+    def update(self, ang, rat, cmd, thrust):
+        u = MIX @ self.f_hat
+        tau_hat = np.array([0.2 * u[2], -0.2 * u[1], -1.0 * u[3]])
+        e = (np.asarray(ang) - np.asarray(cmd) + math.pi) % (2 * math.pi) - math.pi
+        x = np.stack([e, np.asarray(rat), tau_hat], axis=1)  # rows: axes; cols: angle, rate, tau
+        tau_cmd = -np.sum(self.K * x, axis=1)
+        f, duty, torque, _, _, sat = _ref_allocate(thrust, tau_cmd, self.eff)
+        f_ss = self.eff * 120.0 * np.maximum(0.0, np.clip(duty, 0.0, 0.1) - 0.06)
+        self.f_hat = self.lag * self.f_hat + (1 - self.lag) * f_ss
+        return f, duty, torque, sat
+
+
+def test_fast_update_matches_numpy_reference_on_random_sequences() -> None:
+    rng = np.random.default_rng(11)
+    n_sat = 0
+    for run in range(12):
+        ctl = AttitudeController()
+        f0 = rng.uniform(0.0, 4.8, 4)
+        ctl.reset(f0)
+        eff = np.ones(4) if run % 3 == 0 else rng.uniform(0.3, 1.0, 4)
+        ctl.set_effectiveness(eff)
+        ref = _RefAttitude(ctl.gains, eff, f0)
+        scale = [0.002, 0.02, 0.5][run % 3]  # small, large, saturating errors
+        for _ in range(150):
+            ang = rng.normal(0.0, scale, 3) + np.array([0.0, 0.0, rng.choice([0.0, 3.1, -3.1])])
+            rat = rng.normal(0.0, 3 * scale, 3)
+            cmd = (rng.normal(0.0, scale), rng.normal(0.0, scale), rng.choice([0.0, -3.1]))
+            thrust = rng.uniform(4.0, 20.0) if run % 3 == 2 else rng.uniform(8.0, 15.0)
+            mc = ctl.update(ang, rat, cmd, thrust)
+            f, duty, torque, sat = ref.update(ang, rat, cmd, thrust)
+            np.testing.assert_allclose(mc.duty, duty, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(mc.thrust_n, f, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(mc.torque_frd_n_m, torque, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ctl.thrust_estimate_n, ref.f_hat, rtol=0, atol=1e-12)
+            assert mc.saturated == sat
+            n_sat += sat
+    # both saturated and unsaturated steps were compared, many of each
+    assert 300 < n_sat < 12 * 150 - 300, n_sat
+
+
+def test_update_accepts_arrays_tuples_lists_alike() -> None:
+    outs = []
+    for conv in (np.array, tuple, list, lambda v: np.array(v).reshape(3, 1)):
+        ctl = AttitudeController()
+        ctl.reset(np.full(4, 3.4))
+        mc = ctl.update(conv([0.01, -0.02, 0.3]), conv([0.1, 0.0, -0.1]),
+                        conv([0.0, 0.01, 0.0]), np.float64(13.7))
+        outs.append(np.concatenate([mc.duty, mc.torque_frd_n_m]))
+    for o in outs[1:]:
+        np.testing.assert_array_equal(o, outs[0])
+    assert isinstance(mc.duty, np.ndarray) and mc.duty.shape == (4,)
+
+
+def test_update_rejects_bad_inputs_with_named_field() -> None:
+    ctl = AttitudeController()
+    ok = (0.0, 0.0, 0.0)
+    cases = [
+        ("euler_rad", ((0.0, 0.0), ok, ok, 12.0)),
+        ("rates_rad_s", (ok, (0.0, float("inf"), 0.0), ok, 12.0)),
+        ("cmd_euler_rad", (ok, ok, "abc", 12.0)),
+        ("cmd_euler_rad", (ok, ok, (0.0, 0.0, float("nan")), 12.0)),
+        ("thrust_n", (ok, ok, ok, float("nan"))),
+        ("thrust_n", (ok, ok, ok, "12")),
+    ]
+    for field, args in cases:
+        with pytest.raises(ValueError, match=field):
+            ctl.update(*args)
+    # a rejected call leaves the state alone
+    np.testing.assert_array_equal(ctl.thrust_estimate_n, np.zeros(4))
+    with pytest.raises(ValueError, match="eff4"):
+        ctl.set_effectiveness([1.0, 1.0, 1.5, 1.0])
+    np.testing.assert_array_equal(ctl.effectiveness, np.ones(4))
