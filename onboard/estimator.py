@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
@@ -34,15 +35,15 @@ class Estimate:
         return -float(self.pos_ned_m[2])
 
 
-def _finite3(x: object) -> tuple[float, float, float] | None:
+def _finite3(x: Any) -> tuple[float, float, float] | None:
     """Three finite Python floats from a 3-sequence or array, or None if it is not that."""
     if isinstance(x, np.ndarray):
         x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
     elif isinstance(x, (str, bytes)):
         return None
     try:
-        a, b, c = x  # type: ignore[misc]
-        a, b, c = float(a), float(b), float(c)
+        xa, xb, xc = x
+        a, b, c = float(xa), float(xb), float(xc)
     except (TypeError, ValueError):
         return None
     if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
@@ -50,15 +51,15 @@ def _finite3(x: object) -> tuple[float, float, float] | None:
     return None
 
 
-def _finite4(x: object) -> tuple[float, float, float, float] | None:
+def _finite4(x: Any) -> tuple[float, float, float, float] | None:
     """Four finite Python floats from a 4-sequence or array, or None if it is not that."""
     if isinstance(x, np.ndarray):
         x = (x if x.ndim == 1 else x.reshape(-1)).tolist()
     elif isinstance(x, (str, bytes)):
         return None
     try:
-        a, b, c, d = x  # type: ignore[misc]
-        a, b, c, d = float(a), float(b), float(c), float(d)
+        xa, xb, xc, xd = x
+        a, b, c, d = float(xa), float(xb), float(xc), float(xd)
     except (TypeError, ValueError):
         return None
     if math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d):

@@ -119,15 +119,15 @@ def attitude_axis_model(
     return m.A, m.B
 
 
-def _vec3(v: object, name: str) -> tuple[float, float, float]:
+def _vec3(v: Any, name: str) -> tuple[float, float, float]:
     """Three finite Python floats from a 3-sequence or array (the per-tick edge check)."""
     if isinstance(v, np.ndarray):
         v = (v if v.ndim == 1 else v.reshape(-1)).tolist()
     try:
         if isinstance(v, (str, bytes)):
             raise TypeError
-        a, b, c = v  # type: ignore[misc]
-        a, b, c = float(a), float(b), float(c)
+        va, vb, vc = v
+        a, b, c = float(va), float(vb), float(vc)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be 3 finite values, got {v!r}") from None
     if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):

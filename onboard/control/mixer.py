@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +163,7 @@ class Allocation:
 Float4 = tuple[float, float, float, float]
 
 
-def _floats(x: object, n: int, name: str) -> tuple[float, ...]:
+def _floats(x: Any, n: int, name: str) -> tuple[float, ...]:
     """``n`` finite Python floats from a sequence or array (any shape with ``n`` elements).
 
     Cheap edge check for the per-tick path: one ``tolist`` and ``math.isfinite`` per value,
@@ -173,7 +174,7 @@ def _floats(x: object, n: int, name: str) -> tuple[float, ...]:
     elif isinstance(x, (str, bytes)):
         raise ValueError(f"{name} must be {n} finite values, got {x!r}")
     try:
-        v = tuple(map(float, x))  # type: ignore[call-overload]
+        v = tuple(map(float, x))
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be {n} finite values, got {x!r}") from None
     if len(v) != n:
