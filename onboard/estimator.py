@@ -191,11 +191,6 @@ class Estimator:
     def estimate(self) -> Estimate:
         """The current estimate; its arrays are fresh (views of one new 12-array)."""
         a = np.array(self._s)
-        return Estimate(
-            pos_ned_m=a[0:3],
-            vel_ned_m_s=a[3:6],
-            euler_rad=a[6:9],
-            rates_rad_s=a[9:12],
-            mocap_age_s=self._t_s - self._last_mocap_s,
-            valid=self._have_mocap,
-        )
+        # positional: pos_ned_m, vel_ned_m_s, euler_rad, rates_rad_s, mocap_age_s, valid
+        return Estimate(a[0:3], a[3:6], a[6:9], a[9:12], self._t_s - self._last_mocap_s,
+                        self._have_mocap)

@@ -247,18 +247,19 @@ class AttitudeController:
         f, duty, saturated, _, _ = allocate_fast(
             thrust, tau_r, tau_p, tau_y, arm, c, deadband, duty_max, lim
         )
-        # Eq. (3.7), exact ZOH, on the duties actually commanded (the HiQ clips to [0, max])
+        # Eq. (3.7), exact ZOH, on the duties actually commanded. The steady-state thrust
+        # is eff K max(0, clip(duty, 0, duty_max) - deadband); the allocated duties already
+        # lie in [deadband, duty_max], so that is exactly eff K (duty - deadband).
         lag, gain = self._lag, self._one_minus_lag
         e0, e1, e2, e3 = lim.eff
         h0, h1, h2, h3 = self._thrust_hat
         d0, d1, d2, d3 = duty
         self._thrust_hat = (
-            lag * h0 + gain * (e0 * (k_motor * max(0.0, min(max(d0, 0.0), duty_max) - deadband))),
-            lag * h1 + gain * (e1 * (k_motor * max(0.0, min(max(d1, 0.0), duty_max) - deadband))),
-            lag * h2 + gain * (e2 * (k_motor * max(0.0, min(max(d2, 0.0), duty_max) - deadband))),
-            lag * h3 + gain * (e3 * (k_motor * max(0.0, min(max(d3, 0.0), duty_max) - deadband))),
+            lag * h0 + gain * (e0 * (k_motor * (d0 - deadband))),
+            lag * h1 + gain * (e1 * (k_motor * (d1 - deadband))),
+            lag * h2 + gain * (e2 * (k_motor * (d2 - deadband))),
+            lag * h3 + gain * (e3 * (k_motor * (d3 - deadband))),
         )
         out = np.array((*duty, *f, *torques_fast(f, arm, c)))  # one allocation, three views
-        return MotorCommand(
-            duty=out[0:4], thrust_n=out[4:8], saturated=saturated, torque_frd_n_m=out[8:11]
-        )
+        # positional: duty, thrust_n, saturated, torque_frd_n_m
+        return MotorCommand(out[0:4], out[4:8], saturated, out[8:11])
