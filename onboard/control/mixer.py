@@ -386,12 +386,6 @@ def allocate(
         thrust, tr, tp, ty, arm_m, c, deadband, duty_max, lim
     )
     out = np.array((*f, *duty, *torques_fast(f, arm_m, c)))  # one allocation, three views
-    return Allocation(
-        thrust_n=out[0:4],
-        duty=out[4:8],
-        saturated=saturated,
-        rp_scale=rp_scale,
-        yaw_scale=yaw_scale,
-        thrust_total_n=f[0] + f[1] + f[2] + f[3],
-        torque_frd_n_m=out[8:11],
-    )
+    # positional: thrust_n, duty, saturated, rp_scale, yaw_scale, thrust_total_n, torque_frd_n_m
+    return Allocation(out[0:4], out[4:8], saturated, rp_scale, yaw_scale,
+                      f[0] + f[1] + f[2] + f[3], out[8:11])
