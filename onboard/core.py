@@ -201,7 +201,7 @@ class Autopilot:
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
-            self._tick_us = (time.perf_counter() - t0) * 1e6
+            self._tick_us = max(self._tick_us, (time.perf_counter() - t0) * 1e6)
             self._telemetry(now, est, to_ground)
         if now.wall_s >= self._next_hb_wall:
             self._next_hb_wall = now.wall_s + 1.0
@@ -772,6 +772,7 @@ class Autopilot:
                             ("LATE_US", self._late_us_max)):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self._late_us_max = 0.0
+        self._tick_us = 0.0  # TICK_US is the slowest tick of each telemetry period
         if self.flying:
             for i, axis in enumerate(AXES):
                 cmd = self.last_cmd.get(axis)

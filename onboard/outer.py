@@ -59,7 +59,8 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
         from onboard.control.config import EfficientMpcConfig, MpcConfig
         from onboard.control.models import axis_discrete
 
-        model = axis_discrete(axis, mass_kg, ts_s)
+        lag = params["MPC_LAG_XY_S" if xy else "MPC_LAG_ALT_S"]
+        model = axis_discrete(axis, mass_kg, ts_s, lag_s=lag)
         if kind == "mpc":
             from onboard.control.mpc import IntegralMpc
 

@@ -20,7 +20,7 @@ G_M_S2 = 9.81
 
 
 def axis_continuous(
-    axis: Axis, mass_kg: float, drag_n_s_m: float = 0.0, gain: float = 1.0
+    axis: Axis, mass_kg: float, drag_n_s_m: float = 0.0, gain: float = 1.0, lag_s: float = 0.0
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Continuous (A, B, C) of one axis, Eq. (3.9)-(3.11).
 
@@ -33,6 +33,11 @@ def axis_continuous(
         Linear drag K_i (N s/m), >= 0.
     gain : float
         Input effectiveness (dimensionless), > 0.
+    lag_s : float
+        Time constant (s) of the closed inner loop between the commanded and the achieved input,
+        >= 0. 0 is the thesis's model (the input acts at once); > 0 adds a first-order state
+        [position, velocity, achieved input], which the inner attitude loop and the motors
+        (Eq. 3.7) put between the MPC and the body.
     """
     if mass_kg <= 0:
         raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
@@ -43,9 +48,16 @@ def axis_continuous(
     b = G_M_S2 if axis in ("north", "east") else 1.0 / mass_kg
     if axis not in ("north", "east", "alt"):
         raise ValueError(f"unknown axis {axis!r}")
-    A = np.array([[0.0, 1.0], [0.0, -drag_n_s_m / mass_kg]])
-    B = np.array([[0.0], [b * gain]])
-    C = np.array([[1.0, 0.0]])
+    if not (np.isfinite(lag_s) and lag_s >= 0):
+        raise ValueError(f"lag_s must be >= 0, got {lag_s}")
+    if lag_s == 0.0:
+        A = np.array([[0.0, 1.0], [0.0, -drag_n_s_m / mass_kg]])
+        B = np.array([[0.0], [b * gain]])
+        C = np.array([[1.0, 0.0]])
+        return A, B, C
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -drag_n_s_m / mass_kg, b * gain], [0.0, 0.0, -1.0 / lag_s]])
+    B = np.array([[0.0], [0.0], [1.0 / lag_s]])
+    C = np.array([[1.0, 0.0, 0.0]])
     return A, B, C
 
 
@@ -62,7 +74,8 @@ def discretise(A: FloatArray, B: FloatArray, C: FloatArray, ts_s: float) -> Disc
 
 
 def axis_discrete(
-    axis: Axis, mass_kg: float, ts_s: float, drag_n_s_m: float = 0.0, gain: float = 1.0
+    axis: Axis, mass_kg: float, ts_s: float, drag_n_s_m: float = 0.0, gain: float = 1.0,
+    lag_s: float = 0.0,
 ) -> DiscreteModel:
     """ZOH model of one axis at sample time ``ts_s`` (s)."""
-    return discretise(*axis_continuous(axis, mass_kg, drag_n_s_m, gain), ts_s)
+    return discretise(*axis_continuous(axis, mass_kg, drag_n_s_m, gain, lag_s), ts_s)
