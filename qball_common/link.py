@@ -14,14 +14,25 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import dataclasses
 import errno
+import hashlib
 import select
 import socket
+import time
 from collections.abc import Iterator
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["Endpoint", "EndpointError", "LinkStats", "UdpLink", "mavlink", "parse_endpoint"]
+from qball_common.signing import (
+    NEW_STREAM_WINDOW_TICKS,
+    SigningConfig,
+    now_timestamp,
+    read_timestamp,
+    write_timestamp,
+)
+
+__all__ = ["Endpoint", "EndpointError", "LinkStats", "SigningConfig", "UdpLink", "free_udp_port",
+           "mavlink", "parse_endpoint"]
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
@@ -56,7 +67,8 @@ def parse_endpoint(text: str) -> Endpoint:
     """
     parts = text.strip().split(":")
     if len(parts) != 3:
-        raise EndpointError(f"endpoint {text!r}: expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14550")
+        raise EndpointError(
+            f"endpoint {text!r}: expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14550")
     scheme, host, port_text = parts
     if scheme not in _SCHEMES:
         raise EndpointError(f"endpoint {text!r}: unknown scheme {scheme!r} (use udpin or udpout)")
@@ -87,6 +99,16 @@ class LinkStats:
     bad_frames: int = 0
     send_errors: int = 0
     last_rx_monotonic: float = 0.0
+    # MAVLink 2 signing (only with a key): frames rejected, by reason
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+    rejected_replay: int = 0
+    signed_in: int = 0
+
+    @property
+    def rejected_signing(self) -> int:
+        """Every frame dropped by the signing rules."""
+        return self.rejected_unsigned + self.rejected_bad_signature + self.rejected_replay
 
 
 class UdpLink:
@@ -98,13 +120,17 @@ class UdpLink:
         Where to bind (``udpin``) or send (``udpout``).
     sysid, compid : int
         Our identity: the header of every message we send.
-    signing : optional
-        Reserved for MAVLink 2 signing (see issue 7).
+    signing : SigningConfig, optional
+        MAVLink 2 signing: every frame we send is signed; a received frame is accepted only
+        with a valid signature and a timestamp above its stream's last one (HEARTBEAT and
+        RADIO_STATUS may come unsigned); rejections are counted in :attr:`stats`. The
+        timestamp starts at ``max(stored + 1, now)`` and persists on close (and every second).
 
     Nothing happens until :meth:`open`; use it as a context manager so the socket closes.
     """
 
-    def __init__(self, endpoint: Endpoint | str, sysid: int, compid: int) -> None:
+    def __init__(self, endpoint: Endpoint | str, sysid: int, compid: int,
+                 signing: SigningConfig | None = None) -> None:
         self.endpoint = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         self.sysid = sysid
         self.compid = compid
@@ -113,6 +139,87 @@ class UdpLink:
         self._sock: socket.socket | None = None
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
+        self.signing: SigningConfig | None = None
+        self._floor_ts = 0
+        self._sig_fail: str | None = None
+        self._next_ts_save = 0.0
+        if signing is not None:
+            self.set_signing(signing)
+
+    # -- signing ---------------------------------------------------------------------------
+    def set_signing(self, signing: SigningConfig | None, initial_timestamp: int = 0) -> None:
+        """Start (or, with None, stop) signing on this link; callable while open."""
+        if self.signing is not None:
+            self.save_timestamp()
+        sg = self.mav.signing
+        self.signing = signing
+        if signing is None:
+            sg.secret_key = None
+            sg.sign_outgoing = False
+            sg.allow_unsigned_callback = None
+            sg.stream_timestamps = {}
+            return
+        stored = read_timestamp(signing.timestamp_path)
+        now = now_timestamp()
+        # Frames signed or accepted before a restart sit at or below max(stored, now): replays.
+        self._floor_ts = max(stored, now)
+        sg.secret_key = signing.key
+        sg.link_id = signing.link_id
+        sg.timestamp = max(stored + 1, now, int(initial_timestamp))
+        sg.sign_outgoing = True
+        sg.stream_timestamps = {}
+        sg.allow_unsigned_callback = self._allow_unsigned
+        # pymavlink records a stream's timestamp before it checks the signature, so one forged
+        # frame with a huge timestamp would lock the stream out: check the signature first.
+        self.mav.check_signature = self._check_signature  # type: ignore[method-assign]
+
+    def _check_signature(self, msgbuf: bytearray, src_sys: int, src_comp: int) -> bool:
+        sg = self.mav.signing
+        key = sg.secret_key
+        h = hashlib.sha256()
+        h.update(key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            self._sig_fail = "bad"
+            return False
+        ts = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        stream = (msgbuf[-13], src_sys, src_comp)
+        last = sg.stream_timestamps.get(stream)
+        if last is not None:
+            if ts <= last:
+                self._sig_fail = "replay"
+                return False
+        elif ts <= self._floor_ts or ts + NEW_STREAM_WINDOW_TICKS < sg.timestamp:
+            self._sig_fail = "replay"  # older than our restart or a minute behind our clock
+            return False
+        sg.stream_timestamps[stream] = ts
+        sg.timestamp = max(sg.timestamp, ts)
+        self.stats.signed_in += 1
+        return True
+
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        assert self.signing is not None
+        reason, self._sig_fail = self._sig_fail, None
+        if msg_id in self.signing.allow_unsigned_ids:
+            return True
+        if reason == "bad":
+            self.stats.rejected_bad_signature += 1
+        elif reason == "replay":
+            self.stats.rejected_replay += 1
+        else:
+            self.stats.rejected_unsigned += 1
+        return False
+
+    def save_timestamp(self) -> None:
+        """Persist the signing timestamp (``FILE.ts``) so a restart starts above it."""
+        if self.signing is not None:
+            write_timestamp(self.signing.timestamp_path, self.mav.signing.timestamp)
+
+    def _maybe_save_timestamp(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_ts_save:
+            self._next_ts_save = now + 1.0
+            self.save_timestamp()
 
     # -- lifecycle -------------------------------------------------------------------------
     def open(self) -> UdpLink:
@@ -129,6 +236,7 @@ class UdpLink:
         return self
 
     def close(self) -> None:
+        self.save_timestamp()
         if self._sock is not None:
             self._sock.close()
             self._sock = None
@@ -173,6 +281,7 @@ class UdpLink:
 
     def decode(self, data: bytes) -> list[Any]:
         """Decode one datagram into valid messages; bad bytes are counted, not raised."""
+        rejected_before = self.stats.rejected_signing
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed payloads despite robust mode
@@ -181,11 +290,18 @@ class UdpLink:
             self.mav.buf_index = 0
             return []
         good = []
+        # Signing rejections surface as BAD_DATA too; they are counted on their own.
+        sig_rejects = self.stats.rejected_signing - rejected_before
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
-                self.stats.bad_frames += 1
+                if sig_rejects > 0:
+                    sig_rejects -= 1
+                else:
+                    self.stats.bad_frames += 1
             else:
                 good.append(msg)
+        if self.signing is not None:
+            self._maybe_save_timestamp()
         if not msgs and data:
             # Bytes that never formed a frame: keep the parser from holding a partial frame
             # that would swallow the next valid datagram.
@@ -213,6 +329,10 @@ class UdpLink:
         Returns False when there is no peer yet or the socket refused.
         """
         mav = self.mav
+        if self.signing is not None:
+            # The timestamp follows the wall clock, so a peer that restarts accepts us.
+            mav.signing.timestamp = max(mav.signing.timestamp, now_timestamp())
+            self._maybe_save_timestamp()
         saved = (mav.srcSystem, mav.srcComponent)
         if as_sysid is not None:
             mav.srcSystem = as_sysid
@@ -237,7 +357,18 @@ class UdpLink:
         return True
 
     def forward(self, msg: Any) -> bool:
-        """Send a received message on unchanged (its own header, seq and CRC)."""
+        """Send a received message on unchanged (its own header, seq and CRC).
+
+        On a signed link the message is re-packed under its own source ids and signed with
+        our key (an unsigned frame would be rejected by the peer).
+        """
+        if self.signing is not None:
+            try:
+                return self.send(msg, as_sysid=msg.get_srcSystem(),
+                                 as_compid=msg.get_srcComponent())
+            except Exception:  # a message pymavlink cannot re-pack (unknown id): dropped
+                self.stats.send_errors += 1
+                return False
         return self.send_bytes(bytes(msg.get_msgbuf()))
 
 
