@@ -23,7 +23,7 @@ import numpy as np
 from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference
 from onboard.estimator import Estimate, Estimator
 from onboard.mission import MissionProtocol
-from onboard.outer import build_axis_controller
+from onboard.outer import build_axis_controller, output_limits
 from onboard.params import SPECS, ParamError, ParamStore
 from qball_common.frames import quat_from_euler
 from qball_common.ids import GCS_COMPID, HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODE_NAMES, MODES, SIM_COMPID
@@ -140,6 +140,7 @@ class Autopilot:
         self.controllers: dict[str, AxisController] = {}
         self.u = {"north": 0.0, "east": 0.0, "alt": 0.0}
         self.last_cmd: dict[str, AxisCommand] = {}
+        self._bound_sp: dict[str, float | None] = {}
         self._params_version = params.version
         self._next_mpc_s = 0.0
         self._vehicle_s = 0.0
@@ -166,7 +167,11 @@ class Autopilot:
         self._fence_breached = False
         self._batt_low = False
         self._battery_v = math.nan
-        self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0}
+        self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0,
+                         "setup_signing_refused": 0}
+        self._next_foreign_note_wall = -math.inf
+        # A SETUP_SIGNING accepted by the core: (key, initial timestamp) for the process to apply.
+        self.signing_request: tuple[bytes, int] | None = None
 
     # ------------------------------------------------------------------ public API
     def tick(self, now: Now, inputs: TickInputs) -> TickOutputs:
@@ -231,8 +236,15 @@ class Autopilot:
             return
         if not allowed:
             self.counters["foreign_commands"] += 1
+            if now.wall_s >= self._next_foreign_note_wall:  # one note per second at most
+                self._next_foreign_note_wall = now.wall_s + 1.0
+                self._event(mavlink.MAV_SEVERITY_WARNING,
+                            f"refused {t[:20]} from sysid {src_sys}")
             if t in ("COMMAND_LONG", "COMMAND_INT"):
                 to_ground.append(self._ack(msg, mavlink.MAV_RESULT_DENIED))
+            return
+        if t == "SETUP_SIGNING":
+            self._setup_signing(msg)
             return
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             to_ground.append(self._command(msg, now, to_sim))
@@ -263,6 +275,20 @@ class Autopilot:
                 if name not in self._param_names():
                     return
             to_ground.append(self._param_value(name, self.params[name], self.params.index_of(name), len(SPECS)))
+
+    def _setup_signing(self, msg: Any) -> None:
+        """SETUP_SIGNING: a new key (all zero = signing off), refused while armed.
+
+        The key is handed to the process (``signing_request``) and never written to an event.
+        """
+        if self.armed:
+            self.counters["setup_signing_refused"] += 1
+            self._event(mavlink.MAV_SEVERITY_WARNING, "signing setup refused: armed")
+            return
+        key = bytes(msg.secret_key)
+        self.signing_request = (key, int(msg.initial_timestamp))
+        self._event(mavlink.MAV_SEVERITY_INFO,
+                    "signing disabled" if not any(key) else "signing key updated")
 
     def _param_names(self) -> set[str]:
         return {s.name for s in SPECS}
@@ -488,6 +514,9 @@ class Autopilot:
                 now.wall_s - self._last_frame_wall > p["FS_SIM_TMO_S"]:
             self._sim_link_lost = True
             self._event(mavlink.MAV_SEVERITY_CRITICAL, "vehicle link lost")
+            if self.armed:  # no sensors, no control: outputs to motor stop
+                self._duty = np.full(4, PWM_STOP)
+                self._do_disarm("vehicle link lost")
         if not (self.armed and self.flying):
             return
         if self.mode == MODES["GUIDED"] and self._sp_stream_started and self._last_sp_wall is not None and \
@@ -619,6 +648,7 @@ class Autopilot:
             if self._effectiveness < 1.0:
                 ctrl.set_effectiveness(self._effectiveness, bool(self.params.get_int("FTC_RELAX")))
             self.controllers[axis] = ctrl
+        self._bound_sp = {}
 
     def _rebuild_controllers(self) -> None:
         if self.flying:
@@ -694,6 +724,7 @@ class Autopilot:
             refs = self._references(t_s)
             y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
             qp_s, qp_it = 0.0, 0
+            self._output_bounds(refs)
             for axis in AXES:
                 cmd = self.controllers[axis].update(t_s, y[axis], refs[axis])
                 self.u[axis] = cmd.u
@@ -703,6 +734,21 @@ class Autopilot:
                     qp_it += cmd.solution.iterations
             self._qp_us, self._qp_it = qp_s * 1e6, qp_it
         return self._inner(est)
+
+    def _output_bounds(self, refs: dict[str, AxisReference]) -> None:
+        """Output constraints (Eq. 2.35) as a band around the set-point, re-applied when it moves.
+
+        Not during take-off and landing ramps: the band is for holding a set-point.
+        """
+        for axis in AXES:
+            ctrl = self.controllers[axis]
+            if not hasattr(ctrl, "set_limits"):
+                continue
+            want = None if self.ramp is not None else refs[axis].setpoint
+            if self._bound_sp.get(axis, "unset") == want:
+                continue
+            self._bound_sp[axis] = want
+            ctrl.set_limits(output_limits(self.params, axis, want))
 
     def _inner(self, est: Estimate) -> np.ndarray:
         mass = self._lift_base_mass()

@@ -24,7 +24,8 @@ class OuterConfig:
     tick_dt_s: float
 
 
-def _limits(params: ParamStore, axis: Axis, setpoint: float | None):
+def output_limits(params: ParamStore, axis: Axis, setpoint: float | None):
+    """The u/du bounds of ``axis`` with, when configured and ``setpoint`` is given, a y band."""
     from onboard.control.config import AxisLimits
 
     if axis == "alt":
@@ -53,7 +54,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
     """One axis controller of the type named by ``CTRL_TYPE``."""
     kind = params.enum("CTRL_TYPE")
     ts_s = params["MPC_TS_S"]
-    limits = _limits(params, axis, None)
+    limits = output_limits(params, axis, None)
     xy = axis != "alt"
     if kind in ("mpc", "mpc-efficient"):
         from onboard.control.config import EfficientMpcConfig, MpcConfig
@@ -71,6 +72,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
                 ts_s=ts_s,
                 constraint_policy=params.enum("MPC_CON_POL"),
                 solver=params.enum("MPC_SOLVER"),
+                observer_alpha=params["MPC_OBS_A_XY" if xy else "MPC_OBS_A_ALT"],
             )
             return IntegralMpc(axis, model, cfg, limits)
         from onboard.control.efficient import EfficientMpc

@@ -182,8 +182,9 @@ class Simulator:
             raise ValueError(f"effectiveness: {effectiveness!r} outside [0, 1]")
         for i in self._motors(motor):
             self._eff[i] = float(effectiveness)
-        self.emit_event("fault applied",
-                        f"motor {motor or 'all'} effectiveness {effectiveness:.3f}")
+        mask = 15 if motor == 0 else 1 << (motor - 1)
+        self.emit_event("fault applied", f"fault applied t={self.t_s:.2f} mask={mask} "
+                        f"eff={effectiveness:.3f}")
 
     def set_motor_off(self, motor: int, off: bool = True) -> None:
         """Switch motor ``motor`` (1..4, 0 = all) off (INJECT_FAILURE OFF) or back on (OK).
@@ -194,8 +195,10 @@ class Simulator:
             self._motor_off[i] = off
             if not off:
                 self._eff[i] = 1.0
-        self.emit_event("motor off" if off else "motor on", f"motor {motor or 'all'} "
-                        + ("off" if off else "on"))
+        mask = 15 if motor == 0 else 1 << (motor - 1)
+        self.emit_event("motor off" if off else "motor on",
+                        (f"fault applied t={self.t_s:.2f} mask={mask} eff=0.000 (motor off)" if off
+                         else f"motor {motor or 'all'} on t={self.t_s:.2f}"))
 
     def schedule_fault(self, t_s: float, effectiveness: float, mask: int = 15) -> None:
         """At simulation time ``t_s`` set the motors in ``mask`` (bit 0 = motor 1) to
@@ -243,8 +246,8 @@ class Simulator:
             for i in range(4):
                 if self._fault_mask & (1 << i):
                     self._eff[i] = self._fault_eff
-            self.emit_event("fault applied", f"motors mask {self._fault_mask} effectiveness "
-                            f"{self._fault_eff:.3f} t={t0:.2f}")
+            self.emit_event("fault applied", f"fault applied t={t0:.2f} mask={self._fault_mask} "
+                            f"eff={self._fault_eff:.3f}")
             self._fault_t_s = None
         # Eq. (3.7): u = max(0, clamp(duty, 0, 0.1) - 0.06), thrust target K_motor eff u.
         scale = p.k_motor_n * self.battery_factor if cmd.armed else 0.0

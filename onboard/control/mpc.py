@@ -142,14 +142,30 @@ class IntegralMpc:
         I_minus = np.eye(Am.shape[0]) - self._Am_inv
         self._vel_row = I_minus[0]
 
+    _QP_FIELDS = ("_nz", "_soft", "_y_rows", "H", "A_qp", "_b0", "_bu", "_Bx", "_f_x", "_f_r", "_f_1")
+
     def _build_constraints(self) -> None:
+        """The QP of the configured bounds and, when the output bounds are hard, its soft twin.
+
+        Hard output bounds (Eq. 2.37) can be infeasible (the output already outside its band, or
+        not reachable within one move): then the step is re-solved with the same bounds made soft
+        (Eq. 2.35), which keeps u and du within their hard bounds and moves y back toward its
+        band as fast as they allow. That is the documented fallback for ``"infeasible"``.
+        """
+        self._soft_twin: dict[str, object] | None = None
+        if self._limits.has_output_bounds and not self._limits.y_soft:
+            self._assemble(force_soft=True)
+            self._soft_twin = {k: getattr(self, k) for k in self._QP_FIELDS}
+        self._assemble(force_soft=False)
+
+    def _assemble(self, force_soft: bool) -> None:
         """Rows of A z <= b with b = b0 + bu * u_prev + Bx @ x (Eq. 2.37), finite rows only."""
         cfg, lim = self.config, self._limits
         nc, np_ = cfg.nc, cfg.np_
         first = cfg.constraint_policy == "first"
         ku = 1 if first else nc
         ky = 1 if first else np_
-        soft = lim.has_output_bounds and lim.y_soft
+        soft = lim.has_output_bounds and (lim.y_soft or force_soft)
         nz = nc + (1 if soft else 0)
         n = self._aug[0].shape[0]
         rows: list[FloatArray] = []
@@ -219,6 +235,7 @@ class IntegralMpc:
             raise ValueError("closed-form solver needs constraint_policy='first'")
         self.solver: QpSolver = solver
         self.solver_name = resolved
+        self._twin_solver: QpSolver = make_solver(resolved)  # own set-up for the soft twin
 
     def set_limits(self, limits: AxisLimits) -> None:
         """New bounds (state kept). Effectiveness relaxation, if any, is re-applied."""
@@ -294,6 +311,20 @@ class IntegralMpc:
         x = self.x_hat
         H, f, A, b = self.build_qp(x, self.u_prev, ref)
         sol = self.solver.solve(H, f, A, b)
+        if sol.status == "infeasible" and self._soft_twin is not None:
+            hard = {k: getattr(self, k) for k in self._QP_FIELDS}
+            for k, v in self._soft_twin.items():
+                setattr(self, k, v)
+            try:
+                H2, f2, A2, b2 = self.build_qp(x, self.u_prev, ref)
+                soft = self._twin_solver.solve(H2, f2, A2, b2)
+            finally:
+                for k, v in hard.items():
+                    setattr(self, k, v)
+            if soft.status == "optimal":
+                # Still "infeasible" (the hard bounds could not be met); du from the soft twin.
+                sol = Solution(soft.du[: self.config.nc], "infeasible", sol.iterations + soft.iterations,
+                               sol.solve_time_s + soft.solve_time_s, soft.active_set)
         self.last_solution = sol
         z = sol.du
         if not np.all(np.isfinite(z)):
