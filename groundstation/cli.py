@@ -81,6 +81,7 @@ class Options:
     target_sysid: int
     timeout_s: float
     retries: int
+    signing_key: str | None = None  # MAVLink 2 signing key file (checked in the callback)
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
@@ -105,14 +106,23 @@ def _global(
         float, typer.Option(help="Seconds to wait for the vehicle and for each reply.")
     ] = 3.0,
     retries: Annotated[int, typer.Option(help="Re-sends per exchange.")] = 3,
+    signing_key: Annotated[str | None, typer.Option(
+        "--signing-key", metavar="FILE", help="MAVLink 2 signing key file (mode 0600).")] = None,
 ) -> None:
     """Ground station for the Qball-X4 MPC autopilot."""
     try:
         parse_endpoint(link)
     except EndpointError as exc:
         raise typer.BadParameter(str(exc), param_hint="--link") from None
+    if signing_key is not None:
+        from qball_common.signing import SigningKeyError, load_key
+
+        try:
+            load_key(signing_key)
+        except SigningKeyError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--signing-key") from None
     try:
-        ctx.obj = Options(link, sysid, GCS_COMPID, target_sysid, timeout, retries)
+        ctx.obj = Options(link, sysid, GCS_COMPID, target_sysid, timeout, retries, signing_key)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
 
@@ -164,7 +174,12 @@ def _guard(cmd: str) -> Callable[[F], F]:
 def _session(ctx: typer.Context, wait: bool = True) -> Iterator[GroundClient]:
     """Open the link, make the client, wait for the autopilot's heartbeat; close at the end."""
     opts = _opts(ctx)
-    link = UdpLink(opts.link, opts.sysid, opts.compid)
+    signing = None
+    if opts.signing_key is not None:
+        from qball_common.signing import SigningConfig
+
+        signing = SigningConfig.from_key_file(opts.signing_key)
+    link = UdpLink(opts.link, opts.sysid, opts.compid, signing=signing)
     try:
         link.open()
     except OSError as exc:
@@ -701,6 +716,9 @@ class _Stop:
             signal.signal(s, prev)
 
 
+LINK_LOST_S = 2.5  # record: no autopilot HEARTBEAT (1 Hz) for this long -> "link lost"
+
+
 def _default_log_path(prefix: str) -> Path:
     return Path("logs") / f"{prefix}-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap"
 
@@ -738,8 +756,18 @@ def record(
                         continue
                     rec.set_metadata(f"parameters_{comp}", values)
             end = time.monotonic() + duration if duration > 0 else math.inf
+            lost = False
             while not stopper.stop and time.monotonic() < end:
                 client.pump(0.1)
+                age = client.state.age_s(opts.target_sysid, AUTOPILOT_COMPID, "HEARTBEAT",
+                                         time.monotonic())
+                if not lost and age is not None and age > LINK_LOST_S:
+                    lost = True
+                    typer.echo(f"record: vehicle link lost (no HEARTBEAT for {age:.1f} s)",
+                               err=True)
+                elif lost and age is not None and age <= LINK_LOST_S:
+                    lost = False
+                    typer.echo("record: vehicle link back", err=True)
         finally:
             rec.finish()
     stats = getattr(rec, "stats", {}) or {}
@@ -891,6 +919,23 @@ def log_recover(
     rep = logio.recover(file, out_path)
     kept = rep.get("messages", rep.get("message_count", "?")) if isinstance(rep, dict) else "?"
     typer.echo(f"log recover: {kept} messages kept in {out_path}")
+
+
+key_app = typer.Typer(help="MAVLink 2 signing keys.", no_args_is_help=True)
+app.add_typer(key_app, name="key")
+
+
+@key_app.command("generate")
+@_guard("key generate")
+def key_generate(
+    file: Annotated[Path, typer.Argument(dir_okay=False, help="Key file to write (mode 0600).")],
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+) -> None:
+    """Write a new 32-byte signing key as 64 hex characters (mode 0600)."""
+    from qball_common.signing import generate_key_file
+
+    generate_key_file(file, overwrite=force)
+    typer.echo(f"key generate: wrote {file} (mode 0600); use it as --signing-key on both sides")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -25,6 +25,7 @@ from onboard.core import Autopilot, Now, TickInputs
 from onboard.params import ParamError, ParamStore
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
+from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
 
 # Emulator messages the controller consumes and does not forward (sensors).
 SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}
@@ -39,6 +40,7 @@ class Options:
     lockstep: bool
     params: str | None
     duration_s: float | None = None
+    signing_key: str | None = None  # key file: MAVLink 2 signing on the ground links
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Options:
@@ -55,7 +57,14 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
                       help="tick on wall-clock deadlines with the latest sensors")
     ap.add_argument("--params", default=None, help="TOML file of parameter values")
     ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing key file (mode 0600) for the ground links")
     ns = ap.parse_args(argv)
+    if ns.signing_key is not None:
+        try:
+            load_key(ns.signing_key)
+        except SigningKeyError as exc:
+            ap.error(f"--signing-key: {exc}")
     gcs = tuple(ns.gcs_link or ["udpout:127.0.0.1:14550"])
     try:
         parse_endpoint(ns.sim_link)
@@ -67,7 +76,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         ap.error(f"--rate-hz {ns.rate_hz}: must be within 10..1000")
     if ns.params is not None and not Path(ns.params).is_file():
         ap.error(f"--params {ns.params}: no such file")
-    return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s)
+    return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s,
+                   ns.signing_key)
 
 
 class OnboardProcess:
@@ -77,7 +87,9 @@ class OnboardProcess:
         self.opts = opts
         self.core = Autopilot(params, rate_hz=opts.rate_hz)
         self.sim = UdpLink(opts.sim_link, VEHICLE_SYSID, AUTOPILOT_COMPID)
-        self.gcs = [UdpLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID) for g in opts.gcs_links]
+        self._key_path = opts.signing_key
+        self.gcs = [UdpLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))
+                    for i, g in enumerate(opts.gcs_links)]
         self.stop = False
         self._inputs = TickInputs()
         self._latest_gyro = np.zeros(3)
@@ -94,6 +106,9 @@ class OnboardProcess:
         frame = False
         for link in self.gcs:
             for msg in link.poll():
+                if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
+                    self._inputs.ground.append(msg)
+                    continue
                 tc = getattr(msg, "target_component", None)
                 ts = getattr(msg, "target_system", None)
                 if tc == SIM_COMPID and ts in (VEHICLE_SYSID, 0):
@@ -145,7 +160,24 @@ class OnboardProcess:
         wall = time.monotonic()
         self._last_tick_wall = wall
         out = self.core.tick(Now(self._vehicle_s, wall), inputs)
+        if self.core.signing_request is not None:
+            self._apply_signing(*self.core.signing_request)
+            self.core.signing_request = None
         return out
+
+    # ---------------------------------------------------------------- signing
+    def _signing(self, link_id: int, key: bytes | None = None) -> SigningConfig | None:
+        if key is None:
+            if self._key_path is None:
+                return None
+            return SigningConfig.from_key_file(self._key_path, link_id)
+        ts = ts_path(self._key_path) if self._key_path is not None else None
+        return SigningConfig(key, link_id, ts)
+
+    def _apply_signing(self, key: bytes, initial_timestamp: int) -> None:
+        """SETUP_SIGNING accepted by the core: the new key on every ground link (zero = off)."""
+        for i, link in enumerate(self.gcs):
+            link.set_signing(self._signing(i, key) if any(key) else None, initial_timestamp)
 
     # ---------------------------------------------------------------- loops
     def run(self) -> int:
