@@ -690,7 +690,7 @@ class Autopilot:
                 self.ref_alt_m = min(goal, self.ref_alt_m + rate * ts)
             else:
                 self.ref_alt_m = max(goal, self.ref_alt_m - rate * ts)
-            if self.ref_alt_m == goal:
+            if self.ref_alt_m == goal and goal > 0.0:  # a landing ramp stays until touch-down
                 self.ramp = None
             self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s)
         else:

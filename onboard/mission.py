@@ -99,7 +99,9 @@ def item_from_msg(msg: object) -> tuple[Item | None, int]:
 
 def item_to_msg(item: Item, target_sysid: int, target_compid: int) -> object:
     return mavlink.MAVLink_mission_item_int_message(
-        target_sysid, target_compid, item.seq, item.frame, item.command, 0, item.autocontinue,
+        # current = 1 on item 0, as other autopilots answer a download (ground tools expect it)
+        target_sysid, target_compid, item.seq, item.frame, item.command, int(item.seq == 0),
+        item.autocontinue,
         item.param1, item.param2, item.param3, item.param4,
         int(round(item.north_m * XY_SCALE)), int(round(item.east_m * XY_SCALE)), item.down_m,
         mavlink.MAV_MISSION_TYPE_MISSION,
