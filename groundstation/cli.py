@@ -239,7 +239,7 @@ def status(
         end = time.monotonic() + min(1.0, _opts(ctx).timeout_s)
         while time.monotonic() < end and (
             client.position_ned() is None
-            or client.state.get_any(client.target_sysid, "ATTITUDE") is None
+            or client.state.get(client.target_sysid, client.target_compid, "ATTITUDE") is None
         ):
             client.pump(0.05)
         shown = 0

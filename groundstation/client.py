@@ -1120,6 +1120,7 @@ class GroundClient:
         return self.send(msg)
 
     def position_ned(self) -> tuple[float, float, float] | None:
-        """Latest LOCAL_POSITION_NED of the vehicle as (north_m, east_m, alt_m)."""
-        pos = self.state.get_any(self.target_sysid, "LOCAL_POSITION_NED")
+        """Latest LOCAL_POSITION_NED of the target (the autopilot's estimate, never the
+        emulator's forwarded truth) as (north_m, east_m, alt_m)."""
+        pos = self.state.get(self.target_sysid, self.target_compid, "LOCAL_POSITION_NED")
         return None if pos is None else (float(pos.x), float(pos.y), -float(pos.z))

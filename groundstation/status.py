@@ -12,7 +12,7 @@ import dataclasses
 import math
 from typing import Any
 
-from qball_common.ids import MODE_NAMES
+from qball_common.ids import MODE_NAMES, SIM_COMPID
 
 __all__ = ["LinkQuality", "TelemetryState", "format_status", "snapshot"]
 
@@ -82,11 +82,18 @@ class TelemetryState:
     def get(self, sysid: int, compid: int, name: str) -> Any:
         return self.latest.get((sysid, compid, name))
 
-    def get_any(self, sysid: int, name: str) -> Any:
-        """Latest ``name`` from any component of ``sysid`` (most recent receive wins)."""
+    def get_any(self, sysid: int, name: str, *, include_truth: bool = False) -> Any:
+        """Latest ``name`` from any component of ``sysid`` (most recent receive wins).
+
+        The emulator's component (``SIM_COMPID``) forwards ground truth under the same message
+        names as the autopilot's estimate (LOCAL_POSITION_NED, ATTITUDE); it is skipped unless
+        ``include_truth``, so truth never shows as the estimate.
+        """
         best, best_t = None, -math.inf
         for (s, _c, n), msg in self.latest.items():
-            if s == sysid and n == name and self.rx_time_s[(s, _c, n)] > best_t:
+            if s != sysid or n != name or (_c == SIM_COMPID and not include_truth):
+                continue
+            if self.rx_time_s[(s, _c, n)] > best_t:
                 best, best_t = msg, self.rx_time_s[(s, _c, n)]
         return best
 
@@ -103,7 +110,11 @@ def _num(value: Any, digits: int = 3) -> float | None:
 
 
 def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> dict[str, Any]:
-    """A JSON-ready dict: mode, armed, position, attitude, battery, link (None where unknown)."""
+    """A JSON-ready dict: mode, armed, position, attitude, battery, link (None where unknown).
+
+    ``position`` and ``attitude`` are the estimate of ``sysid/compid`` (the autopilot); the
+    emulator's ground truth, when it is on the link, is shown apart under ``truth``.
+    """
     hb = state.get(sysid, compid, "HEARTBEAT")
     out: dict[str, Any] = {"sysid": sysid, "compid": compid}
     if hb is not None:
@@ -114,7 +125,7 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
         out["system_status"] = _MAV_STATE.get(int(hb.system_status), str(hb.system_status))
     else:
         out.update(mode=None, custom_mode=None, armed=None, system_status=None)
-    pos = state.get_any(sysid, "LOCAL_POSITION_NED")
+    pos = state.get(sysid, compid, "LOCAL_POSITION_NED")
     if pos is not None:
         out["position"] = {
             "north_m": _num(pos.x),
@@ -126,7 +137,7 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
         }
     else:
         out["position"] = None
-    att = state.get_any(sysid, "ATTITUDE")
+    att = state.get(sysid, compid, "ATTITUDE")
     if att is not None:
         out["attitude"] = {
             "roll_deg": _num(math.degrees(att.roll), 2),
@@ -156,6 +167,20 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
             else int(sys_status.battery_remaining),
         }
     out["battery"] = battery
+    out["truth"] = None
+    if compid != SIM_COMPID:
+        tpos = state.get(sysid, SIM_COMPID, "LOCAL_POSITION_NED")
+        tatt = state.get(sysid, SIM_COMPID, "ATTITUDE")
+        if tpos is not None or tatt is not None:
+            out["truth"] = {
+                "source": f"{sysid}/{SIM_COMPID} (emulator ground truth, not the estimate)",
+                "north_m": None if tpos is None else _num(tpos.x),
+                "east_m": None if tpos is None else _num(tpos.y),
+                "alt_m": None if tpos is None else _num(-tpos.z),
+                "roll_deg": None if tatt is None else _num(math.degrees(tatt.roll), 2),
+                "pitch_deg": None if tatt is None else _num(math.degrees(tatt.pitch), 2),
+                "yaw_deg": None if tatt is None else _num(math.degrees(tatt.yaw), 2),
+            }
     lq = state.links.get((sysid, compid))
     hb_age = state.age_s(sysid, compid, "HEARTBEAT", now_s)
     span = (now_s - state.first_rx_s) if state.first_rx_s is not None else 0.0
@@ -202,6 +227,13 @@ def format_status(snap: dict[str, Any]) -> str:
         f"{_f(bat.get('current_a'), '{:.2f}')} A  "
         f"{_f(bat.get('remaining_pct'), '{}')} %"
     )
+    truth = snap.get("truth")
+    if truth:
+        lines.append(
+            f"truth     N {_f(truth['north_m'])} m  E {_f(truth['east_m'])} m  "
+            f"alt {_f(truth['alt_m'])} m   roll {_f(truth['roll_deg'], '{:+.1f}')} "
+            f"pitch {_f(truth['pitch_deg'], '{:+.1f}')} deg  ({truth['source']})"
+        )
     link = snap["link"]
     lines.append(
         f"link      heartbeat age {_f(link['heartbeat_age_s'], '{:.2f}')} s  "
