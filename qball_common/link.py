@@ -36,6 +36,9 @@ __all__ = ["Endpoint", "EndpointError", "LinkStats", "SigningConfig", "UdpLink",
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
+# udpin: a new address takes over as the peer only with a valid frame, and only once the
+# current peer has been silent this long (a stray or hostile datagram cannot hijack the link).
+PEER_STALE_S = 0.5
 
 
 class EndpointError(ValueError):
@@ -143,6 +146,8 @@ class UdpLink:
         self._floor_ts = 0
         self._sig_fail: str | None = None
         self._next_ts_save = 0.0
+        self._rx_addr: tuple[str, int] | None = None
+        self._peer_rx_s = 0.0
         if signing is not None:
             self.set_signing(signing)
 
@@ -276,7 +281,12 @@ class UdpLink:
                 raise
             self.stats.datagrams_in += 1
             if self.endpoint.scheme == "udpin":
-                self.peer = addr
+                if addr == self.peer or self.peer is None:
+                    self.peer = addr
+                    self._peer_rx_s = time.monotonic()
+                    self._rx_addr = None
+                else:
+                    self._rx_addr = addr  # candidate: decode() adopts it if valid and stale
             yield data
 
     def decode(self, data: bytes) -> list[Any]:
@@ -313,6 +323,10 @@ class UdpLink:
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
         self.stats.messages_in += len(good)
+        cand, self._rx_addr = self._rx_addr, None
+        if good and cand is not None and time.monotonic() - self._peer_rx_s > PEER_STALE_S:
+            self.peer = cand
+            self._peer_rx_s = time.monotonic()
         return good
 
     def poll(self, max_datagrams: int = 10_000) -> list[Any]:
