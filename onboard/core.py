@@ -14,6 +14,7 @@ emulator link.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import time
 from typing import Any
@@ -128,6 +129,10 @@ class Autopilot:
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
         # state
+        # Import every outer-loop module now: a first import inside a tick (scipy.signal, ~1 s)
+        # stalled the loop at take-off and at a live CTRL_TYPE switch.
+        for mod in ("mpc", "efficient", "pid", "lqr", "baselines_config", "models", "config"):
+            importlib.import_module(f"onboard.control.{mod}")
         self.armed = False
         self.mode = MODES["STABILIZE"]
         self.flying = False
