@@ -125,14 +125,15 @@ class Autopilot:
         self.vehicle = v
         self.attitude = AttitudeController(
             inertia_kg_m2=(v["ixx"], v["iyy"], v["izz"]), arm_m=v["arm_m"], c=v["c"],
-            k_motor_n=v["k_motor_n"], w_motor_rad_s=v["w_motor_rad_s"], rate_hz=rate_hz)
+            k_motor_n=v["k_motor_n"], w_motor_rad_s=v["w_motor_rad_s"], rate_hz=rate_hz,
+            ki_angle=(params["ATT_KI"], params["ATT_KI"], 0.5 * params["ATT_KI"]))
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
-        # state
         # Import every outer-loop module now: a first import inside a tick (scipy.signal, ~1 s)
         # stalled the loop at take-off and at a live CTRL_TYPE switch.
         for mod in ("mpc", "efficient", "pid", "lqr", "baselines_config", "models", "config"):
             importlib.import_module(f"onboard.control.{mod}")
+        # state
         self.armed = False
         self.mode = MODES["STABILIZE"]
         self.flying = False

@@ -65,6 +65,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_OBS_A_ALT", 0.3, 0.05, 0.999, "altitude observer poles inside this radius"),
     ParamSpec("EMPC_TREF_S", 5.0, 0.01, 50.0, "efficient MPC reference time constant s (Table 4.1)"),
     ParamSpec("EMPC_KI", 0.0, 0.0, 100.0, "efficient MPC decentralised integral gain (0 = off)"),
+    ParamSpec("ATT_KI", 1.0, 0.0, 100.0, "attitude loop integral gain N m/(rad s) (0 = pure LQR)"),
     # model
     ParamSpec("MDL_MASS_KG", 1.4, 0.1, 20.0, "model mass kg (Table 3.1)"),
     ParamSpec("MDL_PAYLOAD_KG", 0.3, 0.0, 5.0, "payload mass kg carried at start"),

@@ -64,6 +64,12 @@ class AttitudeConfig:
         State weights on angle (1/rad^2), rate (s^2/rad^2), torque (1/(N m)^2).
     r_torque : (roll, pitch, yaw)
         Input weight on the torque command (1/(N m)^2), > 0.
+    ki_angle : (roll, pitch, yaw)
+        Integral gain on the angle error (N m / (rad s)), >= 0; 0 = the pure LQR. It removes the
+        steady tilt that a torque disturbance the model does not know (a weak motor, an offset
+        payload) leaves against the proportional LQR.
+    int_limit_n_m : (roll, pitch, yaw)
+        Bound on the integral torque (N m), >= 0: anti-windup.
     """
 
     inertia_kg_m2: tuple[float, float, float] = (0.03, 0.04, 0.03)
@@ -78,6 +84,8 @@ class AttitudeConfig:
     q_rate: tuple[float, float, float] = (4.0, 4.0, 4.0)
     q_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
     r_torque: tuple[float, float, float] = (16.0, 16.0, 16.0)
+    ki_angle: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 0.15)
 
     def __post_init__(self) -> None:
         _triple("inertia_kg_m2", self.inertia_kg_m2, positive=True)
@@ -91,6 +99,8 @@ class AttitudeConfig:
         _triple("q_rate", self.q_rate, positive=False)
         _triple("q_torque", self.q_torque, positive=False)
         _triple("r_torque", self.r_torque, positive=True)
+        _triple("ki_angle", self.ki_angle, positive=False)
+        _triple("int_limit_n_m", self.int_limit_n_m, positive=False)
 
     @property
     def dt_s(self) -> float:
@@ -164,6 +174,7 @@ class AttitudeController:
         self._consts = (cfg.arm_m, cfg.c, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
         self._lim = MotorLimits.build(None, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
         self._thrust_hat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._int = [0.0, 0.0, 0.0]  # integral torque (N m) per axis
 
     @property
     def gains(self) -> FloatArray:
@@ -195,6 +206,7 @@ class AttitudeController:
 
     def reset(self, thrust_n: FloatArray | None = None) -> None:
         """Forget the thrust estimate: motors at rest, or at ``thrust_n`` (4, N)."""
+        self._int = [0.0, 0.0, 0.0]
         if thrust_n is None:
             self._thrust_hat = (0.0, 0.0, 0.0, 0.0)
             return
@@ -240,9 +252,20 @@ class AttitudeController:
         (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = self._k_rows
         two_pi = 2.0 * math.pi
         # u = -K x per axis, x = [wrapped angle error, rate, torque]
-        tau_r = -(k00 * ((a0 - c0 + math.pi) % two_pi - math.pi) + k01 * w0 + k02 * t0)
-        tau_p = -(k10 * ((a1 - c1 + math.pi) % two_pi - math.pi) + k11 * w1 + k12 * t1)
-        tau_y = -(k20 * ((a2 - c2 + math.pi) % two_pi - math.pi) + k21 * w2 + k22 * t2)
+        e_r = (a0 - c0 + math.pi) % two_pi - math.pi
+        e_p = (a1 - c1 + math.pi) % two_pi - math.pi
+        e_y = (a2 - c2 + math.pi) % two_pi - math.pi
+        tau_r = -(k00 * e_r + k01 * w0 + k02 * t0)
+        tau_p = -(k10 * e_p + k11 * w1 + k12 * t1)
+        tau_y = -(k20 * e_y + k21 * w2 + k22 * t2)
+        ki = self.config.ki_angle
+        if ki[0] or ki[1] or ki[2]:
+            dt, lim_i, acc = self.config.dt_s, self.config.int_limit_n_m, self._int
+            for i, e in enumerate((e_r, e_p, e_y)):
+                acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
+            tau_r += acc[0]
+            tau_p += acc[1]
+            tau_y += acc[2]
         lim = self._lim
         f, duty, saturated, _, _ = allocate_fast(
             thrust, tau_r, tau_p, tau_y, arm, c, deadband, duty_max, lim
