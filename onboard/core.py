@@ -174,7 +174,7 @@ class Autopilot:
         self._batt_low = False
         self._battery_v = math.nan
         self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0,
-                         "setup_signing_refused": 0}
+                         "setup_signing_refused": 0, "bad_ground": 0}
         self._next_foreign_note_wall = -math.inf
         # A SETUP_SIGNING accepted by the core: (key, initial timestamp) for the process to apply.
         self.signing_request: tuple[bytes, int] | None = None
@@ -193,7 +193,16 @@ class Autopilot:
                 self._sim_link_lost = False
                 self._event(mavlink.MAV_SEVERITY_INFO, "vehicle link restored")
         for msg in inputs.ground:
-            self._handle_ground(msg, now, to_ground, to_sim)
+            try:
+                self._handle_ground(msg, now, to_ground, to_sim)
+            except (ValueError, OverflowError, TypeError, KeyError, IndexError) as exc:
+                # A field no handler expected (int(inf), a NaN index...): drop and count it;
+                # a command still gets its ACK. Bad input never stops the loop.
+                self.counters["bad_ground"] += 1
+                self._event(mavlink.MAV_SEVERITY_WARNING,
+                            f"bad {msg.get_type()[:20]}: {type(exc).__name__}")
+                if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                    to_ground.append(self._ack(msg, mavlink.MAV_RESULT_FAILED))
         for msg in inputs.sim:
             self._handle_sim(msg, now)
         to_ground.extend(self.missions.service(now.wall_s))
