@@ -68,6 +68,7 @@ class HilStats:
     params_refused: int = 0
     commands: int = 0
     esc_timeouts: int = 0
+    bad_messages: int = 0  # messages whose fields broke a handler: dropped
 
 
 def sanitize_controls(controls: Any, mode: int) -> tuple[ActuatorCommand | None, int]:
@@ -323,7 +324,15 @@ class HilServer:
             len(PARAMS), index)
 
     def handle(self, msg: Any) -> None:
-        """Dispatch one received message (everything but the lockstep advance)."""
+        """Dispatch one received message; one whose fields break a handler is counted, dropped."""
+        try:
+            self._handle(msg)
+        except (ValueError, OverflowError, TypeError, KeyError, IndexError) as exc:
+            self.stats.bad_messages += 1  # e.g. int(inf) in a command parameter (bench/fuzz.py)
+            self.statustext(f"SIM: bad {msg.get_type()[:20]}: {type(exc).__name__}",
+                            mavlink.MAV_SEVERITY_WARNING)
+
+    def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST" and self._addressed(msg):
             for i in range(len(PARAMS)):
