@@ -34,6 +34,7 @@ from qball_common.link import mavlink
 
 FLIGHT_S = 16.0  # vehicle time
 NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux; Python does not export it
 
 
 def topic_of(msg: Any) -> str:
@@ -143,15 +144,17 @@ def test_sequence_and_log_time_are_the_wire_seq_and_receive_time(flight: Flight)
 
 
 class Catcher:
-    """A UDP listener on a free port that keeps every datagram with its arrival time."""
+    """A UDP listener on a free port that keeps every datagram with its kernel arrival time
+    (SO_TIMESTAMPNS, ns since the epoch: free of this thread's scheduling delay)."""
 
     def __init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.1)
         self.port = self.sock.getsockname()[1]
-        self.got: list[tuple[float, bytes]] = []
+        self.got: list[tuple[int, bytes]] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -159,10 +162,13 @@ class Catcher:
     def _run(self) -> None:
         while not self.stop.is_set():
             try:
-                data = self.sock.recv(65535)
+                data, anc, _flags, _addr = self.sock.recvmsg(65535, 64)
             except TimeoutError:
                 continue
-            self.got.append((time.monotonic(), data))
+            t_ns = next((int.from_bytes(d[:8], "little") * 10**9 + int.from_bytes(d[8:16], "little")
+                         for lvl, typ, d in anc
+                         if (lvl, typ) == (socket.SOL_SOCKET, SO_TIMESTAMPNS)), -1)
+            self.got.append((t_ns, data))
 
     def close(self, linger_s: float = 0.5) -> None:
         time.sleep(linger_s)
@@ -199,9 +205,9 @@ def test_replay_at_rate_1_keeps_the_recorded_timing(flight: Flight) -> None:
     finally:
         catcher.close(0.1)
     assert r.returncode == 0, r.stderr
-    arrive = np.array([t for t, _d in catcher.got])
-    assert len(arrive) == len(rec_ns)
-    err_s = np.abs(np.diff(arrive) - np.diff(np.array(rec_ns, dtype=float)) / 1e9)
+    arrive_ns = np.array([t for t, _d in catcher.got], dtype=float)
+    assert len(arrive_ns) == len(rec_ns) and arrive_ns.min() > 0
+    err_s = np.abs(np.diff(arrive_ns) - np.diff(np.array(rec_ns, dtype=float))) / 1e9
     assert err_s.max() < 0.005, err_s.max()
 
 
