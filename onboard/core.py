@@ -38,6 +38,7 @@ SERVO_HOLD = 1.0
 SERVO_RELEASE = -1.0
 PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
 MIN_STREAM_HZ = 2.0
+OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 FORCE_DISARM_MAGIC = 21196
 
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -148,6 +149,7 @@ class Autopilot:
         self.last_cmd: dict[str, AxisCommand] = {}
         self._bound_sp: dict[str, float | None] = {}
         self._params_version = params.version
+        self._outer_values = self._outer_params()
         self._next_mpc_s = 0.0
         self._vehicle_s = 0.0
         self._duty = np.full(4, PWM_STOP)
@@ -658,8 +660,11 @@ class Autopilot:
         if fresh:
             self.u = {"north": 0.0, "east": 0.0, "alt": 0.0}  # spool up to the hover thrust
         for axis in AXES:
+            old = self.controllers.get(axis)
             ctrl = build_axis_controller(self.params, axis, mass)
             ctrl.reset(y[axis], self.u[axis])
+            if not fresh and old is not None:
+                _carry_observer(old, ctrl)
             if self._effectiveness < 1.0:
                 ctrl.set_effectiveness(self._effectiveness, bool(self.params.get_int("FTC_RELAX")))
             self.controllers[axis] = ctrl
@@ -677,8 +682,16 @@ class Autopilot:
         if eff != self._effectiveness:
             self._effectiveness = eff
             self._event(mavlink.MAV_SEVERITY_WARNING, f"fault notice: effectiveness {eff:.2f}")
+        outer = self._outer_params()
+        if outer == self._outer_values:
+            return  # e.g. telemetry rate or a failsafe timeout: the outer loops stay as they are
+        self._outer_values = outer
         if self.flying:
             self._build_controllers(est, fresh=False)
+
+    def _outer_params(self) -> tuple[float, ...]:
+        """The values the outer loops are built from (a change rebuilds them live)."""
+        return tuple(v for n, v in self.params.items() if n.startswith(OUTER_PREFIXES))
 
     def _references(self, t_s: float) -> dict[str, AxisReference]:
         ctrl = self.controllers["alt"]
@@ -854,6 +867,18 @@ class Autopilot:
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
             out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+
+def _carry_observer(old: Any, new: Any) -> None:
+    """Keep the observer's estimate across a live rebuild of the same kind of controller.
+
+    A rebuild from rest (dx_m = 0) dropped the estimated increments and bumped the vehicle
+    (1-5 cm in altitude) on every parameter change, even a solver switch.
+    """
+    x_old, x_new = getattr(old, "x_hat", None), getattr(new, "x_hat", None)
+    if type(old) is type(new) and x_old is not None and x_new is not None \
+            and np.shape(x_old) == np.shape(x_new):
+        new.x_hat = np.array(x_old, dtype=float)
 
 
 def _param_id(raw: Any) -> str:
