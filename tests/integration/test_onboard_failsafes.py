@@ -1,0 +1,69 @@
+"""Issue 4, test 7: link failsafes on the wall clock, in fast lockstep (real processes).
+
+Set-point stream stopped -> LOITER 1 s later (within 0.2 s); ground heartbeats stopped -> LAND
+5 s later (within 0.5 s) although another sysid keeps sending heartbeats. The vehicle clock
+runs several times faster than the wall clock meanwhile, so the timeouts are shown to be
+the network's (wall) and not the vehicle's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+from test_onboard_harness import Stack
+
+from qball_common.ids import MODES
+from qball_common.link import mavlink
+
+ALT_M = 0.8
+
+
+@pytest.fixture
+def stack() -> Iterator[Stack]:
+    s = Stack()
+    try:
+        s.start()
+        yield s
+    finally:
+        s.close()
+
+
+def test_setpoint_loss_loiter_1_s_and_ground_loss_land_5_s_wall(stack: Stack) -> None:
+    client = stack.client
+    assert client is not None
+    stack.takeoff(ALT_M, settle_s=2.0)
+    stack.stream_setpoint(0.0, 0.0, ALT_M)  # 10 Hz wall
+    end = time.monotonic() + 1.5
+    stack.spin_until(lambda: time.monotonic() >= end, wall_timeout_s=3.0)
+    assert not stack.texts_matching("failsafe")
+    # 1. Stop the stream.
+    stack.stop_setpoints()
+    t_stop, vt_stop = stack.sp_sent_wall[-1], stack.vt_s
+    assert stack.spin_until(lambda: bool(stack.texts_matching("setpoint stream lost")),
+                            wall_timeout_s=3.0)
+    fs = stack.texts_matching("setpoint stream lost")[0]
+    assert 1.0 - 0.02 <= fs.wall_s - t_stop <= 1.2, fs.wall_s - t_stop
+    assert fs.vt_s - vt_stop > 2.0  # fast lockstep: > 2 vehicle s in that 1 wall s
+    assert stack.texts_matching("mode LOITER (failsafe)")
+    # 2. Ground heartbeats stop; a foreign sysid's heartbeats (5 Hz) must not keep the link.
+    client.remove_periodic("heartbeat")
+    t_hb, vt_hb = stack.hb_sent_wall[-1], stack.vt_s
+    foreign = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
+                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
+    client.add_periodic("foreign", 0.2, lambda: stack.link.send(foreign, as_sysid=200))
+    assert stack.spin_until(lambda: bool(stack.texts_matching("ground link lost")),
+                            wall_timeout_s=8.0)
+    fs = stack.texts_matching("ground link lost")[0]
+    assert 5.0 - 0.02 <= fs.wall_s - t_hb <= 5.5, fs.wall_s - t_hb
+    assert fs.vt_s - vt_hb > 10.0
+    assert not stack.texts_matching("mode LAND (failsafe)")[0].wall_s < t_hb + 4.98
+    # ... and it lands and disarms (heartbeats back so the ground sees it).
+    client.add_periodic("heartbeat", 1.0, client.send_heartbeat)
+    assert stack.spin_until(lambda: bool(stack.texts_matching("disarmed (landed)")),
+                            vt_timeout_s=15.0)
+    stack.spin_until(lambda: stack.heartbeats[-1].wall_s > stack.texts[-1].wall_s,
+                     wall_timeout_s=2.5)
+    assert stack.heartbeats[-1].msg.custom_mode == MODES["LAND"]
+    assert stack.position()[2] < 0.02
