@@ -1,0 +1,207 @@
+"""Benchmark of the onboard autopilot's tick (issue 4).
+
+Part 1, in process: ``Autopilot.tick`` on the emulator's physics (no sockets), take-off to
+0.8 m and hover, once per controller and QP solver; compute time per tick (median, p99,
+max) over the airborne ticks, and the MPC-step ticks alone (every ``MPC_TS_S``).
+
+Part 2, real time: ``sim-vehicle --realtime`` and the onboard loop (``OnboardProcess`` in its
+own interpreter, ``--realtime``) at 100, 250 and 500 Hz, this script as the ground station
+(arm, take off, hover). Lateness of each tick against its absolute deadline (p50/p99/max),
+overruns (a tick later than one period), tick compute time p99, and the onboard process's
+peak RSS (``getrusage`` in that process).
+
+Targets (issue 4): tick p99 <= 300 us with the default MPC; 100 Hz lateness p99 <= 1 ms; peak
+RSS <= 150 MB. Prints Markdown tables. ``--rt-seconds`` shortens the real-time runs (issue: 30).
+
+    .venv/bin/python bench/onboard_tick.py [--flight-s 20] [--rt-seconds 30] [--rates 100,250,500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.client import GroundClient
+from onboard.core import Autopilot, Now, TickInputs
+from onboard.params import CONTROLLERS, SOLVERS, ParamStore
+from qball_common.link import UdpLink, free_udp_port, mavlink
+from sim_vehicle.params import VehicleParams
+from sim_vehicle.simulator import Simulator
+from sim_vehicle.types import ActuatorCommand
+
+_GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+
+def _ground(msg: object) -> object:
+    return mavlink.MAVLink(None).parse_buffer(msg.pack(_GCS))[0]  # type: ignore[attr-defined]
+
+
+def _cmd(cmd: int, *p: float) -> object:
+    q = list(p) + [0.0] * (7 - len(p))
+    return _ground(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *q))
+
+
+def in_process(controller: str, solver: str, flight_s: float) -> dict[str, float]:
+    """Tick compute times (us) over an in-process take-off and hover."""
+    sim = Simulator(VehicleParams.load().replace(payload_kg=0.0), seed=1)
+    ap = Autopilot(ParamStore({"MDL_PAYLOAD_KG": 0.0, "CTRL_TYPE": CONTROLLERS.index(controller),
+                               "MPC_SOLVER": SOLVERS.index(solver)}))
+    pending = [_cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+               _cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 0.8)]
+    ts_s = ap.params["MPC_TS_S"]
+    times, mpc_times = [], []
+    n = int(round((0.5 + flight_s) * 100))
+    for k in range(n):
+        f = sim.sensors()
+        mocap = [] if f.mocap is None else [(f.mocap.capture_t_s, np.array(f.mocap.pos_ned_m),
+                                             np.array(f.mocap.quat))]
+        ground = pending if k == 50 else []
+        inp = TickInputs(gyro_rad_s=np.array(f.imu.gyro_frd_rad_s), mocap=mocap,
+                         battery_v=f.battery.voltage_v, ground=ground)
+        t0 = time.perf_counter()
+        out = ap.tick(Now(f.t_s, f.t_s), inp)
+        dt_us = (time.perf_counter() - t0) * 1e6
+        if ap.flying and k > 60:  # airborne, past the one-off controller build
+            times.append(dt_us)
+            if abs(f.t_s / ts_s - round(f.t_s / ts_s)) < 1e-6:
+                mpc_times.append(dt_us)
+        assert out.duty is not None
+        sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
+    alt = sim.truth.alt_m
+    a, m = np.array(times), np.array(mpc_times) if mpc_times else np.array([math.nan])
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "mpc_median": float(np.median(m)),
+            "mpc_p99": float(np.percentile(m, 99)), "alt_m": alt}
+
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+from onboard.process import OnboardProcess, Options
+from onboard.params import ParamStore
+opts = Options(sys.argv[1], (sys.argv[2],), float(sys.argv[3]), False, None, float(sys.argv[4]))
+proc = OnboardProcess(opts, ParamStore({"MDL_PAYLOAD_KG": 0.0}))
+tick, times = proc.core.tick, []
+def timed(now, inputs):
+    t0 = time.perf_counter()
+    out = tick(now, inputs)
+    if inputs.gyro_rad_s is not None and proc.core.flying:
+        times.append((time.perf_counter() - t0) * 1e6)
+    return out
+proc.core.tick = timed
+proc.run()
+late = np.array(proc.lateness_us[int(float(sys.argv[3])):])  # skip the first second
+print(json.dumps({"late_p50": float(np.percentile(late, 50)),
+                  "late_p99": float(np.percentile(late, 99)),
+                  "late_max": float(late.max()), "overruns": proc.overruns,
+                  "ticks": len(proc.lateness_us),
+                  "tick_p99": float(np.percentile(times, 99)) if times else float("nan"),
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
+"""
+
+
+def realtime(rate_hz: float, seconds: float) -> dict[str, float]:
+    """One real-time run with the ground in this process; the onboard's own statistics."""
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    work = Path(tempfile.mkdtemp(prefix="bench-onboard-"))
+    py = sys.executable
+    procs: list[subprocess.Popen[bytes]] = []
+    link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190)
+    try:
+        with open(work / "sim.log", "wb") as log:
+            procs.append(subprocess.Popen(
+                [py, "-m", "sim_vehicle", "--link", f"udpin:127.0.0.1:{sim_port}", "--realtime",
+                 "--rate-hz", str(rate_hz), "--payload-kg", "0"],
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+        onb = subprocess.Popen(
+            [py, "-c", CHILD, f"udpout:127.0.0.1:{sim_port}", f"udpout:127.0.0.1:{gcs_port}",
+             str(rate_hz), str(seconds)],
+            stdout=subprocess.PIPE, stderr=open(work / "onboard.log", "wb"), start_new_session=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        procs.append(onb)
+        link.open()
+        client = GroundClient(link, timeout_s=0.5, retries=6)
+        client.wait_heartbeat(15.0)
+        client.spin(1.0)
+        client.arm(True)
+        client.takeoff(0.8)
+        while onb.poll() is None:
+            client.pump(0.05)
+        out = onb.stdout.read().decode() if onb.stdout else ""
+        pos = client.position_ned()
+        line = [x for x in out.splitlines() if x.startswith("{")]
+        if not line:
+            raise RuntimeError(f"onboard child printed no result; see {work}")
+        res = json.loads(line[-1])
+        res["alt_m"] = pos[2] if pos else math.nan
+        return res
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(3.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(3.0)
+        link.close()
+
+
+def _quiet(fn, *args):  # type: ignore[no-untyped-def]
+    """Run ``fn`` with fd 1 on /dev/null (OSQP's C code prints "Polishing not needed")."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "wb") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            return fn(*args)
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--flight-s", type=float, default=20.0, help="in-process flight per row (s)")
+    ap.add_argument("--rt-seconds", type=float, default=30.0, help="each real-time run (s)")
+    ap.add_argument("--rates", default="100,250,500", help="real-time loop rates Hz")
+    ap.add_argument("--skip-rt", action="store_true", help="in-process part only")
+    ns = ap.parse_args()
+    rows = [("mpc", s) for s in SOLVERS] + [(c, "auto") for c in CONTROLLERS if c != "mpc"]
+    print(f"## Tick compute time in process ({ns.flight_s:g} s take-off + hover, 100 Hz)\n")
+    print("| controller | solver | median us | p99 us | max us | MPC-step median us | "
+          "MPC-step p99 us | p99 / default |")
+    print("|---|---|---|---|---|---|---|---|")
+    base = None
+    for ctrl, solver in rows:
+        r = _quiet(in_process, ctrl, solver, ns.flight_s)
+        base = base or r["p99"]
+        print(f"| {ctrl} | {solver} | {r['median']:.0f} | {r['p99']:.0f} | {r['max']:.0f} | "
+              f"{r['mpc_median']:.0f} | {r['mpc_p99']:.0f} | {r['p99'] / base:.2f} |", flush=True)
+    if ns.skip_rt:
+        return
+    print(f"\n## Real time ({ns.rt_seconds:g} s per rate; default MPC; first second skipped)\n")
+    print("| rate Hz | ticks | lateness p50 us | p99 us | max us | overruns | tick p99 us | "
+          "peak RSS MB | alt at end m |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for rate in (float(x) for x in ns.rates.split(",")):
+        r = realtime(rate, ns.rt_seconds)
+        print(f"| {rate:g} | {r['ticks']} | {r['late_p50']:.0f} | {r['late_p99']:.0f} | "
+              f"{r['late_max']:.0f} | {r['overruns']} | {r['tick_p99']:.0f} | {r['rss_mb']:.0f} | "
+              f"{r['alt_m']:.3f} |", flush=True)
+    print(f"\nload average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()
