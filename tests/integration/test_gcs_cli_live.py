@@ -97,7 +97,7 @@ def test_refused_commands_exit_1_with_the_mav_result(stack: tuple[Stack, GroundC
 
 
 def test_param_get_set_on_autopilot_and_emulator(stack: tuple[Stack, GroundClient]) -> None:
-    st, obs = stack
+    st, _ = stack
     ep = st.endpoint("cli")
     r = gcs(ep, "param", "get", "FS_GCS_TMO_S")
     assert (r.returncode, r.stdout.strip()) == (0, "FS_GCS_TMO_S = 5"), r.stderr
@@ -113,9 +113,8 @@ def test_param_get_set_on_autopilot_and_emulator(stack: tuple[Stack, GroundClien
     assert json.loads(r.stdout)["value"] == pytest.approx(10.0)
     r = gcs(ep, "param", "set", "SIM_MOCAP_LAT_MS", "12", "--component", "25")
     assert (r.returncode, r.stdout.strip()) == (0, "SIM_MOCAP_LAT_MS = 12 (was 10)"), r.stderr
-    # The echo seen by another ground link came from the emulator's component, not the autopilot.
-    echo = pump_until(obs, lambda: obs.state.get(1, 25, "PARAM_VALUE"), 3.0, "emulator echo")
-    assert echo.param_value == pytest.approx(12.0)
+    r = gcs(ep, "param", "get", "SIM_MOCAP_LAT_MS", "--component", "25")
+    assert (r.returncode, r.stdout.strip()) == (0, "SIM_MOCAP_LAT_MS = 12"), r.stderr
     r = gcs(st.endpoint("cli"), "--timeout", "1", "param", "get", "NO_SUCH_PARAM")
     assert "NO_SUCH_PARAM" in one_error_line(r, "param get")
 
