@@ -30,6 +30,8 @@ from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_pa
 # Emulator messages the controller consumes and does not forward (sensors).
 SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}
 HOUSEKEEPING_S = 0.02
+FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
+GROUND_BUDGET = 32  # ground datagrams read per drain: a flood cannot stall the loop
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -94,6 +96,7 @@ class OnboardProcess:
         self._inputs = TickInputs()
         self._latest_gyro = np.zeros(3)
         self._have_sensor = False
+        self._frame_wall = 0.0
         self._frame_usec = 0
         self._vehicle_s = 0.0
         self.lateness_us: list[float] = []
@@ -105,13 +108,18 @@ class OnboardProcess:
         """Read every waiting datagram; True when a new sensor frame is complete."""
         frame = False
         for link in self.gcs:
-            for msg in link.poll():
+            # A bounded bite per call: a flood waits in the socket buffer (bounded by the
+            # kernel), never in front of the next control deadline.
+            for msg in link.poll(GROUND_BUDGET):
                 if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
                     self._inputs.ground.append(msg)
                     continue
                 tc = getattr(msg, "target_component", None)
                 ts = getattr(msg, "target_system", None)
                 if tc == SIM_COMPID and ts in (VEHICLE_SYSID, 0):
+                    if msg.get_srcSystem() != self.core.params.get_int("GCS_SYSID"):
+                        self._inputs.ground.append(msg)  # foreign: the core refuses and counts it
+                        continue
                     self.sim.forward(msg)
                     if msg.get_type() == "HEARTBEAT":
                         self._inputs.ground.append(msg)
@@ -127,6 +135,7 @@ class OnboardProcess:
                 self._frame_usec = int(msg.time_usec)
                 self._vehicle_s = msg.time_usec * 1e-6
                 self._have_sensor = True
+                self._frame_wall = time.monotonic()
                 frame = True
             elif t == "ATT_POS_MOCAP":
                 q = np.array(msg.q, dtype=float)
@@ -242,7 +251,8 @@ class OnboardProcess:
                 k += int(skipped)  # skip missed deadlines: no catch-up burst, no drift
             self._drain()
             self.lateness_us.append(late_us)
-            if self._have_sensor:
+            # Control ticks only while frames flow (the core's vehicle-link failsafe watches them).
+            if self._have_sensor and time.monotonic() - self._frame_wall < FRAME_HOLD_S:
                 out = self._tick(control=True, late_us=late_us)
                 self.sim.send(out.actuator_message(self._frame_usec, lockstep=False))
             else:
