@@ -23,8 +23,8 @@ Definitions (all in the module so the scenario runner and the report agree):
 - fault recovery: time from the fault to the first instant after which ``|sp_alt - alt| <=
   recovery_band_m`` (5 cm) holds for ``recovery_hold_s`` (2 s) without a break; None if it
   never does inside the data.
-- steady-state offset: mean ``|sp_alt - alt|`` over the last ``steady_window_s`` seconds of
-  the tracking window (or ending at ``hold_end_s``).
+- steady-state offset: ``|mean(sp_alt - alt)|`` over the last ``steady_window_s`` seconds of
+  the tracking window (or ending at ``hold_end_s``): the bias that stays, not the noise around it.
 - tilt: ``arccos(cos(roll) cos(pitch))`` of truth ``ATTITUDE`` (angle of the thrust axis
   from vertical).
 - constraint violations: truth ``ATTITUDE`` samples with ``|roll|`` or ``|pitch|`` above
@@ -363,7 +363,7 @@ def compute_metrics(
             sel = (t <= end) & (t >= end - steady_window_s) & np.isfinite(ealt)
             sel &= alt > airborne_alt_m
             if np.any(sel):
-                out["steady_state_offset_m"] = float(np.mean(np.abs(ealt[sel])))
+                out["steady_state_offset_m"] = float(abs(np.mean(ealt[sel])))
     if len(fa.att_t_s):
         sel = np.ones(len(fa.att_t_s), dtype=bool)
         if window_s is not None:

@@ -309,7 +309,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             client.arm(True)
             client.set_mode("AUTO")
         except ClientError as exc:
-            raise ScenarioError(f"configuration failed: {exc}") from exc
+            dead = children.dead()
+            raise ScenarioError(f"configuration failed: {dead or exc}") from exc
         t_cfg = _vehicle_time_s(client)
         if t_cfg > CONFIG_DEADLINE_S:
             raise ScenarioError(f"configuration ended at vehicle time {t_cfg:.2f} s, after the "

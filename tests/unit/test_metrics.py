@@ -105,7 +105,8 @@ def test_metrics_match_independent_computation(tmp_path: Path) -> None:
     assert ta[-1] - ta[outside[-1] + 1] >= 2.0
     assert m["fault_recovery_s"] == pytest.approx(t_back, abs=1e-9)
     last = (t >= t[-1] - 5) & (raw["alt"] > 0.05)
-    assert m["steady_state_offset_m"] == pytest.approx(float(np.mean(e[last])), rel=1e-5)
+    assert m["steady_state_offset_m"] == pytest.approx(
+        abs(float(np.mean(0.8 - raw["alt"][last].astype(float)))), rel=1e-5)
     tilt = np.arccos(np.cos(raw["roll"].astype(float)) * np.cos(raw["pitch"].astype(float)))
     assert m["max_tilt_rad"] == pytest.approx(float(tilt.max()), rel=1e-6)
     armed = t >= 1.0
