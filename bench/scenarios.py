@@ -1,0 +1,101 @@
+"""Fly every scenario with every controller and print the results table (Markdown).
+
+    python bench/scenarios.py [--controllers mpc,pid,...] [--scenarios square,...] [--readme]
+
+``--readme`` writes the table into README.md between the markers
+``<!-- scenario-table:start -->`` and ``<!-- scenario-table:end -->``. The thesis's numbers
+stand beside ours in the last column; where our ordering disagrees the README says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from groundstation.scenario import CONTROLLERS, FlightFailed, RunOptions, list_scenarios, run_scenario
+
+THESIS = {
+    ("payload-drop", "pid"): "73 % overshoot",
+    ("payload-drop", "gs-pid"): "13.6 % overshoot",
+    ("payload-drop", "mpc"): "17 % overshoot",
+    ("fault-collective", "mpc"): "0.7 m loss, recovers",
+    ("fault-collective", "lqr"): "touches the floor (LQR+PID baseline)",
+    ("model-error", "mpc-efficient"): "clear offset (Fig. 4.3)",
+    ("model-error", "mpc"): "offset-free",
+    ("envelope-unconstrained", "mpc"): "> 15 deg beyond 2 m steps",
+    ("envelope", "mpc"): "< 15 deg",
+}
+COLUMNS = [
+    ("rms_tracking_error_m", "RMS err m", "{:.3f}"),
+    ("payload_overshoot_pct", "overshoot %", "{:.1f}"),
+    ("fault_max_alt_loss_m", "fault loss m", "{:.3f}"),
+    ("fault_recovery_s", "recovery s", "{:.1f}"),
+    ("steady_state_offset_m", "offset m", "{:.4f}"),
+    ("max_tilt_rad", "max tilt deg", "deg"),
+    ("pwm_min", "PWM min", "{:.4f}"),
+    ("pwm_max", "PWM max", "{:.4f}"),
+    ("constraint_violations", "violations", "{}"),
+    ("floor_contacts_in_flight", "floor", "{}"),
+    ("qp_solve_us_p50", "QP us p50", "{:.0f}"),
+    ("speed_x_realtime", "x real time", "{:.1f}"),
+]
+
+
+def fmt(value: object, spec: str) -> str:
+    if value is None:
+        return "-"
+    if spec == "deg":
+        return f"{float(value) * 57.29578:.1f}"  # type: ignore[arg-type]
+    return spec.format(value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--scenarios", default="")
+    ap.add_argument("--readme", action="store_true", help="write the table into README.md")
+    ns = ap.parse_args(argv)
+    ctrls = [c for c in ns.controllers.split(",") if c]
+    names = [s for s in ns.scenarios.split(",") if s] or [s.name for s in list_scenarios()]
+    header = "| scenario | controller | " + " | ".join(c[1] for c in COLUMNS) + " | thesis |"
+    rows = [header, "|" + "---|" * (len(COLUMNS) + 3)]
+    t0 = time.monotonic()
+    sim_total = wall_total = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            for ctrl in ctrls:
+                try:
+                    r = run_scenario(name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False))
+                    status = ""
+                except FlightFailed as exc:
+                    r, status = exc.result, " (failed: " + str(exc).split(": ", 2)[-1].split(" (log")[0] + ")"
+                sim_total += r.get("sim_time_s") or 0.0
+                wall_total += r.get("wall_time_s") or 0.0
+                cells = [fmt(r.get(k), spec) for k, _, spec in COLUMNS]
+                rows.append(f"| {name}{status} | {ctrl} | " + " | ".join(cells)
+                            + f" | {THESIS.get((name, ctrl), '')} |")
+                print(rows[-1], file=sys.stderr, flush=True)
+    table = "\n".join(rows)
+    table += (f"\n\nWhole stack in lockstep: {sim_total:.0f} s of flight in {wall_total:.0f} s of "
+              f"flight wall time = {sim_total / max(wall_total, 1e-9):.1f}x real time "
+              f"(bench wall {time.monotonic() - t0:.0f} s, with process start-up).")
+    print(table)
+    if ns.readme:
+        readme = Path(__file__).resolve().parents[1] / "README.md"
+        text = readme.read_text()
+        a, b = "<!-- scenario-table:start -->", "<!-- scenario-table:end -->"
+        if a in text and b in text:
+            head, rest = text.split(a, 1)
+            _, tail = rest.split(b, 1)
+            readme.write_text(head + a + "\n" + table + "\n" + b + tail)
+        else:
+            print("README.md has no scenario-table markers", file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
