@@ -31,7 +31,7 @@ from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_pa
 SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}
 HOUSEKEEPING_S = 0.02
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
-GROUND_BUDGET = 32  # ground datagrams read per drain: a flood cannot stall the loop
+GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -97,6 +97,7 @@ class OnboardProcess:
         self._latest_gyro = np.zeros(3)
         self._have_sensor = False
         self._frame_wall = 0.0
+        self._ground_read = 0
         self._frame_usec = 0
         self._vehicle_s = 0.0
         self.lateness_us: list[float] = []
@@ -110,7 +111,13 @@ class OnboardProcess:
         for link in self.gcs:
             # A bounded bite per call: a flood waits in the socket buffer (bounded by the
             # kernel), never in front of the next control deadline.
-            for msg in link.poll(GROUND_BUDGET):
+            budget = GROUND_BUDGET - self._ground_read
+            if budget <= 0:
+                continue
+            before = link.stats.datagrams_in
+            msgs = link.poll(budget)
+            self._ground_read += link.stats.datagrams_in - before
+            for msg in msgs:
                 if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
                     self._inputs.ground.append(msg)
                     continue
@@ -163,6 +170,7 @@ class OnboardProcess:
     def _tick(self, control: bool, late_us: float = 0.0) -> Any:
         inputs = self._inputs
         self._inputs = TickInputs()
+        self._ground_read = 0
         if control:
             inputs.gyro_rad_s = self._latest_gyro
         inputs.late_us = late_us
