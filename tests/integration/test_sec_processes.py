@@ -82,7 +82,7 @@ def test_onboard_killed_esc_timeout_gcs_reports_and_reconnects(tmp_path: Path) -
         gcs = subprocess.Popen([fuzz.PY, "-m", "groundstation", "--link",
                                 f"udpin:127.0.0.1:{rec_port}", "--timeout", "10", "record",
                                 "--out", str(out), "--no-params"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.DEVNULL, stderr=open(tmp_path / "gcs.err", "w"))
         try:
             assert st.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1,
                                10.0) is not None
@@ -111,9 +111,14 @@ def test_onboard_killed_esc_timeout_gcs_reports_and_reconnects(tmp_path: Path) -
             back = st.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1,
                                5.0)
             assert back is not None, st.log_text("onboard")[-2000:]
-            time.sleep(3.0)
+            end = time.monotonic() + 10.0
+            err = ""
+            while time.monotonic() < end and "vehicle link back" not in err:
+                st.pump(0.1)
+                err = (tmp_path / "gcs.err").read_text()
             gcs.send_signal(signal.SIGKILL)
-            _, err = gcs.communicate(timeout=10)
+            gcs.wait(10)
+            err = (tmp_path / "gcs.err").read_text()
         finally:
             if gcs.poll() is None:
                 gcs.kill()
