@@ -12,13 +12,14 @@ import json
 import math
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from test_gcs_stack import ENV, PY, Stack, gcs, observer, pump_until
+from test_gcs_stack import ENV, PY, Stack, gcs, observer, pump_until, relax_sim_timeout
 
 from groundstation.client import GroundClient
 from groundstation.status import TelemetryState, format_status, snapshot
@@ -35,11 +36,21 @@ def stack() -> Iterator[tuple[Stack, GroundClient]]:
         obs = observer(st, "obs")
         obs.wait_heartbeat(10.0)
         pump_until(obs, lambda: obs.state.get(1, 1, "LOCAL_POSITION_NED"), 10.0, "first estimate")
+        relax_sim_timeout(obs)
         yield st, obs
     finally:
         if obs is not None:
             obs.link.close()
         st.close()
+
+
+def read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    """The next stdout line of ``proc`` ("" if none within ``timeout_s``)."""
+    box: list[str] = []
+    t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    t.start()
+    t.join(timeout_s)
+    return box[0] if box else ""
 
 
 def one_error_line(r: subprocess.CompletedProcess[str], cmd: str) -> str:
@@ -174,6 +185,8 @@ def test_fly_by_hand_while_recording(stack: tuple[Stack, GroundClient], tmp_path
                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, env=ENV)
     try:
+        # It prints this once it has the autopilot's heartbeat: from here it records everything.
+        assert read_line(rec, 20.0).startswith("record: recording to"), rec.stderr
         assert gcs(ep, "arm").stdout.strip() == "arm: ACCEPTED"
         r = gcs(ep, "takeoff", "0.5")
         assert (r.returncode, r.stdout.strip()) == (0, "takeoff: ACCEPTED (to 0.5 m)"), r.stderr

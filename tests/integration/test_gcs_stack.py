@@ -85,6 +85,17 @@ def observer(stack: Stack, name: str, heartbeat: bool = False) -> GroundClient:
                         heartbeat_period_s=1.0 if heartbeat else 0.0)
 
 
+# The autopilot disarms when the emulator's frames stop for FS_SIM_TMO_S (0.5 s, wall clock).
+# On the shared 2-core test machine a loaded lockstep emulator has stalled that long, so the
+# end-to-end tests give it more slack (a parameter, as a user would).
+SIM_TIMEOUT_S = 3.0
+
+
+def relax_sim_timeout(client: GroundClient) -> None:
+    """Set FS_SIM_TMO_S = SIM_TIMEOUT_S on the autopilot (verified by its echo)."""
+    assert client.param_set("FS_SIM_TMO_S", SIM_TIMEOUT_S) == SIM_TIMEOUT_S
+
+
 def pump_until(client: GroundClient, pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
     """Pump ``client`` until ``pred()`` is truthy; AssertionError naming ``what`` otherwise."""
     end = time.monotonic() + timeout_s
