@@ -113,11 +113,12 @@ class Autopilot:
     """
 
     def __init__(self, params: ParamStore, rate_hz: float = 100.0, vehicle: dict[str, float] | None = None,
-                 sysid: int = 1, compid: int = 1) -> None:
+                 sysid: int = 1, compid: int = 1, lockstep: bool = False) -> None:
         from onboard.control.attitude import AttitudeController
 
         self.params = params
         self.rate_hz = rate_hz
+        self.lockstep = lockstep
         self.dt_s = 1.0 / rate_hz
         self.sysid, self.compid = sysid, compid
         v = {"ixx": 0.03, "iyy": 0.04, "izz": 0.03, "arm_m": 0.2, "c": 1.0, "k_motor_n": 120.0,
@@ -531,7 +532,10 @@ class Autopilot:
                 now.wall_s - self._last_frame_wall > p["FS_SIM_TMO_S"]:
             self._sim_link_lost = True
             self._event(mavlink.MAV_SEVERITY_CRITICAL, "vehicle link lost")
-            if self.armed:  # no sensors, no control: outputs to motor stop
+            # Real time: no sensors, no control: outputs to motor stop. Lockstep: the vehicle's
+            # time stands still with its frames (a loaded machine can stall the emulator), so
+            # the loss is reported and the flight resumes with the next frame.
+            if self.armed and not self.lockstep:
                 self._duty = np.full(4, PWM_STOP)
                 self._do_disarm("vehicle link lost")
         if not (self.armed and self.flying):

@@ -87,7 +87,7 @@ class OnboardProcess:
 
     def __init__(self, opts: Options, params: ParamStore) -> None:
         self.opts = opts
-        self.core = Autopilot(params, rate_hz=opts.rate_hz)
+        self.core = Autopilot(params, rate_hz=opts.rate_hz, lockstep=opts.lockstep)
         self.sim = UdpLink(opts.sim_link, VEHICLE_SYSID, AUTOPILOT_COMPID)
         self._key_path = opts.signing_key
         self.gcs = [UdpLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))

@@ -197,7 +197,7 @@ class Simulator:
                 self._eff[i] = 1.0
         mask = 15 if motor == 0 else 1 << (motor - 1)
         self.emit_event("motor off" if off else "motor on",
-                        (f"fault applied t={self.t_s:.2f} mask={mask} eff=0.000 (motor off)" if off
+                        (f"fault applied t={self.t_s:.2f} mask={mask} eff=0 (off)" if off
                          else f"motor {motor or 'all'} on t={self.t_s:.2f}"))
 
     def schedule_fault(self, t_s: float, effectiveness: float, mask: int = 15) -> None:

@@ -180,7 +180,8 @@ def test_inject_failure_motor_off_and_unsupported(sim: Any) -> None:
     ack = c.until(lambda m: m.get_type() == "COMMAND_ACK")
     assert (ack.command, ack.result) == (mavlink.MAV_CMD_INJECT_FAILURE,
                                          mavlink.MAV_RESULT_ACCEPTED)
-    c.until(lambda m: m.get_type() == "STATUSTEXT" and "motor 2 off" in m.text)
+    c.until(lambda m: m.get_type() == "STATUSTEXT" and "fault applied" in m.text
+            and "mask=2 eff=0 (off)" in m.text)
     c.link.send(mavlink.MAVLink_command_long_message(
         1, 25, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))
     ack = c.until(lambda m: m.get_type() == "COMMAND_ACK")
