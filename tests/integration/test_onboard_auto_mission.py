@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
-import pytest
 from test_onboard_harness import ARMED, Stack, text_of
 
 from groundstation.missions import (
@@ -31,16 +29,6 @@ def mission() -> list[MissionItem]:
                     z=-WP2[2]),
         MissionItem(3, FRAME_LOCAL_NED, CMD_NAV_LAND, x=WP2[0], y=WP2[1]),
     ]
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def test_mission_round_trip_then_auto_flies_it_with_hold_times(stack: Stack) -> None:

@@ -5,26 +5,14 @@ from __future__ import annotations
 import math
 import socket
 import time
-from collections.abc import Iterator
 
 import numpy as np
-import pytest
 from test_onboard_harness import Stack
 
 from qball_common.link import mavlink
 
 ALT_M = 0.8
 M = mavlink
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def _sp(x: float, y: float, z: float, mask: int = 0b110111111000,

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
 
-import pytest
 from test_onboard_harness import ARMED, Stack
 
 from qball_common.ids import MODES
@@ -16,16 +14,6 @@ CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 A, DENIED, UNSUP, TEMP = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED,
                           M.MAV_RESULT_TEMPORARILY_REJECTED)
 MOTOR, OFF, OK = M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_OK
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def one_ack(stack: Stack, cmd: int, *params: float, window_s: float = 0.3, **kw: object) -> int:

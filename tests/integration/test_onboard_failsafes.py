@@ -9,25 +9,13 @@ the network's (wall) and not the vehicle's.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 
-import pytest
 from test_onboard_harness import Stack
 
 from qball_common.ids import MODES
 from qball_common.link import mavlink
 
 ALT_M = 0.8
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def test_setpoint_loss_loiter_1_s_and_ground_loss_land_5_s_wall(stack: Stack) -> None:

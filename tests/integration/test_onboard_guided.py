@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
-import pytest
 from test_onboard_harness import Stack
 
 ALT_M = 0.8
@@ -13,16 +11,6 @@ ALT_M = 0.8
 CORNERS = [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)]
 CORNER_S = 10.0
 TOL_M = 0.05
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def test_guided_square_each_corner_within_5_cm_within_10_s(stack: Stack) -> None:

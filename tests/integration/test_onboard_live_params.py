@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
 
 import pytest
 from test_onboard_harness import Stack
@@ -14,16 +13,6 @@ from qball_common.link import mavlink
 ALT_M = 0.8
 HOLD_S = 3.0  # vehicle seconds flown on each setting
 TOL_M = 0.05
-
-
-@pytest.fixture
-def stack() -> Iterator[Stack]:
-    s = Stack()
-    try:
-        s.start()
-        yield s
-    finally:
-        s.close()
 
 
 def _pid(msg: object) -> str:

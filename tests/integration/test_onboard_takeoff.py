@@ -29,6 +29,7 @@ def test_takeoff_settles_within_2_cm_with_duties_in_working_range(stack: Stack) 
     client = stack.client
     assert client is not None
     stack.spin_vt(0.5)
+    t_cmd = stack.vt_s  # vehicle time before the arm command left: disarmed until then
     assert client.arm(True) == mavlink.MAV_RESULT_ACCEPTED
     t_arm = stack.vt_s
     stack.spin_vt(0.5)  # armed on the floor: idle, no lift-off
@@ -47,7 +48,7 @@ def test_takeoff_settles_within_2_cm_with_duties_in_working_range(stack: Stack) 
     assert alt_err < 0.02, f"altitude error {alt_err:.4f} m"
     assert xy_err < 0.05, f"horizontal drift {xy_err:.4f} m"
     # Duties: disarmed at the stop (<= 0.06), armed always within 0.06 .. 0.1.
-    before = [r for r in stack.servo if r.vt_s < t_arm - 0.05]
+    before = [r for r in stack.servo if r.vt_s < t_cmd]
     after = [r for r in stack.servo if r.vt_s > t_arm + 0.05]
     assert before and all(max(_pwm(r.msg)) <= PWM_LO for r in before)
     pwm = [p for r in after for p in _pwm(r.msg)]
