@@ -15,7 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from groundstation.scenario import CONTROLLERS, FlightFailed, RunOptions, list_scenarios, run_scenario
+from groundstation.scenario import (
+    CONTROLLERS,
+    FlightFailed,
+    RunOptions,
+    list_scenarios,
+    run_scenario,
+)
 
 THESIS = {
     ("payload-drop", "pid"): "73 % overshoot",
@@ -68,20 +74,30 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             for ctrl in ctrls:
                 try:
-                    r = run_scenario(name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False))
+                    r = run_scenario(
+                        name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False)
+                    )
                     status = ""
                 except FlightFailed as exc:
-                    r, status = exc.result, " (failed: " + str(exc).split(": ", 2)[-1].split(" (log")[0] + ")"
+                    r, status = (
+                        exc.result,
+                        " (failed: " + str(exc).split(": ", 2)[-1].split(" (log")[0] + ")",
+                    )
                 sim_total += r.get("sim_time_s") or 0.0
                 wall_total += r.get("wall_time_s") or 0.0
                 cells = [fmt(r.get(k), spec) for k, _, spec in COLUMNS]
-                rows.append(f"| {name}{status} | {ctrl} | " + " | ".join(cells)
-                            + f" | {THESIS.get((name, ctrl), '')} |")
+                rows.append(
+                    f"| {name}{status} | {ctrl} | "
+                    + " | ".join(cells)
+                    + f" | {THESIS.get((name, ctrl), '')} |"
+                )
                 print(rows[-1], file=sys.stderr, flush=True)
     table = "\n".join(rows)
-    table += (f"\n\nWhole stack in lockstep: {sim_total:.0f} s of flight in {wall_total:.0f} s of "
-              f"flight wall time = {sim_total / max(wall_total, 1e-9):.1f}x real time "
-              f"(bench wall {time.monotonic() - t0:.0f} s, with process start-up).")
+    table += (
+        f"\n\nWhole stack in lockstep: {sim_total:.0f} s of flight in {wall_total:.0f} s of "
+        f"flight wall time = {sim_total / max(wall_total, 1e-9):.1f}x real time "
+        f"(bench wall {time.monotonic() - t0:.0f} s, with process start-up)."
+    )
     print(table)
     if ns.readme:
         readme = Path(__file__).resolve().parents[1] / "README.md"

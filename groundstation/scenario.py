@@ -39,11 +39,30 @@ from qball_common.link import UdpLink, free_udp_port, mavlink
 CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
 SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
 METRIC_KEYS = (
-    "scenario", "controller", "solver", "seed", "completed", "sim_time_s", "wall_time_s",
-    "speed_x_realtime", "rms_tracking_error_m", "max_tracking_error_m", "payload_overshoot_pct",
-    "fault_max_alt_loss_m", "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad", "pwm_min",
-    "pwm_max", "constraint_violations", "floor_contacts_in_flight", "qp_solve_us_p50",
-    "qp_solve_us_p99", "tick_us_p99", "messages_recorded", "mcap_path",
+    "scenario",
+    "controller",
+    "solver",
+    "seed",
+    "completed",
+    "sim_time_s",
+    "wall_time_s",
+    "speed_x_realtime",
+    "rms_tracking_error_m",
+    "max_tracking_error_m",
+    "payload_overshoot_pct",
+    "fault_max_alt_loss_m",
+    "fault_recovery_s",
+    "steady_state_offset_m",
+    "max_tilt_rad",
+    "pwm_min",
+    "pwm_max",
+    "constraint_violations",
+    "floor_contacts_in_flight",
+    "qp_solve_us_p50",
+    "qp_solve_us_p99",
+    "tick_us_p99",
+    "messages_recorded",
+    "mcap_path",
 )
 CRASH_TILT_RAD = 1.2
 CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
@@ -84,7 +103,9 @@ class Scenario:
             raise ScenarioError(f"{self.source}: duration_s must be > 0, got {self.duration_s}")
         a, b = self.tracking_window_s
         if not 0 <= a < b:
-            raise ScenarioError(f"{self.source}: tracking_window_s must be [start, end] with start < end")
+            raise ScenarioError(
+                f"{self.source}: tracking_window_s must be [start, end] with start < end"
+            )
         if not self.mission:
             raise ScenarioError(f"{self.source}: no mission items")
 
@@ -104,32 +125,53 @@ def _mission_item(seq: int, entry: dict[str, Any], where: str) -> tuple[MissionI
 
     def num(key: str, default: float | None = None) -> float:
         v = entry.get(key, default)
-        if v is None or isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ScenarioError(f"{where}: mission item {seq} ({cmd}): {key} must be a finite number")
+        if (
+            v is None
+            or isinstance(v, bool)
+            or not isinstance(v, int | float)
+            or not math.isfinite(v)
+        ):
+            raise ScenarioError(
+                f"{where}: mission item {seq} ({cmd}): {key} must be a finite number"
+            )
         return float(v)
 
     if cmd == "delay_until":
         t = num("t_s")
         h, rem = divmod(t, 3600.0)
         mi, s = divmod(rem, 60.0)
-        return MissionItem(seq, local, m.MAV_CMD_NAV_DELAY, param1=-1, param2=h, param3=mi, param4=s), None
+        return MissionItem(
+            seq, local, m.MAV_CMD_NAV_DELAY, param1=-1, param2=h, param3=mi, param4=s
+        ), None
     if cmd == "delay":
         return MissionItem(seq, local, m.MAV_CMD_NAV_DELAY, param1=num("s")), None
     if cmd == "takeoff":
         alt = num("alt_m")
         return MissionItem(seq, local, m.MAV_CMD_NAV_TAKEOFF, z=-alt), alt
     if cmd == "waypoint":
-        return MissionItem(seq, local, m.MAV_CMD_NAV_WAYPOINT, param1=num("hold_s", 0.0),
-                           param2=num("radius_m", 0.0), x=num("n"), y=num("e"), z=-num("alt_m")), None
+        return MissionItem(
+            seq,
+            local,
+            m.MAV_CMD_NAV_WAYPOINT,
+            param1=num("hold_s", 0.0),
+            param2=num("radius_m", 0.0),
+            x=num("n"),
+            y=num("e"),
+            z=-num("alt_m"),
+        ), None
     if cmd == "land":
         return MissionItem(seq, local, m.MAV_CMD_NAV_LAND, x=num("n", 0.0), y=num("e", 0.0)), None
     if cmd == "gripper":
         release = entry.get("release", True)
         if not isinstance(release, bool):
             raise ScenarioError(f"{where}: mission item {seq}: release must be true or false")
-        return MissionItem(seq, local, m.MAV_CMD_DO_GRIPPER, param1=1, param2=0.0 if release else 1.0), None
-    raise ScenarioError(f"{where}: mission item {seq}: unknown cmd {cmd!r} "
-                        "(delay_until, delay, takeoff, waypoint, land, gripper)")
+        return MissionItem(
+            seq, local, m.MAV_CMD_DO_GRIPPER, param1=1, param2=0.0 if release else 1.0
+        ), None
+    raise ScenarioError(
+        f"{where}: mission item {seq}: unknown cmd {cmd!r} "
+        "(delay_until, delay, takeoff, waypoint, land, gripper)"
+    )
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -159,7 +201,9 @@ def load_scenario(name_or_path: str) -> Scenario:
                 raise ScenarioError(f"{where}: [{name}] {k} must be a number")
     for k in sim:
         if not k.startswith(SIM_PARAM_PREFIX):
-            raise ScenarioError(f"{where}: [sim] {k}: emulator parameters start with {SIM_PARAM_PREFIX}")
+            raise ScenarioError(
+                f"{where}: [sim] {k}: emulator parameters start with {SIM_PARAM_PREFIX}"
+            )
     steady = doc.get("steady_window_s")
     try:
         return Scenario(
@@ -167,14 +211,18 @@ def load_scenario(name_or_path: str) -> Scenario:
             description=str(doc.get("description", "")),
             figures=str(doc.get("figures", "")),
             duration_s=float(doc.get("duration_s", 60.0)),
-            tracking_window_s=tuple(float(x) for x in doc.get("tracking_window_s", (0.0, doc.get("duration_s", 60.0)))),  # type: ignore[arg-type]
+            tracking_window_s=tuple(
+                float(x) for x in doc.get("tracking_window_s", (0.0, doc.get("duration_s", 60.0)))
+            ),  # type: ignore[arg-type]
             steady_window_s=None if steady is None else (float(steady[0]), float(steady[1])),
             tilt_limit_rad=float(doc.get("tilt_limit_rad", 0.2618)),
             payload_kg=payload,
             sim_params={k: float(v) for k, v in sim.items()},
             onboard_params={k: float(v) for k, v in doc.get("onboard", {}).items()},
             mission=tuple(items),
-            fault_notice_eff=None if "fault_notice_eff" not in doc else float(doc["fault_notice_eff"]),
+            fault_notice_eff=None
+            if "fault_notice_eff" not in doc
+            else float(doc["fault_notice_eff"]),
             takeoff_alt_m=takeoff,
             source=where,
         )
@@ -206,8 +254,13 @@ class _Children:
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
         with open(log, "wb") as f:
-            self.procs[name] = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL, start_new_session=True)
+            self.procs[name] = subprocess.Popen(
+                argv,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
 
     def dead(self) -> str | None:
         for name, p in self.procs.items():
@@ -257,19 +310,48 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     save_qgc_wpl(work / "mission.waypoints", list(sc.mission))
     sim_port, gcs_port = free_udp_port(), free_udp_port()
     py = sys.executable
-    sim_argv = [py, "-m", "sim_vehicle", "--link", f"udpin:127.0.0.1:{sim_port}",
-                "--realtime" if opts.realtime else "--lockstep", "--seed", str(opts.seed),
-                "--payload-kg", repr(sc.payload_kg)]
-    onb_argv = [py, "-m", "onboard", "--sim-link", f"udpout:127.0.0.1:{sim_port}",
-                "--gcs-link", f"udpout:127.0.0.1:{gcs_port}",
-                "--realtime" if opts.realtime else "--lockstep"]
-    onboard_params = {"CTRL_TYPE": CONTROLLERS.index(opts.controller),
-                      "MPC_SOLVER": SOLVERS.index(opts.solver), **sc.onboard_params}
+    sim_argv = [
+        py,
+        "-m",
+        "sim_vehicle",
+        "--link",
+        f"udpin:127.0.0.1:{sim_port}",
+        "--realtime" if opts.realtime else "--lockstep",
+        "--seed",
+        str(opts.seed),
+        "--payload-kg",
+        repr(sc.payload_kg),
+    ]
+    onb_argv = [
+        py,
+        "-m",
+        "onboard",
+        "--sim-link",
+        f"udpout:127.0.0.1:{sim_port}",
+        "--gcs-link",
+        f"udpout:127.0.0.1:{gcs_port}",
+        "--realtime" if opts.realtime else "--lockstep",
+    ]
+    onboard_params = {
+        "CTRL_TYPE": CONTROLLERS.index(opts.controller),
+        "MPC_SOLVER": SOLVERS.index(opts.solver),
+        **sc.onboard_params,
+    }
     metadata = {
-        "vehicle": {"name": "Qball-X4 (emulated)", "emulator": "sim_vehicle", "autopilot": "onboard"},
-        "scenario": {"name": sc.name, "description": sc.description, "figures": sc.figures,
-                     "controller": opts.controller, "solver": opts.solver, "seed": opts.seed,
-                     "mode": "realtime" if opts.realtime else "lockstep"},
+        "vehicle": {
+            "name": "Qball-X4 (emulated)",
+            "emulator": "sim_vehicle",
+            "autopilot": "onboard",
+        },
+        "scenario": {
+            "name": sc.name,
+            "description": sc.description,
+            "figures": sc.figures,
+            "controller": opts.controller,
+            "solver": opts.solver,
+            "seed": opts.seed,
+            "mode": "realtime" if opts.realtime else "lockstep",
+        },
         "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
     }
@@ -281,8 +363,9 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     completed = False
     notice_sent = False
     t_flown: float | None = None
-    wall_timeout = opts.wall_timeout_s or (sc.duration_s * 1.5 + 30.0 if opts.realtime else
-                                           max(60.0, sc.duration_s * 3.0))
+    wall_timeout = opts.wall_timeout_s or (
+        sc.duration_s * 1.5 + 30.0 if opts.realtime else max(60.0, sc.duration_s * 3.0)
+    )
     try:
         link.open()
         recorder.start()
@@ -291,8 +374,11 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         fault_seen: list[float] = []
 
         def _watch(msg: Any, _rx_ns: int) -> None:
-            if msg.get_type() == "STATUSTEXT" and msg.get_srcComponent() == SIM_COMPID \
-                    and "fault applied" in _text(msg):
+            if (
+                msg.get_type() == "STATUSTEXT"
+                and msg.get_srcComponent() == SIM_COMPID
+                and "fault applied" in _text(msg)
+            ):
                 fault_seen.append(time.monotonic())
 
         client.add_listener(_watch)
@@ -313,10 +399,14 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             raise ScenarioError(f"configuration failed: {dead or exc}") from exc
         t_cfg = _vehicle_time_s(client)
         if t_cfg > CONFIG_DEADLINE_S:
-            raise ScenarioError(f"configuration ended at vehicle time {t_cfg:.2f} s, after the "
-                                f"{CONFIG_DEADLINE_S} s deadline (machine too loaded?)")
-        say(f"{sc.name}: configured at t={t_cfg:.2f} s, flying {sc.duration_s:.0f} s "
-            f"with {opts.controller}")
+            raise ScenarioError(
+                f"configuration ended at vehicle time {t_cfg:.2f} s, after the "
+                f"{CONFIG_DEADLINE_S} s deadline (machine too loaded?)"
+            )
+        say(
+            f"{sc.name}: configured at t={t_cfg:.2f} s, flying {sc.duration_s:.0f} s "
+            f"with {opts.controller}"
+        )
         next_say = 10.0
         while True:
             client.pump(0.05)
@@ -334,10 +424,13 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 break
             att = client.state.get(1, SIM_COMPID, "ATTITUDE")
             if att is not None and max(abs(att.roll), abs(att.pitch)) > CRASH_TILT_RAD:
-                failure = f"crash: truth tilt {max(abs(att.roll), abs(att.pitch)):.2f} rad at t={t:.1f} s"
+                failure = (
+                    f"crash: truth tilt {max(abs(att.roll), abs(att.pitch)):.2f} rad at t={t:.1f} s"
+                )
                 break
             if time.monotonic() - wall0 > wall_timeout:
-                failure = f"timeout: vehicle time {t:.1f} s of {sc.duration_s:.0f} s after {wall_timeout:.0f} s wall"
+                failure = (f"timeout: vehicle time {t:.1f} s of {sc.duration_s:.0f} s after "
+                           f"{wall_timeout:.0f} s wall")
                 break
             if sc.fault_notice_eff is not None and not notice_sent and fault_seen:
                 notice_sent = True
@@ -349,13 +442,20 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         link.close()
         recorder.finish()
     if failure is None and completed:
-        alt_max = max((-float(i.z) for i in sc.mission if i.command == mavlink.MAV_CMD_NAV_TAKEOFF), default=0.0)
+        alt_max = max(
+            (-float(i.z) for i in sc.mission if i.command == mavlink.MAV_CMD_NAV_TAKEOFF),
+            default=0.0,
+        )
         if alt_max <= 0:
             failure = "no take-off in the mission"
     metrics = compute_metrics(
-        mcap_path, takeoff_alt_m=sc.takeoff_alt_m, window_s=sc.tracking_window_s,
+        mcap_path,
+        takeoff_alt_m=sc.takeoff_alt_m,
+        window_s=sc.tracking_window_s,
         tilt_limit_rad=sc.tilt_limit_rad,
-        steady_window_s=(sc.steady_window_s[1] - sc.steady_window_s[0]) if sc.steady_window_s else 5.0,
+        steady_window_s=(sc.steady_window_s[1] - sc.steady_window_s[0])
+        if sc.steady_window_s
+        else 5.0,
         hold_end_s=sc.steady_window_s[1] if sc.steady_window_s else None,
     )
     if t_flown is not None:
@@ -365,19 +465,28 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         failure = "no take-off: the vehicle never left the floor"
     result: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     result.update({k: metrics.get(k) for k in METRIC_KEYS if k in metrics})
-    result.update({
-        "scenario": sc.name, "controller": opts.controller, "solver": opts.solver, "seed": opts.seed,
-        "completed": completed and failure is None, "wall_time_s": wall_s,
-        "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
-        "mcap_path": str(mcap_path),
-    })
+    result.update(
+        {
+            "scenario": sc.name,
+            "controller": opts.controller,
+            "solver": opts.solver,
+            "seed": opts.seed,
+            "completed": completed and failure is None,
+            "wall_time_s": wall_s,
+            "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
+            "mcap_path": str(mcap_path),
+        }
+    )
     if opts.report:
         from groundstation.report import write_report
 
         write_report(mcap_path, out_dir / base, metrics=result)
     if failure is not None:
-        raise FlightFailed(f"{sc.name} with {opts.controller}: {failure} (log: {mcap_path}, "
-                           f"children logs: {work})", result)
+        raise FlightFailed(
+            f"{sc.name} with {opts.controller}: {failure} (log: {mcap_path}, "
+            f"children logs: {work})",
+            result,
+        )
     return result
 
 

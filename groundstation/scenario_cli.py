@@ -19,14 +19,34 @@ from groundstation.scenario import (
     write_metrics_json,
 )
 
-scenario_app = typer.Typer(help="The thesis's flights, one command each (emulator + autopilot "
-                           "on loopback, recorded to MCAP).", no_args_is_help=True)
+scenario_app = typer.Typer(
+    help="The thesis's flights, one command each (emulator + autopilot "
+    "on loopback, recorded to MCAP).",
+    no_args_is_help=True,
+)
 
-SUMMARY_KEYS = ("completed", "sim_time_s", "wall_time_s", "speed_x_realtime", "rms_tracking_error_m",
-                "max_tracking_error_m", "payload_overshoot_pct", "fault_max_alt_loss_m",
-                "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad", "pwm_min", "pwm_max",
-                "constraint_violations", "floor_contacts_in_flight", "qp_solve_us_p50",
-                "qp_solve_us_p99", "tick_us_p99", "messages_recorded", "mcap_path")
+SUMMARY_KEYS = (
+    "completed",
+    "sim_time_s",
+    "wall_time_s",
+    "speed_x_realtime",
+    "rms_tracking_error_m",
+    "max_tracking_error_m",
+    "payload_overshoot_pct",
+    "fault_max_alt_loss_m",
+    "fault_recovery_s",
+    "steady_state_offset_m",
+    "max_tilt_rad",
+    "pwm_min",
+    "pwm_max",
+    "constraint_violations",
+    "floor_contacts_in_flight",
+    "qp_solve_us_p50",
+    "qp_solve_us_p99",
+    "tick_us_p99",
+    "messages_recorded",
+    "mcap_path",
+)
 
 
 @scenario_app.command("list")
@@ -40,8 +60,20 @@ def scenario_list(
         typer.echo(f"gcs scenario list: error: {exc}", err=True)
         raise typer.Exit(1) from None
     if json_out:
-        typer.echo(json.dumps([{"name": s.name, "description": s.description, "figures": s.figures,
-                                "duration_s": s.duration_s} for s in scs], indent=2))
+        typer.echo(
+            json.dumps(
+                [
+                    {
+                        "name": s.name,
+                        "description": s.description,
+                        "figures": s.figures,
+                        "duration_s": s.duration_s,
+                    }
+                    for s in scs
+                ],
+                indent=2,
+            )
+        )
         return
     width = max(len(s.name) for s in scs)
     for s in scs:
@@ -56,24 +88,40 @@ def _fmt(v: object) -> str:
 
 @scenario_app.command("run")
 def scenario_run(
-    name: Annotated[str, typer.Argument(help="Scenario name (see `gcs scenario list`) or a TOML path.")],
+    name: Annotated[
+        str, typer.Argument(help="Scenario name (see `gcs scenario list`) or a TOML path.")
+    ],
     controller: Annotated[str, typer.Option(help="Outer loop: " + ", ".join(CONTROLLERS))] = "mpc",
     solver: Annotated[str, typer.Option(help="QP solver: " + ", ".join(SOLVERS))] = "auto",
     seed: Annotated[int, typer.Option(help="Emulator noise seed.")] = 1,
-    realtime: Annotated[bool, typer.Option("--realtime", help="Fly in real time instead of lockstep.")] = False,
-    out: Annotated[Path, typer.Option("--out", help="Directory for the MCAP and the report.")] = Path("logs"),
-    metrics_json: Annotated[Path | None, typer.Option("--metrics-json", help="Write the metrics here.")] = None,
+    realtime: Annotated[
+        bool, typer.Option("--realtime", help="Fly in real time instead of lockstep.")
+    ] = False,
+    out: Annotated[
+        Path, typer.Option("--out", help="Directory for the MCAP and the report.")
+    ] = Path("logs"),
+    metrics_json: Annotated[
+        Path | None, typer.Option("--metrics-json", help="Write the metrics here.")
+    ] = None,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the PNG report.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines.")] = False,
 ) -> None:
     """Fly one scenario: start sim-vehicle and onboard, fly, record, report, end them."""
     if controller not in CONTROLLERS:
-        raise typer.BadParameter(f"{controller!r}: one of {', '.join(CONTROLLERS)}", param_hint="--controller")
+        raise typer.BadParameter(
+            f"{controller!r}: one of {', '.join(CONTROLLERS)}", param_hint="--controller"
+        )
     if solver not in SOLVERS:
         raise typer.BadParameter(f"{solver!r}: one of {', '.join(SOLVERS)}", param_hint="--solver")
-    opts = RunOptions(controller=controller, solver=solver, seed=seed, realtime=realtime, out_dir=out,
-                      report=not no_report,
-                      progress=None if quiet else (lambda s: typer.echo(s, err=True)))
+    opts = RunOptions(
+        controller=controller,
+        solver=solver,
+        seed=seed,
+        realtime=realtime,
+        out_dir=out,
+        report=not no_report,
+        progress=None if quiet else (lambda s: typer.echo(s, err=True)),
+    )
     failed: str | None = None
     try:
         result = run_scenario(name, opts)
@@ -84,8 +132,10 @@ def scenario_run(
         raise typer.Exit(1) from None
     if metrics_json is not None:
         write_metrics_json(metrics_json, result)
-    typer.echo(f"scenario {result['scenario']} with {result['controller']} (solver {result['solver']}, "
-               f"seed {result['seed']}):")
+    typer.echo(
+        f"scenario {result['scenario']} with {result['controller']} (solver {result['solver']}, "
+        f"seed {result['seed']}):"
+    )
     for k in SUMMARY_KEYS:
         typer.echo(f"  {k:<26} {_fmt(result.get(k))}")
     if failed is not None:

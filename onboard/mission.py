@@ -1,4 +1,4 @@
-"""Missions on the vehicle: item validation and the MAVLink mission protocol, as pure state machines.
+"""Missions on the vehicle: item validation and the MAVLink mission protocol, pure state machines.
 
 Upload (ground -> vehicle): MISSION_COUNT, then we request each item with MISSION_REQUEST_INT,
 re-requesting on a timeout (wall clock), and close with MISSION_ACK. Download: MISSION_REQUEST_LIST
@@ -56,26 +56,32 @@ class Item:
 
 def item_from_msg(msg: object) -> tuple[Item | None, int]:
     """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
-    frame = int(getattr(msg, "frame"))
-    command = int(getattr(msg, "command"))
+    frame = int(msg.frame)
+    command = int(msg.command)
     params = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
     if msg.get_type() == "MISSION_ITEM_INT":  # type: ignore[attr-defined]
-        x = float(getattr(msg, "x")) / XY_SCALE
-        y = float(getattr(msg, "y")) / XY_SCALE
+        x = float(msg.x) / XY_SCALE
+        y = float(msg.y) / XY_SCALE
     else:
-        x = float(getattr(msg, "x"))
-        y = float(getattr(msg, "y"))
-    z = float(getattr(msg, "z"))
+        x = float(msg.x)
+        y = float(msg.y)
+    z = float(msg.z)
     if command not in SUPPORTED_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
-    if command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LAND):
+    if command in (
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_LAND,
+    ):
         if frame not in LOCAL_FRAMES:
             return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
         if not all(math.isfinite(v) for v in (x, y, z)):
             return None, mavlink.MAV_MISSION_INVALID
         if abs(x) > 1e4 or abs(y) > 1e4 or abs(z) > 1e4:
             return None, mavlink.MAV_MISSION_INVALID
-    if command == mavlink.MAV_CMD_NAV_WAYPOINT and (not math.isfinite(params[0]) or not 0 <= params[0] <= 3600):
+    if command == mavlink.MAV_CMD_NAV_WAYPOINT and (
+        not math.isfinite(params[0]) or not 0 <= params[0] <= 3600
+    ):
         return None, mavlink.MAV_MISSION_INVALID_PARAM1
     if command == mavlink.MAV_CMD_NAV_TAKEOFF and not (-z > 0.05):
         return None, mavlink.MAV_MISSION_INVALID_PARAM7
@@ -91,25 +97,43 @@ def item_from_msg(msg: object) -> tuple[Item | None, int]:
             return None, mavlink.MAV_MISSION_INVALID_PARAM1
     if command == mavlink.MAV_CMD_DO_GRIPPER and params[1] not in (0.0, 1.0):
         return None, mavlink.MAV_MISSION_INVALID_PARAM2
-    seq = int(getattr(msg, "seq"))
-    item = Item(seq, command, frame, *params, north_m=x, east_m=y, down_m=z,
-                autocontinue=int(getattr(msg, "autocontinue")))
+    seq = int(msg.seq)
+    item = Item(
+        seq,
+        command,
+        frame,
+        *params,
+        north_m=x,
+        east_m=y,
+        down_m=z,
+        autocontinue=int(msg.autocontinue),
+    )
     return item, mavlink.MAV_MISSION_ACCEPTED
 
 
 def item_to_msg(item: Item, target_sysid: int, target_compid: int) -> object:
     return mavlink.MAVLink_mission_item_int_message(
         # current = 1 on item 0, as other autopilots answer a download (ground tools expect it)
-        target_sysid, target_compid, item.seq, item.frame, item.command, int(item.seq == 0),
+        target_sysid,
+        target_compid,
+        item.seq,
+        item.frame,
+        item.command,
+        int(item.seq == 0),
         item.autocontinue,
-        item.param1, item.param2, item.param3, item.param4,
-        int(round(item.north_m * XY_SCALE)), int(round(item.east_m * XY_SCALE)), item.down_m,
+        item.param1,
+        item.param2,
+        item.param3,
+        item.param4,
+        int(round(item.north_m * XY_SCALE)),
+        int(round(item.east_m * XY_SCALE)),
+        item.down_m,
         mavlink.MAV_MISSION_TYPE_MISSION,
     )
 
 
 class MissionProtocol:
-    """Vehicle side of the mission protocol. Feed it messages and the wall clock; it returns replies."""
+    """Vehicle side of the mission protocol: fed messages and the wall clock, it returns replies."""
 
     def __init__(self) -> None:
         self.items: list[Item] = []
@@ -129,9 +153,11 @@ class MissionProtocol:
         t = msg.get_type()  # type: ignore[attr-defined]
         src = (msg.get_srcSystem(), msg.get_srcComponent())  # type: ignore[attr-defined]
         if getattr(msg, "mission_type", 0) not in (0, mavlink.MAV_MISSION_TYPE_MISSION):
-            return [self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0))]
+            return [
+                self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0))
+            ]
         if t == "MISSION_COUNT":
-            count = int(getattr(msg, "count"))
+            count = int(msg.count)
             if count > MAX_ITEMS:
                 return [self._ack(src, mavlink.MAV_MISSION_NO_SPACE)]
             if count == 0:
@@ -145,7 +171,7 @@ class MissionProtocol:
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             if self._upload is None:
                 return []
-            seq = int(getattr(msg, "seq"))
+            seq = int(msg.seq)
             if seq != self._next_seq:
                 return [self._request(wall_s)] if seq > self._next_seq else []
             item, result = item_from_msg(msg)
@@ -162,10 +188,13 @@ class MissionProtocol:
                 return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)]
             return [self._request(wall_s)]
         if t == "MISSION_REQUEST_LIST":
-            return [mavlink.MAVLink_mission_count_message(src[0], src[1], len(self.items),
-                                                          mavlink.MAV_MISSION_TYPE_MISSION)]
+            return [
+                mavlink.MAVLink_mission_count_message(
+                    src[0], src[1], len(self.items), mavlink.MAV_MISSION_TYPE_MISSION
+                )
+            ]
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            seq = int(getattr(msg, "seq"))
+            seq = int(msg.seq)
             if not 0 <= seq < len(self.items):
                 return [self._ack(src, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
             return [item_to_msg(self.items[seq], src[0], src[1])]
@@ -190,7 +219,11 @@ class MissionProtocol:
     def _request(self, wall_s: float) -> object:
         self._last_request_s = wall_s
         return mavlink.MAVLink_mission_request_int_message(
-            self._upload_peer[0], self._upload_peer[1], self._next_seq, mavlink.MAV_MISSION_TYPE_MISSION)
+            self._upload_peer[0],
+            self._upload_peer[1],
+            self._next_seq,
+            mavlink.MAV_MISSION_TYPE_MISSION,
+        )
 
     @staticmethod
     def _ack(peer: tuple[int, int], result: int, mission_type: int = 0) -> object:

@@ -34,7 +34,10 @@ def output_limits(params: ParamStore, axis: Axis, setpoint: float | None):
         ycon = params.get_int("MPC_ALT_YCON")
         band = params["MPC_ALT_YBAND"]
         return AxisLimits(
-            u_min=params["MPC_LIFT_MIN"], u_max=params["MPC_LIFT_MAX"], du_min=-du, du_max=du,
+            u_min=params["MPC_LIFT_MIN"],
+            u_max=params["MPC_LIFT_MAX"],
+            du_min=-du,
+            du_max=du,
             y_min=(setpoint - band) if (ycon and setpoint is not None) else None,
             y_max=(setpoint + band) if (ycon and setpoint is not None) else None,
             y_soft=ycon != 2,
@@ -43,7 +46,10 @@ def output_limits(params: ParamStore, axis: Axis, setpoint: float | None):
     ycon = params.get_int("MPC_XY_YCON")
     band = params["MPC_XY_YBAND"]
     return AxisLimits(
-        u_min=-umax, u_max=umax, du_min=-dumax, du_max=dumax,
+        u_min=-umax,
+        u_max=umax,
+        du_min=-dumax,
+        du_max=dumax,
         y_min=(setpoint - band) if (ycon and setpoint is not None) else None,
         y_max=(setpoint + band) if (ycon and setpoint is not None) else None,
         y_soft=ycon != 2,
@@ -103,5 +109,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
         from onboard.control.baselines_config import default_lqr_config
         from onboard.control.lqr import LqrTracker
 
-        return LqrTracker(axis, mass_kg, dataclasses.replace(default_lqr_config(axis, ts_s), **bounds))
+        return LqrTracker(
+            axis, mass_kg, dataclasses.replace(default_lqr_config(axis, ts_s), **bounds)
+        )
     raise ValueError(f"unknown controller {kind!r}")

@@ -34,15 +34,38 @@ class ParamSpec:
         if len(self.name) > 16:
             raise ValueError(f"parameter name {self.name!r} longer than 16 characters")
         if not self.min <= self.default <= self.max:
-            raise ValueError(f"parameter {self.name}: default {self.default} outside [{self.min}, {self.max}]")
+            raise ValueError(
+                f"parameter {self.name}: default {self.default} outside [{self.min}, {self.max}]"
+            )
 
 
 _INF = math.inf
 SPECS: tuple[ParamSpec, ...] = (
     # controller choice (live)
-    ParamSpec("CTRL_TYPE", 0, 0, len(CONTROLLERS) - 1, "outer loop: " + ", ".join(f"{i} {c}" for i, c in enumerate(CONTROLLERS)), True),
-    ParamSpec("MPC_SOLVER", 0, 0, len(SOLVERS) - 1, "QP solver: " + ", ".join(f"{i} {s}" for i, s in enumerate(SOLVERS)), True),
-    ParamSpec("MPC_CON_POL", 0, 0, 1, "constraints on 0 the first move (thesis) or 1 the whole horizon", True),
+    ParamSpec(
+        "CTRL_TYPE",
+        0,
+        0,
+        len(CONTROLLERS) - 1,
+        "outer loop: " + ", ".join(f"{i} {c}" for i, c in enumerate(CONTROLLERS)),
+        True,
+    ),
+    ParamSpec(
+        "MPC_SOLVER",
+        0,
+        0,
+        len(SOLVERS) - 1,
+        "QP solver: " + ", ".join(f"{i} {s}" for i, s in enumerate(SOLVERS)),
+        True,
+    ),
+    ParamSpec(
+        "MPC_CON_POL",
+        0,
+        0,
+        1,
+        "constraints on 0 the first move (thesis) or 1 the whole horizon",
+        True,
+    ),
     ParamSpec("MPC_TS_S", 0.05, 0.01, 0.2, "MPC sample time s (Table 4.1)"),
     ParamSpec("MPC_NP_XY", 80, 2, 200, "prediction horizon north/east (Table 4.1: 80)", True),
     ParamSpec("MPC_NC_XY", 6, 1, 20, "control horizon north/east", True),
@@ -59,11 +82,27 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_ALT_YBAND", 0.05, 0.001, 10.0, "altitude output band around the set-point m"),
     ParamSpec("MPC_XY_YCON", 0, 0, 2, "north/east output constraint: 0 off, 1 soft, 2 hard", True),
     ParamSpec("MPC_XY_YBAND", 0.5, 0.001, 100.0, "north/east output band around the set-point m"),
-    ParamSpec("MPC_LAG_XY_S", 0.1, 0.0, 2.0, "inner-loop lag in the north/east model s (0 = thesis)"),
-    ParamSpec("MPC_LAG_ALT_S", 0.067, 0.0, 2.0, "motor lag in the altitude model s (1/w_motor; 0 = thesis)"),
-    ParamSpec("MPC_OBS_A_XY", 0.7, 0.05, 0.999, "north/east observer poles inside this radius (Eq. 2.49-2.51)"),
+    ParamSpec(
+        "MPC_LAG_XY_S", 0.1, 0.0, 2.0, "inner-loop lag in the north/east model s (0 = thesis)"
+    ),
+    ParamSpec(
+        "MPC_LAG_ALT_S",
+        0.067,
+        0.0,
+        2.0,
+        "motor lag in the altitude model s (1/w_motor; 0 = thesis)",
+    ),
+    ParamSpec(
+        "MPC_OBS_A_XY",
+        0.7,
+        0.05,
+        0.999,
+        "north/east observer poles inside this radius (Eq. 2.49-2.51)",
+    ),
     ParamSpec("MPC_OBS_A_ALT", 0.3, 0.05, 0.999, "altitude observer poles inside this radius"),
-    ParamSpec("EMPC_TREF_S", 5.0, 0.01, 50.0, "efficient MPC reference time constant s (Table 4.1)"),
+    ParamSpec(
+        "EMPC_TREF_S", 5.0, 0.01, 50.0, "efficient MPC reference time constant s (Table 4.1)"
+    ),
     ParamSpec("EMPC_KI", 0.0, 0.0, 100.0, "efficient MPC decentralised integral gain (0 = off)"),
     ParamSpec("ATT_KI", 1.0, 0.0, 100.0, "attitude loop integral gain N m/(rad s) (0 = pure LQR)"),
     # model
@@ -83,7 +122,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),
     ParamSpec("FS_GCS_TMO_S", 5.0, 0.5, 600.0, "ground heartbeat loss timeout s (wall clock)"),
     ParamSpec("FS_GCS_ENABLE", 1, 0, 1, "ground-loss failsafe -> LAND", True),
-    ParamSpec("FS_SIM_TMO_S", 0.5, 0.05, 60.0, "vehicle (emulator) link loss timeout s (wall clock)"),
+    ParamSpec(
+        "FS_SIM_TMO_S", 0.5, 0.05, 60.0, "vehicle (emulator) link loss timeout s (wall clock)"
+    ),
     ParamSpec("FS_TILT_RAD", 0.35, 0.05, 1.5, "tilt beyond which attitude recovery takes over rad"),
     ParamSpec("FS_BATT_V", 10.5, 0.0, 30.0, "low battery voltage -> LAND (0 = off)"),
     ParamSpec("FENCE_ENABLE", 1, 0, 1, "box geofence -> LOITER at the fence", True),

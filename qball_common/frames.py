@@ -53,7 +53,9 @@ def rot_from_quat(q: FloatArray) -> FloatArray:
     )
 
 
-def thesis_from_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+def thesis_from_ned(
+    roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float, float]:
     """(phi, theta, psi) of the thesis from NED (roll, pitch, yaw)."""
     return roll_rad, -pitch_rad, -yaw_rad
 

@@ -55,7 +55,9 @@ def axis_continuous(
         B = np.array([[0.0], [b * gain]])
         C = np.array([[1.0, 0.0]])
         return A, B, C
-    A = np.array([[0.0, 1.0, 0.0], [0.0, -drag_n_s_m / mass_kg, b * gain], [0.0, 0.0, -1.0 / lag_s]])
+    A = np.array(
+        [[0.0, 1.0, 0.0], [0.0, -drag_n_s_m / mass_kg, b * gain], [0.0, 0.0, -1.0 / lag_s]]
+    )
     B = np.array([[0.0], [0.0], [1.0 / lag_s]])
     C = np.array([[1.0, 0.0, 0.0]])
     return A, B, C
@@ -74,7 +76,11 @@ def discretise(A: FloatArray, B: FloatArray, C: FloatArray, ts_s: float) -> Disc
 
 
 def axis_discrete(
-    axis: Axis, mass_kg: float, ts_s: float, drag_n_s_m: float = 0.0, gain: float = 1.0,
+    axis: Axis,
+    mass_kg: float,
+    ts_s: float,
+    drag_n_s_m: float = 0.0,
+    gain: float = 1.0,
     lag_s: float = 0.0,
 ) -> DiscreteModel:
     """ZOH model of one axis at sample time ``ts_s`` (s)."""

@@ -36,8 +36,13 @@ def command(cmd: int, *params: float) -> Any:
 class Loop:
     """Runs ``sim`` and ``ap`` frame by frame at 100 Hz (vehicle time = wall time here)."""
 
-    def __init__(self, params: dict[str, float] | None = None, payload_kg: float = 0.0, seed: int = 1,
-                 vehicle: VehicleParams | None = None) -> None:
+    def __init__(
+        self,
+        params: dict[str, float] | None = None,
+        payload_kg: float = 0.0,
+        seed: int = 1,
+        vehicle: VehicleParams | None = None,
+    ) -> None:
         vp = vehicle if vehicle is not None else VehicleParams.load()
         vp = vp.replace(payload_kg=payload_kg)
         self.sim = Simulator(vp, seed=seed)
@@ -59,10 +64,19 @@ class Loop:
             t = frame.t_s
             mocap = []
             if frame.mocap is not None:
-                mocap.append((frame.mocap.capture_t_s, np.array(frame.mocap.pos_ned_m),
-                              np.array(frame.mocap.quat)))
-            inputs = TickInputs(gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s), mocap=mocap,
-                                battery_v=frame.battery.voltage_v, ground=self.pending)
+                mocap.append(
+                    (
+                        frame.mocap.capture_t_s,
+                        np.array(frame.mocap.pos_ned_m),
+                        np.array(frame.mocap.quat),
+                    )
+                )
+            inputs = TickInputs(
+                gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s),
+                mocap=mocap,
+                battery_v=frame.battery.voltage_v,
+                ground=self.pending,
+            )
             self.pending = []
             out = self.ap.tick(Now(t, t), inputs)
             for m in out.to_ground:
@@ -83,9 +97,17 @@ class Loop:
         self.run(0.02)
 
     def set_mode(self, name: str) -> None:
-        self.send(command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[name]))
+        self.send(
+            command(
+                mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[name]
+            )
+        )
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         t = np.array([r[0] for r in self.log])
-        return t, np.array([r[1] for r in self.log]), np.array([r[2] for r in self.log]), \
-            np.array([r[3] for r in self.log])
+        return (
+            t,
+            np.array([r[1] for r in self.log]),
+            np.array([r[2] for r in self.log]),
+            np.array([r[3] for r in self.log]),
+        )

@@ -13,8 +13,11 @@ def _decode(msg):
 
 
 def _item(seq, cmd, n=0.0, e=0.0, alt=0.8, p1=0.0, p2=0.0, frame=mavlink.MAV_FRAME_LOCAL_NED):
-    return _decode(mavlink.MAVLink_mission_item_int_message(
-        1, 1, seq, frame, cmd, 0, 1, p1, p2, 0, 0, int(n * XY_SCALE), int(e * XY_SCALE), -alt, 0))
+    return _decode(
+        mavlink.MAVLink_mission_item_int_message(
+            1, 1, seq, frame, cmd, 0, 1, p1, p2, 0, 0, int(n * XY_SCALE), int(e * XY_SCALE), -alt, 0
+        )
+    )
 
 
 def _upload(proto, items, drop_first_request=False, t=0.0):
@@ -31,36 +34,76 @@ def _upload(proto, items, drop_first_request=False, t=0.0):
 
 def test_upload_then_download_round_trip_with_a_lost_request():
     proto = MissionProtocol()
-    items = [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.8),
-             _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, 0.8, p1=10.0),
-             _item(2, mavlink.MAV_CMD_DO_GRIPPER, p2=0.0, alt=0.0),
-             _item(3, mavlink.MAV_CMD_NAV_LAND, 1.0, 0.0, 0.0)]
+    items = [
+        _item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+        _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, 0.8, p1=10.0),
+        _item(2, mavlink.MAV_CMD_DO_GRIPPER, p2=0.0, alt=0.0),
+        _item(3, mavlink.MAV_CMD_NAV_LAND, 1.0, 0.0, 0.0),
+    ]
     out = _upload(proto, items, drop_first_request=True)
     assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == mavlink.MAV_MISSION_ACCEPTED
     assert len(proto.items) == 4
-    assert proto.items[1].north_m == 1.0 and proto.items[1].param1 == 10.0 and abs(proto.items[1].alt_m - 0.8) < 1e-6
+    assert (
+        proto.items[1].north_m == 1.0
+        and proto.items[1].param1 == 10.0
+        and abs(proto.items[1].alt_m - 0.8) < 1e-6
+    )
     count = proto.handle(_decode(mavlink.MAVLink_mission_request_list_message(1, 1, 0)), 1.0)[0]
     assert count.count == 4
     for seq, orig in enumerate(items):
-        back = proto.handle(_decode(mavlink.MAVLink_mission_request_int_message(1, 1, seq, 0)), 1.0)[0]
+        back = proto.handle(
+            _decode(mavlink.MAVLink_mission_request_int_message(1, 1, seq, 0)), 1.0
+        )[0]
         assert (back.command, back.x, back.y, back.z, back.param1) == (
-            orig.command, orig.x, orig.y, orig.z, orig.param1)
+            orig.command,
+            orig.x,
+            orig.y,
+            orig.z,
+            orig.param1,
+        )
 
 
 def test_bad_items_are_refused_with_the_right_code_and_keep_the_old_mission():
     proto = MissionProtocol()
     _upload(proto, [_item(0, mavlink.MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, 0.8)])
     assert len(proto.items) == 1
-    out = _upload(proto, [_item(0, mavlink.MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, 0.8,
-                                frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)])
+    out = _upload(
+        proto,
+        [
+            _item(
+                0,
+                mavlink.MAV_CMD_NAV_WAYPOINT,
+                1.0,
+                0.0,
+                0.8,
+                frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            )
+        ],
+    )
     assert out[-1].type == mavlink.MAV_MISSION_UNSUPPORTED_FRAME
     out = _upload(proto, [_item(0, mavlink.MAV_CMD_NAV_LOITER_UNLIM)])
     assert out[-1].type == mavlink.MAV_MISSION_UNSUPPORTED
     out = _upload(proto, [_item(0, mavlink.MAV_CMD_NAV_WAYPOINT, p1=-5.0)])
     assert out[-1].type == mavlink.MAV_MISSION_INVALID_PARAM1
-    nan_item = _decode(mavlink.MAVLink_mission_item_int_message(
-        1, 1, 0, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0, 0,
-        float("nan"), 0))
+    nan_item = _decode(
+        mavlink.MAVLink_mission_item_int_message(
+            1,
+            1,
+            0,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            0,
+            1,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            float("nan"),
+            0,
+        )
+    )
     out = _upload(proto, [nan_item])
     assert out[-1].type == mavlink.MAV_MISSION_INVALID
     assert len(proto.items) == 1 and proto.items[0].north_m == 1.0
