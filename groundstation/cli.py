@@ -791,6 +791,7 @@ def _endpoint(value: str) -> str:
 @app.command()
 @_guard("replay")
 def replay(
+    ctx: typer.Context,
     file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="MCAP recording.")],
     rate: Annotated[float, typer.Option(callback=_rate, help="Speed factor; 0 = flat out.")] = 1.0,
     loop: Annotated[bool, typer.Option("--loop", help="Start again at the end.")] = False,
@@ -802,10 +803,19 @@ def replay(
         "udpout:127.0.0.1:14550"
     ),
 ) -> None:
-    """Re-send a recording's MAVLink onto a link at the recorded pace."""
+    """Re-send a recording's MAVLink onto a link at the recorded pace (signed with the global
+    --signing-key, if given)."""
     import threading
 
     from groundstation import replay as replay_mod
+
+    key_file = _opts(ctx).signing_key
+    if key_file is not None:
+        from qball_common.signing import SigningConfig
+
+        kwargs_sign: dict[str, Any] = {"signing": SigningConfig.from_key_file(key_file)}
+    else:
+        kwargs_sign = {}
 
     patterns = [p for t in topics or [] for p in t.split(",") if p] or None
     last = [0.0]
@@ -818,7 +828,7 @@ def replay(
 
     stop_event = threading.Event()
     with _Stop() as stopper:
-        kwargs: dict[str, Any] = {}
+        kwargs: dict[str, Any] = dict(kwargs_sign)
         watcher_done = threading.Event()
 
         def watch() -> None:

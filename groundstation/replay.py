@@ -5,6 +5,10 @@ Each message on a ``/mavlink/{sysid}/{compid}/{NAME}[/{name}]`` channel is rebui
 sysid, compid and seq, so its payload is byte-identical to the recorded one. Derived
 (Foxglove) channels are not sent. Pacing uses absolute deadlines on ``time.monotonic``
 (``start + (log_time - t0) / rate``), so timing errors do not accumulate.
+
+With a signing key (``signing=``, ``gcs --signing-key FILE replay``) each frame is signed
+afresh on the way out (same ids, seq and payload; a new timestamp), so a signed ``onboard``
+takes it; the recording itself never holds a signature or the key.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import Any
 from groundstation.logio import read_messages
 from groundstation.schemas import SchemaError, encode_frame, json_to_message
 from qball_common.ids import GCS_COMPID, GCS_SYSID
-from qball_common.link import UdpLink
+from qball_common.link import SigningConfig, UdpLink
 
 __all__ = ["ReplayError", "parse_topic", "replay"]
 
@@ -49,6 +53,7 @@ def replay(
     max_loops: int | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    signing: SigningConfig | None = None,
 ) -> dict[str, Any]:
     """Send the recorded MAVLink of ``path`` to ``out`` at the recorded pace.
 
@@ -71,6 +76,9 @@ def replay(
         ``progress(sent, log_time_ns)`` after each message.
     stop : threading.Event, optional
         Set to end the replay early.
+    signing : SigningConfig, optional
+        Sign every frame sent (only when ``out`` is an endpoint string; an open link signs
+        with its own configuration, if it has one).
 
     Returns
     -------
@@ -85,7 +93,10 @@ def replay(
     if max_loops is not None and max_loops < 1:
         raise ReplayError(f"max_loops must be >= 1, got {max_loops}")
     own = isinstance(out, str)
-    link = UdpLink(out, GCS_SYSID, GCS_COMPID).open() if isinstance(out, str) else out
+    if signing is not None and not own:
+        raise ReplayError("signing applies to an endpoint string; an open link has its own")
+    link = (UdpLink(out, GCS_SYSID, GCS_COMPID, signing=signing).open() if isinstance(out, str)
+            else out)
     counts = {"sent": 0, "skipped": 0, "bad": 0, "send_failed": 0, "loops": 0}
     max_late = 0.0
     t_wall0 = clock()
@@ -106,7 +117,9 @@ def replay(
                     counts["skipped"] += 1
                     continue
                 try:
-                    frame = encode_frame(json_to_message(ids[2], fields), ids[0], ids[1], seq)
+                    msg = json_to_message(ids[2], fields)
+                    frame = b"" if link.signing is not None else encode_frame(
+                        msg, ids[0], ids[1], seq)
                 except SchemaError:
                     counts["bad"] += 1
                     continue
@@ -120,7 +133,16 @@ def replay(
                     max_late = max(max_late, clock() - deadline)
                 if stop is not None and stop.is_set():
                     return _done(counts, clock() - t_wall0, max_late)
-                if link.send_bytes(frame):
+                if link.signing is not None:
+                    link.mav.seq = seq % 256  # signed afresh, the recorded seq kept
+                    try:
+                        ok = link.send(msg, as_sysid=ids[0], as_compid=ids[1])
+                    except Exception:  # noqa: BLE001 (a value pymavlink cannot pack)
+                        counts["bad"] += 1
+                        continue
+                else:
+                    ok = link.send_bytes(frame)
+                if ok:
                     counts["sent"] += 1
                 else:
                     counts["send_failed"] += 1
