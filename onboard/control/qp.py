@@ -58,6 +58,32 @@ def _as_arrays(
     return H, f, A, b
 
 
+def _cached_call(
+    ids: tuple[object, object] | None, H: object, f: object, A: object, b: object
+) -> bool:
+    """True when (H, A) are the very objects passed to the last checked call (``ids``) and
+    f, b are float64 vectors of matching length: then the checks of :func:`_as_arrays` and the
+    set-up are known to hold (the per-step call of a controller, which passes its cached H
+    and A). Anything else goes through the full checks, as before."""
+    return (
+        ids is not None
+        and H is ids[0]
+        and A is ids[1]
+        and type(f) is np.ndarray
+        and type(b) is np.ndarray
+        and f.dtype == np.float64  # type: ignore[attr-defined]
+        and b.dtype == np.float64  # type: ignore[attr-defined]
+        and f.shape == (H.shape[0],)  # type: ignore[union-attr, attr-defined]
+        and b.shape == (A.shape[0],)  # type: ignore[union-attr, attr-defined]
+    )
+
+
+def _all_finite(x: FloatArray) -> bool:
+    """np.all(np.isfinite(x)), with a one-call fast path: a finite sum proves every entry
+    finite (NaN and inf propagate through a sum); an overflowing sum falls back to the check."""
+    return math.isfinite(float(x.sum())) or bool(np.all(np.isfinite(x)))
+
+
 def _same(cached: FloatArray | None, new: FloatArray) -> bool:
     if cached is None:
         return False
@@ -131,6 +157,7 @@ class HildrethSolver:
         self.max_iter = max_iter
         self._H: FloatArray | None = None
         self._A: FloatArray | None = None
+        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
         self._lam = np.zeros(0)
 
     def _setup(self, H: FloatArray, A: FloatArray) -> None:
@@ -179,9 +206,13 @@ class HildrethSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        H, f, A, b = _as_arrays(H, f, A, b)
-        if not (_same(self._H, H) and _same(self._A, A)):
-            self._setup(H, A)
+        if not _cached_call(self._ids, H, f, A, b):
+            ids = (H, A)
+            H, f, A, b = _as_arrays(H, f, A, b)
+            if not (_same(self._H, H) and _same(self._A, A)):
+                self._setup(H, A)
+            self._ids = ids
+        A = self._A
         x_unc = -(self._Hinv @ f)
         m = A.shape[0]
         if m == 0:
@@ -272,6 +303,7 @@ class OsqpSolver:
         self.max_iter = max_iter
         self._H: FloatArray | None = None
         self._A: FloatArray | None = None
+        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
 
     def _setup(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> None:
         self._prob = osqp.OSQP()
@@ -294,16 +326,22 @@ class OsqpSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        H, f, A, b = _as_arrays(H, f, A, b)
+        fast = _cached_call(self._ids, H, f, A, b)
+        ids = (H, A)
+        if fast:
+            A = self._A
+        else:
+            H, f, A, b = _as_arrays(H, f, A, b)
         if A.shape[0] == 0:
             x = -np.linalg.solve(H, f)
             return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
             return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
-        if _same(self._H, H) and _same(self._A, A):
+        if fast or (_same(self._H, H) and _same(self._A, A)):
             self._prob.update(q=f, u=b)
         else:
             self._setup(H, f, A, b)
+        self._ids = ids
         res = self._prob.solve(raise_error=False)
         val = res.info.status_val
         its = int(res.info.iter)
@@ -343,6 +381,7 @@ class DaqpSolver:
         self.iter_limit = iter_limit
         self._H: FloatArray | None = None
         self._A: FloatArray | None = None
+        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
 
     def _setup(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> None:
         self._fac = _Factored(H)
@@ -360,18 +399,24 @@ class DaqpSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        H, f, A, b = _as_arrays(H, f, A, b)
+        fast = _cached_call(self._ids, H, f, A, b)
+        ids = (H, A)
+        if fast:
+            A = self._A
+        else:
+            H, f, A, b = _as_arrays(H, f, A, b)
         if A.shape[0] == 0:
             x = -np.linalg.solve(H, f)
             return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
             return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
-        if _same(self._H, H) and _same(self._A, A):
+        if fast or (_same(self._H, H) and _same(self._A, A)):
             self._f[:] = f
-            self._bu[:] = np.minimum(b, _DAQP_INF)
+            np.minimum(b, _DAQP_INF, out=self._bu)
             self._model.update(f=self._f, bupper=self._bu)
         else:
             self._setup(H, f, A, np.minimum(b, _DAQP_INF))
+        self._ids = ids
         x, _, flag, info = self._model.solve()
         its = int(info["iterations"])
         x_unc = _finite_or_zero(-(self._fac.Hinv @ f))
@@ -418,6 +463,7 @@ class ClosedFormSolver:
     def __init__(self) -> None:
         self._H: FloatArray | None = None
         self._A: FloatArray | None = None
+        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
 
     def _setup(self, H: FloatArray, A: FloatArray) -> None:
         n = H.shape[0]
@@ -445,66 +491,80 @@ class ClosedFormSolver:
         self._w = float(H[-1, -1]) if slack else 0.0
         if slack and not self._w > 0:
             raise ValueError("closed-form solver: slack weight H[v, v] must be > 0")
+        # Per-step work is one mat-vec, G f = the unconstrained minimiser (x_unc, and the free
+        # slack -f_v / w), and plain-float arithmetic on the few constraint rows.
+        G = np.zeros((n, n))
+        G[:nn, :nn] = -fac.Hinv
+        if slack:
+            G[-1, -1] = -1.0 / self._w
+        self._G = G
+        col0 = np.zeros(n)
+        col0[:nn] = self._col0
+        self._col0_full = col0
         a = A[:, 0].copy()
         c = A[:, -1].copy() if slack else np.zeros(A.shape[0])
         self._hard = np.flatnonzero(c == 0.0)
         self._soft = np.flatnonzero(c < 0.0)
         self._a_hard = a[self._hard].tolist()
+        self._hard_rows = list(zip(self._hard.tolist(), self._a_hard, strict=True))
         self._alpha = (a[self._soft] / -c[self._soft]).tolist()
         self._csoft = (-c[self._soft]).tolist()
+        self._soft_rows = list(zip(self._soft.tolist(), self._csoft, strict=True))
+        self._rows_ac = list(zip(a.tolist(), c.tolist(), strict=True))  # row i: a_i x_0 + c_i v
         self._H, self._A = H, A
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        H, f, A, b = _as_arrays(H, f, A, b)
-        if not (_same(self._H, H) and _same(self._A, A)):
-            self._setup(H, A)
-        nn = self._nn
-        x_unc = -(self._Hinv @ f[:nn])
-        full_unc = np.zeros_like(f)
-        full_unc[:nn] = x_unc
-        if self._slack:
-            full_unc[-1] = -f[-1] / self._w
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
-            return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
-        x0s = float(x_unc[0])
-        lo, hi = -math.inf, math.inf
+        if not _cached_call(self._ids, H, f, A, b):
+            ids = (H, A)
+            H, f, A, b = _as_arrays(H, f, A, b)
+            if not (_same(self._H, H) and _same(self._A, A)):
+                self._setup(H, A)
+            self._ids = ids
         bl = b.tolist()
-        feasible = True
-        for k, i in enumerate(self._hard.tolist()):
-            ai = self._a_hard[k]
+        if not (_all_finite(f) and (math.isfinite(sum(bl)) or all(map(math.isfinite, bl)))):
+            return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
+        full_unc = self._G @ f  # x_unc = -H^-1 f, slack (if any) at its free value -f_v / w
+        x0s = float(full_unc[0])
+        lo, hi = -math.inf, math.inf
+        for i, ai in self._hard_rows:
             if ai > 0.0:
-                hi = min(hi, bl[i] / ai)
+                q = bl[i] / ai
+                if q < hi:
+                    hi = q
             elif ai < 0.0:
-                lo = max(lo, bl[i] / ai)
+                q = bl[i] / ai
+                if q > lo:
+                    lo = q
             elif bl[i] < 0.0:
-                feasible = False
-        if not feasible or lo > hi + 1e-12 * (1.0 + abs(lo) + abs(hi)):
+                return Solution(full_unc, "infeasible", 0, time.perf_counter() - t0)
+        if lo > hi + 1e-12 * (1.0 + abs(lo) + abs(hi)):
             return Solution(full_unc, "infeasible", 0, time.perf_counter() - t0)
         if lo > hi:
             lo = hi = 0.5 * (lo + hi)
-        if not self._slack or len(self._alpha) == 0:
+        al = self._alpha
+        if not self._slack or not al:
             x0 = min(max(x0s, lo), hi)
             v = 0.0
             cands = 1
         else:
             w = self._w
             vfree = -float(f[-1]) / w
-            al = self._alpha
-            be = [bl[i] / self._csoft[k] + vfree for k, i in enumerate(self._soft.tolist())]
+            be = [bl[i] / ci + vfree for i, ci in self._soft_rows]
             h = self._h
+            na = len(al)
 
             def phi(x: float) -> float:
-                mm = max(al[j] * x - be[j] for j in range(len(al)))
+                mm = max(al[j] * x - be[j] for j in range(na))
                 e = mm if mm > 0.0 else 0.0
                 return 0.5 * h * (x - x0s) ** 2 + 0.5 * w * e * e
 
             pts = [x0s, lo, hi]
-            for j in range(len(al)):
+            for j in range(na):
                 pts.append((h * x0s + w * al[j] * be[j]) / (h + w * al[j] ** 2))
                 if al[j] != 0.0:
                     pts.append(be[j] / al[j])
-                for k in range(j + 1, len(al)):
+                for k in range(j + 1, na):
                     if al[j] != al[k]:
                         pts.append((be[j] - be[k]) / (al[j] - al[k]))
             best_x, best = 0.0, math.inf
@@ -516,14 +576,20 @@ class ClosedFormSolver:
                 if val < best:
                     best, best_x = val, p
             x0 = best_x
-            mm = max(al[j] * x0 - be[j] for j in range(len(al)))
+            mm = max(al[j] * x0 - be[j] for j in range(na))
             v = max(mm, 0.0) + vfree
             cands = len(pts)
-        x = np.empty_like(f)
-        x[:nn] = x_unc + self._col0 * (x0 - x0s)
+        # x(x_0) = x_unc + H^-1 e_0 (x_0 - x_0*) / (H^-1)_00 (see the class docstring)
+        x = full_unc if x0 == x0s else full_unc + self._col0_full * (x0 - x0s)
         if self._slack:
-            x[-1] = v if self._alpha else -f[-1] / self._w
-        return Solution(x, "optimal", cands, time.perf_counter() - t0, _active(A, b, x))
+            x[-1] = v if al else -float(f[-1]) / self._w
+        # active rows, |b - A x| <= 1e-9 (1 + |b|) as in _active, on the two non-zero columns
+        xa, xv = float(x[0]), float(x[-1])
+        act = tuple(
+            i for i, (ai, ci) in enumerate(self._rows_ac)
+            if abs(bl[i] - (ai * xa + ci * xv)) <= 1e-9 * (1.0 + abs(bl[i]))
+        )
+        return Solution(x, "optimal", cands, time.perf_counter() - t0, act)
 
 
 def make_solver(name: str) -> QpSolver:
