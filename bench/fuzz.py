@@ -375,6 +375,33 @@ class Fuzzer:
 
 
 # ------------------------------------------------------------------ the run
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of ``pid`` so far, s (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rx_queue_bytes(pid: int) -> int:
+    """Bytes waiting in the receive queues of ``pid``'s UDP sockets (``/proc/PID/net/udp``)."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            t = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if t.startswith("socket:["):
+            inodes.add(int(t[8:-1]))
+    total = 0
+    with open(f"/proc/{pid}/net/udp") as f:
+        next(f)
+        for line in f:
+            c = line.split()
+            if int(c[9]) in inodes:
+                total += int(c[4].split(":")[1], 16)
+    return total
+
+
 def p99(values: list[float]) -> float:
     return float(np.percentile(values, 99)) if values else math.nan
 
@@ -417,9 +444,12 @@ def run_fuzz(
                     f"hover did not start; onboard log:\n{st.log_text('onboard')[-2000:]}"
                 )
             st.listeners.append(listen)
+            pid = st.procs["onboard"].pid
+            c0, w0 = cpu_s(pid), time.monotonic()
             end = time.monotonic() + quiet_s
             while time.monotonic() < end:
                 st.pump(0.02, record=True)
+            report["cpu_quiet_pct"] = 100 * (cpu_s(pid) - c0) / (time.monotonic() - w0)
             if target == "onboard":
                 addr = st.onboard_addr()
             else:
@@ -432,6 +462,7 @@ def run_fuzz(
             phase[0] = "fuzz"
             sent = 0
             t0 = time.monotonic()
+            c1 = cpu_s(pid)
             burst = max(1, int(rate_hz * 0.005))
             gen = fz.frames(frames)
             try:
@@ -451,6 +482,12 @@ def run_fuzz(
             finally:
                 raw.close()
             fuzz_s = time.monotonic() - t0
+            report["cpu_fuzz_pct"] = 100 * (cpu_s(pid) - c1) / fuzz_s
+            report["rx_queue_end_bytes"] = rx_queue_bytes(pid)
+            drain_end = time.monotonic() + 10.0
+            while rx_queue_bytes(pid) > 0 and time.monotonic() < drain_end:
+                st.pump(0.02)
+            report["backlog_drain_s"] = time.monotonic() - t0 - fuzz_s
             phase[0] = "after"
             late["after"] = []
             pos["after"] = []
@@ -518,6 +555,10 @@ def main(argv: list[str] | None = None) -> int:
         "exceptions",
         "late_p99_quiet_us",
         "late_p99_fuzz_us",
+        "cpu_quiet_pct",
+        "cpu_fuzz_pct",
+        "rx_queue_end_bytes",
+        "backlog_drain_s",
         "excursion_quiet_m",
         "excursion_fuzz_m",
         "param_answered_onboard",
