@@ -26,7 +26,7 @@ import numpy as np
 from onboard.control.config import AxisLimits, EfficientMpcConfig
 from onboard.control.mpc import resolve_solver_name
 from onboard.control.observer import kalman_gain_dare
-from onboard.control.qp import make_solver
+from onboard.control.qp import all_finite, make_solver
 from onboard.control.types import (
     Axis,
     AxisCommand,
@@ -74,7 +74,14 @@ class EfficientMpc:
     limits : AxisLimits
         With policy "first", the output bound applies to y(k+1|k); with "horizon", to every
         coincidence point (Eq. 2.21).
+
+    Notes
+    -----
+    ``predict_horizon`` (default True): fill ``AxisCommand.predicted`` on every step; when
+    False, :meth:`predicted_horizon` gives the last step's prediction on demand.
     """
+
+    predict_horizon: bool = True
 
     def __init__(
         self, axis: Axis, model: DiscreteModel, config: EfficientMpcConfig, limits: AxisLimits
@@ -101,6 +108,8 @@ class EfficientMpc:
         self._build_model(model)
         self.set_solver(config.solver)
         self.last_solution: Solution | None = None
+        self._last_step: tuple[FloatArray, FloatArray, FloatArray, FloatArray, float,
+                               FloatArray] | None = None
         self.reset(0.0, 0.0)
 
     def _build_model(self, model: DiscreteModel) -> None:
@@ -252,6 +261,14 @@ class EfficientMpc:
         b = self._b0 + self._bu * u_prev + self._Bx @ x_hat
         return self.H, f, self.A_qp, b
 
+    def predicted_horizon(self) -> FloatArray | None:
+        """Predicted outputs of the last step over the horizon, Eq. (2.5) plus Theta dU, or
+        None before the first step. Equal to that step's ``AxisCommand.predicted``."""
+        if self._last_step is None:
+            return None
+        Fe, S, Th, x, u_prev, dU = self._last_step
+        return Fe @ x + S[1:] * u_prev + Th @ dU
+
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One step: QP for the moves, apply the first within the hard bounds, observer."""
         y = float(y_meas)
@@ -264,7 +281,7 @@ class EfficientMpc:
         H, f, A, b = self.build_qp(x, self.u_prev, y, ref)
         sol = self.solver.solve(H, f, A, b)
         self.last_solution = sol
-        z = sol.du if np.all(np.isfinite(sol.du)) else np.zeros(self._nz)
+        z = sol.du if all_finite(sol.du) else np.zeros(self._nz)
         du_mpc = min(max(float(z[0]), lim.du_min), lim.du_max)
         u_mpc = min(max(self.u_prev + du_mpc, lim.u_min), lim.u_max)
         if self.config.integral_gain > 0.0:
@@ -276,7 +293,8 @@ class EfficientMpc:
         u_applied_prev = self.u_applied
         u = min(max(u_mpc + self.u_int, lim.u_min), lim.u_max)
         dU = z[: self.config.hu]
-        predicted = self._Fe_all @ x + self.S[1:] * self.u_prev + self.Theta_all @ dU
+        self._last_step = (self._Fe_all, self.S, self.Theta_all, x, self.u_prev, dU)
+        predicted = self.predicted_horizon() if self.predict_horizon else None
         est = (float(x[0]), float(x[1]) if x.size > 1 else 0.0)
         # Eq. (2.42): predictor-form observer driven by the MPC's own input; the decentralised
         # integral part is outside the MPC (seen by it as a disturbance)

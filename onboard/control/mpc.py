@@ -19,7 +19,7 @@ import numpy as np
 
 from onboard.control.config import AxisLimits, MpcConfig
 from onboard.control.observer import augment, kalman_gain_dare
-from onboard.control.qp import make_solver
+from onboard.control.qp import all_finite, make_solver
 from onboard.control.types import (
     Axis,
     AxisCommand,
@@ -91,7 +91,13 @@ class IntegralMpc:
     ``set_effectiveness(e, relax_du=True)`` scales B_m by e (relative to the nominal model)
     and divides the du bounds by e (section 4.4.2: "relaxes ... accordingly"), so a 10 % loss
     gives 11 % wider du bounds.
+
+    ``predict_horizon`` (default True): fill ``AxisCommand.predicted`` on every step. A caller
+    that wants the horizon only now and then (the autopilot's 5 Hz telemetry) sets it False and
+    calls :meth:`predicted_horizon` when it needs the last step's prediction.
     """
+
+    predict_horizon: bool = True
 
     def __init__(
         self, axis: Axis, model: DiscreteModel, config: MpcConfig, limits: AxisLimits
@@ -121,6 +127,7 @@ class IntegralMpc:
         self._build_constraints()
         self.set_solver(config.solver)
         self.last_solution: Solution | None = None
+        self._last_step: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self.reset(0.0, 0.0)
 
     # ----------------------------------------------------------------- setup
@@ -141,8 +148,11 @@ class IntegralMpc:
         self._AinvB0 = float((self._Am_inv @ Bm)[0, 0])
         I_minus = np.eye(Am.shape[0]) - self._Am_inv
         self._vel_row = I_minus[0]
+        self._vel_r = (float(I_minus[0, 0]), float(I_minus[0, 1]) if I_minus.shape[1] > 1 else 0.0)
+        self._obs_M: FloatArray | None = None  # built with K, see _observer_matrix
 
-    _QP_FIELDS = ("_nz", "_soft", "_y_rows", "H", "A_qp", "_b0", "_bu", "_Bx", "_f_x", "_f_r", "_f_1")
+    _QP_FIELDS = ("_nz", "_soft", "_y_rows", "H", "A_qp", "_b0", "_bu", "_Bx", "_f_x", "_f_r",
+                  "_f_1", "_Mf", "_Mb")
 
     def _build_constraints(self) -> None:
         """The QP of the configured bounds and, when the output bounds are hard, its soft twin.
@@ -225,6 +235,10 @@ class IntegralMpc:
         self._f_r[:nc] = -self._PhiT
         self._f_1 = np.zeros(nz)
         self._f_1[:nc] = -self._PhiT_1
+        # Per step, f and b are each one mat-vec on v = [x, setpoint, u_prev, 1]:
+        # f = f_x x + f_1 r (constant set-point) and b = b0 + bu u_prev + Bx x (Eq. 2.33, 2.37)
+        self._Mf = np.hstack([self._f_x, self._f_1[:, None], np.zeros((nz, 2))])
+        self._Mb = np.hstack([self._Bx, np.zeros((m, 1)), self._bu[:, None], self._b0[:, None]])
 
     # ------------------------------------------------------------ live changes
     def set_solver(self, name: str) -> None:
@@ -290,16 +304,40 @@ class IntegralMpc:
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """The QP (H, f, A, b) of Eq. (2.33)/(2.37) for state ``x_aug`` and input ``u_prev``.
 
-        H and A are the controller's cached arrays (do not modify them).
+        H and A are the controller's cached arrays (do not modify them); f and b are new.
         """
+        n = self._aug[0].shape[0]
+        v = np.empty(n + 3)
+        v[:n] = x_aug
+        v[n + 1] = u_prev
+        v[n + 2] = 1.0
+        if ref.trajectory is None:
+            v[n] = ref.setpoint
+            return self.H, self._Mf @ v, self.A_qp, self._Mb @ v
         rs = self.setpoints(ref)
-        f = self._f_x @ x_aug
+        v[n] = 0.0
+        f = self._Mf @ v
         if rs is None:
             f += self._f_1 * float(ref.setpoint)
         else:
             f += self._f_r @ rs
-        b = self._b0 + self._bu * u_prev + self._Bx @ x_aug
-        return self.H, f, self.A_qp, b
+        return self.H, f, self.A_qp, self._Mb @ v
+
+    def _observer_matrix(self) -> FloatArray:
+        """[A | B | K] of Eq. (2.52), so x_hat(k+1) = M [x_hat; du; y - C x_hat] is one mat-vec."""
+        Aa, Ba, _ = self._aug
+        M = np.hstack([Aa, Ba[:, :1], self.K[:, :1]])
+        self._obs_M = M
+        self._obs_src = (Aa, self.K)
+        return M
+
+    def predicted_horizon(self) -> FloatArray | None:
+        """Predicted outputs y(k+1..k+Np) = F x_hat(k) + Phi dU of the last step (Eq. 2.30),
+        or None before the first step. Equal to that step's ``AxisCommand.predicted``."""
+        if self._last_step is None:
+            return None
+        F, Phi, x, dU = self._last_step
+        return F @ x + Phi @ dU
 
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One MPC step: solve, apply the first move within the hard bounds, update observer."""
@@ -309,38 +347,51 @@ class IntegralMpc:
         if not math.isfinite(float(ref.setpoint)):
             raise ValueError(f"ref.setpoint must be finite, got {ref.setpoint}")
         x = self.x_hat
-        H, f, A, b = self.build_qp(x, self.u_prev, ref)
+        u_prev = self.u_prev
+        H, f, A, b = self.build_qp(x, u_prev, ref)
         sol = self.solver.solve(H, f, A, b)
         if sol.status == "infeasible" and self._soft_twin is not None:
             hard = {k: getattr(self, k) for k in self._QP_FIELDS}
             for k, v in self._soft_twin.items():
                 setattr(self, k, v)
             try:
-                H2, f2, A2, b2 = self.build_qp(x, self.u_prev, ref)
+                H2, f2, A2, b2 = self.build_qp(x, u_prev, ref)
                 soft = self._twin_solver.solve(H2, f2, A2, b2)
             finally:
                 for k, v in hard.items():
                     setattr(self, k, v)
             if soft.status == "optimal":
                 # Still "infeasible" (the hard bounds could not be met); du from the soft twin.
-                sol = Solution(soft.du[: self.config.nc], "infeasible", sol.iterations + soft.iterations,
+                sol = Solution(soft.du[: self.config.nc], "infeasible",
+                               sol.iterations + soft.iterations,
                                sol.solve_time_s + soft.solve_time_s, soft.active_set)
         self.last_solution = sol
         z = sol.du
-        if not np.all(np.isfinite(z)):
+        if not all_finite(z):
             z = np.zeros_like(z)
         # fallback on failure: the unconstrained first move clipped into the hard interval
-        u, du = _clip_move(self.u_prev, float(z[0]), self._limits)
+        lim = self._limits
+        du = min(max(float(z[0]), lim.du_min), lim.du_max)
+        u = min(max(u_prev + du, lim.u_min), lim.u_max)
+        du = u - u_prev
         dU = z[: self.config.nc]
-        predicted = self.F @ x + self.Phi @ dU
+        self._last_step = (self.F, self.Phi, x, dU)
+        predicted = self.F @ x + self.Phi @ dU if self.predict_horizon else None
         # estimate [position, velocity] from x_hat(k) = [dx_m(k); y(k)]
-        pos = float(x[-1])
-        dxm = x[:-1]
-        r = self._vel_row
-        vel = (float(dxm[0]) - self._AinvB0 * self.u_prev - r[0] * pos) / r[1] if r[1] else 0.0
-        # Eq. (2.52): observer with the applied move
-        Aa, Ba, Ca = self._aug
-        innov = y - float(x[-1])  # C = [0 ... 0 1], Eq. (2.28)
-        self.x_hat = Aa @ x + Ba[:, 0] * du + self.K[:, 0] * innov
+        xl = x.tolist()
+        pos = xl[-1]
+        r0, r1 = self._vel_r
+        vel = (xl[0] - self._AinvB0 * u_prev - r0 * pos) / r1 if r1 else 0.0
+        # Eq. (2.52): observer with the applied move, x_hat(k+1) = A x + B du + K (y - C x),
+        # C = [0 ... 0 1] (Eq. 2.28)
+        M = self._obs_M
+        if M is None or self._obs_src[0] is not self._aug[0] or self._obs_src[1] is not self.K:
+            M = self._observer_matrix()
+        n = len(xl)
+        w = np.empty(n + 2)
+        w[:n] = x
+        w[n] = du
+        w[n + 1] = y - pos
+        self.x_hat = M @ w
         self.u_prev = u
         return AxisCommand(u=u, du=du, solution=sol, predicted=predicted, estimate=(pos, vel))

@@ -78,10 +78,10 @@ def _cached_call(
     )
 
 
-def _all_finite(x: FloatArray) -> bool:
-    """np.all(np.isfinite(x)), with a one-call fast path: a finite sum proves every entry
-    finite (NaN and inf propagate through a sum); an overflowing sum falls back to the check."""
-    return math.isfinite(float(x.sum())) or bool(np.all(np.isfinite(x)))
+def all_finite(x: FloatArray) -> bool:
+    """np.all(np.isfinite(x)) of a small vector, fast: a finite sum proves every entry finite
+    (NaN and inf propagate through a sum); an overflowing sum falls back to the full check."""
+    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))
 
 
 def _same(cached: FloatArray | None, new: FloatArray) -> bool:
@@ -522,7 +522,7 @@ class ClosedFormSolver:
                 self._setup(H, A)
             self._ids = ids
         bl = b.tolist()
-        if not (_all_finite(f) and (math.isfinite(sum(bl)) or all(map(math.isfinite, bl)))):
+        if not (all_finite(f) and (math.isfinite(sum(bl)) or all(map(math.isfinite, bl)))):
             return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
         full_unc = self._G @ f  # x_unc = -H^-1 f, slack (if any) at its free value -f_v / w
         x0s = float(full_unc[0])
