@@ -5,6 +5,13 @@ HIL_ACTUATOR_CONTROLS carrying the frame's ``time_usec``. Real time: ticks on ab
 of ``time.monotonic_ns()`` (no drift) with the latest sensors; lateness and overruns counted.
 Routing: ground messages addressed to the emulator's component pass through unchanged; the
 emulator's truth, events and parameter replies are forwarded to the ground.
+
+Fast path (lockstep at 20x+ real time): emulator datagrams are split into frames without the
+pymavlink parser (``qball_common.mavraw``); only the sensor frames and COMMAND_ACK are
+unpacked, every other frame is CRC-checked and forwarded as its own bytes (a bad CRC or an
+unknown id is counted in the link's ``bad_frames``); a datagram that is not a clean run of
+unsigned MAVLink 2 frames takes the full parser. What goes to the ground in one loop turn
+leaves as few datagrams (<= ``GROUND_DATAGRAM_BYTES``), after the actuator reply.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import select
 import signal
 import sys
 import time
@@ -23,15 +31,59 @@ import numpy as np
 
 from onboard.core import Autopilot, Now, TickInputs
 from onboard.params import ParamError, ParamStore
+from qball_common import mavraw
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
 from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
 
 # Emulator messages the controller consumes and does not forward (sensors).
-SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}
+SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain / _from_sim
 HOUSEKEEPING_S = 0.02
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
+GROUND_DATAGRAM_BYTES = 1400  # batched ground output per datagram (fits an Ethernet MTU)
+
+_HIL_SENSOR = mavlink.MAVLink_hil_sensor_message
+_MOCAP = mavlink.MAVLink_att_pos_mocap_message
+_BATTERY = mavlink.MAVLink_battery_status_message
+_ACK = mavlink.MAVLink_command_ack_message
+_HS_IX = mavraw.field_index(_HIL_SENSOR, ["time_usec", "xacc", "xgyro"])
+_MC_IX = mavraw.field_index(_MOCAP, ["time_usec", "q", "x"])
+_BAT_IX = mavraw.field_index(_BATTERY, ["voltages"])[0]
+_DECODED_IDS = {_ACK.id}  # unpacked by pymavlink (rare); sensors are unpacked inline
+
+
+class GroundLink(UdpLink):
+    """A ground link whose sends can be held while ``corked`` and go out at :meth:`flush`
+    as few datagrams (frames concatenated, each datagram at most ``GROUND_DATAGRAM_BYTES``)."""
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.corked = False
+        self._out = bytearray()
+
+    def send_bytes(self, buf: bytes) -> bool:
+        if not self.corked:
+            return super().send_bytes(buf)
+        if self._sock is None or self.peer is None:
+            return False
+        if self._out and len(self._out) + len(buf) > GROUND_DATAGRAM_BYTES:
+            self.flush()
+        self._out += buf
+        self.stats.messages_out += 1
+        return True
+
+    def flush(self) -> None:
+        """Send what is held (one datagram per ``GROUND_DATAGRAM_BYTES``)."""
+        if not self._out:
+            return
+        data, self._out = bytes(self._out), bytearray()
+        if self._sock is None or self.peer is None:
+            return
+        try:
+            self._sock.sendto(data, self.peer)
+        except OSError:
+            self.stats.send_errors += 1
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -51,7 +103,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
                     help="link to the vehicle (HIL), e.g. udpout:127.0.0.1:14560")
     ap.add_argument("--gcs-link", action="append", default=None,
                     help="link to a ground station (repeatable), e.g. udpout:127.0.0.1:14550")
-    ap.add_argument("--rate-hz", type=float, default=100.0, help="control loop rate Hz (default 100)")
+    ap.add_argument("--rate-hz", type=float, default=100.0,
+                    help="control loop rate Hz (default 100)")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="tick once per emulator frame (default)")
@@ -90,7 +143,7 @@ class OnboardProcess:
         self.core = Autopilot(params, rate_hz=opts.rate_hz, lockstep=opts.lockstep)
         self.sim = UdpLink(opts.sim_link, VEHICLE_SYSID, AUTOPILOT_COMPID)
         self._key_path = opts.signing_key
-        self.gcs = [UdpLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))
+        self.gcs = [GroundLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))
                     for i, g in enumerate(opts.gcs_links)]
         self.stop = False
         self._inputs = TickInputs()
@@ -134,31 +187,78 @@ class OnboardProcess:
                 if tc == 0 and msg.get_type() in ("PARAM_REQUEST_LIST",):
                     self.sim.forward(msg)  # broadcast: both components answer
                 self._inputs.ground.append(msg)
-        for msg in self.sim.poll():
-            t = msg.get_type()
-            if t == "HIL_SENSOR":
-                self._latest_gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float)
-                self._inputs.accel_m_s2 = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
-                self._frame_usec = int(msg.time_usec)
-                self._vehicle_s = msg.time_usec * 1e-6
-                self._have_sensor = True
-                self._frame_wall = time.monotonic()
-                frame = True
-            elif t == "ATT_POS_MOCAP":
-                q = np.array(msg.q, dtype=float)
-                pos = np.array([msg.x, msg.y, msg.z], dtype=float)
-                self._inputs.mocap.append((msg.time_usec * 1e-6, pos, q))
-            elif t == "BATTERY_STATUS":
-                cells = [v for v in msg.voltages if v != 65535]
-                if cells:
-                    self._inputs.battery_v = sum(cells) / 1000.0
-            elif t == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE and \
-                    msg.target_component == AUTOPILOT_COMPID:
-                continue  # the ground got its ACK from us
-            else:
-                for link in self.gcs:
-                    link.forward(msg)
+        sim = self.sim
+        for data in sim.recv_datagrams():
+            frames = mavraw.split_frames(data) if sim.last_rx_addr == sim.peer else None
+            if frames is None:  # not a clean run of unsigned v2 frames: the full parser
+                for msg in sim.decode(data):
+                    frame = self._from_sim(msg) or frame
+                continue
+            for fr in frames:
+                if not mavraw.crc_ok(data, fr):
+                    sim.stats.bad_frames += 1
+                    continue
+                sim.stats.messages_in += 1
+                mid = fr.msgid
+                if mid == _HIL_SENSOR.id:
+                    v = mavraw.payload_fields(data, fr)
+                    t_us, a, g = v[_HS_IX[0]], _HS_IX[1], _HS_IX[2]
+                    self._sensor(int(t_us), v[a:a + 3], v[g:g + 3])
+                    frame = True
+                elif mid == _MOCAP.id:
+                    v = mavraw.payload_fields(data, fr)
+                    t_us, q, x = v[_MC_IX[0]], _MC_IX[1], _MC_IX[2]
+                    self._inputs.mocap.append((t_us * 1e-6, np.array(v[x:x + 3], dtype=float),
+                                               np.array(v[q:q + 4], dtype=float)))
+                elif mid == _BATTERY.id:
+                    v = mavraw.payload_fields(data, fr)
+                    self._battery(v[_BAT_IX:_BAT_IX + 10])
+                elif mid in _DECODED_IDS or any(g.signing is not None for g in self.gcs):
+                    try:  # CRC already checked; the codec builds the message object
+                        msg = sim.mav.decode(bytearray(data[fr.start:fr.end]))
+                    except Exception:  # noqa: BLE001 - a payload pymavlink cannot unpack
+                        sim.stats.bad_frames += 1
+                        continue
+                    self._from_sim(msg)
+                else:
+                    raw = data[fr.start:fr.end]
+                    for g in self.gcs:
+                        g.send_bytes(raw)
         return frame
+
+    def _sensor(self, time_usec: int, accel: Sequence[float], gyro: Sequence[float]) -> None:
+        self._latest_gyro = np.array(gyro, dtype=float)
+        self._inputs.accel_m_s2 = np.array(accel, dtype=float)
+        self._frame_usec = time_usec
+        self._vehicle_s = time_usec * 1e-6
+        self._have_sensor = True
+        self._frame_wall = time.monotonic()
+
+    def _battery(self, voltages: Sequence[int]) -> None:
+        cells = [v for v in voltages if v != 65535]
+        if cells:
+            self._inputs.battery_v = sum(cells) / 1000.0
+
+    def _from_sim(self, msg: Any) -> bool:
+        """One decoded emulator message (the slow path); True for a sensor frame."""
+        t = msg.get_type()
+        if t == "HIL_SENSOR":
+            self._sensor(int(msg.time_usec), (msg.xacc, msg.yacc, msg.zacc),
+                         (msg.xgyro, msg.ygyro, msg.zgyro))
+            return True
+        if t == "ATT_POS_MOCAP":
+            q = np.array(msg.q, dtype=float)
+            pos = np.array([msg.x, msg.y, msg.z], dtype=float)
+            self._inputs.mocap.append((msg.time_usec * 1e-6, pos, q))
+        elif t == "BATTERY_STATUS":
+            self._battery(msg.voltages)
+        elif t == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE and \
+                msg.target_component == AUTOPILOT_COMPID:
+            pass  # the ground got its ACK from us
+        else:
+            for link in self.gcs:
+                link.forward(msg)
+        return False
 
     def _emit(self, out: Any) -> None:
         for msg in out.to_ground:
@@ -210,19 +310,33 @@ class OnboardProcess:
     def _deadline_passed(self, t_end: float | None) -> bool:
         return self.stop or (t_end is not None and time.monotonic() >= t_end)
 
+    def _flush_ground(self) -> None:
+        for link in self.gcs:
+            link.flush()
+
+    def _poller(self) -> Any:
+        """One poll object for all links, registered once (no per-turn select() lists)."""
+        poller = select.poll()
+        for link in (self.sim, *self.gcs):
+            poller.register(link.fileno(), select.POLLIN)
+        for link in self.gcs:
+            link.corked = True
+        return poller
+
     def _run_lockstep(self) -> int:
         t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
+        poller = self._poller()
+        wait_ms = HOUSEKEEPING_S * 1000.0
         # Announce ourselves so the emulator knows its peer and sends the first frame.
         out = self._tick(control=False)
         self._emit(out)
+        self._flush_ground()
         last_hello = time.monotonic()
         while not self._deadline_passed(t_end):
-            links = [self.sim, *self.gcs]
-            import select
-
-            select.select(links, [], [], HOUSEKEEPING_S)
+            poller.poll(wait_ms)
             if self._drain():
                 out = self._tick(control=True)
+                # The actuator reply first (the emulator waits for it), then the ground.
                 self.sim.send(out.actuator_message(self._frame_usec, lockstep=True))
                 self._emit(out)
             elif time.monotonic() - self._last_tick_wall >= HOUSEKEEPING_S:
@@ -231,11 +345,10 @@ class OnboardProcess:
                 if not self._have_sensor and time.monotonic() - last_hello > 0.2:
                     self.sim.send(self.core._heartbeat())
                     last_hello = time.monotonic()
+            self._flush_ground()
         return 0
 
     def _run_realtime(self) -> int:
-        import select
-
         t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
         period_ns = int(round(1e9 / self.opts.rate_hz))
         start_ns = time.monotonic_ns()

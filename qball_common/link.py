@@ -148,6 +148,9 @@ class UdpLink:
         self._next_ts_save = 0.0
         self._rx_addr: tuple[str, int] | None = None
         self._peer_rx_s = 0.0
+        # Sender of the datagram recv_datagrams() yielded last (compare with ``peer`` after
+        # decode() to know whether it came from the current peer).
+        self.last_rx_addr: tuple[str, int] | None = None
         if signing is not None:
             self.set_signing(signing)
 
@@ -280,6 +283,7 @@ class UdpLink:
                     continue
                 raise
             self.stats.datagrams_in += 1
+            self.last_rx_addr = addr
             if self.endpoint.scheme == "udpin":
                 if addr == self.peer or self.peer is None:
                     self.peer = addr

@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--realtime", dest="lockstep", action="store_false",
                       help="pace by the wall clock times --speed")
     ap.add_argument("--rate-hz", type=_positive, default=100.0, help="frame rate (default 100)")
+    ap.add_argument("--truth-hz", type=_positive, default=50.0,
+                    help="rate of the truth messages HIL_STATE_QUATERNION, LOCAL_POSITION_NED "
+                         "and ATTITUDE, Hz (default 50; at most --rate-hz)")
     ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     ap.add_argument("--payload-kg", type=_payload, default=None,
                     help="payload mass, kg (default from the params file: 0.3)")
@@ -68,7 +71,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = HilConfig(link=args.link, lockstep=args.lockstep, rate_hz=args.rate_hz,
                            seed=args.seed, payload_kg=args.payload_kg,
-                           params_path=args.params, speed=args.speed)
+                           params_path=args.params, speed=args.speed,
+                           truth_hz=args.truth_hz)
         server = HilServer(config)
     except ValueError as exc:
         print(f"sim-vehicle: error: {exc}", file=sys.stderr)

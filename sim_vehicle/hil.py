@@ -1,9 +1,14 @@
 """The HIL shell around :class:`Simulator`: MAVLink over UDP, lockstep or real time.
 
 This module is the only I/O of ``sim_vehicle``. Per frame it sends, in this order and in one
-datagram: HIL_STATE_QUATERNION, LOCAL_POSITION_NED, ATTITUDE, ATT_POS_MOCAP (unless dropped),
+datagram: HIL_STATE_QUATERNION, LOCAL_POSITION_NED, ATTITUDE (truth, at ``truth_hz``: every
+``rate_hz / truth_hz``-th frame, default 50 Hz), ATT_POS_MOCAP (unless dropped),
 BATTERY_STATUS and NAMED_VALUE_FLOAT ``SIM_MASS`` (every 10th frame), STATUSTEXT for events,
 then HIL_SENSOR last (it marks "frame complete"; its ``time_usec`` is the frame's time).
+
+HIL_ACTUATOR_CONTROLS is obeyed only from the link's current peer (the address that sent the
+first valid frame; another takes over only after the peer was silent ``PEER_STALE_S``) and only
+from the autopilot's ids (sysid 1, compid 1); any other is counted and dropped.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from qball_common.ids import HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID
+from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import UdpLink, mavlink
 from sim_vehicle.params import VehicleParams
 from sim_vehicle.sim_params import PARAM_INDEX, PARAMS, ParamError, set_param
@@ -43,10 +48,13 @@ class HilConfig:
     retransmit_s: float = 0.5
     esc_timeout_s: float = 0.2
     heartbeat_s: float = 1.0
+    truth_hz: float = 50.0  # truth messages (HIL_STATE_QUATERNION, LOCAL_POSITION_NED, ATTITUDE)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 1000.0):
             raise ValueError(f"rate_hz: {self.rate_hz!r} outside 1..1000")
+        if not (math.isfinite(self.truth_hz) and 0.0 < self.truth_hz <= self.rate_hz):
+            raise ValueError(f"truth_hz: {self.truth_hz!r} outside (0, rate_hz={self.rate_hz:g}]")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
             raise ValueError(f"speed: {self.speed!r} must be > 0")
         if self.payload_kg is not None and not (math.isfinite(self.payload_kg)
@@ -69,6 +77,8 @@ class HilStats:
     commands: int = 0
     esc_timeouts: int = 0
     bad_messages: int = 0  # messages whose fields broke a handler: dropped
+    actuators_foreign: int = 0  # HIL_ACTUATOR_CONTROLS not from sysid 1 compid 1: dropped
+    actuators_not_peer: int = 0  # HIL_ACTUATOR_CONTROLS from another address: dropped
 
 
 def sanitize_controls(controls: Any, mode: int) -> tuple[ActuatorCommand | None, int]:
@@ -100,16 +110,25 @@ def _i16(v: float) -> int:
     return int(max(-32767, min(32767, round(v))))
 
 
-def frame_messages(sim: Simulator, frame: SensorFrame) -> list[Any]:
+def frame_messages(sim: Simulator, frame: SensorFrame, truth: bool = True) -> list[Any]:
     """The MAVLink messages of one frame, in the contract's order, HIL_SENSOR last.
 
     STATUSTEXTs for events are not included (the server adds them before HIL_SENSOR).
     """
-    return [cls(*args) for cls, args in frame_fields(sim, frame)]
+    return [cls(*args) for cls, args in frame_fields(sim, frame, truth)]
 
 
-def frame_fields(sim: Simulator, frame: SensorFrame) -> list[tuple[Any, tuple[Any, ...]]]:
-    """(pymavlink message class, constructor arguments) of each message of one frame."""
+def truth_every(rate_hz: float, truth_hz: float) -> int:
+    """Truth goes with every n-th frame: ``n = max(1, round(rate_hz / truth_hz))``."""
+    return max(1, round(rate_hz / truth_hz))
+
+
+def frame_fields(sim: Simulator, frame: SensorFrame,
+                 truth: bool = True) -> list[tuple[Any, tuple[Any, ...]]]:
+    """(pymavlink message class, constructor arguments) of each message of one frame.
+
+    ``truth`` False leaves out HIL_STATE_QUATERNION, LOCAL_POSITION_NED and ATTITUDE.
+    """
     p = sim.params
     tr = frame.truth
     t_us = frame.time_usec
@@ -129,7 +148,7 @@ def frame_fields(sim: Simulator, frame: SensorFrame) -> list[tuple[Any, tuple[An
             0, 0, _i16(ax * mg), _i16(ay * mg), _i16(az * mg))),
         (mavlink.MAVLink_local_position_ned_message, (t_ms, n, e, d, vn, ve, vd)),
         (mavlink.MAVLink_attitude_message, (t_ms, roll, pitch, yaw, *tr.rates_frd_rad_s)),
-    ]
+    ] if truth else []
     mc = frame.mocap
     if mc is not None:
         out.append((mavlink.MAVLink_att_pos_mocap_message, (
@@ -265,6 +284,7 @@ class HilServer:
         self._pending_text: list[tuple[int, str]] = []
         self._frame_buf = b""
         self._enc = FastEncoder(self.link.mav)
+        self._truth_every = truth_every(config.rate_hz, config.truth_hz)
 
     # -- sending --------------------------------------------------------------------------
     def _pack(self, msg: Any) -> bytes:
@@ -299,7 +319,8 @@ class HilServer:
             self.stats.retransmits += 1
         else:
             self._event_texts()
-            fields = frame_fields(self.sim, self.sim.sensors())
+            truth = self.sim.frame % self._truth_every == 0
+            fields = frame_fields(self.sim, self.sim.sensors(), truth)
             enc = self._enc.encode
             body = b"".join([enc(cls, args) for cls, args in fields[:-1]])
             self._frame_buf = body + self._texts_bytes() + enc(*fields[-1])
@@ -383,7 +404,9 @@ class HilServer:
 
     def _report_bad(self, now: float) -> None:
         ls = self.link.stats
-        bad = ls.bad_datagrams + ls.bad_frames + self.stats.actuators_bad
+        st = self.stats
+        bad = (ls.bad_datagrams + ls.bad_frames + st.actuators_bad + st.actuators_foreign
+               + st.actuators_not_peer)
         clamped = self.stats.controls_clamped
         total = bad + clamped
         if total > self._reported_bad and now - self._last_bad_report >= 1.0:
@@ -408,17 +431,36 @@ class HilServer:
             self._run_realtime(stop)
 
     def _read(self) -> list[Any]:
-        """Every waiting message; actuator frames take the fast decoder."""
+        """Every waiting message; actuator frames take the fast decoder.
+
+        HIL_ACTUATOR_CONTROLS counts only from the current peer and from the autopilot's ids
+        (sysid 1, compid 1): anything else is counted and dropped, so a stranger sending to
+        our port cannot fly (or stop) the vehicle.
+        """
+        link = self.link
         out: list[Any] = []
-        for data in self.link.recv_datagrams():
-            act = fast_actuator(data)
-            if act is not None:
-                self.link.stats.messages_in += 1
-                out.append(act)
-                continue
-            for msg in self.link.decode(data):
+        for data in link.recv_datagrams():
+            addr = link.last_rx_addr
+            if addr == link.peer:
+                act = fast_actuator(data)
+                if act is not None:
+                    link.stats.messages_in += 1
+                    if data[5] == VEHICLE_SYSID and data[6] == AUTOPILOT_COMPID:
+                        out.append(act)
+                    else:
+                        self.stats.actuators_foreign += 1
+                    continue
+            msgs = link.decode(data)  # may adopt addr as the new peer (stale old peer)
+            from_peer = addr == link.peer
+            for msg in msgs:
                 if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
-                    out.append(ActuatorFrame(msg.time_usec, tuple(msg.controls), msg.mode))
+                    if not from_peer:
+                        self.stats.actuators_not_peer += 1
+                    elif (msg.get_srcSystem(), msg.get_srcComponent()) != (
+                            VEHICLE_SYSID, AUTOPILOT_COMPID):
+                        self.stats.actuators_foreign += 1
+                    else:
+                        out.append(ActuatorFrame(msg.time_usec, tuple(msg.controls), msg.mode))
                 else:
                     out.append(msg)
         return out

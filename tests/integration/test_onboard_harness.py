@@ -90,7 +90,9 @@ class Stack:
         pfile.write_text("".join(f"{k} = {float(v)!r}\n" for k, v in self.params.items()))
         self._spawn("sim", ["-m", "sim_vehicle", "--link", f"udpin:127.0.0.1:{self.sim_port}",
                             "--lockstep", "--seed", str(self.seed),
-                            "--payload-kg", repr(float(self.payload_kg))])
+                            "--payload-kg", repr(float(self.payload_kg)),
+                            # truth every frame: the tags below are per-tick vehicle times
+                            "--truth-hz", "100"])
         self._spawn("onboard", ["-m", "onboard", "--sim-link", f"udpout:127.0.0.1:{self.sim_port}",
                                 "--gcs-link", f"udpout:127.0.0.1:{self.gcs_port}", "--lockstep",
                                 "--params", str(pfile)])

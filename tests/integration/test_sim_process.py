@@ -111,29 +111,37 @@ def test_lockstep_one_period_per_actuator_and_none_without(sim: Any) -> None:
     assert f0.time_usec == 0
     f = c.frame(0, STOP + [1.0])
     assert f.time_usec == 10_000
+    # Truth at the default 50 Hz: frame 1 (odd) carries mocap and sensors only
+    kinds = [m.get_type() for m in c.seen]
+    prev = kinds.index("HIL_SENSOR")
+    order = [k for k in kinds[prev + 1:] if k != "HEARTBEAT"]
+    assert order == ["ATT_POS_MOCAP", "HIL_SENSOR"]
+    f = c.frame(10_000, STOP + [1.0])
+    assert f.time_usec == 20_000
     # Frame order: HIL_SENSOR last, after the truth and mocap of the same frame
     kinds = [m.get_type() for m in c.seen]
     last = len(kinds) - 1
-    prev = kinds.index("HIL_SENSOR")
+    prev = last - 1 - kinds[last - 1::-1].index("HIL_SENSOR")
     order = [k for k in kinds[prev + 1:last + 1] if k != "HEARTBEAT"]
     assert order[:4] == ["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "ATTITUDE",
                          "ATT_POS_MOCAP"]
     assert order[-1] == "HIL_SENSOR"
     # Duplicate (stale) actuator: no advance; after 0.5 s the same frame is re-sent
-    c.actuate(0, STOP + [1.0])
+    c.actuate(10_000, STOP + [1.0])
     msgs = c.drain(0.8)
     times = [m.time_usec for m in msgs if m.get_type() == "HIL_SENSOR"]
-    assert times and set(times) == {10_000}
-    t = 10_000
-    for _ in range(50):
+    assert times and set(times) == {20_000}
+    t = 20_000
+    for _ in range(49):
         t = c.frame(t, STOP + [1.0]).time_usec
     assert t == 510_000
     # Nothing sent: time does not move
     msgs = c.drain(0.3)
     assert all(m.time_usec == 510_000 for m in msgs if m.get_type() == "HIL_SENSOR")
-    # LOCAL_POSITION_NED carries sim time in ms
-    lp = [m for m in c.seen if m.get_type() == "LOCAL_POSITION_NED"][-1]
-    assert lp.time_boot_ms == 510
+    # LOCAL_POSITION_NED carries sim time in ms, every 2nd frame at 50 Hz (last: frame 50)
+    lp = [m.time_boot_ms for m in c.seen if m.get_type() == "LOCAL_POSITION_NED"]
+    assert lp[-1] == 500
+    assert sorted(set(lp)) == list(range(0, 510, 20))
     assert proc.poll() is None
 
 
