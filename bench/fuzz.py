@@ -484,10 +484,17 @@ def run_fuzz(
             fuzz_s = time.monotonic() - t0
             report["cpu_fuzz_pct"] = 100 * (cpu_s(pid) - c1) / fuzz_s
             report["rx_queue_end_bytes"] = rx_queue_bytes(pid)
-            drain_end = time.monotonic() + 10.0
-            while rx_queue_bytes(pid) > 0 and time.monotonic() < drain_end:
-                st.pump(0.02)
-            report["backlog_drain_s"] = time.monotonic() - t0 - fuzz_s
+            t_end = time.monotonic()
+            drained = [math.nan, t_end]  # seconds to an empty queue; when it was last checked
+
+            def watch_backlog(m: Any) -> None:  # checked while the checks below run
+                now = time.monotonic()
+                if math.isnan(drained[0]) and now - drained[1] >= 0.02:
+                    drained[1] = now
+                    if rx_queue_bytes(pid) == 0:
+                        drained[0] = now - t_end
+
+            st.listeners.append(watch_backlog)
             phase[0] = "after"
             late["after"] = []
             pos["after"] = []
@@ -499,6 +506,7 @@ def run_fuzz(
                 lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 2.0
             )
             logs = {n: st.log_text(n) for n in st.procs}
+            report["backlog_drain_s"] = drained[0]  # nan: not empty by the end of the checks
     finally:
         if tmp is not None:
             tmp.cleanup()
