@@ -172,6 +172,10 @@ class Autopilot:
         self._qp_us = 0.0
         self._qp_it = 0
         self._tick_us = 0.0
+        self._outer_ran = False  # this tick ran the outer loops (telemetry waits a tick)
+        self._refs_key: tuple[Any, ...] | None = None
+        self._refs: dict[str, AxisReference] = {}
+        self._horizon_fn: dict[str, Any] = {}  # axis -> predicted_horizon of the last stepper
         self._late_us_max = 0.0
         self._fence_breached = False
         self._batt_low = False
@@ -221,10 +225,10 @@ class Autopilot:
             self._apply_param_changes(est)
             self._check_vehicle_failsafes(est)
             self._run_mission(est)
+            self._outer_ran = False
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
-            self._tick_us = max(self._tick_us, (time.perf_counter() - t0) * 1e6)
             self._telemetry(now, est, to_ground)
         if now.wall_s >= self._next_hb_wall:
             self._next_hb_wall = now.wall_s + 1.0
@@ -234,6 +238,9 @@ class Autopilot:
         for severity, text in self._events:
             to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
         self._events.clear()
+        if control_tick:
+            # TICK_US: the whole tick, telemetry included; reported in the next telemetry period
+            self._tick_us = max(self._tick_us, (time.perf_counter() - t0) * 1e6)
         return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
 
     # ------------------------------------------------------------------ events
@@ -671,6 +678,8 @@ class Autopilot:
                 _carry_observer(old, ctrl)
             if self._effectiveness < 1.0:
                 ctrl.set_effectiveness(self._effectiveness, bool(self.params.get_int("FTC_RELAX")))
+            if hasattr(ctrl, "predict_horizon"):
+                ctrl.predict_horizon = False  # computed on demand, only when HZN_* is sent
             self.controllers[axis] = ctrl
         self._bound_sp = {}
 
@@ -702,6 +711,9 @@ class Autopilot:
         ts = ctrl.ts_s
         n_h = 80
         tgt = self.target
+        key = (tgt.north_m, tgt.east_m, tgt.vel_ned_m_s, self.ref_alt_m, self.ramp, ts)
+        if key == self._refs_key:
+            return self._refs  # same set-points as the last outer step (a hover): reuse them
         alt_traj = None
         if self.ramp is not None:
             goal, rate = self.ramp
@@ -709,11 +721,13 @@ class Autopilot:
             k = np.arange(1, n_h + 1)
             alt_traj = self.ref_alt_m + step * k
             alt_traj = np.minimum(alt_traj, goal) if step > 0 else np.maximum(alt_traj, goal)
-        return {
+        self._refs_key = key
+        self._refs = {
             "north": AxisReference(tgt.north_m, None, tgt.vel_ned_m_s[0]),
             "east": AxisReference(tgt.east_m, None, tgt.vel_ned_m_s[1]),
             "alt": AxisReference(self.ref_alt_m, alt_traj, -tgt.vel_ned_m_s[2]),
         }
+        return self._refs
 
     def _advance_reference(self, ts: float) -> None:
         if self.ramp is not None:
@@ -757,10 +771,13 @@ class Autopilot:
             y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
             qp_s, qp_it = 0.0, 0
             self._output_bounds(refs)
+            self._outer_ran = True
             for axis in AXES:
-                cmd = self.controllers[axis].update(t_s, y[axis], refs[axis])
+                ctrl = self.controllers[axis]
+                cmd = ctrl.update(t_s, y[axis], refs[axis])
                 self.u[axis] = cmd.u
                 self.last_cmd[axis] = cmd
+                self._horizon_fn[axis] = getattr(ctrl, "predicted_horizon", None)
                 if cmd.solution is not None:
                     qp_s += cmd.solution.solve_time_s
                     qp_it += cmd.solution.iterations
@@ -804,7 +821,8 @@ class Autopilot:
         if self._effectiveness < 1.0 and not self._ctrl_scales_gain():
             thrust_n /= self._effectiveness
         mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
-        return np.clip(np.asarray(mc.duty, dtype=float), PWM_STOP, PWM_MAX)
+        d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
+        return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
 
     def _ctrl_scales_gain(self) -> bool:
         return True  # the outer controllers take the effectiveness into their model gain
@@ -833,18 +851,25 @@ class Autopilot:
         t = now.vehicle_s
         if t + 1e-9 < self._next_telem_s:
             return
-        self._next_telem_s = max(self._next_telem_s + 1.0 / self.params["TELEM_RATE_HZ"], t)
+        period_s = 1.0 / self.params["TELEM_RATE_HZ"]
+        if self._outer_ran and period_s >= 2.0 * self.dt_s - 1e-9:
+            # Due on a tick that ran the outer loops: sent on the next tick instead (same
+            # messages, same rate), which keeps the slowest tick short.
+            return
+        self._next_telem_s = max(self._next_telem_s + period_s, t)
         ms = int(round(t * 1000))
-        p, v, e, w = est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.rates_rad_s
-        out.append(mavlink.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, v)))
-        out.append(mavlink.MAVLink_attitude_message(ms, *map(float, e), *map(float, w)))
-        q = quat_from_euler(*map(float, e))
-        out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *map(float, w), [0.0] * 4))
+        p, v, e, w = _floats(est.pos_ned_m), _floats(est.vel_ned_m_s), _floats(est.euler_rad), \
+            _floats(est.rates_rad_s)
+        out.append(mavlink.MAVLink_local_position_ned_message(ms, *p, *v))
+        out.append(mavlink.MAVLink_attitude_message(ms, *e, *w))
+        q = quat_from_euler(*e)
+        out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *w, [0.0] * 4))
         tg = self.target
         out.append(mavlink.MAVLink_position_target_local_ned_message(
             ms, mavlink.MAV_FRAME_LOCAL_NED, 0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
             tg.north_m, tg.east_m, -self.ref_alt_m, *tg.vel_ned_m_s, 0.0, 0.0, 0.0, 0.0, 0.0))
-        pwm = [int(round(d * 20000)) for d in self._duty] + [int(round(1500 + 500 * self.servo))] + [0] * 3
+        pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
+        pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
         out.append(mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8)))
         for name, value in (("TICK_US", self._tick_us), ("QP_US", self._qp_us), ("QP_IT", float(self._qp_it)),
                             ("LATE_US", self._late_us_max)):
@@ -857,8 +882,15 @@ class Autopilot:
                 if cmd is None:
                     continue
                 out.append(mavlink.MAVLink_named_value_float_message(ms, f"U_{axis[:3].upper()}".encode(), cmd.u))
-                if cmd.predicted is not None and t + 1e-9 >= self._next_slow_s:
-                    data = [float(self.controllers[axis].ts_s)] + [float(x) for x in cmd.predicted[:57]]
+                if t + 1e-9 < self._next_slow_s:
+                    continue
+                pred = cmd.predicted
+                if pred is None:  # the MPCs compute their horizon on demand (predict_horizon off)
+                    fn = self._horizon_fn.get(axis)
+                    pred = fn() if fn is not None else None
+                if pred is not None:
+                    data = [float(self.controllers[axis].ts_s)]
+                    data += np.asarray(pred[:57], dtype=float).tolist()
                     data += [0.0] * (58 - len(data))
                     out.append(mavlink.MAVLink_debug_float_array_message(
                         int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data))
@@ -871,6 +903,11 @@ class Autopilot:
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
             out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+
+def _floats(a: Any) -> list[float]:
+    """A small vector as plain floats (one call, not one float() per element)."""
+    return a.tolist() if isinstance(a, np.ndarray) else [float(x) for x in a]
 
 
 def _carry_observer(old: Any, new: Any) -> None:
