@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import cast
 
 import daqp
 import numpy as np
@@ -212,7 +213,7 @@ class HildrethSolver:
             if not (_same(self._H, H) and _same(self._A, A)):
                 self._setup(H, A)
             self._ids = ids
-        A = self._A
+        A = cast(FloatArray, self._A)  # the checked A of the set-up
         x_unc = -(self._Hinv @ f)
         m = A.shape[0]
         if m == 0:
@@ -329,7 +330,7 @@ class OsqpSolver:
         fast = _cached_call(self._ids, H, f, A, b)
         ids = (H, A)
         if fast:
-            A = self._A
+            A = cast(FloatArray, self._A)  # the checked A of the set-up
         else:
             H, f, A, b = _as_arrays(H, f, A, b)
         if A.shape[0] == 0:
@@ -402,7 +403,7 @@ class DaqpSolver:
         fast = _cached_call(self._ids, H, f, A, b)
         ids = (H, A)
         if fast:
-            A = self._A
+            A = cast(FloatArray, self._A)  # the checked A of the set-up
         else:
             H, f, A, b = _as_arrays(H, f, A, b)
         if A.shape[0] == 0:
