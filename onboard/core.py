@@ -180,6 +180,7 @@ class Autopilot:
         self._fence_breached = False
         self._batt_low = False
         self._battery_v = math.nan
+        self._last_command: tuple[tuple[Any, ...], int] | None = None
         self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0,
                          "setup_signing_refused": 0, "bad_ground": 0}
         self._next_foreign_note_wall = -math.inf
@@ -272,7 +273,7 @@ class Autopilot:
             self._setup_signing(msg)
             return
         if t in ("COMMAND_LONG", "COMMAND_INT"):
-            to_ground.append(self._command(msg, now, to_sim))
+            to_ground.append(self._command_once(msg, now, to_sim))
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self._setpoint(msg, now)
         elif t.startswith("MISSION_"):
@@ -327,6 +328,23 @@ class Autopilot:
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     # ------------------------------------------------------------------ commands
+    def _command_once(self, msg: Any, now: Now, to_sim: list[Any]) -> Any:
+        """A retry (``confirmation`` > 0) of the command just answered gets the same answer.
+
+        MAVLink retries re-send the same command with the confirmation counter raised; the
+        first copy may have been executed and only its ACK lost, so executing again could give
+        another answer (a take-off retried after its ramp ended would be "rejected").
+        """
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type(), msg.command,
+               tuple(repr(getattr(msg, f)) for f in msg.get_fieldnames()  # repr: NaN == NaN
+                     if f.startswith("param") or f in ("x", "y", "z")))
+        last = self._last_command
+        if last is not None and getattr(msg, "confirmation", 0) > 0 and last[0] == key:
+            return self._ack(msg, last[1])
+        ack = self._command(msg, now, to_sim)
+        self._last_command = (key, ack.result)
+        return ack
+
     def _command(self, msg: Any, now: Now, to_sim: list[Any]) -> Any:
         cmd = msg.command
         p = [msg.param1, msg.param2, msg.param3, msg.param4]

@@ -127,3 +127,32 @@ def test_live_horizon_change_moves_command_within_du_bound() -> None:
     assert du[98:104].max() <= du[:98].max() + 1e-9, (du[98:104], du[:98].max())
     assert du[:98].max() > 1e-3  # the manoeuvre was under way
     assert np.abs(np.array(u)).max() <= 0.03 + 1e-9  # MPC_U_XY_MAX
+
+
+def test_a_retried_command_gets_the_first_answer_even_after_the_state_moved_on():
+    """MAVLink retries (confirmation > 0) are idempotent: same command, same result."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from loop import Loop, ground
+
+    from qball_common.link import mavlink as m
+
+    L = Loop()
+    L.run(0.5)
+    L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                 1, 0, 0, 0, 0, 0, 0)))
+    take = [0, 0, 0, float("nan"), 0, 0, 0.3]
+    L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_TAKEOFF, 0, *take)))
+    L.run(6.0)  # the 0.3 m ramp ends after ~2 s
+    assert L.ap.ramp is None and L.ap.flying
+    L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_TAKEOFF, 1, *take)))
+    L.run(0.02)
+    # a fresh take-off in flight is refused ...
+    L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_TAKEOFF, 0,
+                                                 *take[:6], 0.5)))
+    L.run(0.02)
+    results = [a.result for a in L.acks if a.command == m.MAV_CMD_NAV_TAKEOFF]
+    # ... but the retry of the accepted one is answered ACCEPTED again
+    assert results == [m.MAV_RESULT_ACCEPTED, m.MAV_RESULT_ACCEPTED, m.MAV_RESULT_TEMPORARILY_REJECTED]
