@@ -9,7 +9,10 @@ children are ended), so the serial chain sim -> onboard -> ground can be compare
 on PYTHONPATH; the repository is not touched) and prints both side by side with ratios; runs
 alternate between the two trees so machine load hits both alike.
 
-``--profile DIR`` runs the two children under cProfile (``DIR/sim-vehicle.prof``,
+``--baseline-dir DIR`` compares with a tree already on disk instead (e.g. ``git archive HEAD``
+with this work's commits reverted: ``git show C1 C2 | patch -R -p1``).
+
+``--profile DIR`` runs the two children under cProfile timed by CPU (``DIR/sim-vehicle.prof``,
 ``DIR/onboard.prof``) and the worker too (``DIR/ground.prof``), for one run of this tree.
 
 Run: ``.venv/bin/python bench/stack_speed.py [--runs 3] [--baseline HEAD~3] [--scenario square]``
@@ -51,9 +54,9 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
     orig_start, orig_close = gs._Children.start, gs._Children.close
 
     def start(self: Any, name: str, argv: list[str]) -> None:
-        if profile_dir is not None:
-            argv = [argv[0], "-m", "cProfile", "-o", str(Path(profile_dir) / f"{name}.prof"),
-                    *argv[1:]]
+        if profile_dir is not None:  # argv = [python, "-m", module, ...]
+            argv = [argv[0], str(Path(__file__).resolve()), "--child-profile",
+                    str(Path(profile_dir) / f"{name}.prof"), *argv[2:]]
         orig_start(self, name, argv)
 
     def close(self: Any) -> None:
@@ -68,7 +71,7 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
     if profile_dir is not None:
         import cProfile
 
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.process_time)
         prof.enable()
     c0 = time.process_time()
     res = gs.run_scenario(scenario, gs.RunOptions(out_dir=out_dir, report=False))
@@ -79,6 +82,23 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
     return {"speed_x": res["speed_x_realtime"], "wall_s": res["wall_time_s"],
             "sim_s": res["sim_time_s"], "rms_m": res["rms_tracking_error_m"],
             "messages": res.get("messages_recorded"), "cpu": cpu}
+
+
+def child_profile(out: str, module: str, args: list[str]) -> None:
+    """Run ``python -m module args`` under cProfile timed by CPU (waits do not count)."""
+    import cProfile
+    import runpy
+
+    sys.argv = [module, *args]
+    prof = cProfile.Profile(time.process_time)
+    prof.enable()
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit:
+        pass
+    finally:
+        prof.disable()
+        prof.dump_stats(out)
 
 
 def _export(ref: str) -> Path:
@@ -109,10 +129,15 @@ def _median(runs: list[dict[str, Any]], key: str, sub: str | None = None) -> flo
 
 
 def main() -> None:
+    if len(sys.argv) > 3 and sys.argv[1] == "--child-profile":
+        child_profile(sys.argv[2], sys.argv[3], sys.argv[4:])
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="square")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--baseline", default=None, metavar="REF", help="git ref to compare with")
+    ap.add_argument("--baseline-dir", default=None, metavar="DIR",
+                    help="a tree to compare with (e.g. HEAD with some commits reverted)")
     ap.add_argument("--profile", default=None, metavar="DIR")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -127,6 +152,8 @@ def main() -> None:
     trees = {"this tree": ROOT}
     if args.baseline is not None:
         trees = {f"baseline {args.baseline}": _export(args.baseline), **trees}
+    elif args.baseline_dir is not None:
+        trees = {"baseline dir": Path(args.baseline_dir).resolve(), **trees}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
     for _ in range(args.runs):
         for name, tree in trees.items():

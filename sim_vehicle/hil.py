@@ -13,13 +13,15 @@ from the autopilot's ids (sysid 1, compid 1); any other is counted and dropped.
 
 from __future__ import annotations
 
-import binascii
 import dataclasses
 import math
+import operator
 import struct
 import time
 from collections.abc import Callable
 from typing import Any
+
+from fastcrc.crc16 import mcrf4xx as _fast_mcrf4xx
 
 from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import UdpLink, mavlink
@@ -170,16 +172,13 @@ def frame_fields(sim: Simulator, frame: SensorFrame,
 
 
 _NO_COVARIANCE = [math.nan] + [0.0] * 20
-_BITREV = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
 def mcrf4xx(data: bytes) -> int:
-    """MAVLink's CRC-16/MCRF4XX at C speed: the reflected CRC-CCITT is the bit-reversed
-    ``binascii.crc_hqx`` of the bit-reversed bytes (init 0xFFFF is its own reverse)."""
-    c = binascii.crc_hqx(data.translate(_BITREV), 0xFFFF)
-    return int(f"{c:016b}"[::-1], 2)
+    """MAVLink's CRC-16/MCRF4XX at C speed (fastcrc, as pymavlink uses)."""
+    return _fast_mcrf4xx(data)
 
 
 class FastEncoder:
@@ -191,37 +190,45 @@ class FastEncoder:
 
     def __init__(self, mav: Any) -> None:
         self.mav = mav
-        self._specs: dict[Any, tuple[Any, list[int], list[int], int, int]] = {}
+        self._specs: dict[Any, tuple[Any, Any, list[int] | None, int, int, bytes]] = {}
 
-    def _spec(self, cls: Any) -> tuple[Any, list[int], list[int], int, int]:
+    def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, int, int, bytes]:
         spec = self._specs.get(cls)
         if spec is None:
             names = list(cls.fieldnames)
             order = [names.index(n) for n in cls.ordered_fieldnames]
-            spec = (cls.unpacker, order, list(cls.array_lengths), cls.id, cls.crc_extra)
+            types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+            # wire positions of numeric arrays (flattened); char[n] packs as one bytes item
+            arrays = [i for i, (n, ln) in enumerate(zip(cls.ordered_fieldnames,
+                                                        cls.array_lengths, strict=True))
+                      if ln and types[n] != "char"]
+            getter = operator.itemgetter(*order) if len(order) > 1 else (
+                lambda a, _i=order[0]: (a[_i],))
+            spec = (cls.unpacker, getter, arrays or None, cls.id >> 16,
+                    cls.id & 0xFFFF, bytes((cls.crc_extra,)))
             self._specs[cls] = spec
         return spec
 
     def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
-        packer, order, arrays, msgid, crc_extra = self._spec(cls)
-        flat: list[Any] = []
-        for wire_i, arg_i in enumerate(order):
-            v = args[arg_i]
-            if arrays[wire_i] and not isinstance(v, bytes | str):
-                flat.extend(v)
-            else:
-                flat.append(v.encode() if isinstance(v, str) else v)
-        payload = packer.pack(*flat)
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        payload = payload[:plen]
+        packer, getter, arrays, id_hi, id_lo, crc_extra = self._spec(cls)
+        wire = getter(args)
+        if arrays is None:
+            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in wire])
+        else:
+            flat: list[Any] = []
+            k = 0
+            for i in arrays:  # numeric arrays flattened in wire order
+                flat.extend(wire[k:i])
+                flat.extend(wire[i])
+                k = i + 1
+            flat.extend(wire[k:])
+            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in flat])
+        payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trailing-zero truncation
         mav = self.mav
-        head = _HEADER.pack(0xFD, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                            msgid & 0xFFFF, msgid >> 16)
+        body = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            id_lo, id_hi) + payload
         mav.seq = (mav.seq + 1) % 256
-        body = head + payload
-        return body + _CRC.pack(mcrf4xx(body[1:] + bytes((crc_extra,))))
+        return body + _CRC.pack(_fast_mcrf4xx(body[1:] + crc_extra))
 
 
 _ACT = mavlink.MAVLink_hil_actuator_controls_message
