@@ -7,9 +7,10 @@ Prints one table, side by side:
    and the position difference at the end (must be <= 1 mm: this justifies the default);
 2. physics frames/s in process, as x real time;
 3. lockstep frames/s over loopback UDP against a minimal pymavlink client, as x real time,
-   once decoding every message (as an autopilot must) and once decoding only HIL_SENSOR.
+   once decoding every message (as an autopilot must) and once decoding only HIL_SENSOR,
+   with truth at the default ``--truth-hz 50`` and, side by side, at 100 Hz (every frame).
 
-Run: ``.venv/bin/python bench/sim_speed.py [--frames-udp 3000]``
+Run: ``.venv/bin/python bench/sim_speed.py [--frames-udp 2000] [--trials 3]``
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -92,7 +94,7 @@ def _last_frame(data: bytes) -> bytes:
     return data[last:]
 
 
-def run_udp(frames: int, decode_all: bool = True) -> float:
+def run_udp(frames: int, decode_all: bool = True, truth_hz: float = 50.0) -> float:
     """Lockstep frames/s over UDP with a minimal pymavlink client.
 
     ``decode_all`` decodes every message as an autopilot must; otherwise only the closing
@@ -100,7 +102,8 @@ def run_udp(frames: int, decode_all: bool = True) -> float:
     """
     port = free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "sim_vehicle", "--link",
-                             f"udpin:127.0.0.1:{port}", "--lockstep"],
+                             f"udpin:127.0.0.1:{port}", "--lockstep", "--truth-hz",
+                             repr(truth_hz)],
                             stderr=subprocess.DEVNULL, env=dict(os.environ))
     link = UdpLink(f"udpout:127.0.0.1:{port}", 1, 1)
     try:
@@ -145,7 +148,8 @@ def run_udp(frames: int, decode_all: bool = True) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames-udp", type=int, default=3000)
+    ap.add_argument("--frames-udp", type=int, default=2000)
+    ap.add_argument("--trials", type=int, default=3, help="alternating UDP trials (median)")
     ap.add_argument("--frames-physics", type=int, default=20000)
     args = ap.parse_args()
     default = VehicleParams.load()
@@ -154,8 +158,15 @@ def main() -> None:
     pos_b, wall_b, _ = run_excitation(default.substeps * 10)
     diff_mm = 1000 * math.dist(pos_a, pos_b)
     fps = run_physics_only(args.frames_physics)
-    udp_fps = run_udp(args.frames_udp, decode_all=True)
-    udp_min_fps = run_udp(args.frames_udp, decode_all=False)
+    # The four UDP set-ups alternate, trial after trial, so a load burst on the shared
+    # machine hits them alike; each figure is the median of the trials.
+    configs = [(True, 50.0), (False, 50.0), (True, 100.0), (False, 100.0)]
+    trials: dict[tuple[bool, float], list[float]] = {c: [] for c in configs}
+    for _ in range(args.trials):
+        for dec, th in configs:
+            trials[(dec, th)].append(run_udp(args.frames_udp, decode_all=dec, truth_hz=th))
+    udp_fps, udp_min_fps, udp100_fps, udp100_min_fps = (
+        statistics.median(trials[c]) for c in configs)
     rate = 1.0 / default.frame_dt_s
     print(f"{'measurement':44s} {'default step':>14s} {'10x finer':>14s} {'ratio':>8s}")
     print(f"{'RK4 step (s)':44s} {h:14.4g} {h / 10:14.4g} {10.0:8.1f}")
@@ -175,6 +186,12 @@ def main() -> None:
     print(f"{'lockstep UDP, HIL_SENSOR-only client: x rt':44s} {udp_min_fps / rate:14.1f} "
           f"{'':14s} {'PASS' if udp_min_fps / rate >= 30 else 'FAIL':>8s}")
     print(f"{'UDP lockstep / in-process physics':44s} {udp_fps / fps:14.2f}")
+    print(f"{'lockstep UDP x real time':44s} {'truth 50 Hz':>14s} {'truth 100 Hz':>14s} "
+          f"{'ratio':>8s}")
+    print(f"{'  client decodes all':44s} {udp_fps / rate:14.1f} {udp100_fps / rate:14.1f} "
+          f"{udp_fps / udp100_fps:8.2f}")
+    print(f"{'  HIL_SENSOR-only client':44s} {udp_min_fps / rate:14.1f} "
+          f"{udp100_min_fps / rate:14.1f} {udp_min_fps / udp100_min_fps:8.2f}")
 
 
 if __name__ == "__main__":
