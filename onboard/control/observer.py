@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from onboard.control.types import DiscreteModel, FloatArray
 
@@ -181,5 +180,7 @@ def pole_placement_gain(A: FloatArray, C: FloatArray, poles: FloatArray) -> Floa
     obs = np.vstack([C @ np.linalg.matrix_power(A, i) for i in range(n)])
     if np.linalg.matrix_rank(obs) < n:
         raise ValueError("(A, C) is not observable, Eq. (2.46)")
+    import scipy.signal  # only here: importing it costs ~0.7 s of the autopilot's start-up
+
     res = scipy.signal.place_poles(A.T, C.T, poles)
     return np.asarray(res.gain_matrix).T.copy()
