@@ -361,7 +361,10 @@ class OnboardProcess:
                 remaining = (deadline - time.monotonic_ns()) / 1e9
                 if remaining <= 0:
                     break
-                select.select([self.sim, *self.gcs], [], [], remaining)
+                # Ground budget spent: wait on the vehicle only (a flooded ground socket stays
+                # readable and would turn this wait into a busy loop that starves the others).
+                spent = self._ground_read >= GROUND_BUDGET
+                select.select([self.sim] if spent else [self.sim, *self.gcs], [], [], remaining)
                 self._drain()
             now_ns = time.monotonic_ns()
             late_us = (now_ns - deadline) / 1e3
