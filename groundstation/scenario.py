@@ -7,10 +7,11 @@ configures both through MAVLink (PARAM_SET, through the autopilot's router for t
 uploads the mission, arms, switches to AUTO, records every message to MCAP, computes the
 metrics **from the MCAP**, writes the report and always ends its children.
 
-Timing is on the vehicle clock: missions use ``NAV_DELAY`` with an absolute vehicle time
-(param1 = -1), so a take-off "at 5 s" happens at 5 s of simulation time however fast the
-lockstep runs. Faults are scheduled in the emulator (``SIM_FLT_T_S``). The one thing the
-runner does on its own clock is the fault notice of ``fault-single``: like the diagnosis unit
+Timing is on the vehicle clock: the emulator starts held (``--hold``) so the whole
+configuration happens at vehicle time 0, then ``SIM_HOLD`` = 0 lets time run; missions use
+``NAV_DELAY`` with an absolute vehicle time (param1 = -1), so a take-off "at 5 s" happens at
+5 s of simulation time however fast the lockstep runs, and a run repeats exactly. Faults are
+scheduled in the emulator (``SIM_FLT_T_S``). The one thing the runner does on its own clock is the fault notice of ``fault-single``: like the diagnosis unit
 the thesis assumes, it tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
 """
 
@@ -321,6 +322,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         str(opts.seed),
         "--payload-kg",
         repr(sc.payload_kg),
+        *([] if opts.realtime else ["--hold"]),  # time held at 0 while we configure
     ]
     onb_argv = [
         py,
@@ -394,6 +396,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             client.mission_upload(list(sc.mission))
             client.arm(True)
             client.set_mode("AUTO")
+            if not opts.realtime:
+                client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)  # time starts now
         except ClientError as exc:
             dead = children.dead()
             raise ScenarioError(f"configuration failed: {dead or exc}") from exc

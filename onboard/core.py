@@ -66,6 +66,7 @@ class TickInputs:
     ground: list[Any] = dataclasses.field(default_factory=list)
     sim: list[Any] = dataclasses.field(default_factory=list)
     late_us: float = 0.0
+    frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive
 
 
 @dataclasses.dataclass(slots=True)
@@ -194,6 +195,8 @@ class Autopilot:
         to_sim: list[Any] = []
         self._late_us_max = max(self._late_us_max, inputs.late_us)
         control_tick = inputs.gyro_rad_s is not None
+        if inputs.frame_seen and not control_tick:
+            self._last_frame_wall = now.wall_s
         if control_tick:
             self._vehicle_s = now.vehicle_s
             self._last_frame_wall = now.wall_s

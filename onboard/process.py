@@ -152,6 +152,8 @@ class OnboardProcess:
         self._frame_wall = 0.0
         self._ground_read = 0
         self._frame_usec = 0
+        self._ticked_usec = -1
+        self._last_actuator: Any = None
         self._vehicle_s = 0.0
         self.lateness_us: list[float] = []
         self.overruns = 0
@@ -335,9 +337,18 @@ class OnboardProcess:
         while not self._deadline_passed(t_end):
             poller.poll(wait_ms)
             if self._drain():
-                out = self._tick(control=True)
-                # The actuator reply first (the emulator waits for it), then the ground.
-                self.sim.send(out.actuator_message(self._frame_usec, lockstep=True))
+                if self._frame_usec == self._ticked_usec and self._last_actuator is not None:
+                    # A re-sent frame (our reply was lost, or the emulator is held): answer it
+                    # again without ticking, so vehicle time is never counted twice.
+                    self.sim.send(self._last_actuator)
+                    self._inputs.frame_seen = True
+                    out = self._tick(control=False)
+                else:
+                    out = self._tick(control=True)
+                    self._ticked_usec = self._frame_usec
+                    self._last_actuator = out.actuator_message(self._frame_usec, lockstep=True)
+                    # The actuator reply first (the emulator waits for it), then the ground.
+                    self.sim.send(self._last_actuator)
                 self._emit(out)
             elif time.monotonic() - self._last_tick_wall >= HOUSEKEEPING_S:
                 out = self._tick(control=False)

@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--payload-kg", type=_payload, default=None,
                     help="payload mass, kg (default from the params file: 0.3)")
     ap.add_argument("--params", default=None, metavar="FILE", help="vehicle parameter TOML")
+    ap.add_argument("--hold", action="store_true",
+                    help="lockstep: hold time at 0 until the SIM_HOLD parameter is set to 0 "
+                         "(configure, then run: deterministic start)")
     ap.add_argument("--speed", type=_positive, default=None,
                     help="x real time (real time: default 1; lockstep: cap, default none)")
     return ap
@@ -72,8 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = HilConfig(link=args.link, lockstep=args.lockstep, rate_hz=args.rate_hz,
                            seed=args.seed, payload_kg=args.payload_kg,
                            params_path=args.params, speed=args.speed,
-                           truth_hz=args.truth_hz)
+                           truth_hz=args.truth_hz, hold=args.hold)
         server = HilServer(config)
+        server.sim.hold = bool(args.hold and args.lockstep)
     except ValueError as exc:
         print(f"sim-vehicle: error: {exc}", file=sys.stderr)
         return 2

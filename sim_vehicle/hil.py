@@ -51,6 +51,7 @@ class HilConfig:
     esc_timeout_s: float = 0.2
     heartbeat_s: float = 1.0
     truth_hz: float = 50.0  # truth messages (HIL_STATE_QUATERNION, LOCAL_POSITION_NED, ATTITUDE)
+    hold: bool = False  # lockstep: start with time held at 0 until SIM_HOLD is set to 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 1000.0):
@@ -492,7 +493,7 @@ class HilServer:
             if link.wait(timeout):
                 for msg in self._read():
                     if isinstance(msg, ActuatorFrame):
-                        if not self._started or send_due is not None:
+                        if not self._started or send_due is not None or self.sim.hold:
                             self.stats.actuators_stale += 1
                         elif msg.time_usec != self.sim.time_usec:
                             self.stats.actuators_stale += 1
@@ -517,7 +518,10 @@ class HilServer:
             if send_due is not None and now >= send_due:
                 send_due = None
                 self.send_frame()
-            if self._started and send_due is None and now - self._last_send >= cfg.retransmit_s:
+            # Held (SIM_HOLD): time stands at the current frame, re-sent often so the autopilot
+            # keeps seeing its vehicle while the ground configures it.
+            every = min(cfg.retransmit_s, 0.05) if self.sim.hold else cfg.retransmit_s
+            if self._started and send_due is None and now - self._last_send >= every:
                 self.send_frame(retransmit=True)
             self._heartbeat(now)
             self._report_bad(now)

@@ -57,6 +57,10 @@ def _replace(field: str, conv: Callable[[float], Any] = float
     return lambda sim, v: sim.set_params(sim.params.replace(**{field: conv(v)}))
 
 
+def _set_hold(sim: Simulator, v: float) -> None:
+    sim.hold = bool(round(v))
+
+
 PARAMS: tuple[ParamSpec, ...] = (
     *(ParamSpec(f"SIM_MOT{i + 1}_EFF", 0.0, 1.0, False, _eff_getter(i), _eff_setter(i),
                 f"motor {i + 1} effectiveness (fault), applied now") for i in range(4)),
@@ -80,6 +84,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               _replace("mocap_latency_ms"), "mocap latency, ms (rounded to frames)"),
     ParamSpec("SIM_MOCAP_DROP", 0.0, 1.0, False, lambda s: s.params.mocap_drop_prob,
               _replace("mocap_drop_prob"), "mocap dropout probability per sample"),
+    ParamSpec("SIM_HOLD", 0.0, 1.0, True, lambda s: float(s.hold), _set_hold,
+              "lockstep: 1 = time held at the current frame (start with --hold), 0 = run"),
 )
 PARAM_INDEX: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}
 

@@ -157,9 +157,9 @@ def test_param_set_mot1_eff_takes_effect(sim: Any) -> None:
         t = c.frame(t, [1.0] * 4 + [1.0]).time_usec
     assert _roll_rate(c) == 0.0  # symmetric thrust, truth has no noise
     c.link.send(mavlink.MAVLink_param_request_list_message(1, 25))
-    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(13)]
-    assert {v.param_count for v in values} == {13}
-    assert sorted(v.param_index for v in values) == list(range(13))
+    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(14)]
+    assert {v.param_count for v in values} == {14}
+    assert sorted(v.param_index for v in values) == list(range(14))
     c.link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_MOT1_EFF", 0.5,
                                                   mavlink.MAV_PARAM_TYPE_REAL32))
     pv = c.until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_MOT1_EFF")
@@ -310,3 +310,42 @@ def test_lockstep_speed_cap_paces_frames() -> None:
     finally:
         c.close()
         kill(proc)
+
+
+def test_hold_keeps_time_at_zero_until_sim_hold_is_cleared(tmp_path: Any) -> None:
+    """--hold: frames are re-sent at t = 0 and actuator replies do not step until SIM_HOLD = 0."""
+    import subprocess
+    import sys as _sys
+
+    from qball_common.link import UdpLink, free_udp_port
+
+    port = free_udp_port()
+    proc = subprocess.Popen([_sys.executable, "-m", "sim_vehicle", "--link",
+                             f"udpin:127.0.0.1:{port}", "--lockstep", "--hold"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    link = UdpLink(f"udpout:127.0.0.1:{port}", 1, 1).open()
+    try:
+        times: list[int] = []
+
+        def frames(n: int, reply: bool) -> None:
+            deadline = time.monotonic() + 10
+            while len(times) < n and time.monotonic() < deadline:
+                link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+                link.wait(0.1)
+                for m in link.poll():
+                    if m.get_type() == "HIL_SENSOR":
+                        times.append(m.time_usec)
+                        if reply:
+                            link.send(mavlink.MAVLink_hil_actuator_controls_message(
+                                m.time_usec, [0.6] * 4 + [1.0] + [0.0] * 11, 128, 1))
+
+        frames(5, reply=True)
+        assert set(times) == {0}  # held: answered frames do not advance time
+        link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_HOLD", 0.0, 9))
+        times.clear()
+        frames(20, reply=True)
+        assert max(times) >= 10 * 10_000  # running again: 10 ms per answered frame
+    finally:
+        link.close()
+        proc.terminate()
+        proc.wait(5)
