@@ -12,7 +12,8 @@ configuration happens at vehicle time 0, then ``SIM_HOLD`` = 0 lets time run; mi
 ``NAV_DELAY`` with an absolute vehicle time (param1 = -1), so a take-off "at 5 s" happens at
 5 s of simulation time however fast the lockstep runs, and a run repeats exactly. Faults are
 scheduled in the emulator (``SIM_FLT_T_S``). The one thing the runner does on its own clock
-is the fault notice of ``fault-single``: like the diagnosis unit the thesis assumes, it tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
+is the fault notice of ``fault-single``: like the diagnosis unit the thesis assumes, it
+tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
 """
 
 from __future__ import annotations
