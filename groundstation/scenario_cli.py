@@ -10,6 +10,7 @@ import typer
 
 from groundstation.scenario import (
     CONTROLLERS,
+    METRIC_KEYS,
     SOLVERS,
     FlightFailed,
     RunOptions,
@@ -25,27 +26,8 @@ scenario_app = typer.Typer(
     no_args_is_help=True,
 )
 
-SUMMARY_KEYS = (
-    "completed",
-    "sim_time_s",
-    "wall_time_s",
-    "speed_x_realtime",
-    "rms_tracking_error_m",
-    "max_tracking_error_m",
-    "payload_overshoot_pct",
-    "fault_max_alt_loss_m",
-    "fault_recovery_s",
-    "steady_state_offset_m",
-    "max_tilt_rad",
-    "pwm_min",
-    "pwm_max",
-    "constraint_violations",
-    "floor_contacts_in_flight",
-    "qp_solve_us_p50",
-    "qp_solve_us_p99",
-    "tick_us_p99",
-    "messages_recorded",
-    "mcap_path",
+SUMMARY_KEYS = tuple(
+    k for k in METRIC_KEYS if k not in ("scenario", "controller", "solver", "seed")
 )
 
 
