@@ -64,7 +64,6 @@ class TickInputs:
     mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
     battery_v: float | None = None
     ground: list[Any] = dataclasses.field(default_factory=list)
-    sim: list[Any] = dataclasses.field(default_factory=list)
     late_us: float = 0.0
     frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive
 
@@ -214,8 +213,6 @@ class Autopilot:
                             f"bad {msg.get_type()[:20]}: {type(exc).__name__}")
                 if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     to_ground.append(self._ack(msg, mavlink.MAV_RESULT_FAILED))
-        for msg in inputs.sim:
-            self._handle_sim(msg, now)
         to_ground.extend(self.missions.service(now.wall_s))
         if inputs.battery_v is not None:
             self._battery_v = inputs.battery_v
@@ -548,10 +545,6 @@ class Autopilot:
         self._pending_sp = None
         self.target = tgt
         self.ramp = None
-
-    # ------------------------------------------------------------------ sim messages
-    def _handle_sim(self, msg: Any, now: Now) -> None:
-        pass  # routed by the process; nothing the controller may use
 
     # ------------------------------------------------------------------ failsafes
     def _check_link_failsafes(self, now: Now) -> None:
