@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from onboard.control.config import AxisLimits, EfficientMpcConfig
-from onboard.control.mpc import resolve_solver_name
+from onboard.control.mpc import LiveBounds, resolve_solver_name
 from onboard.control.observer import kalman_gain_dare
 from onboard.control.qp import all_finite, make_solver
 from onboard.control.types import (
@@ -62,7 +62,7 @@ def theta_matrix(S: FloatArray, points: tuple[int, ...] | FloatArray, hu: int) -
     return Th
 
 
-class EfficientMpc:
+class EfficientMpc(LiveBounds):
     """Efficient MPC with coincidence points; an :class:`AxisController`.
 
     Parameters
@@ -205,33 +205,6 @@ class EfficientMpc:
             raise ValueError("closed-form solver needs constraint_policy='first'")
         self.solver: QpSolver = make_solver(resolved)
         self.solver_name = resolved
-
-    def set_limits(self, limits: AxisLimits) -> None:
-        """New bounds (state kept)."""
-        self._limits_nominal = limits
-        self._apply_limits()
-
-    def _apply_limits(self) -> None:
-        lim = self._limits_nominal
-        if self._relax and self._effectiveness != 1.0:
-            lim = lim.scaled_du(1.0 / self._effectiveness)
-        self._limits = lim
-        self._build_constraints()
-
-    def set_effectiveness(self, effectiveness: float, relax_du: bool = True) -> None:
-        """Fault notice, section 4.4.2: B -> e B (nominal B); du bounds / e if relax_du."""
-        e = float(effectiveness)
-        if not (0.0 < e <= 1.0):
-            raise ValueError(f"effectiveness must be in (0, 1], got {effectiveness}")
-        self._effectiveness = e
-        self._relax = relax_du
-        nom = self._model_nominal
-        self._build_model(DiscreteModel(nom.A, np.asarray(nom.B) * e, nom.C, nom.ts_s))
-        self._apply_limits()
-
-    @property
-    def limits(self) -> AxisLimits:
-        return self._limits
 
     # ------------------------------------------------------------------ step
     def reset(self, y_meas: float, u_prev: float) -> None:

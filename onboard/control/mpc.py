@@ -71,7 +71,53 @@ def _clip_move(u_prev: float, du: float, lim: AxisLimits) -> tuple[float, float]
     return u, u - u_prev
 
 
-class IntegralMpc:
+class LiveBounds:
+    """Live bound and fault-notice changes shared by both MPCs (state kept).
+
+    The host class provides ``_limits_nominal``, ``_effectiveness``, ``_relax``,
+    ``_model_nominal``, ``_build_model(model)`` and ``_build_constraints()``.
+    """
+
+    _limits_nominal: AxisLimits
+    _limits: AxisLimits
+    _effectiveness: float
+    _relax: bool
+    _model_nominal: DiscreteModel
+
+    def _build_model(self, model: DiscreteModel) -> None: ...  # pragma: no cover
+
+    def _build_constraints(self) -> None: ...  # pragma: no cover
+
+    def set_limits(self, limits: AxisLimits) -> None:
+        """New bounds (state kept). Effectiveness relaxation, if any, is re-applied."""
+        self._limits_nominal = limits
+        self._apply_limits()
+
+    def _apply_limits(self) -> None:
+        lim = self._limits_nominal
+        if self._relax and self._effectiveness != 1.0:
+            lim = lim.scaled_du(1.0 / self._effectiveness)
+        self._limits = lim
+        self._build_constraints()
+
+    def set_effectiveness(self, effectiveness: float, relax_du: bool = True) -> None:
+        """Fault notice, section 4.4.2: B_m -> e B_m (nominal B); du bounds / e if relax_du."""
+        e = float(effectiveness)
+        if not (0.0 < e <= 1.0):
+            raise ValueError(f"effectiveness must be in (0, 1], got {effectiveness}")
+        self._effectiveness = e
+        self._relax = relax_du
+        nom = self._model_nominal
+        self._model = dataclasses.replace(nom, B=np.asarray(nom.B, dtype=float) * e)
+        self._build_model(self._model)
+        self._apply_limits()
+
+    @property
+    def limits(self) -> AxisLimits:
+        return self._limits
+
+
+class IntegralMpc(LiveBounds):
     """Integral-action MPC (centralised design) of one axis; an :class:`AxisController`.
 
     Parameters
@@ -250,34 +296,6 @@ class IntegralMpc:
         self.solver: QpSolver = solver
         self.solver_name = resolved
         self._twin_solver: QpSolver = make_solver(resolved)  # own set-up for the soft twin
-
-    def set_limits(self, limits: AxisLimits) -> None:
-        """New bounds (state kept). Effectiveness relaxation, if any, is re-applied."""
-        self._limits_nominal = limits
-        self._apply_limits()
-
-    def _apply_limits(self) -> None:
-        lim = self._limits_nominal
-        if self._relax and self._effectiveness != 1.0:
-            lim = lim.scaled_du(1.0 / self._effectiveness)
-        self._limits = lim
-        self._build_constraints()
-
-    def set_effectiveness(self, effectiveness: float, relax_du: bool = True) -> None:
-        """Fault notice, section 4.4.2: B_m -> e B_m (nominal B); du bounds / e if relax_du."""
-        e = float(effectiveness)
-        if not (0.0 < e <= 1.0):
-            raise ValueError(f"effectiveness must be in (0, 1], got {effectiveness}")
-        self._effectiveness = e
-        self._relax = relax_du
-        nom = self._model_nominal
-        self._model = dataclasses.replace(nom, B=np.asarray(nom.B, dtype=float) * e)
-        self._build_model(self._model)
-        self._apply_limits()
-
-    @property
-    def limits(self) -> AxisLimits:
-        return self._limits
 
     # ------------------------------------------------------------------ step
     def reset(self, y_meas: float, u_prev: float) -> None:
