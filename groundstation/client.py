@@ -16,6 +16,7 @@ MISSION_COUNT / MISSION_REQUEST_LIST / MISSION_REQUEST_INT re-sent on timeout.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 import struct
@@ -202,7 +203,7 @@ def _short(value: float) -> float:
 # --- transactions ---------------------------------------------------------------------------
 
 
-class Transaction:
+class Transaction(abc.ABC):
     """One protocol exchange as a state machine (no socket, no clock).
 
     ``start``, ``on_message`` and ``on_tick`` return the messages to send. When ``done`` is
@@ -241,8 +242,9 @@ class Transaction:
         self.sent += len(msgs)
         return msgs
 
+    @abc.abstractmethod
     def start(self, now_s: float) -> list[Any]:
-        raise NotImplementedError
+        """The first messages of the exchange."""
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
         return []
