@@ -181,6 +181,7 @@ class Autopilot:
         self._batt_low = False
         self._battery_v = math.nan
         self._last_command: tuple[tuple[Any, ...], int] | None = None
+        self._u_mean: dict[str, float] = {}
         self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0,
                          "setup_signing_refused": 0, "bad_ground": 0}
         self._next_foreign_note_wall = -math.inf
@@ -687,7 +688,13 @@ class Autopilot:
         for axis in AXES:
             old = self.controllers.get(axis)
             ctrl = build_axis_controller(self.params, axis, mass)
-            ctrl.reset(y[axis], self.u[axis])
+            u0 = self.u[axis]
+            if not fresh and old is not None and type(old) is not type(ctrl):
+                # Hand-over to another kind: start from the recent mean input, not the old
+                # controller's last, transient move (the altitude MPC's Lift swings +-3 N step
+                # to step; a PID took one swing as its integral and climbed 13 cm).
+                u0 = self._u_mean.get(axis, u0)
+            ctrl.reset(y[axis], u0)
             if not fresh and old is not None:
                 _carry_observer(old, ctrl)
             if self._effectiveness < 1.0:
@@ -790,6 +797,8 @@ class Autopilot:
                 ctrl = self.controllers[axis]
                 cmd = ctrl.update(t_s, y[axis], refs[axis])
                 self.u[axis] = cmd.u
+                m = self._u_mean.get(axis, cmd.u)
+                self._u_mean[axis] = m + 0.1 * (cmd.u - m)  # ~0.5 s mean at 20 Hz
                 self.last_cmd[axis] = cmd
                 self._horizon_fn[axis] = getattr(ctrl, "predicted_horizon", None)
                 if cmd.solution is not None:
