@@ -11,7 +11,8 @@ from __future__ import annotations
 import io
 import json
 import struct
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,15 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
+
+try:  # the mcap reader's own optional decompressors
+    import zstandard as _zstd
+except ImportError:  # pragma: no cover - installed with mcap in this project
+    _zstd = None
+try:
+    import lz4.frame as _lz4
+except ImportError:  # pragma: no cover
+    _lz4 = None
 
 __all__ = ["LogError", "log_info", "read_messages", "recover", "scan_records"]
 
@@ -116,8 +126,11 @@ def _parse(opcode: int, body: bytes) -> list[Any]:
     return []  # indexes, attachments, header: not needed to rebuild
 
 
+TopicFilter = Callable[[str], bool]
+
+
 def _iter_scanned(
-    path: Path, topics: set[str] | None
+    path: Path, topics: set[str] | None, where: TopicFilter | None, counts: dict[str, int] | None
 ) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
     records, _ = scan_records(path)
     channels: dict[int, str] = {}
@@ -126,18 +139,127 @@ def _iter_scanned(
             channels[r.id] = r.topic
         elif isinstance(r, Message):
             topic = channels.get(r.channel_id)
-            if topic is None or (topics is not None and topic not in topics):
+            if topic is None:
+                continue
+            if counts is not None:
+                counts[topic] = counts.get(topic, 0) + 1
+            if (topics is not None and topic not in topics) or (
+                    where is not None and not where(topic)):
                 continue
             yield topic, r.log_time, r.sequence, json.loads(r.data)
 
 
+_REC = struct.Struct("<BQ")  # record opcode, length
+_MSG = struct.Struct("<HIQ")  # Message: channel_id, sequence, log_time (publish_time follows)
+_MSG_HEAD = 2 + 4 + 8 + 8
+
+
+def _chunk_bytes(f: Any, chunk_start: int) -> bytes:
+    """The decompressed records of the Chunk record at ``chunk_start``, CRC checked."""
+    f.seek(chunk_start)
+    head = f.read(9)
+    if len(head) != 9:
+        raise LogError(f"truncated chunk record at offset {chunk_start}")
+    opcode, length = _REC.unpack(head)
+    if opcode != Opcode.CHUNK:
+        raise LogError(f"chunk index points at opcode 0x{opcode:02x}, offset {chunk_start}")
+    body = f.read(length)
+    if len(body) != length:
+        raise LogError(f"truncated chunk at offset {chunk_start}")
+    # Chunk: start u64, end u64, uncompressed_size u64, uncompressed_crc u32, compression str,
+    # records (u64-prefixed bytes)
+    usize, ucrc, clen = struct.unpack_from("<QII", body, 16)
+    comp = body[32:32 + clen].decode()
+    (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+    raw = body[40 + clen:40 + clen + rlen]
+    try:
+        if comp == "zstd" and _zstd is not None:
+            data = _zstd.decompress(raw, usize)
+        elif comp == "lz4" and _lz4 is not None:
+            data = _lz4.decompress(raw)
+        elif comp == "":
+            data = bytes(raw)
+        else:
+            raise LogError(f"chunk at offset {chunk_start}: cannot decompress {comp!r}")
+    except LogError:
+        raise
+    except Exception as exc:  # zstd / lz4 errors are their own classes
+        raise LogError(f"chunk at offset {chunk_start}: {type(exc).__name__}: {exc}") from exc
+    if ucrc != 0 and zlib.crc32(data) != ucrc:
+        raise LogError(f"chunk at offset {chunk_start}: CRC mismatch")
+    return data
+
+
+def _iter_indexed(
+    f: Any, topics: set[str] | None, where: TopicFilter | None, counts: dict[str, int] | None
+) -> Iterator[tuple[str, int, int, dict[str, Any]]] | None:
+    """File-order messages of a finished file from its chunk index; None if it has none.
+
+    The same messages as the mcap reader's ``iter_messages(log_time_order=False)`` (it too
+    reads only the indexed chunks), but a record whose channel is not wanted is skipped by
+    its length, without building a record object or decoding its JSON.
+    """
+    summary = make_reader(f, validate_crcs=True).get_summary()
+    if summary is None or not summary.chunk_indexes:
+        return None
+    topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
+    wanted = {cid for cid, t in topic_of.items()
+              if (topics is None or t in topics) and (where is None or where(t))}
+    starts = sorted(ci.chunk_start_offset for ci in summary.chunk_indexes)
+
+    def gen() -> Iterator[tuple[str, int, int, dict[str, Any]]]:
+        per_channel: dict[int, int] = {}
+        msg_op = Opcode.MESSAGE
+        for start in starts:
+            data = _chunk_bytes(f, start)
+            n = len(data)
+            i = 0
+            while i < n:
+                opcode, length = _REC.unpack_from(data, i)
+                i += 9
+                if opcode == msg_op:
+                    cid, seq, log_ns = _MSG.unpack_from(data, i)
+                    if counts is not None:
+                        per_channel[cid] = per_channel.get(cid, 0) + 1
+                    if cid in wanted:
+                        yield (topic_of[cid], log_ns, seq,
+                               json.loads(data[i + _MSG_HEAD:i + length]))
+                i += length
+            if i != n:
+                raise LogError(f"chunk at offset {start}: records overrun the chunk")
+        if counts is not None:
+            for cid, k in per_channel.items():
+                t = topic_of.get(cid)
+                if t is not None:
+                    counts[t] = counts.get(t, 0) + k
+
+    return gen()
+
+
 def read_messages(
-    path: str | Path, topics: list[str] | None = None
+    path: str | Path,
+    topics: list[str] | None = None,
+    *,
+    where: TopicFilter | None = None,
+    counts: dict[str, int] | None = None,
 ) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
     """Every message of a recording as ``(topic, log_time_ns, sequence, fields)``.
 
     File order (= receive order for our recorder). Finished files are read with CRC
     validation; unfinished ones are scanned up to the first bad record.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording.
+    topics : list of str, optional
+        Only these topics.
+    where : callable, optional
+        Only topics for which ``where(topic)`` is true (with ``topics``: both must hold).
+        Messages of other topics are skipped without decoding their JSON.
+    counts : dict, optional
+        Filled, once the iterator is exhausted, with ``{topic: messages}`` over every topic
+        (selected or not).
 
     Raises
     ------
@@ -148,14 +270,24 @@ def read_messages(
     size = _check_magic(path)
     wanted = set(topics) if topics is not None else None
     if not _is_finished(path, size):
-        yield from _iter_scanned(path, wanted)
+        yield from _iter_scanned(path, wanted, where, counts)
         return
     try:
         with open(path, "rb") as f:
+            fast = _iter_indexed(f, wanted, where, counts)
+            if fast is not None:
+                yield from fast
+                return
             reader = make_reader(f, validate_crcs=True)
+            pre = list(wanted) if wanted is not None and counts is None else None
             for _schema, channel, message in reader.iter_messages(
-                topics=list(wanted) if wanted is not None else None, log_time_order=False
+                topics=pre, log_time_order=False
             ):
+                if counts is not None:
+                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                if (wanted is not None and channel.topic not in wanted) or (
+                        where is not None and not where(channel.topic)):
+                    continue
                 yield channel.topic, message.log_time, message.sequence, json.loads(message.data)
     except (McapError, ValueError, struct.error, EOFError) as exc:
         if isinstance(exc, LogError):

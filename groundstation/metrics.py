@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -50,11 +51,13 @@ __all__ = [
     "compute_metrics",
     "fault_alt_loss_m",
     "fault_recovery_s",
+    "flight_from_messages",
     "load_flight",
     "payload_overshoot_pct",
     "pwm_stats",
     "tilt_rad",
     "tracking_errors_m",
+    "wanted_topic",
     "zoh",
 ]
 
@@ -105,8 +108,48 @@ def _f(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
+# The channels load_flight reads: (source, name) per topic, and every STATUSTEXT.
+_WANTED = {
+    (TRUTH, "LOCAL_POSITION_NED"), (AUTOPILOT, "POSITION_TARGET_LOCAL_NED"),
+    (TRUTH, "ATTITUDE"), (AUTOPILOT, "SERVO_OUTPUT_RAW"), (AUTOPILOT, "HEARTBEAT"),
+}
+_WANTED_NAMED = {"QP_US", "TICK_US"}
+
+
+def wanted_topic(topic: str) -> bool:
+    """True for the topics :func:`load_flight` uses (the rest is skipped undecoded)."""
+    if not topic.startswith("/mavlink/"):
+        return False
+    parts = topic.split("/")
+    if len(parts) < 5 or not (parts[2].isdigit() and parts[3].isdigit()):
+        return False
+    src, name = (int(parts[2]), int(parts[3])), parts[4]
+    if name == "STATUSTEXT":
+        return True
+    if name == "NAMED_VALUE_FLOAT":
+        return src == AUTOPILOT and len(parts) > 5 and parts[5] in _WANTED_NAMED
+    return (src, name) in _WANTED
+
+
 def load_flight(path: str | Path) -> FlightArrays:
-    """Read the channels the metrics need from ``path`` (see the module docstring)."""
+    """Read the channels the metrics need from ``path`` (see the module docstring).
+
+    Only the topics of :func:`wanted_topic` are decoded; ``messages_recorded`` counts every
+    ``/mavlink/`` message of the file.
+    """
+    counts: dict[str, int] = {}
+    fa = flight_from_messages(read_messages(path, where=wanted_topic, counts=counts))
+    n_mav = sum(n for t, n in counts.items() if t.startswith("/mavlink/"))
+    return dataclasses.replace(fa, messages_recorded=n_mav)
+
+
+def flight_from_messages(
+    messages: Iterable[tuple[str, int, int, dict[str, Any]]],
+) -> FlightArrays:
+    """:class:`FlightArrays` from ``(topic, log_time_ns, sequence, fields)`` rows in file order.
+
+    ``messages_recorded`` is the number of ``/mavlink/`` rows given.
+    """
     truth_t, truth_p, truth_log = [], [], []
     ref_t, ref_p = [], []
     att_t, roll, pitch = [], [], []
@@ -115,7 +158,7 @@ def load_flight(path: str | Path) -> FlightArrays:
     qp, tick = [], []
     raw_events: list[tuple[int, str, str]] = []
     n_mav = 0
-    for topic, log_ns, _seq, d in read_messages(path):
+    for topic, log_ns, _seq, d in messages:
         if not topic.startswith("/mavlink/"):
             continue
         n_mav += 1
