@@ -63,7 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--scenarios", default="")
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="fly every run MAVLink 2 signed with this key file (mode 0600)")
     ns = ap.parse_args(argv)
+    if ns.signing_key is not None:
+        from qball_common.signing import SigningKeyError, load_key
+
+        try:
+            load_key(ns.signing_key)
+        except SigningKeyError as exc:
+            ap.error(f"--signing-key: {exc}")
     ctrls = [c for c in ns.controllers.split(",") if c]
     names = [s for s in ns.scenarios.split(",") if s] or [s.name for s in list_scenarios()]
     header = "| scenario | controller | " + " | ".join(c[1] for c in COLUMNS) + " | thesis |"
@@ -75,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
             for ctrl in ctrls:
                 try:
                     r = run_scenario(
-                        name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False)
+                        name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False,
+                                         signing_key=ns.signing_key)
                     )
                     status = ""
                 except FlightFailed as exc:

@@ -14,6 +14,12 @@ configuration happens at vehicle time 0, then ``SIM_HOLD`` = 0 lets time run; mi
 scheduled in the emulator (``SIM_FLT_T_S``). The one thing the runner does on its own clock
 is the fault notice of ``fault-single``: like the diagnosis unit the thesis assumes, it
 tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
+
+With ``RunOptions.signing_key`` (``gcs scenario run --signing-key FILE``) the key file is checked
+before anything starts, onboard gets ``--signing-key FILE`` and the runner's ground link signs
+with the same key (MAVLink 2 signing, :mod:`qball_common.signing`); the emulator link between
+sim-vehicle and onboard stays unsigned, as ``onboard`` has it. The MCAP's ``scenario`` metadata
+says ``signing: true``; the key itself is never written anywhere by the runner.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from groundstation.client import ClientError, GroundClient
 from groundstation.missions import MissionItem, save_qgc_wpl
 from qball_common.ids import SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
+from qball_common.signing import SigningConfig, SigningKeyError
 
 CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
 SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
@@ -73,6 +80,10 @@ SIM_PARAM_PREFIX = "SIM_"
 
 class ScenarioError(RuntimeError):
     """A scenario that could not be loaded, or a flight that failed (the message says why)."""
+
+
+class SigningSetupError(ScenarioError):
+    """The ``--signing-key`` file is missing, malformed or readable by others (nothing started)."""
 
 
 class FlightFailed(ScenarioError):
@@ -242,6 +253,7 @@ class RunOptions:
     report: bool = True
     wall_timeout_s: float | None = None
     progress: Callable[[str], None] | None = None
+    signing_key: str | Path | None = None  # MAVLink 2 key file (mode 0600) for onboard + runner
 
 
 class _Children:
@@ -301,6 +313,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         raise ScenarioError(f"controller {opts.controller!r}: one of {', '.join(CONTROLLERS)}")
     if opts.solver not in SOLVERS:
         raise ScenarioError(f"solver {opts.solver!r}: one of {', '.join(SOLVERS)}")
+    signing = _signing_config(opts.signing_key)  # before any file, port or process
     sc = load_scenario(name)
     say = opts.progress or (lambda s: None)
     out_dir = Path(opts.out_dir)
@@ -334,6 +347,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         "--gcs-link",
         f"udpout:127.0.0.1:{gcs_port}",
         "--realtime" if opts.realtime else "--lockstep",
+        *([] if signing is None else ["--signing-key", str(Path(opts.signing_key).resolve())]),
     ]
     onboard_params = {
         "CTRL_TYPE": CONTROLLERS.index(opts.controller),
@@ -354,13 +368,14 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "solver": opts.solver,
             "seed": opts.seed,
             "mode": "realtime" if opts.realtime else "lockstep",
+            "signing": signing is not None,  # that it was signed, never the key
         },
         "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
     }
     children = _Children(work)
     recorder = McapRecorder(mcap_path, metadata=metadata)
-    link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190)
+    link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190, signing=signing)
     wall0 = time.monotonic()
     failure: str | None = None
     completed = False
@@ -493,6 +508,16 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             result,
         )
     return result
+
+
+def _signing_config(key_file: str | Path | None) -> SigningConfig | None:
+    """The runner's signing from ``key_file`` (None: unsigned); the error names the file only."""
+    if key_file is None:
+        return None
+    try:
+        return SigningConfig.from_key_file(key_file)
+    except SigningKeyError as exc:
+        raise SigningSetupError(f"--signing-key: {exc}") from None
 
 
 def _text(msg: Any) -> str:

@@ -15,6 +15,7 @@ from groundstation.scenario import (
     FlightFailed,
     RunOptions,
     ScenarioError,
+    SigningSetupError,
     list_scenarios,
     run_scenario,
     write_metrics_json,
@@ -70,6 +71,7 @@ def _fmt(v: object) -> str:
 
 @scenario_app.command("run")
 def scenario_run(
+    ctx: typer.Context,
     name: Annotated[
         str, typer.Argument(help="Scenario name (see `gcs scenario list`) or a TOML path.")
     ],
@@ -87,6 +89,14 @@ def scenario_run(
     ] = None,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the PNG report.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines.")] = False,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option(
+            "--signing-key",
+            metavar="FILE",
+            help="MAVLink 2 signing key file (mode 0600): onboard and the runner sign with it.",
+        ),
+    ] = None,
 ) -> None:
     """Fly one scenario: start sim-vehicle and onboard, fly, record, report, end them."""
     if controller not in CONTROLLERS:
@@ -95,6 +105,9 @@ def scenario_run(
         )
     if solver not in SOLVERS:
         raise typer.BadParameter(f"{solver!r}: one of {', '.join(SOLVERS)}", param_hint="--solver")
+    if signing_key is None:  # `gcs --signing-key FILE scenario run ...` signs as well
+        root_key = getattr(ctx.find_root().obj, "signing_key", None)
+        signing_key = None if root_key is None else Path(root_key)
     opts = RunOptions(
         controller=controller,
         solver=solver,
@@ -103,12 +116,16 @@ def scenario_run(
         out_dir=out,
         report=not no_report,
         progress=None if quiet else (lambda s: typer.echo(s, err=True)),
+        signing_key=signing_key,
     )
     failed: str | None = None
     try:
         result = run_scenario(name, opts)
     except FlightFailed as exc:
         result, failed = exc.result, str(exc)
+    except SigningSetupError as exc:  # a usage error: nothing was started
+        typer.echo(f"gcs scenario run: error: {exc}", err=True)
+        raise typer.Exit(2) from None
     except ScenarioError as exc:
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(1) from None
