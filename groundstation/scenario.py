@@ -347,14 +347,18 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         "--gcs-link",
         f"udpout:127.0.0.1:{gcs_port}",
         "--realtime" if opts.realtime else "--lockstep",
-        *([] if signing is None else ["--signing-key", str(Path(opts.signing_key).resolve())]),
+        *(
+            []
+            if opts.signing_key is None  # same file as ours (checked above): onboard signs too
+            else ["--signing-key", str(Path(opts.signing_key).resolve())]
+        ),
     ]
     onboard_params = {
         "CTRL_TYPE": CONTROLLERS.index(opts.controller),
         "MPC_SOLVER": SOLVERS.index(opts.solver),
         **sc.onboard_params,
     }
-    metadata = {
+    metadata: dict[str, dict[str, Any]] = {
         "vehicle": {
             "name": "Qball-X4 (emulated)",
             "emulator": "sim_vehicle",
