@@ -28,11 +28,13 @@ from groundstation.missions import MissionItem, is_local_frame
 from groundstation.status import TelemetryState
 from qball_common.ids import MODES
 from qball_common.link import UdpLink, mavlink
+from qball_common.mavraw import HEADER_LEN, crc_ok, split_frames
 
 __all__ = [
     "ClientError",
     "ClientTimeout",
     "CommandRefused",
+    "FrameDecoder",
     "CommandTransaction",
     "GroundClient",
     "MissionClearTransaction",
@@ -798,6 +800,96 @@ class MissionClearTransaction(Transaction):
         return self._out([self._msg()])
 
 
+# --- fast receive ----------------------------------------------------------------------------
+
+_Plan = tuple[Any, Any, int, Callable[[tuple[Any, ...]], list[Any]]]
+
+
+def _arg_builder(cls: Any) -> Callable[[tuple[Any, ...]], list[Any]]:
+    """Wire-order unpacked values -> constructor arguments, as pymavlink's decode builds them.
+
+    ``cls.orders[i]`` is the wire position of constructor field ``i``; ``cls.lengths`` are the
+    wire-order array lengths (a ``char[n]`` is one bytes item, NULs stripped at the end).
+    """
+    lengths = list(cls.lengths)
+    start = [sum(lengths[:k]) for k in range(len(lengths))]
+    steps: list[tuple[int, int]] = [(start[o], lengths[o]) for o in cls.orders]
+
+    def build(t: tuple[Any, ...]) -> list[Any]:
+        out: list[Any] = []
+        for tip, n in steps:
+            v = t[tip]
+            if isinstance(v, bytes):
+                out.append(v.rstrip(b"\x00"))
+            elif n == 1:
+                out.append(v)
+            else:
+                out.append(list(t[tip:tip + n]))
+        return out
+
+    return build
+
+
+class FrameDecoder:
+    """Datagram -> pymavlink message objects without pymavlink's byte-by-byte parser.
+
+    Handles a datagram made only of unsigned MAVLink 2 frames of known ids with good CRCs
+    (what the stack sends); :meth:`decode` returns None for anything else (MAVLink 1, signed,
+    unknown id, bad CRC, truncated, stray bytes), and the caller hands that datagram to the
+    full parser, which counts what is bad. A message is built as pymavlink's ``decode`` builds
+    it (same constructor arguments, ``_msgbuf``, ``_payload``, ``_crc``, ``_header``) and
+    also carries ``_gs_wire``, the payload unpacked in wire order, which the recorder turns
+    into JSON without reading the attributes back.
+    """
+
+    def __init__(self) -> None:
+        self._plans: dict[int, _Plan | None] = {}
+        self.decoded = 0
+        self.refused = 0
+
+    def _plan(self, msgid: int) -> _Plan | None:
+        cls = mavlink.mavlink_map.get(msgid)
+        plan = None if cls is None else (cls, cls.unpacker, cls.unpacker.size, _arg_builder(cls))
+        self._plans[msgid] = plan
+        return plan
+
+    def decode(self, data: bytes) -> list[Any] | None:
+        """The messages of ``data``, or None when it needs the full parser."""
+        frames = split_frames(data)
+        if not frames:
+            self.refused += 1
+            return None
+        out: list[Any] = []
+        header = mavlink.MAVLink_header
+        plans = self._plans
+        try:
+            for fr in frames:
+                plan = plans[fr.msgid] if fr.msgid in plans else self._plan(fr.msgid)
+                if plan is None or not crc_ok(data, fr):
+                    self.refused += 1
+                    return None
+                cls, unpacker, size, build = plan
+                buf = bytearray(data[fr.start:fr.end])
+                mlen = buf[1]
+                payload = bytes(buf[HEADER_LEN:HEADER_LEN + mlen])
+                if mlen < size:
+                    payload += bytes(size - mlen)  # MAVLink 2 trailing-zero truncation
+                t = unpacker.unpack(payload[:size])
+                m = cls(*build(t))
+                m._signed = False
+                m._msgbuf = buf
+                m._payload = buf[6:-2]  # as pymavlink's decode slices it
+                m._crc = buf[-2] | buf[-1] << 8
+                m._header = header(fr.msgid, 0, buf[3], mlen, buf[4], fr.sysid, fr.compid)
+                m._gs_wire = t
+                out.append(m)
+        except Exception:  # a value a constructor refuses: let the full parser judge it
+            self.refused += 1
+            return None
+        self.decoded += len(out)
+        return out
+
+
 # --- the client -------------------------------------------------------------------------------
 
 Listener = Callable[[Any, int], object]
@@ -823,6 +915,10 @@ class GroundClient:
         Wall clock in seconds (``time.monotonic``): link timeouts are a network property.
     heartbeat_period_s : float
         Ground heartbeat period (the autopilot's ground-link failsafe watches it); 0 = none.
+    fast_decode : bool
+        Decode plain datagrams from the current peer with :class:`FrameDecoder` (the same
+        messages as the link's pymavlink parser, at a fraction of the CPU); anything else,
+        and every datagram on a signed link, still goes through :meth:`UdpLink.decode`.
 
     ``on_message`` is a list of ``fn(msg, rx_time_ns)`` called for every message received
     (``rx_time_ns`` from ``time.time_ns()``, the MCAP log time); ``state`` holds the latest
@@ -839,8 +935,10 @@ class GroundClient:
         heartbeat_period_s: float = 1.0,
         timeout_s: float = 1.0,
         retries: int = 3,
+        fast_decode: bool = True,
     ) -> None:
         self.link = link
+        self.decoder: FrameDecoder | None = FrameDecoder() if fast_decode else None
         self.target_sysid = target_sysid
         self.target_compid = target_compid
         self.clock = clock
@@ -904,7 +1002,7 @@ class GroundClient:
         next_due = self._run_periodic(now)
         wait_s = max(0.0, min(timeout_s, next_due - now))
         if self.link.wait(wait_s):
-            msgs = self.link.poll()
+            msgs = self.poll()
         else:
             msgs = []
         rx_ns = time.time_ns()
@@ -913,6 +1011,27 @@ class GroundClient:
             self.dispatch(msg, now, rx_ns)
         self._run_periodic(now)
         return msgs
+
+    def poll(self) -> list[Any]:
+        """Every message waiting on the link (non-blocking), as :meth:`UdpLink.poll` gives them.
+
+        With the fast decoder, a datagram from the current peer on an unsigned link is split
+        and decoded by :class:`FrameDecoder`; everything else goes to the link's parser, which
+        also counts bad input and adopts a new peer.
+        """
+        link, dec = self.link, self.decoder
+        if dec is None or link.signing is not None:
+            return link.poll()
+        out: list[Any] = []
+        stats = link.stats
+        for data in link.recv_datagrams():
+            msgs = dec.decode(data) if link.last_rx_addr == link.peer else None
+            if msgs is None:
+                out.extend(link.decode(data))
+            else:
+                stats.messages_in += len(msgs)
+                out.extend(msgs)
+        return out
 
     def run(self, txn: Transaction) -> Any:
         """Drive ``txn`` to its end; return its result or raise its error."""

@@ -32,6 +32,7 @@ import atexit
 import collections
 import json
 import math
+import operator
 import signal
 import sys
 import threading
@@ -43,14 +44,92 @@ from typing import Any, BinaryIO
 from mcap.writer import CompressionType, Writer
 
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
+from qball_common.link import mavlink
 
-__all__ = ["McapRecorder", "RecorderError", "install_signal_handlers"]
+__all__ = ["McapRecorder", "RecorderError", "install_signal_handlers", "wire_json"]
 
 _NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
 _HORIZON_NAMES = ("HZN_N", "HZN_E", "HZN_A")
 # MAV_SEVERITY 0..7 -> foxglove.LogLevel (1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL)
 _LOG_LEVEL = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
 _STOP = object()
+
+
+_FLOAT_TYPES = ("float", "double")
+_ascii_json = json.encoder.encode_basestring_ascii  # what json.dumps uses for str (C)
+
+# (format, values getter, floats getter, char slots) per message id; None = no fast path
+_JsonPlan = tuple[str, Callable[[Any], Any], Callable[[Any], Any] | None, tuple[int, ...]]
+_json_plans: dict[int, _JsonPlan | None] = {}
+
+
+def _getter(idx: list[int]) -> Callable[[Any], Any] | None:
+    if not idx:
+        return None
+    if len(idx) == 1:
+        k = idx[0]
+        return lambda t: (t[k],)
+    return operator.itemgetter(*idx)
+
+
+def _json_plan(msgid: int) -> _JsonPlan | None:
+    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
+    cls = mavlink.mavlink_map.get(msgid)
+    if cls is None:
+        _json_plans[msgid] = None
+        return None
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    wire: dict[str, tuple[int, int]] = {}  # field -> (position in the unpacked tuple, n)
+    k = 0
+    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+        wire[name] = (k, n)
+        k += n if n and types[name] != "char" else 1
+    parts, perm, floats, chars = [], [], [], []
+    for name in cls.fieldnames:  # message_to_dict's key order
+        pos, n = wire[name]
+        ftype = types[name]
+        if ftype == "char":
+            chars.append(len(perm))
+            perm.append(pos)
+            parts.append(f'"{name}":%s')
+            continue
+        spec = "%r" if ftype in _FLOAT_TYPES else "%d"
+        idx = list(range(pos, pos + n)) if n else [pos]
+        perm.extend(idx)
+        if ftype in _FLOAT_TYPES:
+            floats.extend(idx)
+        parts.append(f'"{name}":' + ("[" + ",".join([spec] * n) + "]" if n else spec))
+    values = _getter(perm)
+    assert values is not None  # every common-dialect message has a field
+    plan = ("{" + ",".join(parts) + "}", values, _getter(floats), tuple(chars))
+    _json_plans[msgid] = plan
+    return plan
+
+
+def wire_json(msgid: int, wire: tuple[Any, ...]) -> bytes | None:
+    """The bytes :func:`~groundstation.schemas.message_to_json` gives, from wire values.
+
+    ``wire`` is the payload unpacked with the class's struct (``FrameDecoder``'s ``_gs_wire``).
+    None when the message needs the general encoder: a non-finite float (``null`` plus
+    ``_raw``), a ``char`` field that is not UTF-8, or an unknown id.
+    """
+    plan = _json_plans[msgid] if msgid in _json_plans else _json_plan(msgid)
+    if plan is None:
+        return None
+    fmt, values, floats, chars = plan
+    if floats is not None:
+        total = sum(floats(wire))
+        if total - total != 0.0:  # NaN or Inf somewhere (or an overflowing sum): general path
+            return None
+    vals = values(wire)
+    if chars:
+        vals = list(vals)
+        for i in chars:
+            try:
+                vals[i] = _ascii_json(vals[i].rstrip(b"\x00").decode("utf-8"))
+            except UnicodeDecodeError:
+                return None
+    return (fmt % tuple(vals)).encode()
 
 
 class RecorderError(RuntimeError):
@@ -300,7 +379,10 @@ class McapRecorder:
         try:
             name = msg.get_type()
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-            data = message_to_json(msg)
+            wire = getattr(msg, "_gs_wire", None)
+            data = None if wire is None else wire_json(msg.get_msgId(), wire)
+            if data is None:
+                data = message_to_json(msg)
         except (SchemaError, AttributeError, TypeError, ValueError):
             self.unrecorded += 1  # BAD_DATA, UNKNOWN_nnn or not a MAVLink message
             return

@@ -1,0 +1,240 @@
+"""Live fast path: FrameDecoder + wire_json give what pymavlink's parser + message_to_json give.
+
+The reference is pymavlink's own ``parse_buffer`` and the schemas module's general encoder,
+on every message id of the common dialect with seeded random field values (NaN, Inf and
+non-UTF-8 text included), and on a recording's traffic re-encoded frame by frame.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from groundstation.client import FrameDecoder, GroundClient
+from groundstation.recorder import McapRecorder, wire_json
+from groundstation.schemas import encode_frame, json_to_message, message_to_json
+from qball_common.link import UdpLink, free_udp_port, mavlink
+
+_INT = {"uint8_t": (0, 255), "uint8_t_mavlink_version": (0, 255), "int8_t": (-128, 127),
+        "uint16_t": (0, 65535), "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1),
+        "int32_t": (-(2**31), 2**31 - 1), "uint64_t": (0, 2**64 - 1),
+        "int64_t": (-(2**63), 2**63 - 1)}
+
+
+def _value(rng: np.random.Generator, ftype: str, special: bool) -> object:
+    if ftype in ("float", "double"):
+        r = rng.random()
+        if special and r < 0.15:
+            return [math.nan, math.inf, -math.inf][int(rng.integers(0, 3))]
+        if r < 0.3:
+            return 0.0
+        return float(rng.normal() * 10.0 ** int(rng.integers(-3, 6)))
+    lo, hi = _INT[ftype]
+    return int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if lo == 0 else np.int64))
+
+
+def _chars(rng: np.random.Generator, n: int, special: bool) -> bytes:
+    k = int(rng.integers(0, n + 1))
+    if special and rng.random() < 0.2:
+        return bytes(rng.integers(0, 256, size=k, dtype=np.uint8))  # maybe not UTF-8
+    alphabet = list("abcXYZ_09 \"\\/%" + ("é" if special else ""))  # é may be cut: not UTF-8
+    return "".join(rng.choice(alphabet, size=k)).encode("utf-8")[:n]
+
+
+def random_message(cls: type, rng: np.random.Generator, special: bool) -> object:
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    args: list[object] = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        n = lengths[name]
+        if ftype == "char":
+            args.append(_chars(rng, max(n, 1), special))
+        elif n:
+            args.append([_value(rng, ftype, special) for _ in range(n)])
+        else:
+            args.append(_value(rng, ftype, special))
+    return cls(*args)
+
+
+def _frames(seed: int, special: bool, per_id: int = 3) -> list[bytes]:
+    rng = np.random.default_rng(seed)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    out = []
+    for msgid in sorted(mavlink.mavlink_map):
+        cls = mavlink.mavlink_map[msgid]
+        for _ in range(per_id):
+            mav.srcSystem, mav.srcComponent = int(rng.integers(1, 256)), int(rng.integers(0, 256))
+            out.append(bytes(random_message(cls, rng, special).pack(mav)))
+            mav.seq = (mav.seq + 1) % 256
+    return out
+
+
+def _reference(frames: bytes) -> list[object]:
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    return mav.parse_buffer(frames) or []
+
+
+def _same(fast: object, ref: object) -> None:
+    assert fast.get_type() == ref.get_type()
+    for name in ref.get_fieldnames():
+        a, b = getattr(fast, name), getattr(ref, name)
+        if isinstance(b, float) and math.isnan(b):
+            assert isinstance(a, float) and math.isnan(a), name
+        elif isinstance(b, list):
+            assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True), name
+        else:
+            assert a == b and type(a) is type(b), name
+    for attr in ("_msgbuf", "_payload", "_crc", "_signed"):
+        assert getattr(fast, attr) == getattr(ref, attr), attr
+    assert vars(fast.get_header()) == vars(ref.get_header())
+    assert set(vars(fast)) - set(vars(ref)) == {"_gs_wire"}
+
+
+@pytest.mark.parametrize("special", [False, True])
+def test_every_message_id_decodes_like_pymavlink(special: bool) -> None:
+    frames = _frames(21 if special else 7, special)
+    dec = FrameDecoder()
+    n_fast_json = 0
+    for frame in frames:
+        ref = _reference(frame)
+        assert len(ref) == 1 and ref[0].get_type() != "BAD_DATA"
+        got = dec.decode(frame)
+        assert got is not None and len(got) == 1
+        _same(got[0], ref[0])
+        expect = message_to_json(ref[0])
+        fast = wire_json(got[0].get_msgId(), got[0]._gs_wire)
+        if fast is not None:
+            n_fast_json += 1
+            assert fast == expect
+        assert (fast or message_to_json(got[0])) == expect
+    assert dec.decoded == len(frames) == 3 * len(mavlink.mavlink_map)
+    if special:
+        assert 0 < n_fast_json < len(frames)  # NaN / non-UTF-8 took the general encoder
+    else:
+        assert n_fast_json == len(frames)
+
+
+def test_datagram_of_several_frames() -> None:
+    frames = _frames(3, False, per_id=1)[:40]
+    data = b"".join(frames)
+    got = FrameDecoder().decode(data)
+    ref = _reference(data)
+    assert got is not None and len(got) == len(ref) == 40
+    for a, b in zip(got, ref, strict=True):
+        _same(a, b)
+
+
+def test_unusual_input_goes_to_the_full_parser() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+    bad_crc = good[:-1] + bytes([good[-1] ^ 1])
+    unknown = bytearray(good)
+    unknown[7:10] = (60001).to_bytes(3, "little")
+    v1 = bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0.2, 0.3, 0, 0, 0).pack(
+        mav, force_mavlink1=True))
+    signed = bytearray(good)
+    signed[2] = 1
+    signed += bytes(13)
+    dec = FrameDecoder()
+    cases = [good[:-3], bad_crc, bytes(unknown), v1, bytes(signed), b"garbage!" * 3, b"",
+             good + b"\x00", good + bad_crc]
+    for data in cases:
+        assert dec.decode(data) is None, data
+    assert dec.refused == len(cases) and dec.decoded == 0
+    assert dec.decode(good) is not None and dec.decoded == 1
+
+
+def test_client_counts_and_drops_bad_input_as_the_link_does() -> None:
+    """Same datagrams through the fast client and through UdpLink.poll: same result."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = _frames(5, True, per_id=1)[:60]
+    good = bytes(mavlink.MAVLink_heartbeat_message(2, 0, 129, 4, 4, 3).pack(mav))
+    junk = [good[:-3], good[:-1] + bytes([good[-1] ^ 0xFF]), b"\xfd\x05garbage", b"xyz" * 9,
+            good + good[:7]]
+    datagrams = frames[:30] + junk + frames[30:] + [b"".join(frames[:5])]
+    results = []
+    for fast in (True, False):
+        port = free_udp_port()
+        with UdpLink(f"udpin:127.0.0.1:{port}", 255, 190) as link, \
+                socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.bind(("127.0.0.1", 0))
+            tx.sendto(good, ("127.0.0.1", port))  # becomes the peer
+            client = GroundClient(link, heartbeat_period_s=0, fast_decode=fast)
+            got: list[object] = []
+            deadline = time.monotonic() + 5.0
+            while not got and time.monotonic() < deadline:
+                link.wait(0.05)
+                got.extend(client.poll())
+            for d in datagrams:
+                tx.sendto(d, ("127.0.0.1", port))
+            n_expect = 1 + len(frames) + 1 + 5  # good + good[:7]: the parser keeps the first
+            while len(got) < n_expect and time.monotonic() < deadline:
+                link.wait(0.05)
+                got.extend(client.poll())
+            time.sleep(0.05)
+            got.extend(client.poll())
+            st = link.stats
+            results.append(([message_to_json(m) for m in got],
+                            (st.messages_in, st.bad_frames, st.bad_datagrams, st.datagrams_in)))
+            if fast:
+                assert client.decoder is not None and client.decoder.decoded >= 60
+    assert results[0] == results[1]
+    assert results[0][1][0] == 1 + len(frames) + 1 + 5
+    assert results[0][1][1] + results[0][1][2] >= len(junk)
+
+
+def test_recorded_traffic_round_trip_gives_the_same_mcap() -> None:
+    """Frames re-encoded from a recording: fast and pymavlink paths record identical MCAP."""
+    rng = np.random.default_rng(9)
+    src = io.BytesIO()
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    with McapRecorder(src, derived=False) as rec:
+        for i in range(600):
+            for m in (
+                mavlink.MAVLink_local_position_ned_message(i * 10, *rng.normal(size=6)),
+                random_message(mavlink.MAVLink_hil_state_quaternion_message, rng, True),
+                random_message(mavlink.MAVLink_servo_output_raw_message, rng, False),
+                random_message(mavlink.MAVLink_param_value_message, rng, True),
+                mavlink.MAVLink_named_value_float_message(i * 10, b"QP_US", rng.gamma(2.0)),
+                mavlink.MAVLink_debug_float_array_message(
+                    i * 10_000, b"HZN_N", 1, [math.nan if k > 30 else float(k) for k in
+                                              range(58)]),
+                mavlink.MAVLink_statustext_message(6, b"SIM: t=%d ok" % i),
+            ):
+                m.pack(mav)  # received messages carry float32 values: decode the bytes
+                rec.record(_reference(bytes(m.get_msgbuf()))[0], 1_000 + i)
+    src.seek(0)
+    rows = [(c.topic, m.log_time, m.sequence, m.data)
+            for _s, c, m in make_reader(src).iter_messages(log_time_order=False)]
+    frames = []
+    for topic, log, seq, data in rows:
+        parts = topic.split("/")
+        msg = json_to_message(parts[4], json.loads(data))
+        frames.append((encode_frame(msg, int(parts[2]), int(parts[3]), seq), log))
+    outs = []
+    for fast in (True, False):
+        buf = io.BytesIO()
+        dec = FrameDecoder()
+        with McapRecorder(buf) as rec:
+            for frame, log in frames:
+                msgs = dec.decode(frame) if fast else _reference(frame)
+                assert msgs is not None and len(msgs) == 1
+                rec.record(msgs[0], log)
+        buf.seek(0)
+        outs.append([(c.topic, m.log_time, m.sequence, m.data) for _s, c, m in
+                     make_reader(buf).iter_messages(log_time_order=False)])
+    assert outs[0] == outs[1]
+    assert len(outs[0]) > len(rows) and [r for r in outs[0] if r[0].startswith("/mavlink")] == rows
+
+
+def test_wire_json_refuses_unknown_id() -> None:
+    assert wire_json(60001, (1, 2)) is None
+    assert struct.calcsize("<f") == 4
