@@ -34,6 +34,7 @@ import json
 import math
 import operator
 import signal
+import struct
 import sys
 import threading
 import time
@@ -41,6 +42,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
@@ -132,6 +135,60 @@ def wire_json(msgid: int, wire: tuple[Any, ...]) -> bytes | None:
     return (fmt % tuple(vals)).encode()
 
 
+_MSG_RECORD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish time
+
+
+class _FastWriter(Writer):
+    """mcap's Writer with a leaner ``add_message`` that writes the same bytes.
+
+    The library builds a ``Message`` object and writes it field by field through a
+    ``BytesIO`` with seeks; here the record is one ``struct.pack`` into the current chunk and
+    the statistics / chunk index are kept exactly as ``Writer.add_message`` keeps them. It
+    needs the Writer's private state (checked at start); without it, or without chunking, the
+    library's own method runs.
+    """
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self._fast = all(hasattr(self, a) for a in (
+            "_Writer__statistics", "_Writer__chunk_builder", "_Writer__chunk_size",
+            "_Writer__finalize_chunk")) and self._Writer__chunk_builder is not None and all(
+            hasattr(self._Writer__chunk_builder, a) for a in (
+                "record_writer", "message_indices", "num_messages", "message_start_time",
+                "message_end_time"))
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        if not self._fast:
+            super().add_message(channel_id, log_time, data, publish_time, sequence)
+            return
+        st = self._Writer__statistics
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        cb = self._Writer__chunk_builder
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                  records=[])
+        buf = cb.record_writer._buffer
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MSG_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence,
+                                   log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > self._Writer__chunk_size:
+            self._Writer__finalize_chunk()
+
+
 class RecorderError(RuntimeError):
     """Misuse of the recorder (record before start, bad metadata)."""
 
@@ -180,6 +237,10 @@ class McapRecorder:
         Also write the Foxglove channels described in the module docstring.
     compression : str
         ``"zstd"``, ``"lz4"`` or ``"none"``.
+    fast : bool
+        Lean paths that write the same file: JSON from the wire values of messages the
+        client's ``FrameDecoder`` built, and a leaner MCAP ``add_message``. False runs the
+        general encoder and the library's writer for everything (the benchmark's baseline).
     """
 
     def __init__(
@@ -191,6 +252,7 @@ class McapRecorder:
         queue_size: int = 500_000,
         derived: bool = True,
         compression: str = "zstd",
+        fast: bool = True,
     ) -> None:
         if not flush_interval_s > 0:
             raise RecorderError(f"flush_interval_s must be > 0, got {flush_interval_s}")
@@ -210,6 +272,7 @@ class McapRecorder:
         self.flush_interval_s = float(flush_interval_s)
         self.queue_size = int(queue_size)
         self.derived = derived
+        self.fast = fast
         self._compression = comp[compression]
         self._queue: collections.deque[Any] = collections.deque()
         self._thread: threading.Thread | None = None
@@ -247,7 +310,8 @@ class McapRecorder:
             self._own_file = True
         else:
             self._file = self._out
-        self._writer = Writer(self._file, compression=self._compression)
+        self._writer = (_FastWriter if self.fast else Writer)(self._file,
+                                                              compression=self._compression)
         self._writer.start(profile="", library="qball-mpc groundstation")
         self._writer.add_metadata(
             "recording",
@@ -379,7 +443,7 @@ class McapRecorder:
         try:
             name = msg.get_type()
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-            wire = getattr(msg, "_gs_wire", None)
+            wire = getattr(msg, "_gs_wire", None) if self.fast else None
             data = None if wire is None else wire_json(msg.get_msgId(), wire)
             if data is None:
                 data = message_to_json(msg)

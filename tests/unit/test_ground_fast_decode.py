@@ -223,7 +223,7 @@ def test_recorded_traffic_round_trip_gives_the_same_mcap() -> None:
     for fast in (True, False):
         buf = io.BytesIO()
         dec = FrameDecoder()
-        with McapRecorder(buf) as rec:
+        with McapRecorder(buf, fast=fast) as rec:
             for frame, log in frames:
                 msgs = dec.decode(frame) if fast else _reference(frame)
                 assert msgs is not None and len(msgs) == 1

@@ -1,0 +1,69 @@
+"""The recorder's lean MCAP writer writes exactly the bytes mcap's own Writer writes."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType, Writer
+
+from groundstation.recorder import _FastWriter
+
+
+def _script(seed: int) -> list[tuple]:
+    rng = np.random.default_rng(seed)
+    ops: list[tuple] = [("schema", "a"), ("channel", "/x", 1), ("channel", "/y", 1)]
+    t = 1_700_000_000_000_000_000
+    for i in range(3000):
+        t += int(rng.integers(-2_000_000, 10_000_000))  # sometimes out of order
+        size = int(rng.integers(0, 400))
+        ops.append(("msg", int(rng.integers(1, 4 if i > 100 else 3)), t,
+                    bytes(rng.integers(0, 256, size=size, dtype=np.uint8)),
+                    t + int(rng.integers(0, 5)), int(rng.integers(0, 2**32))))
+        if i == 100:
+            ops.append(("channel", "/z", 1))
+        if i % 700 == 699:
+            ops.append(("flush",))
+        if i % 1100 == 5:
+            ops.append(("meta", f"m{i}", {"k": str(i)}))
+    return ops
+
+
+def _run(cls: type, ops: list[tuple], **kw: object) -> bytes:
+    buf = io.BytesIO()
+    w = cls(buf, **kw)
+    w.start(profile="", library="test")
+    for op in ops:
+        if op[0] == "schema":
+            w.register_schema(op[1], "jsonschema", b"{}")
+        elif op[0] == "channel":
+            w.register_channel(op[1], "json", op[2])
+        elif op[0] == "msg":
+            w.add_message(op[1], op[2], op[3], op[4], op[5])
+        elif op[0] == "flush":
+            w.flush()
+        else:
+            w.add_metadata(op[1], op[2])
+    w.finish()
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4,
+                                         CompressionType.NONE])
+@pytest.mark.parametrize("chunk_size", [4096, 1 << 20])
+def test_fast_writer_bytes_equal_library_writer(compression: CompressionType,
+                                                chunk_size: int) -> None:
+    ops = _script(chunk_size)
+    kw = dict(compression=compression, chunk_size=chunk_size)
+    fast = _FastWriter(io.BytesIO(), **kw)
+    assert fast._fast  # the lean path is the one under test
+    a, b = _run(_FastWriter, ops, **kw), _run(Writer, ops, **kw)
+    assert len(a) > 100_000 and a == b
+
+
+def test_unchunked_writer_falls_back_to_the_library() -> None:
+    ops = _script(3)[:500]
+    w = _FastWriter(io.BytesIO(), use_chunking=False)
+    assert not w._fast
+    assert _run(_FastWriter, ops, use_chunking=False) == _run(Writer, ops, use_chunking=False)
