@@ -254,6 +254,46 @@ class RunOptions:
     wall_timeout_s: float | None = None
     progress: Callable[[str], None] | None = None
     signing_key: str | Path | None = None  # MAVLink 2 key file (mode 0600) for onboard + runner
+    pin_cpus: bool = True  # lockstep: sim-vehicle + onboard on one core, the ground on the rest
+
+
+def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | None:
+    """(cores for sim-vehicle and onboard, cores for the ground) of a lockstep run, or None.
+
+    Lockstep is a serial chain (the emulator waits for the autopilot and back), so one core
+    carries both; a hand-off between two processes on one core is a context switch, while one
+    across cores must wake the other core (measured on this project's 2-core VMs: ~60 us per
+    hand-off, 100 hand-offs per simulated second). The ground (client + recorder) runs
+    alongside on the other cores. None with fewer than two cores or no affinity support.
+    """
+    if available is None:
+        if not hasattr(os, "sched_getaffinity"):
+            return None
+        available = set(os.sched_getaffinity(0))
+    if len(available) < 2:
+        return None
+    chain = max(available)
+    return {chain}, set(available) - {chain}
+
+
+def _set_thread_affinity(cpus: set[int]) -> dict[int, set[int]]:
+    """Put every thread of this process on ``cpus``; returns what each had (to restore)."""
+    before: dict[int, set[int]] = {}
+    for tid in (int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            before[tid] = set(os.sched_getaffinity(tid))
+            os.sched_setaffinity(tid, cpus)
+        except OSError:  # a thread that ended meanwhile, or a kernel that refuses
+            continue
+    return before
+
+
+def _restore_thread_affinity(before: dict[int, set[int]]) -> None:
+    for tid, cpus in before.items():
+        try:
+            os.sched_setaffinity(tid, cpus)
+        except OSError:
+            continue
 
 
 class _Children:
@@ -264,7 +304,7 @@ class _Children:
         self.logs: dict[str, Path] = {}
         self.log_dir = log_dir
 
-    def start(self, name: str, argv: list[str]) -> None:
+    def start(self, name: str, argv: list[str], cpus: set[int] | None = None) -> None:
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
         with open(log, "wb") as f:
@@ -275,6 +315,11 @@ class _Children:
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
             )
+        if cpus is not None:
+            try:
+                os.sched_setaffinity(self.procs[name].pid, cpus)
+            except OSError:  # it may already have died: dead() reports that
+                pass
 
     def dead(self) -> str | None:
         for name, p in self.procs.items():
@@ -378,6 +423,10 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
     }
     children = _Children(work)
+    plan = cpu_plan() if opts.pin_cpus and not opts.realtime else None
+    affinity_before: dict[int, set[int]] = {}
+    if plan is not None:
+        metadata["scenario"]["cpus"] = {"chain": sorted(plan[0]), "ground": sorted(plan[1])}
     recorder = McapRecorder(mcap_path, metadata=metadata)
     link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190, signing=signing)
     wall0 = time.monotonic()
@@ -404,8 +453,12 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 fault_seen.append(time.monotonic())
 
         client.add_listener(_watch)
-        children.start("sim-vehicle", sim_argv)
-        children.start("onboard", onb_argv)
+        chain_cpus = None
+        if plan is not None:
+            chain_cpus, ground_cpus = plan
+            affinity_before = _set_thread_affinity(ground_cpus)
+        children.start("sim-vehicle", sim_argv, chain_cpus)
+        children.start("onboard", onb_argv, chain_cpus)
         say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
         try:
             client.wait_heartbeat(10.0)
@@ -465,6 +518,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         children.close()
         link.close()
         recorder.finish()
+        _restore_thread_affinity(affinity_before)
     if failure is None and completed:
         alt_max = max(
             (-float(i.z) for i in sc.mission if i.command == mavlink.MAV_CMD_NAV_TAKEOFF),

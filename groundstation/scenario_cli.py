@@ -97,6 +97,14 @@ def scenario_run(
             help="MAVLink 2 signing key file (mode 0600): onboard and the runner sign with it.",
         ),
     ] = None,
+    pin_cpus: Annotated[
+        bool,
+        typer.Option(
+            "--pin-cpus/--no-pin-cpus",
+            help="Lockstep: sim-vehicle and onboard share one core, the ground the others "
+            "(a serial chain hands off faster on one core).",
+        ),
+    ] = True,
 ) -> None:
     """Fly one scenario: start sim-vehicle and onboard, fly, record, report, end them."""
     if controller not in CONTROLLERS:
@@ -117,6 +125,7 @@ def scenario_run(
         report=not no_report,
         progress=None if quiet else (lambda s: typer.echo(s, err=True)),
         signing_key=signing_key,
+        pin_cpus=pin_cpus,
     )
     failed: str | None = None
     try:

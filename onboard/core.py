@@ -187,9 +187,23 @@ class Autopilot:
         self._next_foreign_note_wall = -math.inf
         # A SETUP_SIGNING accepted by the core: (key, initial timestamp) for the process to apply.
         self.signing_request: tuple[bytes, int] | None = None
+        # (now, estimate or None, control seconds) of a tick whose tick_finish is still due
+        self._pending_finish: tuple[Now, Estimate | None, float] | None = None
 
     # ------------------------------------------------------------------ public API
     def tick(self, now: Now, inputs: TickInputs) -> TickOutputs:
+        """One tick: :meth:`tick_control` then :meth:`tick_finish`."""
+        out = self.tick_control(now, inputs)
+        self.tick_finish(out)
+        return out
+
+    def tick_control(self, now: Now, inputs: TickInputs) -> TickOutputs:
+        """The part of a tick the actuators wait for: inputs, failsafes, control.
+
+        Its outputs carry the duties; the telemetry, heartbeats and event texts of the tick
+        are added by :meth:`tick_finish`, which the process calls after it has sent the
+        actuator message (so the emulator steps while the telemetry is built).
+        """
         t0 = time.perf_counter()  # measures compute time for telemetry only; drives no logic
         to_ground: list[Any] = []
         to_sim: list[Any] = []
@@ -231,6 +245,20 @@ class Autopilot:
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
+        self._pending_finish = (now, est if control_tick else None,
+                                time.perf_counter() - t0)
+        return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
+
+    def tick_finish(self, out: TickOutputs) -> None:
+        """Complete the tick that :meth:`tick_control` returned ``out`` for (once)."""
+        pending, self._pending_finish = self._pending_finish, None
+        if pending is None:
+            return
+        now, est, control_s = pending
+        t0 = time.perf_counter()
+        to_ground, to_sim = out.to_ground, out.to_sim
+        control_tick = est is not None
+        if control_tick:
             self._telemetry(now, est, to_ground)
         if now.wall_s >= self._next_hb_wall:
             self._next_hb_wall = now.wall_s + 1.0
@@ -241,9 +269,9 @@ class Autopilot:
             to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
         self._events.clear()
         if control_tick:
-            # TICK_US: the whole tick, telemetry included; reported in the next telemetry period
-            self._tick_us = max(self._tick_us, (time.perf_counter() - t0) * 1e6)
-        return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
+            # TICK_US: the whole tick (both parts), telemetry included; reported in the next
+            # telemetry period
+            self._tick_us = max(self._tick_us, (control_s + time.perf_counter() - t0) * 1e6)
 
     # ------------------------------------------------------------------ events
     def _event(self, severity: int, text: str) -> None:

@@ -41,6 +41,7 @@ SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain /
 HOUSEKEEPING_S = 0.02
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
+LOCKSTEP_FLUSH_S = 0.005  # lockstep: ground output held at most this long (wall)
 GROUND_DATAGRAM_BYTES = 1400  # batched ground output per datagram (fits an Ethernet MTU)
 
 _HIL_SENSOR = mavlink.MAVLink_hil_sensor_message
@@ -158,11 +159,19 @@ class OnboardProcess:
         self.lateness_us: list[float] = []
         self.overruns = 0
         self._last_tick_wall = 0.0
+        self._last_flush = 0.0
+        self._raw_out: list[bytes] = []  # emulator frames waiting to go to the ground
 
     # ---------------------------------------------------------------- I/O helpers
     def _drain(self) -> bool:
         """Read every waiting datagram; True when a new sensor frame is complete."""
-        frame = False
+        self._drain_ground()
+        frame = self._drain_sim()
+        self._forward_raw()
+        return frame
+
+    def _drain_ground(self) -> None:
+        """Ground datagrams (a bounded bite per tick) into the next tick's inputs."""
         for link in self.gcs:
             # A bounded bite per call: a flood waits in the socket buffer (bounded by the
             # kernel), never in front of the next control deadline.
@@ -189,6 +198,11 @@ class OnboardProcess:
                 if tc == 0 and msg.get_type() in ("PARAM_REQUEST_LIST",):
                     self.sim.forward(msg)  # broadcast: both components answer
                 self._inputs.ground.append(msg)
+
+    def _drain_sim(self) -> bool:
+        """Emulator datagrams: sensors into the next tick's inputs, the rest held for
+        :meth:`_forward_raw`; True when a new sensor frame is complete."""
+        frame = False
         sim = self.sim
         for data in sim.recv_datagrams():
             frames = mavraw.split_frames(data) if sim.last_rx_addr == sim.peer else None
@@ -223,10 +237,16 @@ class OnboardProcess:
                         continue
                     self._from_sim(msg)
                 else:
-                    raw = data[fr.start:fr.end]
-                    for g in self.gcs:
-                        g.send_bytes(raw)
+                    self._raw_out.append(data[fr.start:fr.end])
         return frame
+
+    def _forward_raw(self) -> None:
+        """Send the held emulator frames (truth, parameters, texts) on to the ground."""
+        if self._raw_out:
+            for raw in self._raw_out:
+                for g in self.gcs:
+                    g.send_bytes(raw)
+            self._raw_out.clear()
 
     def _sensor(self, time_usec: int, accel: Sequence[float], gyro: Sequence[float]) -> None:
         self._latest_gyro = np.array(gyro, dtype=float)
@@ -263,6 +283,8 @@ class OnboardProcess:
         return False
 
     def _emit(self, out: Any) -> None:
+        """Finish the tick (telemetry, heartbeats, texts) and send its messages."""
+        self.core.tick_finish(out)
         for msg in out.to_ground:
             for link in self.gcs:
                 link.send(msg)
@@ -278,7 +300,7 @@ class OnboardProcess:
         inputs.late_us = late_us
         wall = time.monotonic()
         self._last_tick_wall = wall
-        out = self.core.tick(Now(self._vehicle_s, wall), inputs)
+        out = self.core.tick_control(Now(self._vehicle_s, wall), inputs)
         if self.core.signing_request is not None:
             self._apply_signing(*self.core.signing_request)
             self.core.signing_request = None
@@ -313,6 +335,7 @@ class OnboardProcess:
         return self.stop or (t_end is not None and time.monotonic() >= t_end)
 
     def _flush_ground(self) -> None:
+        self._last_flush = time.monotonic()
         for link in self.gcs:
             link.flush()
 
@@ -336,7 +359,9 @@ class OnboardProcess:
         last_hello = time.monotonic()
         while not self._deadline_passed(t_end):
             poller.poll(wait_ms)
-            if self._drain():
+            # The emulator first: it waits for our reply, so everything else (the ground's
+            # datagrams, forwarding, telemetry) is done after the actuator message is out.
+            if self._drain_sim():
                 if self._frame_usec == self._ticked_usec and self._last_actuator is not None:
                     # A re-sent frame (our reply was lost, or the emulator is held): answer it
                     # again without ticking, so vehicle time is never counted twice.
@@ -349,14 +374,25 @@ class OnboardProcess:
                     self._last_actuator = out.actuator_message(self._frame_usec, lockstep=True)
                     # The actuator reply first (the emulator waits for it), then the ground.
                     self.sim.send(self._last_actuator)
+                self._forward_raw()
+                self._drain_ground()  # for the next tick
                 self._emit(out)
             elif time.monotonic() - self._last_tick_wall >= HOUSEKEEPING_S:
+                self._forward_raw()
+                self._drain_ground()
                 out = self._tick(control=False)
                 self._emit(out)
                 if not self._have_sensor and time.monotonic() - last_hello > 0.2:
                     self.sim.send(self.core._heartbeat())
                     last_hello = time.monotonic()
-            self._flush_ground()
+            else:
+                self._forward_raw()
+                self._drain_ground()
+            # Ground output goes out in full datagrams, or at least every FLUSH_S of wall time:
+            # at 15-20x real time a tick's telemetry is a fifth of a datagram, and every
+            # datagram wakes the ground process on a machine whose cores the chain needs.
+            if time.monotonic() - self._last_flush >= LOCKSTEP_FLUSH_S:
+                self._flush_ground()
         return 0
 
     def _run_realtime(self) -> int:

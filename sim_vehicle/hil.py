@@ -91,20 +91,18 @@ def sanitize_controls(controls: Any, mode: int) -> tuple[ActuatorCommand | None,
     [-1, 1]; a non-finite value in channels 0..4 rejects the message (None).
     """
     try:
-        c = [float(controls[i]) for i in range(5)]
+        c0, c1, c2, c3, c4 = (float(controls[0]), float(controls[1]), float(controls[2]),
+                              float(controls[3]), float(controls[4]))
     except (TypeError, ValueError, IndexError):
         return None, 0
-    if not all(math.isfinite(v) for v in c):
+    isfinite = math.isfinite
+    if not (isfinite(c0) and isfinite(c1) and isfinite(c2) and isfinite(c3) and isfinite(c4)):
         return None, 0
-    clamped = 0
-    duty = []
-    for v in c[:4]:
-        cv = min(1.0, max(0.0, v))
-        clamped += cv != v
-        duty.append(cv * 0.1)
-    servo = min(1.0, max(-1.0, c[4]))
-    clamped += servo != c[4]
-    cmd = ActuatorCommand((duty[0], duty[1], duty[2], duty[3]), servo,
+    d0, d1, d2, d3 = (min(1.0, max(0.0, c0)), min(1.0, max(0.0, c1)), min(1.0, max(0.0, c2)),
+                      min(1.0, max(0.0, c3)))
+    servo = min(1.0, max(-1.0, c4))
+    clamped = (d0 != c0) + (d1 != c1) + (d2 != c2) + (d3 != c3) + (servo != c4)
+    cmd = ActuatorCommand((d0 * 0.1, d1 * 0.1, d2 * 0.1, d3 * 0.1), servo,
                           bool(int(mode) & HIL_MODE_ARMED))
     return cmd, clamped
 

@@ -13,6 +13,7 @@ in a fixed order each frame, so the same seed and command sequence give the same
 
 from __future__ import annotations
 
+import bisect
 import collections
 import math
 
@@ -40,9 +41,17 @@ _N_NOISE = 16  # accel 3, gyro 3, mag 3, baro 1, mocap pos 3, mocap att 3
 
 
 def cell_ocv_v(soc: float) -> float:
-    """Open-circuit voltage of one LiPo cell (V) at state of charge ``soc`` in [0, 1]."""
+    """Open-circuit voltage of one LiPo cell (V) at state of charge ``soc`` in [0, 1].
+
+    Linear between the table's points (``np.interp`` gives the same; this runs twice per
+    frame, where numpy's call overhead on a scalar was 5 us).
+    """
     soc = min(1.0, max(0.0, soc))
-    return float(np.interp(soc, _OCV_SOC, _OCV_V))
+    i = bisect.bisect_right(_OCV_SOC, soc) - 1
+    if i >= len(_OCV_SOC) - 1:
+        return _OCV_V[-1]
+    x0, y0 = _OCV_SOC[i], _OCV_V[i]
+    return y0 + (soc - x0) * (_OCV_V[i + 1] - y0) / (_OCV_SOC[i + 1] - x0)
 
 
 def baro_pressure_hpa(alt_amsl_m: float) -> float:
@@ -128,8 +137,9 @@ class Simulator:
     @property
     def motor_effectiveness(self) -> tuple[float, float, float, float]:
         """Fault effectiveness of motors 1..4 (0 for a motor switched off)."""
-        e = [0.0 if off else x for x, off in zip(self._eff, self._motor_off, strict=True)]
-        return e[0], e[1], e[2], e[3]
+        e, off = self._eff, self._motor_off
+        return (0.0 if off[0] else e[0], 0.0 if off[1] else e[1], 0.0 if off[2] else e[2],
+                0.0 if off[3] else e[3])
 
     @property
     def battery_factor(self) -> float:
@@ -252,12 +262,13 @@ class Simulator:
             self._fault_t_s = None
         # Eq. (3.7): u = max(0, clamp(duty, 0, 0.1) - 0.06), thrust target K_motor eff u.
         scale = p.k_motor_n * self.battery_factor if cmd.armed else 0.0
-        eff = self.motor_effectiveness
-        targets = tuple(
-            scale * e * max(0.0, min(max(d, 0.0), p.pwm_max) - p.pwm_deadband)
-            for d, e in zip(cmd.duty, eff, strict=True)
-        )
-        tgt = (targets[0], targets[1], targets[2], targets[3])
+        e1, e2, e3, e4 = self.motor_effectiveness
+        d1, d2, d3, d4 = cmd.duty
+        top, band = p.pwm_max, p.pwm_deadband
+        tgt = (scale * e1 * max(0.0, min(max(d1, 0.0), top) - band),
+               scale * e2 * max(0.0, min(max(d2, 0.0), top) - band),
+               scale * e3 * max(0.0, min(max(d3, 0.0), top) - band),
+               scale * e4 * max(0.0, min(max(d4, 0.0), top) - band))
         h = dt / p.substeps
         s = self._s
         k = self._constants

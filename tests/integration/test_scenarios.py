@@ -160,3 +160,53 @@ def test_unknown_scenario_and_bad_file_are_clear_errors(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     assert "no scenario 'nope'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+_HOVER_TOML = """\
+name = "short-hover"
+description = "take off at 1 s to 0.5 m, hover, land at 5 s"
+duration_s = 7.0
+tracking_window_s = [3.0, 5.0]
+[[mission]]
+cmd = "delay_until"
+t_s = 1.0
+[[mission]]
+cmd = "takeoff"
+alt_m = 0.5
+[[mission]]
+cmd = "delay_until"
+t_s = 5.0
+[[mission]]
+cmd = "land"
+"""
+
+
+def test_lockstep_run_puts_the_chain_on_one_core_and_restores_the_ground(tmp_path):
+    scenario = tmp_path / "short-hover.toml"
+    scenario.write_text(_HOVER_TOML)
+    before = os.sched_getaffinity(0)
+    seen: dict[str, set[int]] = {}
+
+    def look(line: str) -> None:
+        if seen:
+            return
+        for pid in _children_of(os.getpid()):
+            cmd = _cmdline(pid)
+            for name, module in (("sim", b"sim_vehicle"), ("onboard", b"onboard")):
+                if module in cmd:
+                    seen[name] = os.sched_getaffinity(pid)
+        seen["ground"] = os.sched_getaffinity(0)
+
+    r = run_scenario(str(scenario), RunOptions(out_dir=tmp_path, report=False, progress=look))
+    assert r["completed"] is True
+    if len(before) >= 2:
+        chain = {max(before)}
+        assert seen["sim"] == seen["onboard"] == chain
+        assert seen["ground"] == before - chain
+    else:  # one core: nothing to place
+        assert seen["sim"] == seen["onboard"] == seen["ground"] == before
+    assert os.sched_getaffinity(0) == before  # the runner's own threads are given back
+    free = run_scenario(str(scenario), RunOptions(out_dir=tmp_path / "free", report=False,
+                                                  pin_cpus=False))
+    # where the processes run changes nothing in lockstep: same flight to the bit
+    assert free["rms_tracking_error_m"] == r["rms_tracking_error_m"]
