@@ -19,6 +19,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
+import operator
 import struct
 import time
 from collections.abc import Callable, Sequence
@@ -805,7 +806,7 @@ class MissionClearTransaction(Transaction):
 _Plan = tuple[Any, Any, int, Callable[[tuple[Any, ...]], list[Any]]]
 
 
-def _arg_builder(cls: Any) -> Callable[[tuple[Any, ...]], list[Any]]:
+def _arg_builder(cls: Any) -> Callable[[tuple[Any, ...]], Any]:
     """Wire-order unpacked values -> constructor arguments, as pymavlink's decode builds them.
 
     ``cls.orders[i]`` is the wire position of constructor field ``i``; ``cls.lengths`` are the
@@ -814,6 +815,20 @@ def _arg_builder(cls: Any) -> Callable[[tuple[Any, ...]], list[Any]]:
     lengths = list(cls.lengths)
     start = [sum(lengths[:k]) for k in range(len(lengths))]
     steps: list[tuple[int, int]] = [(start[o], lengths[o]) for o in cls.orders]
+    chars = [i for i, (f, t) in enumerate(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+             if t == "char"]
+    if len(steps) > 1 and all(n == 1 for _, n in steps):  # no arrays (a char[n] counts 1)
+        pick = operator.itemgetter(*[tip for tip, _ in steps])
+        if not chars:
+            return pick  # scalars only: one C call
+
+        def build_chars(t: tuple[Any, ...]) -> list[Any]:
+            out = list(pick(t))
+            for i in chars:
+                out[i] = out[i].rstrip(b"\x00")
+            return out
+
+        return build_chars
 
     def build(t: tuple[Any, ...]) -> list[Any]:
         out: list[Any] = []
@@ -860,7 +875,6 @@ class FrameDecoder:
             self.refused += 1
             return None
         out: list[Any] = []
-        header = mavlink.MAVLink_header
         plans = self._plans
         try:
             for fr in frames:
@@ -869,18 +883,21 @@ class FrameDecoder:
                     self.refused += 1
                     return None
                 cls, unpacker, size, build = plan
-                buf = bytearray(data[fr.start:fr.end])
-                mlen = buf[1]
-                payload = bytes(buf[HEADER_LEN:HEADER_LEN + mlen])
-                if mlen < size:
-                    payload += bytes(size - mlen)  # MAVLink 2 trailing-zero truncation
-                t = unpacker.unpack(payload[:size])
+                i = fr.start
+                mlen = data[i + 1]
+                if mlen >= size:
+                    t = unpacker.unpack_from(data, i + HEADER_LEN)
+                else:  # MAVLink 2 trailing-zero truncation
+                    t = unpacker.unpack(data[i + HEADER_LEN:i + HEADER_LEN + mlen]
+                                        + bytes(size - mlen))
                 m = cls(*build(t))
-                m._signed = False
+                buf = bytearray(data[i:fr.end])
                 m._msgbuf = buf
                 m._payload = buf[6:-2]  # as pymavlink's decode slices it
                 m._crc = buf[-2] | buf[-1] << 8
-                m._header = header(fr.msgid, 0, buf[3], mlen, buf[4], fr.sysid, fr.compid)
+                h = m._header  # pymavlink: MAVLink_header(id, 0, compat, len, seq, sys, comp)
+                h.compat_flags, h.mlen, h.seq = data[i + 3], mlen, data[i + 4]
+                h.srcSystem, h.srcComponent = fr.sysid, fr.compid
                 m._gs_wire = t
                 out.append(m)
         except Exception:  # a value a constructor refuses: let the full parser judge it

@@ -469,14 +469,8 @@ class McapRecorder:
 
     # -- derived Foxglove channels ---------------------------------------------------------
     def _emit(self, topic: str, schema: str, obj: dict[str, Any], t_ns: int) -> None:
-        key = ("derived", topic)
-        cid = self._channels.get(key)
-        if cid is None:
-            cid = self._channel(key, topic, schema, json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
-        assert self._writer is not None
         data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-        self._writer.add_message(cid, t_ns, data, t_ns, 0)
-        self.derived_written += 1
+        self._emit_bytes(topic, schema, data, t_ns)
 
     def _derive(self, name: str, sysid: int, compid: int, msg: Any, t_ns: int) -> None:
         src = (sysid, compid)
@@ -498,10 +492,14 @@ class McapRecorder:
             if not all(math.isfinite(v) for v in pos):
                 return
             w, x, y, z = self._attitude.get(src, (1.0, 0.0, 0.0, 0.0))
+            truth = compid != 1
+            if self.fast and type(t_ns) is int and all(
+                    type(v) is float for v in (*pos, w, x, y, z)):
+                self._emit_pose_fast(truth, pos, (x, y, z, w), t_ns)
+                return
             # NED -> world (x north, y west, z up); FRD -> FLU: q -> (w, x, -y, -z)
             position = {"x": pos[0], "y": -pos[1], "z": -pos[2]}
             orientation = {"x": x, "y": -y, "z": -z, "w": w}
-            truth = compid != 1
             self._emit(
                 "/truth/pose" if truth else "/vehicle/pose",
                 "foxglove.PoseInFrame",
@@ -532,6 +530,32 @@ class McapRecorder:
                 self._emit_horizon(t_ns)
                 self._horizon.clear()
 
+    def _emit_pose_fast(self, truth: bool, pos: tuple[float, ...],
+                        xyzw: tuple[float, ...], t_ns: int) -> None:
+        """The two messages of the general LOCAL_POSITION_NED branch, formatted directly.
+
+        Only for plain finite floats and an int time, so ``%r`` prints what ``json.dumps``
+        prints; the key order is the dicts' order there.
+        """
+        x, y, z, w = xyzw
+        stamp = _STAMP % (t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+        p = _XYZ % (pos[0], -pos[1], -pos[2])
+        q = _XYZW % (x, -y, -z, w)
+        pose = _POSE % (stamp, p, q)
+        tf = _TF % (stamp, "truth" if truth else "base_link", p, q)
+        self._emit_bytes("/truth/pose" if truth else "/vehicle/pose", "foxglove.PoseInFrame",
+                         pose.encode(), t_ns)
+        self._emit_bytes("/tf", "foxglove.FrameTransform", tf.encode(), t_ns)
+
+    def _emit_bytes(self, topic: str, schema: str, data: bytes, t_ns: int) -> None:
+        key = ("derived", topic)
+        cid = self._channels.get(key)
+        if cid is None:
+            cid = self._channel(key, topic, schema, json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
+        assert self._writer is not None
+        self._writer.add_message(cid, t_ns, data, t_ns, 0)
+        self.derived_written += 1
+
     def _emit_horizon(self, t_ns: int) -> None:
         axes = []
         for n in _HORIZON_NAMES:
@@ -558,6 +582,13 @@ class McapRecorder:
 
 
 _META = object()
+# JSON of the derived pose channels, in the key order of the dicts _derive builds
+_STAMP = '{"sec":%d,"nsec":%d}'
+_XYZ = '{"x":%r,"y":%r,"z":%r}'
+_XYZW = '{"x":%r,"y":%r,"z":%r,"w":%r}'
+_POSE = '{"timestamp":%s,"frame_id":"world","pose":{"position":%s,"orientation":%s}}'
+_TF = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"%s",'
+       '"translation":%s,"rotation":%s}')
 
 
 def install_signal_handlers(

@@ -6,9 +6,11 @@ import io
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from groundstation.recorder import _FastWriter
+from groundstation.recorder import McapRecorder, _FastWriter
+from qball_common.link import mavlink
 
 
 def _script(seed: int) -> list[tuple]:
@@ -67,3 +69,52 @@ def test_unchunked_writer_falls_back_to_the_library() -> None:
     w = _FastWriter(io.BytesIO(), use_chunking=False)
     assert not w._fast
     assert _run(_FastWriter, ops, use_chunking=False) == _run(Writer, ops, use_chunking=False)
+
+
+def _content(buf: io.BytesIO) -> list[tuple]:
+    buf.seek(0)
+    return [(c.topic, m.log_time, m.publish_time, m.sequence, m.data)
+            for _s, c, m in make_reader(buf).iter_messages(log_time_order=False)]
+
+
+def test_derived_poses_fast_equal_general_json(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Received (float32) and locally built (ints, numpy floats) messages: same channels."""
+    calls = []
+    orig = McapRecorder._emit_pose_fast
+    monkeypatch.setattr(McapRecorder, "_emit_pose_fast",
+                        lambda self, *a: (calls.append(1), orig(self, *a)))
+    rng = np.random.default_rng(17)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = []
+    for i in range(400):
+        comp = 25 if i % 2 else 1
+        batch = [
+            mavlink.MAVLink_local_position_ned_message(i, *rng.normal(size=3), 0.0, 0.0, 0.0),
+            mavlink.MAVLink_attitude_message(i, *rng.normal(size=3) * 0.1, 0, 0, 0),
+        ]
+        if i > 200:
+            batch.append(mavlink.MAVLink_attitude_quaternion_message(
+                i, *rng.normal(size=4), 0, 0, 0))
+        if i % 7 == 0:
+            batch.append(mavlink.MAVLink_local_position_ned_message(i, 0, 0, -1, 0, 0, 0))
+            batch.append(mavlink.MAVLink_local_position_ned_message(
+                i, np.float64(0.5), -0.0, 0.0, 0, 0, 0))
+        for m in batch:
+            mav.srcComponent = comp
+            if i % 3:  # as received: parsed back from the wire
+                m = mav.parse_buffer(bytes(m.pack(mav)))[0]
+            else:
+                m._header.srcSystem, m._header.srcComponent = 1, comp
+            msgs.append(m)
+    outs = []
+    for fast in (True, False):
+        buf = io.BytesIO()
+        with McapRecorder(buf, fast=fast) as rec:
+            for k, m in enumerate(msgs):
+                rec.record(m, 1_700_000_000_123_456_789 + 10_000_000 * k)
+        outs.append(_content(buf))
+    derived = [r for r in outs[0] if not r[0].startswith("/mavlink/")]
+    assert len(derived) > 800 and {r[0] for r in derived} == {"/tf", "/truth/pose",
+                                                               "/vehicle/pose"}
+    assert outs[0] == outs[1]
+    assert 200 < len(calls) < 400 + 2 * 58  # the fast branch ran for the received ones only
