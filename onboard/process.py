@@ -161,6 +161,7 @@ class OnboardProcess:
         self._last_tick_wall = 0.0
         self._last_flush = 0.0
         self._raw_out: list[bytes] = []  # emulator frames waiting to go to the ground
+        self._next_refuse_note = 0.0
 
     # ---------------------------------------------------------------- I/O helpers
     def _drain(self) -> bool:
@@ -207,12 +208,22 @@ class OnboardProcess:
         for data in sim.recv_datagrams():
             frames = mavraw.split_frames(data) if sim.last_rx_addr == sim.peer else None
             if frames is None:  # not a clean run of unsigned v2 frames: the full parser
-                for msg in sim.decode(data):
+                msgs = sim.decode(data)  # (an udpin link may adopt a new peer here)
+                if sim.last_rx_addr != sim.peer:
+                    self._refuse_sim(len(msgs) or 1)
+                    continue
+                for msg in msgs:
+                    if msg.get_srcSystem() != VEHICLE_SYSID or msg.get_srcComponent() != SIM_COMPID:
+                        self._refuse_sim(1)
+                        continue
                     frame = self._from_sim(msg) or frame
                 continue
             for fr in frames:
                 if not mavraw.crc_ok(data, fr):
                     sim.stats.bad_frames += 1
+                    continue
+                if fr.sysid != VEHICLE_SYSID or fr.compid != SIM_COMPID:
+                    self._refuse_sim(1)
                     continue
                 sim.stats.messages_in += 1
                 mid = fr.msgid
@@ -239,6 +250,18 @@ class OnboardProcess:
                 else:
                     self._raw_out.append(data[fr.start:fr.end])
         return frame
+
+    def _refuse_sim(self, n: int) -> None:
+        """Frames on the vehicle link that are not the emulator's (another address, or ids
+        other than sysid 1 / compid 25): dropped, counted, one STATUSTEXT per second."""
+        self.sim.stats.rejected_foreign += n
+        now = time.monotonic()
+        if now >= self._next_refuse_note:
+            self._next_refuse_note = now + 1.0
+            addr = self.sim.last_rx_addr
+            where = f"{addr[0]}:{addr[1]}" if addr else "?"
+            self.core._event(mavlink.MAV_SEVERITY_WARNING,
+                             f"refused vehicle data from {where}"[:50])
 
     def _forward_raw(self) -> None:
         """Send the held emulator frames (truth, parameters, texts) on to the ground."""

@@ -107,6 +107,8 @@ class LinkStats:
     rejected_bad_signature: int = 0
     rejected_replay: int = 0
     signed_in: int = 0
+    # frames from an address or (sysid, compid) that may not use this link: dropped
+    rejected_foreign: int = 0
 
     @property
     def rejected_signing(self) -> int:
