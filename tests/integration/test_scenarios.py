@@ -71,6 +71,17 @@ def test_payload_drop_constrained_overshoots_less(tmp_path_factory):
     assert con["payload_overshoot_pct"] < free["payload_overshoot_pct"]
 
 
+def test_payload_drop_scheduled_mpc_meets_the_5_pct_aim(tmp_path_factory):
+    """With the model mass following the release it commands, the MPC's overshoot is within
+    the issue's 5 % aim and a fraction of the unscheduled flight's (same plant, same seed)."""
+    free = fly(tmp_path_factory, "payload-drop", "mpc")
+    sched = fly(tmp_path_factory, "payload-drop-scheduled", "mpc")
+    assert sched["completed"]
+    assert sched["payload_overshoot_pct"] <= 5.0
+    assert sched["payload_overshoot_pct"] < 0.5 * free["payload_overshoot_pct"]
+    assert sched["steady_state_offset_m"] < 0.001
+
+
 def test_fault_collective_mpc_recovers_and_loses_less_than_lqr(tmp_path_factory):
     mpc = fly(tmp_path_factory, "fault-collective", "mpc")
     lqr = fly(tmp_path_factory, "fault-collective", "lqr")
