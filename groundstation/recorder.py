@@ -567,6 +567,13 @@ class McapRecorder:
                 pts.append(float(v))
             axes.append(pts)
         count = min(len(a) for a in axes)
+        if self.fast and type(t_ns) is int:  # points are plain floats: format directly
+            poses_json = ",".join([_HZN_POSE % (axes[0][i], -axes[1][i], axes[2][i])
+                                   for i in range(count)])
+            stamp = _STAMP % (t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+            self._emit_bytes("/mpc/horizon", "foxglove.PosesInFrame",
+                             (_HZN % (stamp, poses_json)).encode(), t_ns)
+            return
         ident = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
         poses = [
             {"position": {"x": axes[0][i], "y": -axes[1][i], "z": axes[2][i]},
@@ -589,6 +596,9 @@ _XYZW = '{"x":%r,"y":%r,"z":%r,"w":%r}'
 _POSE = '{"timestamp":%s,"frame_id":"world","pose":{"position":%s,"orientation":%s}}'
 _TF = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"%s",'
        '"translation":%s,"rotation":%s}')
+_HZN = '{"timestamp":%s,"frame_id":"world","poses":[%s]}'
+_HZN_POSE = ('{"position":{"x":%r,"y":%r,"z":%r},'
+             '"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}')
 
 
 def install_signal_handlers(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 
 import numpy as np
 import pytest
@@ -118,3 +119,31 @@ def test_derived_poses_fast_equal_general_json(monkeypatch: pytest.MonkeyPatch) 
                                                                "/vehicle/pose"}
     assert outs[0] == outs[1]
     assert 200 < len(calls) < 400 + 2 * 58  # the fast branch ran for the received ones only
+
+
+def test_horizon_fast_equals_general_json() -> None:
+    rng = np.random.default_rng(23)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = []
+    for i in range(60):
+        cut = {n: int(rng.integers(0, 59)) for n in ("HZN_N", "HZN_E", "HZN_A")}
+        if i == 7:
+            cut["HZN_E"] = 1  # only data[0] (not a point): an empty horizon
+        for name in ("HZN_N", "HZN_E", "HZN_A"):
+            data = [float(v) if k < cut[name] else math.nan
+                    for k, v in enumerate(rng.normal(size=58))]
+            if i % 5 == 0:
+                data[3] = 0  # an int, and -0.0 after the east flip
+            m = mavlink.MAVLink_debug_float_array_message(i * 50_000, name.encode(), 1, data)
+            msgs.append(mav.parse_buffer(bytes(m.pack(mav)))[0] if i % 2 else m)
+    outs = []
+    for fast in (True, False):
+        buf = io.BytesIO()
+        with McapRecorder(buf, fast=fast) as rec:
+            for k, m in enumerate(msgs):
+                rec.record(m, 1_700_000_000_000_000_000 + 1_000_000 * k)
+        outs.append(_content(buf))
+    hzn = [r for r in outs[0] if r[0] == "/mpc/horizon"]
+    assert len(hzn) == 60 and b'"poses":[]' in hzn[7][4]
+    assert sum(r[4].count(b'"position"') for r in hzn) > 60 * 10
+    assert outs[0] == outs[1]
