@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import zstandard as _zstd  # a dependency of this project (the recorder's compression)
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -24,11 +25,7 @@ from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-try:  # the mcap reader's own optional decompressors
-    import zstandard as _zstd
-except ImportError:  # pragma: no cover - installed with mcap in this project
-    _zstd = None
-try:
+try:  # optional, as for the mcap reader
     import lz4.frame as _lz4
 except ImportError:  # pragma: no cover
     _lz4 = None
@@ -173,7 +170,7 @@ def _chunk_bytes(f: Any, chunk_start: int) -> bytes:
     (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
     raw = body[40 + clen:40 + clen + rlen]
     try:
-        if comp == "zstd" and _zstd is not None:
+        if comp == "zstd":
             data = _zstd.decompress(raw, usize)
         elif comp == "lz4" and _lz4 is not None:
             data = _lz4.decompress(raw)

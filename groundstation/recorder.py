@@ -87,7 +87,10 @@ def _json_plan(msgid: int) -> _JsonPlan | None:
     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
         wire[name] = (k, n)
         k += n if n and types[name] != "char" else 1
-    parts, perm, floats, chars = [], [], [], []
+    parts: list[str] = []
+    perm: list[int] = []
+    floats: list[int] = []
+    chars: list[int] = []
     for name in cls.fieldnames:  # message_to_dict's key order
         pos, n = wire[name]
         ftype = types[name]
@@ -150,12 +153,20 @@ class _FastWriter(Writer):
 
     def __init__(self, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
-        self._fast = all(hasattr(self, a) for a in (
-            "_Writer__statistics", "_Writer__chunk_builder", "_Writer__chunk_size",
-            "_Writer__finalize_chunk")) and self._Writer__chunk_builder is not None and all(
-            hasattr(self._Writer__chunk_builder, a) for a in (
+        # the Writer's private state, the same objects for the writer's whole life
+        self._st = getattr(self, "_Writer__statistics", None)
+        self._cb = getattr(self, "_Writer__chunk_builder", None)
+        self._chunk_size = getattr(self, "_Writer__chunk_size", None)
+        self._finalize = getattr(self, "_Writer__finalize_chunk", None)
+        self._fast = (
+            None not in (self._st, self._cb, self._chunk_size, self._finalize)
+            and all(hasattr(self._cb, a) for a in (
                 "record_writer", "message_indices", "num_messages", "message_start_time",
                 "message_end_time"))
+            and all(hasattr(self._st, a) for a in (
+                "message_count", "message_start_time", "message_end_time",
+                "channel_message_counts"))
+        )
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
@@ -163,14 +174,14 @@ class _FastWriter(Writer):
         if not self._fast:
             super().add_message(channel_id, log_time, data, publish_time, sequence)
             return
-        st = self._Writer__statistics
+        st: Any = self._st
         if st.message_count == 0 or log_time < st.message_start_time:
             st.message_start_time = log_time
         if log_time > st.message_end_time:
             st.message_end_time = log_time
         st.channel_message_counts[channel_id] += 1
         st.message_count += 1
-        cb = self._Writer__chunk_builder
+        cb: Any = self._cb
         if cb.num_messages == 0 or log_time < cb.message_start_time:
             cb.message_start_time = log_time
         if log_time > cb.message_end_time:
@@ -179,14 +190,14 @@ class _FastWriter(Writer):
         if index is None:
             index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
                                                                   records=[])
-        buf = cb.record_writer._buffer
+        buf = cb.record_writer._buffer  # replaced at each chunk end: fetched every time
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         buf.write(_MSG_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence,
                                    log_time, publish_time))
         buf.write(data)
-        if buf.tell() > self._Writer__chunk_size:
-            self._Writer__finalize_chunk()
+        if buf.tell() > self._chunk_size:
+            self._finalize()  # type: ignore[misc]
 
 
 class RecorderError(RuntimeError):
