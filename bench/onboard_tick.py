@@ -101,14 +101,17 @@ from onboard.process import OnboardProcess, Options
 from onboard.params import ParamStore
 opts = Options(sys.argv[1], (sys.argv[2],), float(sys.argv[3]), False, None, float(sys.argv[4]))
 proc = OnboardProcess(opts, ParamStore({"MDL_PAYLOAD_KG": 0.0}))
-tick, times = proc.core.tick, []
+if len(sys.argv) > 5:  # --rt-priority N as onboard's main() applies it
+    import os
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[5])))
+tick, times = proc.core.tick_control, []  # the part of a tick the actuators wait for
 def timed(now, inputs):
     t0 = time.perf_counter()
     out = tick(now, inputs)
     if inputs.gyro_rad_s is not None and proc.core.flying:
         times.append((time.perf_counter() - t0) * 1e6)
     return out
-proc.core.tick = timed
+proc.core.tick_control = timed
 proc.run()
 late = np.array(proc.lateness_us[int(float(sys.argv[3])):])  # skip the first second
 print(json.dumps({"late_p50": float(np.percentile(late, 50)),
@@ -120,7 +123,7 @@ print(json.dumps({"late_p50": float(np.percentile(late, 50)),
 """
 
 
-def realtime(rate_hz: float, seconds: float) -> dict[str, float]:
+def realtime(rate_hz: float, seconds: float, rt_priority: int | None = None) -> dict[str, float]:
     """One real-time run with the ground in this process; the onboard's own statistics."""
     sim_port, gcs_port = free_udp_port(), free_udp_port()
     work = Path(tempfile.mkdtemp(prefix="bench-onboard-"))
@@ -135,7 +138,7 @@ def realtime(rate_hz: float, seconds: float) -> dict[str, float]:
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         onb = subprocess.Popen(
             [py, "-c", CHILD, f"udpout:127.0.0.1:{sim_port}", f"udpout:127.0.0.1:{gcs_port}",
-             str(rate_hz), str(seconds)],
+             str(rate_hz), str(seconds), *([] if rt_priority is None else [str(rt_priority)])],
             stdout=subprocess.PIPE, stderr=open(work / "onboard.log", "wb"), start_new_session=True,
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
         procs.append(onb)
@@ -189,6 +192,8 @@ def main() -> None:
     ap.add_argument("--skip-rt", action="store_true", help="in-process part only")
     ap.add_argument("--repeat", type=int, default=3,
                     help="in-process passes per row; each tick keeps its fastest pass")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="also fly each rate under SCHED_FIFO priority N (onboard --rt-priority)")
     ns = ap.parse_args()
     rows = [("mpc", s) for s in SOLVERS] + [(c, "auto") for c in CONTROLLERS if c != "mpc"]
     print(f"## Tick compute time in process ({ns.flight_s:g} s take-off + hover, 100 Hz; "
@@ -210,14 +215,17 @@ def main() -> None:
     if ns.skip_rt:
         return
     print(f"\n## Real time ({ns.rt_seconds:g} s per rate; default MPC; first second skipped)\n")
-    print("| rate Hz | ticks | lateness p50 us | p99 us | max us | overruns | tick p99 us | "
-          "peak RSS MB | alt at end m |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| rate Hz | scheduling | ticks | lateness p50 us | p99 us | max us | overruns | "
+          "tick p99 us | peak RSS MB | alt at end m |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    prios = [None] if ns.rt_priority is None else [None, ns.rt_priority]
     for rate in (float(x) for x in ns.rates.split(",")):
-        r = realtime(rate, ns.rt_seconds)
-        print(f"| {rate:g} | {r['ticks']} | {r['late_p50']:.0f} | {r['late_p99']:.0f} | "
-              f"{r['late_max']:.0f} | {r['overruns']} | {r['tick_p99']:.0f} | {r['rss_mb']:.0f} | "
-              f"{r['alt_m']:.3f} |", flush=True)
+        for prio in prios:  # alternating, so load drifts hit both alike
+            r = realtime(rate, ns.rt_seconds, prio)
+            sched = "normal" if prio is None else f"FIFO {prio}"
+            print(f"| {rate:g} | {sched} | {r['ticks']} | {r['late_p50']:.0f} | "
+                  f"{r['late_p99']:.0f} | {r['late_max']:.0f} | {r['overruns']} | "
+                  f"{r['tick_p99']:.0f} | {r['rss_mb']:.0f} | {r['alt_m']:.3f} |", flush=True)
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
 

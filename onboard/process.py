@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import math
+import os
 import select
 import signal
 import sys
@@ -41,6 +43,9 @@ SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain /
 HOUSEKEEPING_S = 0.02
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
+RT_GUARD_S = 0.0003  # real time: the last 0.3 ms before a deadline is spun, not slept ...
+RT_GUARD_MIN_NS = 100_000  # ... then, by default, 1.5 x the p99 of the measured wake-up delay
+RT_GUARD_WINDOW = 200  # timed sleeps per guard update (2 s at 100 Hz)
 LOCKSTEP_FLUSH_S = 0.005  # lockstep: ground output held at most this long (wall)
 GROUND_DATAGRAM_BYTES = 1400  # batched ground output per datagram (fits an Ethernet MTU)
 
@@ -96,6 +101,8 @@ class Options:
     params: str | None
     duration_s: float | None = None
     signing_key: str | None = None  # key file: MAVLink 2 signing on the ground links
+    rt_priority: int | None = None  # real time: SCHED_FIFO priority of the loop (1..99)
+    rt_guard_us: float | None = None  # real time: spin before a deadline (None: measured)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Options:
@@ -115,7 +122,22 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (mode 0600) for the ground links")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="real time: run the loop under SCHED_FIFO priority N (1..99; needs "
+                         "root or CAP_SYS_NICE): other processes no longer delay its deadlines")
+    ap.add_argument("--rt-guard-us", type=float, default=None, metavar="US",
+                    help="real time: spin the last US microseconds before each deadline instead "
+                         "of sleeping (default: measured, 1.5 x the p99 wake-up delay, "
+                         "100 us .. a quarter period)")
     ns = ap.parse_args(argv)
+    if ns.rt_guard_us is not None and not (math.isfinite(ns.rt_guard_us)
+                                           and 0.0 <= ns.rt_guard_us <= 100_000.0):
+        ap.error(f"--rt-guard-us {ns.rt_guard_us}: must be within 0..100000")
+    if ns.rt_priority is not None:
+        if ns.lockstep:
+            ap.error("--rt-priority: only with --realtime (lockstep has no deadlines)")
+        if not 1 <= ns.rt_priority <= 99:
+            ap.error(f"--rt-priority {ns.rt_priority}: must be within 1..99")
     if ns.signing_key is not None:
         try:
             load_key(ns.signing_key)
@@ -133,7 +155,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     if ns.params is not None and not Path(ns.params).is_file():
         ap.error(f"--params {ns.params}: no such file")
     return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s,
-                   ns.signing_key)
+                   ns.signing_key, ns.rt_priority, ns.rt_guard_us)
 
 
 class OnboardProcess:
@@ -162,6 +184,7 @@ class OnboardProcess:
         self._last_flush = 0.0
         self._raw_out: list[bytes] = []  # emulator frames waiting to go to the ground
         self._next_refuse_note = 0.0
+        self.rt_guard_us = RT_GUARD_S * 1e6  # the spin before each deadline now (real time)
 
     # ---------------------------------------------------------------- I/O helpers
     def _drain(self) -> bool:
@@ -171,8 +194,12 @@ class OnboardProcess:
         self._forward_raw()
         return frame
 
-    def _drain_ground(self) -> None:
-        """Ground datagrams (a bounded bite per tick) into the next tick's inputs."""
+    def _drain_ground(self, stop_at_ns: int | None = None) -> None:
+        """Ground datagrams (a bounded bite per tick) into the next tick's inputs.
+
+        With ``stop_at_ns`` (real time) they are read one at a time and reading stops at that
+        instant, so no datagram is still being parsed when the control deadline comes.
+        """
         for link in self.gcs:
             # A bounded bite per call: a flood waits in the socket buffer (bounded by the
             # kernel), never in front of the next control deadline.
@@ -180,7 +207,16 @@ class OnboardProcess:
             if budget <= 0:
                 continue
             before = link.stats.datagrams_in
-            msgs = link.poll(budget)
+            if stop_at_ns is None:
+                msgs = link.poll(budget)
+            else:
+                msgs = []
+                while budget > 0 and time.monotonic_ns() < stop_at_ns:
+                    n0 = link.stats.datagrams_in
+                    msgs.extend(link.poll(1))
+                    if link.stats.datagrams_in == n0:
+                        break  # nothing waiting
+                    budget -= 1
             self._ground_read += link.stats.datagrams_in - before
             for msg in msgs:
                 if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
@@ -206,11 +242,15 @@ class OnboardProcess:
         frame = False
         sim = self.sim
         for data in sim.recv_datagrams():
-            frames = mavraw.split_frames(data) if sim.last_rx_addr == sim.peer else None
+            from_peer = sim.last_rx_addr == sim.peer
+            if not from_peer and sim.endpoint.scheme != "udpin":
+                self._refuse_sim(1)  # a stranger's datagram: not even parsed
+                continue
+            frames = mavraw.split_frames(data) if from_peer else None
             if frames is None:  # not a clean run of unsigned v2 frames: the full parser
                 msgs = sim.decode(data)  # (an udpin link may adopt a new peer here)
                 if sim.last_rx_addr != sim.peer:
-                    self._refuse_sim(len(msgs) or 1)
+                    self._refuse_sim(max(1, len(msgs)))
                     continue
                 for msg in msgs:
                     if msg.get_srcSystem() != VEHICLE_SYSID or msg.get_srcComponent() != SIM_COMPID:
@@ -345,6 +385,11 @@ class OnboardProcess:
 
     # ---------------------------------------------------------------- loops
     def run(self) -> int:
+        # Everything built so far (modules, controllers, parameter tables: ~10^5 objects) is
+        # moved out of the collector's reach: a full collection then scans only what the loop
+        # allocates, instead of pausing a tick for milliseconds now and then.
+        gc.collect()
+        gc.freeze()
         with self.sim:
             for link in self.gcs:
                 link.open()
@@ -419,23 +464,51 @@ class OnboardProcess:
         return 0
 
     def _run_realtime(self) -> int:
+        """Ticks on absolute deadlines ``start + k period``.
+
+        Until ``RT_GUARD_S`` before a deadline the loop sleeps in select() and handles what
+        arrives (emulator frames first, then the ground's datagrams one at a time, stopping
+        at the guard); the guard itself is spent spinning on the clock, so the tick starts on
+        the deadline instead of a scheduler wake-up later, and no datagram is being parsed
+        when it comes. A deadline missed by more than a period is skipped (no catch-up burst).
+        """
         t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
         period_ns = int(round(1e9 / self.opts.rate_hz))
+        guard_cap_ns = period_ns // 4
+        fixed = self.opts.rt_guard_us
+        guard_ns = min(int((RT_GUARD_S * 1e6 if fixed is None else fixed) * 1e3), guard_cap_ns)
+        overshoot_ns: list[int] = []  # how late select() came back from a timed sleep
         start_ns = time.monotonic_ns()
         k = 0
         self.sim.send(self.core._heartbeat())
         while not self._deadline_passed(t_end):
             k += 1
             deadline = start_ns + k * period_ns
+            wake = deadline - guard_ns
             while True:
-                remaining = (deadline - time.monotonic_ns()) / 1e9
+                remaining = (wake - time.monotonic_ns()) / 1e9
                 if remaining <= 0:
                     break
                 # Ground budget spent: wait on the vehicle only (a flooded ground socket stays
                 # readable and would turn this wait into a busy loop that starves the others).
                 spent = self._ground_read >= GROUND_BUDGET
-                select.select([self.sim] if spent else [self.sim, *self.gcs], [], [], remaining)
-                self._drain()
+                ready, _, _ = select.select([self.sim] if spent else [self.sim, *self.gcs], [],
+                                            [], remaining)
+                if not ready and fixed is None:  # a timed-out sleep: how late did it end?
+                    overshoot_ns.append(time.monotonic_ns() - wake)
+                    if len(overshoot_ns) >= RT_GUARD_WINDOW:
+                        # auto guard: 1.5 x the 99th percentile of recent wake-up delays
+                        p99 = sorted(overshoot_ns)[int(0.99 * (len(overshoot_ns) - 1))]
+                        guard_ns = max(RT_GUARD_MIN_NS, min(guard_cap_ns, int(1.5 * p99)))
+                        self.rt_guard_us = guard_ns / 1e3
+                        overshoot_ns.clear()
+                self._drain_sim()
+                self._forward_raw()
+                if not spent:
+                    self._drain_ground(stop_at_ns=wake)
+            while time.monotonic_ns() < deadline:
+                pass  # the guard: spin to the deadline
+            self._drain_sim()  # the latest sensors
             now_ns = time.monotonic_ns()
             late_us = (now_ns - deadline) / 1e3
             if now_ns - deadline > period_ns:
@@ -443,7 +516,6 @@ class OnboardProcess:
                 self.core.counters["overruns"] += 1
                 skipped = (now_ns - deadline) // period_ns
                 k += int(skipped)  # skip missed deadlines: no catch-up burst, no drift
-            self._drain()
             self.lateness_us.append(late_us)
             # Control ticks only while frames flow (the core's vehicle-link failsafe watches them).
             if self._have_sensor and time.monotonic() - self._frame_wall < FRAME_HOLD_S:
@@ -452,6 +524,8 @@ class OnboardProcess:
             else:
                 out = self._tick(control=False, late_us=late_us)
             self._emit(out)
+            self._forward_raw()
+            self._flush_ground()
         return 0
 
 
@@ -462,6 +536,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParamError, OSError, ValueError) as exc:
         print(f"onboard: {exc}", file=sys.stderr)
         return 2
+    if opts.rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(opts.rt_priority))
+        except (OSError, AttributeError) as exc:
+            print(f"onboard: --rt-priority {opts.rt_priority}: SCHED_FIFO refused ({exc}); "
+                  "it needs root or CAP_SYS_NICE", file=sys.stderr)
+            return 2
     proc = OnboardProcess(opts, params)
 
     def _stop(signum: int, frame: Any) -> None:

@@ -1,7 +1,7 @@
 """onboard takes vehicle data only from its emulator (issue 7): the configured address and the
 emulator's ids (sysid 1, compid 25). A stranger sending valid HIL_SENSOR frames to onboard's
 vehicle-link port, or the emulator's address with other ids, feeds nothing into the loop; each
-frame is counted and a STATUSTEXT names the sender (at most one per second)."""
+stranger datagram (unparsed) and each foreign frame is counted and a STATUSTEXT names the sender (at most one per second)."""
 
 from __future__ import annotations
 
@@ -60,7 +60,8 @@ def test_only_the_emulator_feeds_the_loop() -> None:
         assert not _wait_drain(proc, 0.5)
         assert proc._frame_usec == 10_000
         assert proc._latest_gyro.tolist() == [0.0, 0.0, 0.0]
-        assert proc.sim.stats.rejected_foreign == 15 + 15 * 3 + 20
+        # a stranger's datagram is refused unparsed (one count each), a foreign frame each
+        assert proc.sim.stats.rejected_foreign == 30 + 20
         notes = [t for _, t in proc.core._events if t.startswith("refused vehicle data from")]
         assert notes == [f"refused vehicle data from 127.0.0.1:{stranger.getsockname()[1]}"]
         # the emulator still flies it afterwards
