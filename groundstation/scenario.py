@@ -304,7 +304,15 @@ class _Children:
         self.logs: dict[str, Path] = {}
         self.log_dir = log_dir
 
-    def start(self, name: str, argv: list[str], cpus: set[int] | None = None) -> None:
+    def pin(self, cpus: set[int]) -> None:
+        """Put every child on ``cpus`` (a child that already died is left to dead())."""
+        for p in self.procs.values():
+            try:
+                os.sched_setaffinity(p.pid, cpus)
+            except OSError:
+                pass
+
+    def start(self, name: str, argv: list[str]) -> None:
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
         with open(log, "wb") as f:
@@ -315,11 +323,6 @@ class _Children:
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
             )
-        if cpus is not None:
-            try:
-                os.sched_setaffinity(self.procs[name].pid, cpus)
-            except OSError:  # it may already have died: dead() reports that
-                pass
 
     def dead(self) -> str | None:
         for name, p in self.procs.items():
@@ -453,12 +456,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 fault_seen.append(time.monotonic())
 
         client.add_listener(_watch)
-        chain_cpus = None
-        if plan is not None:
-            chain_cpus, ground_cpus = plan
-            affinity_before = _set_thread_affinity(ground_cpus)
-        children.start("sim-vehicle", sim_argv, chain_cpus)
-        children.start("onboard", onb_argv, chain_cpus)
+        children.start("sim-vehicle", sim_argv)
+        children.start("onboard", onb_argv)
         say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
         try:
             client.wait_heartbeat(10.0)
@@ -469,6 +468,9 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             client.mission_upload(list(sc.mission))
             client.arm(True)
             client.set_mode("AUTO")
+            if plan is not None:  # after start-up (the imports ran on every core)
+                children.pin(plan[0])
+                affinity_before = _set_thread_affinity(plan[1])
             if not opts.realtime:
                 client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)  # time starts now
         except ClientError as exc:

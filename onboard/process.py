@@ -456,6 +456,10 @@ class OnboardProcess:
             else:
                 self._forward_raw()
                 self._drain_ground()
+                if self._inputs.ground:  # a request between frames (e.g. held): answer now
+                    out = self._tick(control=False)
+                    self._emit(out)
+                self._flush_ground()  # idle: what there is (answers, forwarded frames) goes now
             # Ground output goes out in full datagrams, or at least every FLUSH_S of wall time:
             # at 15-20x real time a tick's telemetry is a fifth of a datagram, and every
             # datagram wakes the ground process on a machine whose cores the chain needs.

@@ -199,7 +199,7 @@ def test_lockstep_run_puts_the_chain_on_one_core_and_restores_the_ground(tmp_pat
     seen: dict[str, set[int]] = {}
 
     def look(line: str) -> None:
-        if seen:
+        if seen or "configured" not in line:  # pinned once configured (start-up runs free)
             return
         for pid in _children_of(os.getpid()):
             cmd = _cmdline(pid)
