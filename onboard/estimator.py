@@ -14,8 +14,8 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
+from onboard.control.linalg import solve_discrete_are
 from qball_common.frames import FloatArray
 
 
@@ -70,9 +70,9 @@ def _finite4(x: Any) -> tuple[float, float, float, float] | None:
 class Estimator:
     """Complementary attitude filter + per-axis position/velocity Kalman filter.
 
-    The gain is designed with scipy at construction; :meth:`predict` and
-    :meth:`correct_mocap` (every tick) run on Python floats. Samples that are not finite
-    (or have the wrong length) are dropped and counted in ``rejected_gyro`` /
+    The gain is designed at construction (numpy DARE, ``onboard.control.linalg``);
+    :meth:`predict` and :meth:`correct_mocap` (every tick) run on Python floats. Samples that
+    are not finite (or have the wrong length) are dropped and counted in ``rejected_gyro`` /
     ``rejected_mocap``; they never poison the state.
 
     Parameters

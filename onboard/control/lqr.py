@@ -5,7 +5,7 @@ The thesis designs K = lqr(A~, B~, Q, R) in continuous time on the augmented mod
 is done **in discrete time**: the axis model of Eq. (3.9)-(3.11) is discretised with a
 zero-order hold at ``ts_s`` (``models.axis_discrete``), augmented with the forward-Euler
 integrator z(k+1) = z(k) + ts (y(k) - r(k)) (the sampled A.8), and K comes from
-``scipy.linalg.solve_discrete_are`` on that pair (``dlqr``). Law (A.6)::
+``onboard.control.linalg.solve_discrete_are`` (numpy) on that pair (``dlqr``). Law (A.6)::
 
     u = -K [pos_hat - r, vel_hat - r_rate, z]
 
@@ -13,7 +13,7 @@ The integrator runs on the *measured* position, so any equilibrium of the closed
 zero offset, even with model error (a heavier plant, a constant disturbance). Position and
 velocity come from a steady-state Kalman filter on the ZOH model driven by the applied u.
 Anti-windup: conditional integration (z frozen while the output is saturated and the error
-would drive it further). Pure math: numpy/scipy only, no I/O.
+would drive it further). Pure math: numpy only, no I/O.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
+from onboard.control.linalg import solve_discrete_are
 from onboard.control.models import axis_discrete
 from onboard.control.types import Axis, AxisCommand, AxisReference, FloatArray
 
@@ -34,7 +34,7 @@ def dlqr(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray) -> FloatArr
     """Discrete LQR gain K for x(k+1) = A x + B u, cost sum x'Qx + u'Ru, law u = -K x.
 
     K = (R + B'PB)^-1 B'PA with P the stabilising solution of the discrete algebraic
-    Riccati equation (scipy ``solve_discrete_are``).
+    Riccati equation (``onboard.control.linalg.solve_discrete_are``, doubling algorithm).
 
     Parameters
     ----------

@@ -12,8 +12,8 @@ Each axis is a double integrator with optional linear drag, state [position, vel
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
+from onboard.control.linalg import expm
 from onboard.control.types import Axis, DiscreteModel, FloatArray
 
 G_M_S2 = 9.81
@@ -64,7 +64,7 @@ def axis_continuous(
 
 
 def discretise(A: FloatArray, B: FloatArray, C: FloatArray, ts_s: float) -> DiscreteModel:
-    """Zero-order-hold discretisation via the block matrix exponential."""
+    """Zero-order-hold discretisation via the block matrix exponential (numpy ``linalg.expm``)."""
     if ts_s <= 0:
         raise ValueError(f"ts_s must be > 0, got {ts_s}")
     n, m = B.shape

@@ -3,7 +3,8 @@
 * :func:`augment` - the augmented model with an embedded integrator, Eq. (2.28).
 * :func:`kalman_gain_iterative` - the Riccati iteration of Eq. (2.48), with the alpha-circle
   transformation of Eq. (2.49)-(2.51) (A/alpha, C/alpha).
-* :func:`kalman_gain_dare` - the same gain from scipy's ``solve_discrete_are``.
+* :func:`kalman_gain_dare` - the same gain from the discrete algebraic Riccati equation
+  (``onboard.control.linalg.solve_discrete_are``, numpy).
 * :func:`pole_placement_gain` - single-output pole placement on the dual system.
 
 The gains are for the predictor form x(k+1) = A x + B u + K (y - C x), Eq. (2.42)/(2.52),
@@ -13,8 +14,8 @@ so the error obeys e(k+1) = (A - K C) e(k), Eq. (2.43).
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
+from onboard.control.linalg import solve_discrete_are
 from onboard.control.types import DiscreteModel, FloatArray
 
 
@@ -134,10 +135,11 @@ def kalman_gain_iterative(
 def kalman_gain_dare(
     A: FloatArray, C: FloatArray, Q: FloatArray, R: FloatArray, alpha: float = 1.0
 ) -> FloatArray:
-    """Steady-state observer gain from the discrete algebraic Riccati equation (scipy).
+    """Steady-state observer gain from the discrete algebraic Riccati equation.
 
     Same problem as :func:`kalman_gain_iterative` (alpha transformation of Eq. 2.49-2.51),
-    solved by :func:`scipy.linalg.solve_discrete_are` on the dual pair (A'/alpha, C'/alpha).
+    solved by :func:`onboard.control.linalg.solve_discrete_are` (numpy) on the dual pair
+    (A'/alpha, C'/alpha).
 
     Parameters and return as in :func:`kalman_gain_iterative`.
     """
@@ -148,7 +150,7 @@ def kalman_gain_dare(
     _check_qr(A, C, Q, R, alpha)
     At = A / alpha
     Ct = C / alpha
-    P = scipy.linalg.solve_discrete_are(At.T, Ct.T, Q, R)
+    P = solve_discrete_are(At.T, Ct.T, Q, R)
     S = R + Ct @ P @ Ct.T
     return At @ P @ Ct.T @ np.linalg.inv(S)
 

@@ -34,9 +34,6 @@ from typing import cast
 
 import daqp
 import numpy as np
-import osqp
-import scipy.linalg
-import scipy.sparse as sp
 
 from onboard.control.types import FloatArray, QpSolver, Solution
 
@@ -110,12 +107,16 @@ class _Factored:
     __slots__ = ("H", "Hinv")
 
     def __init__(self, H: FloatArray) -> None:
+        if not np.all(np.isfinite(H)):
+            raise ValueError("H must be finite")
         try:
-            c = scipy.linalg.cho_factor(H)
+            # H = L L' (numpy reads the lower triangle); H^-1 = L^-T L^-1
+            L = np.linalg.cholesky(H)
         except np.linalg.LinAlgError as exc:
             raise ValueError("H must be symmetric positive definite") from exc
+        Linv = np.linalg.solve(L, np.eye(H.shape[0]))
         self.H = H
-        self.Hinv = scipy.linalg.cho_solve(c, np.eye(H.shape[0]))
+        self.Hinv = Linv.T @ Linv
 
 
 class HildrethSolver:
@@ -307,6 +308,12 @@ class OsqpSolver:
         self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
 
     def _setup(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> None:
+        # imported here, not at module level: osqp (and scipy.sparse, which it pulls in) cost
+        # ~0.3 s of the autopilot's start-up and only this solver needs them
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp = osqp
         self._prob = osqp.OSQP()
         self._prob.setup(
             sp.csc_matrix(np.triu(H)),
@@ -346,7 +353,7 @@ class OsqpSolver:
         res = self._prob.solve(raise_error=False)
         val = res.info.status_val
         its = int(res.info.iter)
-        S = osqp.SolverStatus
+        S = self._osqp.SolverStatus
         x_unc = _finite_or_zero(-(self._fac.Hinv @ f))
         if val in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             return Solution(x_unc, "infeasible", its, time.perf_counter() - t0)
