@@ -302,7 +302,7 @@ def test_default_onboard_does_not_import_scipy_or_osqp() -> None:
     lines = dict(line.split(" ", 1) for line in out.stdout.splitlines() if " " in line)
     assert lines.get("LOADED") == "-", lines
     # constructing the OSQP solver object stays cheap too; osqp loads on its first set-up
-    assert lines.get("AFTER_OSQP") in ("0", "1")
+    assert lines.get("AFTER_OSQP") == "0"
 
 
 def test_osqp_still_works_and_matches_closed_form() -> None:
