@@ -142,8 +142,12 @@ class UdpLink:
         self.stats = LinkStats()
         self.peer: tuple[str, int] | None = None
         self._sock: socket.socket | None = None
+        self._poller: Any = None  # select.poll of the socket, while open
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
+        from qball_common.mavraw import FastEncoder  # (mavraw imports this module)
+
+        self._enc = FastEncoder(self.mav)
         self.signing: SigningConfig | None = None
         self._floor_ts = 0
         self._sig_fail: str | None = None
@@ -243,6 +247,8 @@ class UdpLink:
             self.peer = (self.endpoint.host, self.endpoint.port)
         sock.setblocking(False)
         self._sock = sock
+        self._poller = select.poll()  # registered once: wait() is called every frame
+        self._poller.register(sock.fileno(), select.POLLIN)
         return self
 
     def close(self) -> None:
@@ -250,6 +256,7 @@ class UdpLink:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+            self._poller = None
 
     def __enter__(self) -> UdpLink:
         return self.open() if self._sock is None else self
@@ -269,9 +276,8 @@ class UdpLink:
     # -- receive ---------------------------------------------------------------------------
     def wait(self, timeout_s: float) -> bool:
         """Block up to ``timeout_s`` for a datagram; True if one is waiting."""
-        assert self._sock is not None, "link not open"
-        ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout_s))
-        return bool(ready)
+        assert self._poller is not None, "link not open"
+        return bool(self._poller.poll(max(0.0, timeout_s) * 1000.0))
 
     def recv_datagrams(self, max_count: int = 10_000) -> Iterator[bytes]:
         assert self._sock is not None, "link not open"
@@ -359,10 +365,15 @@ class UdpLink:
         if as_compid is not None:
             mav.srcComponent = as_compid
         try:
-            buf = msg.pack(mav)
+            # unsigned: the fast packer (same bytes; it advances seq); signed: pymavlink adds
+            # the signature
+            if self.signing is None:
+                buf = self._enc.encode_msg(msg)
+            else:
+                buf = msg.pack(mav)
+                mav.seq = (mav.seq + 1) % 256
         finally:
             mav.srcSystem, mav.srcComponent = saved
-        mav.seq = (mav.seq + 1) % 256
         return self.send_bytes(buf)
 
     def send_bytes(self, buf: bytes) -> bool:

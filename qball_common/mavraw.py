@@ -9,6 +9,7 @@ a signed one (``incompat & 1``) carries 13 more bytes of signature. The CRC cove
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -17,12 +18,13 @@ from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
 from qball_common.link import mavlink
 
-__all__ = ["HEADER_LEN", "RawFrame", "crc_ok", "field_index", "mcrf4xx", "payload_fields",
-           "split_frames"]
+__all__ = ["HEADER_LEN", "FastEncoder", "RawFrame", "crc_ok", "field_index", "mcrf4xx",
+           "payload_fields", "split_frames"]
 
 HEADER_LEN = 10
 STX = 0xFD
 _CRC = struct.Struct("<H")
+_HEADER = struct.Struct("<BBBBBBBHB")
 _MAP: dict[int, Any] = mavlink.mavlink_map
 _CRC_EXTRA = {msgid: bytes((cls.crc_extra,)) for msgid, cls in _MAP.items()}
 
@@ -92,3 +94,70 @@ def field_index(cls: Any, names: Sequence[str]) -> list[int]:
         pos[name] = k
         k += length if length and types[name] != "char" else 1  # char[n] is one "ns" item
     return [pos[n] for n in names]
+
+
+class FastEncoder:
+    """MAVLink 2 packing without pymavlink's per-message machinery.
+
+    ``encode(cls, args)`` packs a message of pymavlink class ``cls`` from its constructor
+    arguments (``cls.fieldnames`` order); :meth:`encode_msg` packs a message object. Byte-
+    identical to ``msg.pack(mav)`` (tested); shares ``mav``'s sequence number and identity.
+    Unsigned only: a signing link packs with pymavlink.
+    """
+
+    def __init__(self, mav: Any) -> None:
+        self.mav = mav
+        self._specs: dict[Any, tuple[Any, Any, list[int] | None, int, int, bytes]] = {}
+        self._attrs: dict[Any, tuple[str, ...]] = {}
+
+    def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, int, int, bytes]:
+        spec = self._specs.get(cls)
+        if spec is None:
+            names = list(cls.fieldnames)
+            order = [names.index(n) for n in cls.ordered_fieldnames]
+            types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+            # wire positions of numeric arrays (flattened); char[n] packs as one bytes item
+            arrays = [i for i, (n, ln) in enumerate(zip(cls.ordered_fieldnames,
+                                                        cls.array_lengths, strict=True))
+                      if ln and types[n] != "char"]
+            getter = operator.itemgetter(*order) if len(order) > 1 else (
+                lambda a, _i=order[0]: (a[_i],))
+            spec = (cls.unpacker, getter, arrays or None, cls.id >> 16,
+                    cls.id & 0xFFFF, bytes((cls.crc_extra,)))
+            self._specs[cls] = spec
+        return spec
+
+    def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
+        packer, getter, arrays, id_hi, id_lo, crc_extra = self._spec(cls)
+        wire = getter(args)
+        if arrays is None:
+            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in wire])
+        else:
+            flat: list[Any] = []
+            k = 0
+            for i in arrays:  # numeric arrays flattened in wire order
+                flat.extend(wire[k:i])
+                flat.extend(wire[i])
+                k = i + 1
+            flat.extend(wire[k:])
+            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in flat])
+        payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trailing-zero truncation
+        mav = self.mav
+        body = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            id_lo, id_hi) + payload
+        mav.seq = (mav.seq + 1) % 256
+        return body + _CRC.pack(_mcrf4xx(body[1:] + crc_extra))
+
+    def encode_msg(self, msg: Any) -> bytes:
+        """``msg.pack(mav)`` for an unsigned link, from the message object's fields.
+
+        A char field is packed from its raw bytes (pymavlink keeps ``_<name>_raw`` beside the
+        decoded text, and packs that), so the bytes are pymavlink's for any content.
+        """
+        cls = type(msg)
+        attrs = self._attrs.get(cls)
+        if attrs is None:
+            attrs = tuple(f"_{n}_raw" if t == "char" else n
+                          for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True))
+            self._attrs[cls] = attrs
+        return self.encode(cls, tuple([getattr(msg, a) for a in attrs]))

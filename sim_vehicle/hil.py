@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import operator
 import struct
 import time
 from collections.abc import Callable
@@ -25,6 +24,7 @@ from fastcrc.crc16 import mcrf4xx as _fast_mcrf4xx
 
 from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import UdpLink, mavlink
+from qball_common.mavraw import FastEncoder
 from sim_vehicle.params import VehicleParams
 from sim_vehicle.sim_params import PARAM_INDEX, PARAMS, ParamError, set_param
 from sim_vehicle.simulator import Simulator
@@ -171,7 +171,6 @@ def frame_fields(sim: Simulator, frame: SensorFrame,
 
 
 _NO_COVARIANCE = [math.nan] + [0.0] * 20
-_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
@@ -180,54 +179,8 @@ def mcrf4xx(data: bytes) -> int:
     return _fast_mcrf4xx(data)
 
 
-class FastEncoder:
-    """MAVLink 2 packing of the frame messages without building pymavlink objects.
-
-    Byte-identical to ``msg.pack(mav)`` (tested); shares ``mav``'s sequence number and
-    identity. Unsigned only (the HIL link is loopback).
-    """
-
-    def __init__(self, mav: Any) -> None:
-        self.mav = mav
-        self._specs: dict[Any, tuple[Any, Any, list[int] | None, int, int, bytes]] = {}
-
-    def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, int, int, bytes]:
-        spec = self._specs.get(cls)
-        if spec is None:
-            names = list(cls.fieldnames)
-            order = [names.index(n) for n in cls.ordered_fieldnames]
-            types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-            # wire positions of numeric arrays (flattened); char[n] packs as one bytes item
-            arrays = [i for i, (n, ln) in enumerate(zip(cls.ordered_fieldnames,
-                                                        cls.array_lengths, strict=True))
-                      if ln and types[n] != "char"]
-            getter = operator.itemgetter(*order) if len(order) > 1 else (
-                lambda a, _i=order[0]: (a[_i],))
-            spec = (cls.unpacker, getter, arrays or None, cls.id >> 16,
-                    cls.id & 0xFFFF, bytes((cls.crc_extra,)))
-            self._specs[cls] = spec
-        return spec
-
-    def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
-        packer, getter, arrays, id_hi, id_lo, crc_extra = self._spec(cls)
-        wire = getter(args)
-        if arrays is None:
-            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in wire])
-        else:
-            flat: list[Any] = []
-            k = 0
-            for i in arrays:  # numeric arrays flattened in wire order
-                flat.extend(wire[k:i])
-                flat.extend(wire[i])
-                k = i + 1
-            flat.extend(wire[k:])
-            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in flat])
-        payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trailing-zero truncation
-        mav = self.mav
-        body = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                            id_lo, id_hi) + payload
-        mav.seq = (mav.seq + 1) % 256
-        return body + _CRC.pack(_fast_mcrf4xx(body[1:] + crc_extra))
+__all__ = ["FastEncoder", "HilServer", "fast_actuator", "frame_fields", "frame_messages",
+           "mcrf4xx", "sanitize_controls"]
 
 
 _ACT = mavlink.MAVLink_hil_actuator_controls_message
