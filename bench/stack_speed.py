@@ -1,5 +1,9 @@
 """Benchmark of the whole lockstep stack: ``gcs scenario run square`` as x real time.
 
+``speed_x_realtime`` is the runner's (vehicle time over the wall time from starting the
+children to the end of the flight); the table also splits off the start-up + configuration
+(children's imports, first heartbeat, parameters, mission) and gives the flight alone.
+
 Three processes on the machine's cores: sim-vehicle, onboard and the ground (this script's
 worker: GroundClient + MCAP recorder). Each run reports the scenario's speed_x_realtime, its
 wall time and the CPU seconds each process used (read from ``/proc`` just before the
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -73,13 +78,24 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
 
         prof = cProfile.Profile(time.process_time)
         prof.enable()
+    marks: dict[str, float] = {}
+
+    def progress(line: str) -> None:  # the runner's progress lines, timed here
+        for key in ("started", "configured"):
+            if key in line and key not in marks:
+                marks[key] = time.monotonic()
+
     c0 = time.process_time()
-    res = gs.run_scenario(scenario, gs.RunOptions(out_dir=out_dir, report=False))
+    res = gs.run_scenario(scenario, gs.RunOptions(out_dir=out_dir, report=False,
+                                                  progress=progress))
     cpu["ground"] = time.process_time() - c0
     if prof is not None:
         prof.disable()
         prof.dump_stats(str(Path(profile_dir) / "ground.prof"))  # type: ignore[arg-type]
+    startup_s = marks.get("configured", math.nan) - marks.get("started", math.nan)
+    flight_s = res["wall_time_s"] - startup_s
     return {"speed_x": res["speed_x_realtime"], "wall_s": res["wall_time_s"],
+            "startup_s": startup_s, "flight_x": res["sim_time_s"] / flight_s,
             "sim_s": res["sim_time_s"], "rms_m": res["rms_tracking_error_m"],
             "messages": res.get("messages_recorded"), "cpu": cpu}
 
@@ -161,6 +177,8 @@ def main() -> None:
     names = list(trees)
     rows = [("speed_x_realtime (median)", "speed_x", None, "{:.2f}"),
             ("wall time, s", "wall_s", None, "{:.2f}"),
+            ("  of which start-up + configuration, s", "startup_s", None, "{:.2f}"),
+            ("flight alone, x real time", "flight_x", None, "{:.2f}"),
             ("vehicle time flown, s", "sim_s", None, "{:.1f}"),
             ("rms tracking error, m", "rms_m", None, "{:.4f}"),
             ("messages recorded", "messages", None, "{:.0f}"),
