@@ -414,6 +414,7 @@ def run_fuzz(
     rate_hz: float = 4000.0,
     quiet_s: float = 3.0,
     workdir: Path | None = None,
+    onboard_args: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Hover, measure quietly, fuzz ``target`` ("onboard" or "sim"), check it still answers."""
     if target not in ("onboard", "sim"):
@@ -438,7 +439,7 @@ def run_fuzz(
             pos[phase[0]].append(p)
 
     try:
-        with Stack(wd, seed) as st:
+        with Stack(wd, seed, onboard_args=onboard_args) as st:
             if not st.hover():
                 raise RuntimeError(
                     f"hover did not start; onboard log:\n{st.log_text('onboard')[-2000:]}"
@@ -550,11 +551,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-s", type=float, default=60.0, help="stop the fuzz phase after this long")
     ap.add_argument("--rate-hz", type=float, default=4000.0, help="datagrams per second")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="run onboard with --rt-priority N (SCHED_FIFO; root or CAP_SYS_NICE)")
     ns = ap.parse_args(argv)
     if not 1 <= ns.frames <= 10_000_000 or not 0 < ns.max_s <= 3600:
         ap.error("--frames must be in 1..1e7 and --max-s in (0, 3600]")
     targets = ("onboard", "sim") if ns.target == "both" else (ns.target,)
-    rows = [run_fuzz(t, ns.frames, ns.max_s, ns.seed, ns.rate_hz) for t in targets]
+    extra = () if ns.rt_priority is None else ("--rt-priority", str(ns.rt_priority))
+    rows = [run_fuzz(t, ns.frames, ns.max_s, ns.seed, ns.rate_hz, onboard_args=extra)
+            for t in targets]
     cols = [
         "target",
         "frames",

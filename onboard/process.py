@@ -184,6 +184,7 @@ class OnboardProcess:
         self._last_flush = 0.0
         self._raw_out: list[bytes] = []  # emulator frames waiting to go to the ground
         self._next_refuse_note = 0.0
+        self._dgram_ns = 50_000  # decaying max of one ground datagram's handling, ns
         self.rt_guard_us = RT_GUARD_S * 1e6  # the spin before each deadline now (real time)
 
     # ---------------------------------------------------------------- I/O helpers
@@ -211,12 +212,21 @@ class OnboardProcess:
                 msgs = link.poll(budget)
             else:
                 msgs = []
-                while budget > 0 and time.monotonic_ns() < stop_at_ns:
+                # a datagram is started only if the slowest recent one would still end in time
+                cost = self._dgram_ns
+                t = time.monotonic_ns()
+                while budget > 0 and t + cost < stop_at_ns:
                     n0 = link.stats.datagrams_in
                     msgs.extend(link.poll(1))
+                    t1 = time.monotonic_ns()
                     if link.stats.datagrams_in == n0:
                         break  # nothing waiting
+                    # decaying maximum of the cost of one datagram (a burst of garbage or
+                    # extreme frames costs up to a millisecond each to parse)
+                    cost = max(t1 - t, cost - (cost >> 6))
+                    t = t1
                     budget -= 1
+                self._dgram_ns = cost
             self._ground_read += link.stats.datagrams_in - before
             for msg in msgs:
                 if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
