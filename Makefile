@@ -9,8 +9,11 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
+# compileall: this machine sets PYTHONDONTWRITEBYTECODE=1, so without it every process start
+# (three per scenario run) compiles the project's sources again (~0.1 s each).
 venv: $(BIN)/python
 	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/python -m compileall -q sim_vehicle onboard groundstation qball_common
 
 demo: venv
 	$(BIN)/gcs scenario run square

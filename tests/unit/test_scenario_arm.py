@@ -1,0 +1,50 @@
+"""The runner arms once the autopilot has its first position estimate: TEMPORARILY_REJECTED is
+retried (for a bounded time), any other refusal stops the run at once."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from groundstation.client import CommandRefused
+from groundstation.scenario import _arm_when_ready
+from qball_common.link import mavlink
+
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+
+
+class _Client:
+    def __init__(self, answers: list[int]) -> None:
+        self.answers = answers
+        self.calls = 0
+        self.pumped = 0
+
+    def arm(self, armed: bool = True) -> int:
+        self.calls += 1
+        r = self.answers.pop(0) if self.answers else mavlink.MAV_RESULT_ACCEPTED
+        if r != mavlink.MAV_RESULT_ACCEPTED:
+            raise CommandRefused(ARM, r)
+        return r
+
+    def pump(self, timeout_s: float) -> list[object]:
+        self.pumped += 1
+        time.sleep(timeout_s)  # as the real pump waits for messages
+        return []
+
+
+def test_temporarily_rejected_is_retried_until_accepted() -> None:
+    c = _Client([mavlink.MAV_RESULT_TEMPORARILY_REJECTED] * 3)
+    _arm_when_ready(c)  # type: ignore[arg-type]
+    assert c.calls == 4 and c.pumped == 3
+
+
+def test_denied_raises_at_once_and_a_lasting_rejection_after_the_wait() -> None:
+    c = _Client([mavlink.MAV_RESULT_DENIED])
+    with pytest.raises(CommandRefused, match="DENIED"):
+        _arm_when_ready(c)  # type: ignore[arg-type]
+    assert c.calls == 1
+    c = _Client([mavlink.MAV_RESULT_TEMPORARILY_REJECTED] * 1000)
+    with pytest.raises(CommandRefused, match="TEMPORARILY_REJECTED"):
+        _arm_when_ready(c, wait_s=0.2)  # type: ignore[arg-type]
+    assert 2 <= c.calls <= 10
