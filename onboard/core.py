@@ -27,7 +27,14 @@ from onboard.mission import MissionProtocol
 from onboard.outer import build_axis_controller, output_limits
 from onboard.params import SPECS, ParamError, ParamStore
 from qball_common.frames import quat_from_euler
-from qball_common.ids import GCS_COMPID, HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODE_NAMES, MODES, SIM_COMPID
+from qball_common.ids import (
+    GCS_COMPID,
+    HIL_FLAG_LOCKSTEP,
+    HIL_MODE_ARMED,
+    MODE_NAMES,
+    MODES,
+    SIM_COMPID,
+)
 from qball_common.link import mavlink
 
 G_M_S2 = 9.81
@@ -83,8 +90,11 @@ class TickOutputs:
             controls[i] = float(duty[i]) / 0.1
         controls[4] = self.servo
         return mavlink.MAVLink_hil_actuator_controls_message(
-            time_usec, controls, HIL_MODE_ARMED if self.armed else 0,
-            HIL_FLAG_LOCKSTEP if lockstep else 0)
+            time_usec,
+            controls,
+            HIL_MODE_ARMED if self.armed else 0,
+            HIL_FLAG_LOCKSTEP if lockstep else 0,
+        )
 
 
 @dataclasses.dataclass(slots=True)
@@ -112,8 +122,15 @@ class Autopilot:
         Model constants: mass_kg, inertia, arm_m, c, k_motor_n, w_motor_rad_s.
     """
 
-    def __init__(self, params: ParamStore, rate_hz: float = 100.0, vehicle: dict[str, float] | None = None,
-                 sysid: int = 1, compid: int = 1, lockstep: bool = False) -> None:
+    def __init__(
+        self,
+        params: ParamStore,
+        rate_hz: float = 100.0,
+        vehicle: dict[str, float] | None = None,
+        sysid: int = 1,
+        compid: int = 1,
+        lockstep: bool = False,
+    ) -> None:
         from onboard.control.attitude import AttitudeController
 
         self.params = params
@@ -121,14 +138,26 @@ class Autopilot:
         self.lockstep = lockstep
         self.dt_s = 1.0 / rate_hz
         self.sysid, self.compid = sysid, compid
-        v = {"ixx": 0.03, "iyy": 0.04, "izz": 0.03, "arm_m": 0.2, "c": 1.0, "k_motor_n": 120.0,
-             "w_motor_rad_s": 15.0}
+        v = {
+            "ixx": 0.03,
+            "iyy": 0.04,
+            "izz": 0.03,
+            "arm_m": 0.2,
+            "c": 1.0,
+            "k_motor_n": 120.0,
+            "w_motor_rad_s": 15.0,
+        }
         v.update(vehicle or {})
         self.vehicle = v
         self.attitude = AttitudeController(
-            inertia_kg_m2=(v["ixx"], v["iyy"], v["izz"]), arm_m=v["arm_m"], c=v["c"],
-            k_motor_n=v["k_motor_n"], w_motor_rad_s=v["w_motor_rad_s"], rate_hz=rate_hz,
-            ki_angle=(params["ATT_KI"], params["ATT_KI"], 0.5 * params["ATT_KI"]))
+            inertia_kg_m2=(v["ixx"], v["iyy"], v["izz"]),
+            arm_m=v["arm_m"],
+            c=v["c"],
+            k_motor_n=v["k_motor_n"],
+            w_motor_rad_s=v["w_motor_rad_s"],
+            rate_hz=rate_hz,
+            ki_angle=(params["ATT_KI"], params["ATT_KI"], 0.5 * params["ATT_KI"]),
+        )
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
         # Import every outer-loop module now: a first import inside a tick (scipy.signal, ~1 s)
@@ -163,6 +192,7 @@ class Autopilot:
         self._sim_link_lost = False
         self._next_telem_s = 0.0
         self._next_hb_wall = -math.inf
+        self._hb_state: tuple[bool, int] | None = None  # (armed, mode) of the last heartbeat
         self._next_slow_s = 0.0
         self._mission_seq = -1
         self._mission_hold_until: float | None = None
@@ -182,8 +212,14 @@ class Autopilot:
         self._battery_v = math.nan
         self._last_command: tuple[tuple[Any, ...], int] | None = None
         self._u_mean: dict[str, float] = {}
-        self.counters = {"ticks": 0, "refused_setpoints": 0, "foreign_commands": 0, "overruns": 0,
-                         "setup_signing_refused": 0, "bad_ground": 0}
+        self.counters = {
+            "ticks": 0,
+            "refused_setpoints": 0,
+            "foreign_commands": 0,
+            "overruns": 0,
+            "setup_signing_refused": 0,
+            "bad_ground": 0,
+        }
         self._next_foreign_note_wall = -math.inf
         # A SETUP_SIGNING accepted by the core: (key, initial timestamp) for the process to apply.
         self.signing_request: tuple[bytes, int] | None = None
@@ -224,8 +260,9 @@ class Autopilot:
                 # A field no handler expected (int(inf), a NaN index...): drop and count it;
                 # a command still gets its ACK. Bad input never stops the loop.
                 self.counters["bad_ground"] += 1
-                self._event(mavlink.MAV_SEVERITY_WARNING,
-                            f"bad {msg.get_type()[:20]}: {type(exc).__name__}")
+                self._event(
+                    mavlink.MAV_SEVERITY_WARNING, f"bad {msg.get_type()[:20]}: {type(exc).__name__}"
+                )
                 if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     to_ground.append(self._ack(msg, mavlink.MAV_RESULT_FAILED))
         to_ground.extend(self.missions.service(now.wall_s))
@@ -245,8 +282,7 @@ class Autopilot:
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
-        self._pending_finish = (now, est if control_tick else None,
-                                time.perf_counter() - t0)
+        self._pending_finish = (now, est if control_tick else None, time.perf_counter() - t0)
         return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
 
     def tick_finish(self, out: TickOutputs) -> None:
@@ -260,8 +296,12 @@ class Autopilot:
         control_tick = est is not None
         if control_tick:
             self._telemetry(now, est, to_ground)
-        if now.wall_s >= self._next_hb_wall:
+        # 1 Hz of wall time, and at once when armed or mode changes: in lockstep a second of
+        # wall time is 20 s of flight, and a log would otherwise date the change that late
+        state = (self.armed, self.mode)
+        if now.wall_s >= self._next_hb_wall or state != self._hb_state:
             self._next_hb_wall = now.wall_s + 1.0
+            self._hb_state = state
             to_ground.append(self._heartbeat())
             to_ground.append(self._sys_status())
             to_sim.append(self._heartbeat())
@@ -293,8 +333,7 @@ class Autopilot:
             self.counters["foreign_commands"] += 1
             if now.wall_s >= self._next_foreign_note_wall:  # one note per second at most
                 self._next_foreign_note_wall = now.wall_s + 1.0
-                self._event(mavlink.MAV_SEVERITY_WARNING,
-                            f"refused {t[:20]} from sysid {src_sys}")
+                self._event(mavlink.MAV_SEVERITY_WARNING, f"refused {t[:20]} from sysid {src_sys}")
             if t in ("COMMAND_LONG", "COMMAND_INT"):
                 to_ground.append(self._ack(msg, mavlink.MAV_RESULT_DENIED))
             return
@@ -318,9 +357,13 @@ class Autopilot:
                 else:
                     name = _param_id(msg.param_id)
                     value = self.params[name]
-                to_ground.append(self._param_value(name, value, self.params.index_of(name), len(SPECS)))
+                to_ground.append(
+                    self._param_value(name, value, self.params.index_of(name), len(SPECS))
+                )
             except (ParamError, KeyError):
-                self._event(mavlink.MAV_SEVERITY_WARNING, f"param read: no {_param_id(msg.param_id)!r}")
+                self._event(
+                    mavlink.MAV_SEVERITY_WARNING, f"param read: no {_param_id(msg.param_id)!r}"
+                )
         elif t == "PARAM_SET":
             name = _param_id(msg.param_id)
             try:
@@ -329,7 +372,9 @@ class Autopilot:
                 self._event(mavlink.MAV_SEVERITY_WARNING, f"param refused: {exc}"[:50])
                 if name not in self._param_names():
                     return
-            to_ground.append(self._param_value(name, self.params[name], self.params.index_of(name), len(SPECS)))
+            to_ground.append(
+                self._param_value(name, self.params[name], self.params.index_of(name), len(SPECS))
+            )
 
     def _setup_signing(self, msg: Any) -> None:
         """SETUP_SIGNING: a new key (all zero = signing off), refused while armed.
@@ -342,19 +387,22 @@ class Autopilot:
             return
         key = bytes(msg.secret_key)
         self.signing_request = (key, int(msg.initial_timestamp))
-        self._event(mavlink.MAV_SEVERITY_INFO,
-                    "signing disabled" if not any(key) else "signing key updated")
+        self._event(
+            mavlink.MAV_SEVERITY_INFO, "signing disabled" if not any(key) else "signing key updated"
+        )
 
     def _param_names(self) -> set[str]:
         return {s.name for s in SPECS}
 
     def _param_value(self, name: str, value: float, index: int, count: int) -> Any:
         return mavlink.MAVLink_param_value_message(
-            name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, count, index)
+            name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, count, index
+        )
 
     def _ack(self, msg: Any, result: int) -> Any:
         return mavlink.MAVLink_command_ack_message(
-            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
 
     # ------------------------------------------------------------------ commands
     def _command_once(self, msg: Any, now: Now, to_sim: list[Any]) -> Any:
@@ -364,9 +412,17 @@ class Autopilot:
         first copy may have been executed and only its ACK lost, so executing again could give
         another answer (a take-off retried after its ramp ended would be "rejected").
         """
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type(), msg.command,
-               tuple(repr(getattr(msg, f)) for f in msg.get_fieldnames()  # repr: NaN == NaN
-                     if f.startswith("param") or f in ("x", "y", "z")))
+        key = (
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            msg.get_type(),
+            msg.command,
+            tuple(
+                repr(getattr(msg, f))
+                for f in msg.get_fieldnames()  # repr: NaN == NaN
+                if f.startswith("param") or f in ("x", "y", "z")
+            ),
+        )
         last = self._last_command
         if last is not None and getattr(msg, "confirmation", 0) > 0 and last[0] == key:
             return self._ack(msg, last[1])
@@ -406,19 +462,29 @@ class Autopilot:
             self._gripper(p[1] == 1.0)
             return self._ack(msg, R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_DO_SET_SERVO:
-            if int(p[0]) != PAYLOAD_SERVO_CHANNEL or not (math.isfinite(p[1]) and 800 <= p[1] <= 2200):
+            if int(p[0]) != PAYLOAD_SERVO_CHANNEL or not (
+                math.isfinite(p[1]) and 800 <= p[1] <= 2200
+            ):
                 return self._ack(msg, R.MAV_RESULT_DENIED)
             self.servo = max(-1.0, min(1.0, (p[1] - 1500.0) / 500.0))
             return self._ack(msg, R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_INJECT_FAILURE:
             if self.params.get_int("SYS_FAILURE_EN") != 1 or not self.armed:
                 return self._ack(msg, R.MAV_RESULT_DENIED)
-            if int(p[0]) != R.FAILURE_UNIT_SYSTEM_MOTOR or int(p[1]) not in (R.FAILURE_TYPE_OK, R.FAILURE_TYPE_OFF) \
-                    or not 0 <= int(p[2]) <= 4:
+            if (
+                int(p[0]) != R.FAILURE_UNIT_SYSTEM_MOTOR
+                or int(p[1]) not in (R.FAILURE_TYPE_OK, R.FAILURE_TYPE_OFF)
+                or not 0 <= int(p[2]) <= 4
+            ):
                 return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
-            to_sim.append(mavlink.MAVLink_command_long_message(
-                self.sysid, SIM_COMPID, cmd, 0, *[float(v) for v in p]))
-            self._event(R.MAV_SEVERITY_WARNING, f"failure injected: motor {int(p[2])} type {int(p[1])}")
+            to_sim.append(
+                mavlink.MAVLink_command_long_message(
+                    self.sysid, SIM_COMPID, cmd, 0, *[float(v) for v in p]
+                )
+            )
+            self._event(
+                R.MAV_SEVERITY_WARNING, f"failure injected: motor {int(p[2])} type {int(p[1])}"
+            )
             return self._ack(msg, R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
@@ -523,7 +589,9 @@ class Autopilot:
         self.servo = SERVO_HOLD if grab else SERVO_RELEASE
         if not grab and self.payload_attached:
             self.payload_attached = False
-            self._event(mavlink.MAV_SEVERITY_INFO, f"payload release commanded t={self._vehicle_s:.2f}")
+            self._event(
+                mavlink.MAV_SEVERITY_INFO, f"payload release commanded t={self._vehicle_s:.2f}"
+            )
             alt = self.controllers.get("alt")
             if hasattr(alt, "set_payload"):
                 for ctrl in self.controllers.values():
@@ -544,22 +612,32 @@ class Autopilot:
             self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: frame")
             return
         vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]
-        if (not ignore_pos and not all(math.isfinite(v) for v in vals[:3])) or \
-                (not ignore_vel and not all(math.isfinite(v) for v in vals[3:])) or (ignore_pos and ignore_vel):
+        if (
+            (not ignore_pos and not all(math.isfinite(v) for v in vals[:3]))
+            or (not ignore_vel and not all(math.isfinite(v) for v in vals[3:]))
+            or (ignore_pos and ignore_vel)
+        ):
             self.counters["refused_setpoints"] += 1
             self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: not finite")
             return
         if not ignore_pos:
             fence = self.params["FENCE_XY_M"]
-            if abs(msg.x - self.home[0]) > fence or abs(msg.y - self.home[1]) > fence or \
-                    not 0.0 <= -msg.z <= self.params["FENCE_ALT_M"]:
+            if (
+                abs(msg.x - self.home[0]) > fence
+                or abs(msg.y - self.home[1]) > fence
+                or not 0.0 <= -msg.z <= self.params["FENCE_ALT_M"]
+            ):
                 self.counters["refused_setpoints"] += 1
                 self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: outside fence")
                 return
         if ignore_pos:
             est = self.estimator.estimate()
-            tgt = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), est.alt_m,
-                         (msg.vx, msg.vy, msg.vz))
+            tgt = Target(
+                float(est.pos_ned_m[0]),
+                float(est.pos_ned_m[1]),
+                est.alt_m,
+                (msg.vx, msg.vy, msg.vz),
+            )
         else:
             vel = (0.0, 0.0, 0.0) if ignore_vel else (msg.vx, msg.vy, msg.vz)
             tgt = Target(msg.x, msg.y, -msg.z, vel)
@@ -578,8 +656,11 @@ class Autopilot:
     # ------------------------------------------------------------------ failsafes
     def _check_link_failsafes(self, now: Now) -> None:
         p = self.params
-        if self._last_frame_wall is not None and not self._sim_link_lost and \
-                now.wall_s - self._last_frame_wall > p["FS_SIM_TMO_S"]:
+        if (
+            self._last_frame_wall is not None
+            and not self._sim_link_lost
+            and now.wall_s - self._last_frame_wall > p["FS_SIM_TMO_S"]
+        ):
             self._sim_link_lost = True
             self._event(mavlink.MAV_SEVERITY_CRITICAL, "vehicle link lost")
             # Real time: no sensors, no control: outputs to motor stop. Lockstep: the vehicle's
@@ -590,13 +671,21 @@ class Autopilot:
                 self._do_disarm("vehicle link lost")
         if not (self.armed and self.flying):
             return
-        if self.mode == MODES["GUIDED"] and self._sp_stream_started and self._last_sp_wall is not None and \
-                now.wall_s - self._last_sp_wall > p["FS_SP_TMO_S"]:
+        if (
+            self.mode == MODES["GUIDED"]
+            and self._sp_stream_started
+            and self._last_sp_wall is not None
+            and now.wall_s - self._last_sp_wall > p["FS_SP_TMO_S"]
+        ):
             self._sp_stream_started = False
             self._event(mavlink.MAV_SEVERITY_WARNING, "failsafe: setpoint stream lost -> LOITER")
             self._set_mode(MODES["LOITER"], "failsafe")
-        if p.get_int("FS_GCS_ENABLE") and self._last_gcs_hb_wall is not None and \
-                now.wall_s - self._last_gcs_hb_wall > p["FS_GCS_TMO_S"] and self.mode != MODES["LAND"]:
+        if (
+            p.get_int("FS_GCS_ENABLE")
+            and self._last_gcs_hb_wall is not None
+            and now.wall_s - self._last_gcs_hb_wall > p["FS_GCS_TMO_S"]
+            and self.mode != MODES["LAND"]
+        ):
             self._event(mavlink.MAV_SEVERITY_CRITICAL, "failsafe: ground link lost -> LAND")
             self._set_mode(MODES["LAND"], "failsafe")
 
@@ -607,7 +696,9 @@ class Autopilot:
         tilt = max(abs(est.euler_rad[0]), abs(est.euler_rad[1]))
         if not self._recovering and tilt > p["FS_TILT_RAD"]:
             self._recovering = True
-            self._event(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: tilt {tilt:.2f} rad -> attitude recovery")
+            self._event(
+                mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: tilt {tilt:.2f} rad -> attitude recovery"
+            )
         elif self._recovering and tilt < 0.5 * p["ENV_TILT_RAD"]:
             self._recovering = False
             self._event(mavlink.MAV_SEVERITY_INFO, "attitude recovered")
@@ -621,14 +712,24 @@ class Autopilot:
                 self._event(mavlink.MAV_SEVERITY_CRITICAL, "failsafe: geofence -> LOITER")
                 self._set_mode(MODES["LOITER"], "fence")
                 clip = lambda v: max(-fence, min(fence, v))  # noqa: E731
-                self.target = Target(self.home[0] + clip(n), self.home[1] + clip(e),
-                                     min(self.ref_alt_m, p["FENCE_ALT_M"]))
+                self.target = Target(
+                    self.home[0] + clip(n),
+                    self.home[1] + clip(e),
+                    min(self.ref_alt_m, p["FENCE_ALT_M"]),
+                )
             elif not out:
                 self._fence_breached = False
         vmin = p["FS_BATT_V"]
-        if vmin > 0 and math.isfinite(self._battery_v) and self._battery_v < vmin and not self._batt_low:
+        if (
+            vmin > 0
+            and math.isfinite(self._battery_v)
+            and self._battery_v < vmin
+            and not self._batt_low
+        ):
             self._batt_low = True
-            self._event(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: battery {self._battery_v:.2f} V -> LAND")
+            self._event(
+                mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: battery {self._battery_v:.2f} V -> LAND"
+            )
             self._set_mode(MODES["LAND"], "battery")
 
     # ------------------------------------------------------------------ missions
@@ -667,9 +768,13 @@ class Autopilot:
                 self._advance_mission()
         elif item.command == R.MAV_CMD_NAV_WAYPOINT:
             if self._mission_hold_until is None:
-                d = math.dist((est.pos_ned_m[0], est.pos_ned_m[1], est.alt_m),
-                              (item.north_m, item.east_m, item.alt_m))
-                radius = item.param2 if item.param2 > 0 else self.params["WP_RADIUS_M"]  # p2: acceptance radius
+                d = math.dist(
+                    (est.pos_ned_m[0], est.pos_ned_m[1], est.alt_m),
+                    (item.north_m, item.east_m, item.alt_m),
+                )
+                radius = (
+                    item.param2 if item.param2 > 0 else self.params["WP_RADIUS_M"]
+                )  # p2: acceptance radius
                 if d < radius:
                     self._mission_hold_until = t + item.param1
             elif t >= self._mission_hold_until:
@@ -705,7 +810,9 @@ class Autopilot:
     def _lift_base_mass(self) -> float:
         """The mass that Lift = 4T - m g is referenced to (kg): the hover thrust feed-forward."""
         if self.params.enum("CTRL_TYPE") == "gs-pid":
-            return self.params["MDL_MASS_KG"]  # the loaded schedule entry carries the payload as trim
+            return self.params[
+                "MDL_MASS_KG"
+            ]  # the loaded schedule entry carries the payload as trim
         return self._model_mass()
 
     def _build_controllers(self, est: Estimate, fresh: bool) -> None:
@@ -787,13 +894,19 @@ class Autopilot:
                 self.ref_alt_m = max(goal, self.ref_alt_m - rate * ts)
             if self.ref_alt_m == goal and goal > 0.0:  # a landing ramp stays until touch-down
                 self.ramp = None
-            self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s)
+            self.target = Target(
+                self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s
+            )
         else:
             self.ref_alt_m = self.target.alt_m
             if any(self.target.vel_ned_m_s):
                 vn, ve, vd = self.target.vel_ned_m_s
-                self.target = Target(self.target.north_m + vn * ts, self.target.east_m + ve * ts,
-                                     self.target.alt_m - vd * ts, self.target.vel_ned_m_s)
+                self.target = Target(
+                    self.target.north_m + vn * ts,
+                    self.target.east_m + ve * ts,
+                    self.target.alt_m - vd * ts,
+                    self.target.vel_ned_m_s,
+                )
                 self.ref_alt_m = self.target.alt_m
 
     def _control(self, t_s: float, est: Estimate) -> np.ndarray:
@@ -802,7 +915,12 @@ class Autopilot:
         if not self.flying:
             return np.full(4, PWM_IDLE)
         # Landing complete: near the floor with the reference at the floor.
-        if self.ramp is not None and self.ramp[0] == 0.0 and self.ref_alt_m <= 0.0 and est.alt_m < 0.05:
+        if (
+            self.ramp is not None
+            and self.ramp[0] == 0.0
+            and self.ref_alt_m <= 0.0
+            and est.alt_m < 0.05
+        ):
             self.flying = False
             self.ramp = None
             self._event(mavlink.MAV_SEVERITY_INFO, "landed")
@@ -817,7 +935,11 @@ class Autopilot:
                 self._next_mpc_s = t_s + ts
             self._advance_reference(ts)
             refs = self._references(t_s)
-            y = {"north": float(est.pos_ned_m[0]), "east": float(est.pos_ned_m[1]), "alt": est.alt_m}
+            y = {
+                "north": float(est.pos_ned_m[0]),
+                "east": float(est.pos_ned_m[1]),
+                "alt": est.alt_m,
+            }
             qp_s, qp_it = 0.0, 0
             self._output_bounds(refs)
             self._outer_ran = True
@@ -888,15 +1010,35 @@ class Autopilot:
         else:
             status = mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, self.mode, status, 3)
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, self.mode, status, 3
+        )
 
     def _sys_status(self) -> Any:
-        sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+        sensors = (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        )
         healthy = 0 if self._sim_link_lost else sensors
         volt = int(self._battery_v * 1000) if math.isfinite(self._battery_v) else 65535
-        return mavlink.MAVLink_sys_status_message(sensors, sensors, healthy, int(min(1000, self._tick_us / 10)),
-                                                  volt, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        return mavlink.MAVLink_sys_status_message(
+            sensors,
+            sensors,
+            healthy,
+            int(min(1000, self._tick_us / 10)),
+            volt,
+            -1,
+            -1,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
 
     def _telemetry(self, now: Now, est: Estimate, out: list[Any]) -> None:
         t = now.vehicle_s
@@ -909,21 +1051,44 @@ class Autopilot:
             return
         self._next_telem_s = max(self._next_telem_s + period_s, t)
         ms = int(round(t * 1000))
-        p, v, e, w = _floats(est.pos_ned_m), _floats(est.vel_ned_m_s), _floats(est.euler_rad), \
-            _floats(est.rates_rad_s)
+        p, v, e, w = (
+            _floats(est.pos_ned_m),
+            _floats(est.vel_ned_m_s),
+            _floats(est.euler_rad),
+            _floats(est.rates_rad_s),
+        )
         out.append(mavlink.MAVLink_local_position_ned_message(ms, *p, *v))
         out.append(mavlink.MAVLink_attitude_message(ms, *e, *w))
         q = quat_from_euler(*e)
         out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *w, [0.0] * 4))
         tg = self.target
-        out.append(mavlink.MAVLink_position_target_local_ned_message(
-            ms, mavlink.MAV_FRAME_LOCAL_NED, 0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
-            tg.north_m, tg.east_m, -self.ref_alt_m, *tg.vel_ned_m_s, 0.0, 0.0, 0.0, 0.0, 0.0))
+        out.append(
+            mavlink.MAVLink_position_target_local_ned_message(
+                ms,
+                mavlink.MAV_FRAME_LOCAL_NED,
+                0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
+                tg.north_m,
+                tg.east_m,
+                -self.ref_alt_m,
+                *tg.vel_ned_m_s,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
+        )
         pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
         pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
-        out.append(mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8)))
-        for name, value in (("TICK_US", self._tick_us), ("QP_US", self._qp_us), ("QP_IT", float(self._qp_it)),
-                            ("LATE_US", self._late_us_max)):
+        out.append(
+            mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
+        )
+        for name, value in (
+            ("TICK_US", self._tick_us),
+            ("QP_US", self._qp_us),
+            ("QP_IT", float(self._qp_it)),
+            ("LATE_US", self._late_us_max),
+        ):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self._late_us_max = 0.0
         self._tick_us = 0.0  # TICK_US is the slowest tick of each telemetry period
@@ -932,7 +1097,11 @@ class Autopilot:
                 cmd = self.last_cmd.get(axis)
                 if cmd is None:
                     continue
-                out.append(mavlink.MAVLink_named_value_float_message(ms, f"U_{axis[:3].upper()}".encode(), cmd.u))
+                out.append(
+                    mavlink.MAVLink_named_value_float_message(
+                        ms, f"U_{axis[:3].upper()}".encode(), cmd.u
+                    )
+                )
                 if t + 1e-9 < self._next_slow_s:
                     continue
                 pred = cmd.predicted
@@ -943,13 +1112,19 @@ class Autopilot:
                     data = [float(self.controllers[axis].ts_s)]
                     data += np.asarray(pred[:57], dtype=float).tolist()
                     data += [0.0] * (58 - len(data))
-                    out.append(mavlink.MAVLink_debug_float_array_message(
-                        int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data))
+                    out.append(
+                        mavlink.MAVLink_debug_float_array_message(
+                            int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data
+                        )
+                    )
         if t + 1e-9 >= self._next_slow_s:
             self._next_slow_s = t + 0.2
             if self.missions.items and self.mode == MODES["AUTO"]:
-                out.append(mavlink.MAVLink_mission_current_message(
-                    max(0, self._mission_seq), len(self.missions.items), 0, 0))
+                out.append(
+                    mavlink.MAVLink_mission_current_message(
+                        max(0, self._mission_seq), len(self.missions.items), 0, 0
+                    )
+                )
         reached = getattr(self, "_mission_reached", -1)
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
@@ -968,8 +1143,12 @@ def _carry_observer(old: Any, new: Any) -> None:
     (1-5 cm in altitude) on every parameter change, even a solver switch.
     """
     x_old, x_new = getattr(old, "x_hat", None), getattr(new, "x_hat", None)
-    if type(old) is type(new) and x_old is not None and x_new is not None \
-            and np.shape(x_old) == np.shape(x_new):
+    if (
+        type(old) is type(new)
+        and x_old is not None
+        and x_new is not None
+        and np.shape(x_old) == np.shape(x_new)
+    ):
         new.x_hat = np.array(x_old, dtype=float)
 
 

@@ -155,4 +155,5 @@ def test_a_retried_command_gets_the_first_answer_even_after_the_state_moved_on()
     L.run(0.02)
     results = [a.result for a in L.acks if a.command == m.MAV_CMD_NAV_TAKEOFF]
     # ... but the retry of the accepted one is answered ACCEPTED again
-    assert results == [m.MAV_RESULT_ACCEPTED, m.MAV_RESULT_ACCEPTED, m.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert results == [m.MAV_RESULT_ACCEPTED, m.MAV_RESULT_ACCEPTED,
+                       m.MAV_RESULT_TEMPORARILY_REJECTED]

@@ -1,7 +1,8 @@
 """onboard takes vehicle data only from its emulator (issue 7): the configured address and the
 emulator's ids (sysid 1, compid 25). A stranger sending valid HIL_SENSOR frames to onboard's
 vehicle-link port, or the emulator's address with other ids, feeds nothing into the loop; each
-stranger datagram (unparsed) and each foreign frame is counted and a STATUSTEXT names the sender (at most one per second)."""
+stranger datagram (unparsed) and each foreign frame is counted and a STATUSTEXT names the
+sender (at most one per second)."""
 
 from __future__ import annotations
 
