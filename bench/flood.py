@@ -15,7 +15,8 @@ machine's load, which a quiet-then-flood run would book as the flood's effect):
 
 The first ``settle`` of every block is not scored in either phase. Reports ``LATE_US`` (the
 autopilot's own loop lateness, max over each telemetry window) p50/p99 per phase and their
-ratio, the onboard process's RSS (``/proc/PID/status``) before and after the flood, the
+ratio, the lateness of every tick per phase (from ``onboard --lateness-log``: ~20x more
+samples than the windows, so its p99 is the steadier figure), the onboard process's RSS (``/proc/PID/status``) before and after the flood, the
 largest receive queue of its sockets (``/proc/net/udp``) and the kernel's drops, the hover's
 excursion per phase, and whether a PARAM_REQUEST_READ is answered afterwards and how fast.
 ``python bench/flood.py --seconds 30``.
@@ -199,8 +200,12 @@ def run_flood(
             pos[phase[0]].append(q)
 
     report: dict[str, Any] = {"seconds": seconds, "factor": factor}
+    late_log = wd / "lateness.log"
+    scored: list[tuple[str, int, int]] = []  # (phase, start ns, end ns) of each scored block
+    tick_late: dict[str, list[float]] = {"quiet": [], "flood": []}
     try:
-        with fuzz.Stack(wd, seed, onboard_args=onboard_args) as st:
+        with fuzz.Stack(wd, seed, onboard_args=(*onboard_args, "--lateness-log",
+                                                str(late_log))) as st:
             st.listeners.append(listen)
             if not st.hover():
                 raise RuntimeError(
@@ -260,6 +265,8 @@ def run_flood(
                             next_probe = now + 0.25
                             rx_max = max(rx_max, *(s["rx_queue"] for s in udp_sockets(pid)))
                             rss_max = max(rss_max, rss_mb(pid))
+                    scored.append(("flood" if flooded else "quiet",
+                                   int((t0 + settle_s) * 1e9), time.monotonic_ns()))
                     counts["ground_sent"] += ng
                     counts["sim_sent"] += ns
                     key = "flood_wall_s" if flooded else "quiet_wall_s"
@@ -278,6 +285,15 @@ def run_flood(
                              2.0)
             crashed = [n for n, pr in st.procs.items() if pr.poll() is not None]
             logs = {n: st.log_text(n) for n in st.procs}
+        # the onboard wrote its per-tick lateness when the stack ended it
+        if late_log.exists():
+            for line in late_log.read_text().splitlines():
+                t_ns, us = line.split()
+                t = int(t_ns)
+                for name, a, b in scored:
+                    if a <= t < b:
+                        tick_late[name].append(float(us))
+                        break
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -289,7 +305,15 @@ def run_flood(
         return float(np.max(np.linalg.norm(arr - centre, axis=1))) if len(arr) else math.nan
 
     lq, lf = p(late["quiet"], 99), p(late["flood"], 99)
+    tq, tf = p(tick_late["quiet"], 99), p(tick_late["flood"], 99)
     report.update({
+        "tick_n_quiet": len(tick_late["quiet"]),
+        "tick_n_flood": len(tick_late["flood"]),
+        "tick_late_p50_quiet_us": p(tick_late["quiet"], 50),
+        "tick_late_p50_flood_us": p(tick_late["flood"], 50),
+        "tick_late_p99_quiet_us": tq,
+        "tick_late_p99_flood_us": tf,
+        "tick_late_p99_ratio": tf / tq if tq else math.nan,
         **counts,
         "ground_rate_flood_hz": normal_ground_hz * factor,
         "sim_rate_flood_hz": normal_sim_hz * factor,
@@ -344,6 +368,10 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|")
     for label, a, b in (("LATE_US p50 (us)", "late_p50_quiet_us", "late_p50_flood_us"),
                         ("LATE_US p99 (us)", "late_p99_quiet_us", "late_p99_flood_us"),
+                        ("per-tick lateness p50 (us)", "tick_late_p50_quiet_us",
+                         "tick_late_p50_flood_us"),
+                        ("per-tick lateness p99 (us)", "tick_late_p99_quiet_us",
+                         "tick_late_p99_flood_us"),
                         ("hover excursion (m)", "excursion_quiet_m", "excursion_flood_m"),
                         ("onboard CPU (% of a core)", "cpu_quiet_pct", "cpu_flood_pct")):
         ratio = r[b] / r[a] if r[a] else math.nan

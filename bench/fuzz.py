@@ -108,10 +108,17 @@ class Stack:
         self.close()
 
     def close(self) -> None:
+        """SIGTERM (the programs end cleanly: onboard writes its --lateness-log), then SIGKILL
+        whatever is still running after 3 s."""
         for p in self.procs.values():
             if p.poll() is None:
+                p.terminate()
+        for p in self.procs.values():
+            try:
+                p.wait(3)
+            except subprocess.TimeoutExpired:
                 p.kill()
-            p.wait(5)
+                p.wait(5)
         self.link.close()
 
     def kill(self, name: str) -> None:

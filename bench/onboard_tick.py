@@ -113,7 +113,7 @@ def timed(now, inputs):
     return out
 proc.core.tick_control = timed
 proc.run()
-late = np.array(proc.lateness_us[int(float(sys.argv[3])):])  # skip the first second
+late = np.array(list(proc.lateness_us)[int(float(sys.argv[3])):])  # skip the first second
 print(json.dumps({"late_p50": float(np.percentile(late, 50)),
                   "late_p99": float(np.percentile(late, 99)),
                   "late_max": float(late.max()), "overruns": proc.overruns,

@@ -17,6 +17,7 @@ leaves as few datagrams (<= ``GROUND_DATAGRAM_BYTES``), after the actuator reply
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import gc
 import math
@@ -43,6 +44,7 @@ SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain /
 HOUSEKEEPING_S = 0.02
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
+LATENESS_KEEP = 500_000  # real-time ticks whose lateness is kept
 RT_GUARD_S = 0.0003  # real time: the last 0.3 ms before a deadline is spun, not slept ...
 RT_GUARD_MIN_NS = 100_000  # ... then, by default, 1.5 x the p99 of the measured wake-up delay
 RT_GUARD_WINDOW = 200  # timed sleeps per guard update (2 s at 100 Hz)
@@ -103,6 +105,7 @@ class Options:
     signing_key: str | None = None  # key file: MAVLink 2 signing on the ground links
     rt_priority: int | None = None  # real time: SCHED_FIFO priority of the loop (1..99)
     rt_guard_us: float | None = None  # real time: spin before a deadline (None: measured)
+    lateness_log: str | None = None  # real time: write "tick_ns late_us" lines here at exit
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Options:
@@ -129,6 +132,9 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
                     help="real time: spin the last US microseconds before each deadline instead "
                          "of sleeping (default: measured, 1.5 x the p99 wake-up delay, "
                          "100 us .. a quarter period)")
+    ap.add_argument("--lateness-log", default=None, metavar="FILE",
+                    help="real time: at exit write one line per tick: start (monotonic ns) "
+                         f"and lateness (us), the last {LATENESS_KEEP} ticks")
     ns = ap.parse_args(argv)
     if ns.rt_guard_us is not None and not (math.isfinite(ns.rt_guard_us)
                                            and 0.0 <= ns.rt_guard_us <= 100_000.0):
@@ -155,7 +161,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     if ns.params is not None and not Path(ns.params).is_file():
         ap.error(f"--params {ns.params}: no such file")
     return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s,
-                   ns.signing_key, ns.rt_priority, ns.rt_guard_us)
+                   ns.signing_key, ns.rt_priority, ns.rt_guard_us, ns.lateness_log)
 
 
 class OnboardProcess:
@@ -178,7 +184,10 @@ class OnboardProcess:
         self._ticked_usec = -1
         self._last_actuator: Any = None
         self._vehicle_s = 0.0
-        self.lateness_us: list[float] = []
+        # real time: lateness of the most recent ticks (bounded: ~80 min at 100 Hz) and when
+        # each tick started (monotonic ns), for --lateness-log and the benches
+        self.lateness_us: collections.deque[float] = collections.deque(maxlen=LATENESS_KEEP)
+        self.tick_ns: collections.deque[int] = collections.deque(maxlen=LATENESS_KEEP)
         self.overruns = 0
         self._last_tick_wall = 0.0
         self._last_flush = 0.0
@@ -195,12 +204,14 @@ class OnboardProcess:
         self._forward_raw()
         return frame
 
-    def _drain_ground(self, stop_at_ns: int | None = None) -> None:
+    def _drain_ground(self, stop_at_ns: int | None = None) -> bool:
         """Ground datagrams (a bounded bite per tick) into the next tick's inputs.
 
         With ``stop_at_ns`` (real time) they are read one at a time and reading stops at that
-        instant, so no datagram is still being parsed when the control deadline comes.
+        instant, so no datagram is still being parsed when the control deadline comes. True
+        when reading stopped for want of time (datagrams may still wait).
         """
+        out_of_time = False
         for link in self.gcs:
             # A bounded bite per call: a flood waits in the socket buffer (bounded by the
             # kernel), never in front of the next control deadline.
@@ -215,7 +226,10 @@ class OnboardProcess:
                 # a datagram is started only if the slowest recent one would still end in time
                 cost = self._dgram_ns
                 t = time.monotonic_ns()
-                while budget > 0 and t + cost < stop_at_ns:
+                while budget > 0:
+                    if t + cost >= stop_at_ns:
+                        out_of_time = True
+                        break
                     n0 = link.stats.datagrams_in
                     msgs.extend(link.poll(1))
                     t1 = time.monotonic_ns()
@@ -245,6 +259,7 @@ class OnboardProcess:
                 if tc == 0 and msg.get_type() in ("PARAM_REQUEST_LIST",):
                     self.sim.forward(msg)  # broadcast: both components answer
                 self._inputs.ground.append(msg)
+        return out_of_time
 
     def _drain_sim(self) -> bool:
         """Emulator datagrams: sensors into the next tick's inputs, the rest held for
@@ -499,13 +514,15 @@ class OnboardProcess:
             k += 1
             deadline = start_ns + k * period_ns
             wake = deadline - guard_ns
+            ground_done = False  # the ground's bite of this period is taken
             while True:
                 remaining = (wake - time.monotonic_ns()) / 1e9
                 if remaining <= 0:
                     break
-                # Ground budget spent: wait on the vehicle only (a flooded ground socket stays
-                # readable and would turn this wait into a busy loop that starves the others).
-                spent = self._ground_read >= GROUND_BUDGET
+                # Ground budget spent, or no time left for one more datagram before the guard:
+                # wait on the vehicle only (a flooded ground socket stays readable and would
+                # turn this wait into a busy loop that starves the others).
+                spent = ground_done or self._ground_read >= GROUND_BUDGET
                 ready, _, _ = select.select([self.sim] if spent else [self.sim, *self.gcs], [],
                                             [], remaining)
                 if not ready and fixed is None:  # a timed-out sleep: how late did it end?
@@ -519,7 +536,7 @@ class OnboardProcess:
                 self._drain_sim()
                 self._forward_raw()
                 if not spent:
-                    self._drain_ground(stop_at_ns=wake)
+                    ground_done = self._drain_ground(stop_at_ns=wake)
             while time.monotonic_ns() < deadline:
                 pass  # the guard: spin to the deadline
             self._drain_sim()  # the latest sensors
@@ -531,6 +548,7 @@ class OnboardProcess:
                 skipped = (now_ns - deadline) // period_ns
                 k += int(skipped)  # skip missed deadlines: no catch-up burst, no drift
             self.lateness_us.append(late_us)
+            self.tick_ns.append(now_ns)
             # Control ticks only while frames flow (the core's vehicle-link failsafe watches them).
             if self._have_sensor and time.monotonic() - self._frame_wall < FRAME_HOLD_S:
                 out = self._tick(control=True, late_us=late_us)
@@ -569,3 +587,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"onboard: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if opts.lateness_log is not None:
+            write_lateness_log(proc, opts.lateness_log)
+
+
+def write_lateness_log(proc: OnboardProcess, path: str) -> None:
+    """One line per kept real-time tick: its start (monotonic ns) and its lateness (us)."""
+    try:
+        with open(path, "w") as f:
+            for t_ns, late in zip(proc.tick_ns, proc.lateness_us, strict=True):
+                f.write(f"{t_ns} {late:.1f}\n")
+    except OSError as exc:
+        print(f"onboard: --lateness-log {path}: {exc}", file=sys.stderr)
