@@ -16,9 +16,10 @@ machine's load, which a quiet-then-flood run would book as the flood's effect):
 The first ``settle`` of every block is not scored in either phase. Reports ``LATE_US`` (the
 autopilot's own loop lateness, max over each telemetry window) p50/p99 per phase and their
 ratio, the lateness of every tick per phase (from ``onboard --lateness-log``: ~20x more
-samples than the windows, so its p99 is the steadier figure), the onboard process's RSS (``/proc/PID/status``) before and after the flood, the
-largest receive queue of its sockets (``/proc/net/udp``) and the kernel's drops, the hover's
-excursion per phase, and whether a PARAM_REQUEST_READ is answered afterwards and how fast.
+samples than the windows, so its p99 is the steadier figure), the onboard process's RSS
+(``/proc/PID/status``) before and after the flood, the largest receive queue of its sockets
+(``/proc/net/udp``) and the kernel's drops, the hover's excursion per phase, and whether a
+PARAM_REQUEST_READ is answered afterwards and how fast.
 ``python bench/flood.py --seconds 30``.
 """
 

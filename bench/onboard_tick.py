@@ -146,7 +146,7 @@ def realtime(rate_hz: float, seconds: float, rt_priority: int | None = None) -> 
         client = GroundClient(link, timeout_s=0.5, retries=6)
         client.wait_heartbeat(15.0)
         client.spin(1.0)
-        client.arm(True)
+        client.arm_when_ready()
         client.takeoff(0.8)
         while onb.poll() is None:
             client.pump(0.05)

@@ -1140,6 +1140,19 @@ class GroundClient:
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0 if armed else 0.0, 21196.0 if force else 0.0]
         )
 
+    def arm_when_ready(self, wait_s: float = 3.0) -> int:
+        """Arm; a TEMPORARILY_REJECTED (the autopilot has no position estimate yet, e.g. just
+        started) is retried for ``wait_s``, any other refusal raises at once."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                return self.arm(True)
+            except CommandRefused as exc:
+                if exc.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or \
+                        time.monotonic() > deadline:
+                    raise
+                self.pump(0.05)
+
     def takeoff(self, alt_m: float) -> int:
         """NAV_TAKEOFF with param7 = altitude m."""
         if not math.isfinite(alt_m) or alt_m <= 0:

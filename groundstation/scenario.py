@@ -39,7 +39,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from groundstation.client import ClientError, CommandRefused, GroundClient
+from groundstation.client import ClientError, GroundClient
 from groundstation.missions import MissionItem, save_qgc_wpl
 from qball_common.ids import SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
@@ -345,21 +345,6 @@ class _Children:
                 p.wait(timeout=2.0)
 
 
-def _arm_when_ready(client: GroundClient, wait_s: float = 3.0) -> None:
-    """Arm; TEMPORARILY_REJECTED (no position estimate yet: the first emulator frame has not
-    reached the autopilot) is retried for ``wait_s``, anything else raises at once."""
-    deadline = time.monotonic() + wait_s
-    while True:
-        try:
-            client.arm(True)
-            return
-        except CommandRefused as exc:
-            if exc.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or \
-                    time.monotonic() > deadline:
-                raise
-            client.pump(0.05)
-
-
 def _vehicle_time_s(client: GroundClient) -> float:
     msg = client.state.get(1, 1, "LOCAL_POSITION_NED")
     return -1.0 if msg is None else msg.time_boot_ms / 1000.0
@@ -481,7 +466,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             for k, v in sc.sim_params.items():
                 client.param_set(k, v, component=SIM_COMPID)
             client.mission_upload(list(sc.mission))
-            _arm_when_ready(client)
+            client.arm_when_ready()
             client.set_mode("AUTO")
             if plan is not None:  # after start-up (the imports ran on every core)
                 children.pin(plan[0])

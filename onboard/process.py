@@ -501,6 +501,13 @@ class OnboardProcess:
         the deadline instead of a scheduler wake-up later, and no datagram is being parsed
         when it comes. A deadline missed by more than a period is skipped (no catch-up burst).
         """
+        gc.disable()  # collected explicitly after each tick, see below
+        try:
+            return self._realtime_loop()
+        finally:
+            gc.enable()
+
+    def _realtime_loop(self) -> int:
         t_end = None if self.opts.duration_s is None else time.monotonic() + self.opts.duration_s
         period_ns = int(round(1e9 / self.opts.rate_hz))
         guard_cap_ns = period_ns // 4
@@ -558,6 +565,9 @@ class OnboardProcess:
             self._emit(out)
             self._forward_raw()
             self._flush_ground()
+            # The collector runs here, right after a tick (the slack of the period), never by
+            # itself near a deadline: the youngest generation every tick, older ones rarely.
+            gc.collect(2 if k % 3000 == 0 else 1 if k % 50 == 0 else 0)
         return 0
 
 

@@ -1,5 +1,6 @@
-"""The runner arms once the autopilot has its first position estimate: TEMPORARILY_REJECTED is
-retried (for a bounded time), any other refusal stops the run at once."""
+"""GroundClient.arm_when_ready (the scenario runner and the benches arm with it): a
+TEMPORARILY_REJECTED (no position estimate yet) is retried for a bounded time, any other
+refusal raises at once."""
 
 from __future__ import annotations
 
@@ -7,14 +8,15 @@ import time
 
 import pytest
 
-from groundstation.client import CommandRefused
-from groundstation.scenario import _arm_when_ready
+from groundstation.client import CommandRefused, GroundClient
 from qball_common.link import mavlink
 
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 
 
 class _Client:
+    arm_when_ready = GroundClient.arm_when_ready
+
     def __init__(self, answers: list[int]) -> None:
         self.answers = answers
         self.calls = 0
@@ -35,16 +37,16 @@ class _Client:
 
 def test_temporarily_rejected_is_retried_until_accepted() -> None:
     c = _Client([mavlink.MAV_RESULT_TEMPORARILY_REJECTED] * 3)
-    _arm_when_ready(c)  # type: ignore[arg-type]
+    c.arm_when_ready()
     assert c.calls == 4 and c.pumped == 3
 
 
 def test_denied_raises_at_once_and_a_lasting_rejection_after_the_wait() -> None:
     c = _Client([mavlink.MAV_RESULT_DENIED])
     with pytest.raises(CommandRefused, match="DENIED"):
-        _arm_when_ready(c)  # type: ignore[arg-type]
+        c.arm_when_ready()
     assert c.calls == 1
     c = _Client([mavlink.MAV_RESULT_TEMPORARILY_REJECTED] * 1000)
     with pytest.raises(CommandRefused, match="TEMPORARILY_REJECTED"):
-        _arm_when_ready(c, wait_s=0.2)  # type: ignore[arg-type]
+        c.arm_when_ready(wait_s=0.2)
     assert 2 <= c.calls <= 10
