@@ -45,6 +45,9 @@ def test_mission_round_trip_then_auto_flies_it_with_hold_times(stack: Stack) -> 
                             not stack.heartbeats[-1].msg.base_mode & ARMED,
                             vt_timeout_s=60.0, wall_timeout_s=40.0)
     assert done, f"mission not finished: mode {stack.mode()}, at {stack.position()}"
+    # The disarmed heartbeat goes out in the landing tick itself, before the next telemetry
+    # period (last MISSION_ITEM_REACHED, position): let those arrive.
+    stack.spin_vt(0.3)
     reached = {r.msg.seq: r.vt_s for r in stack.rx if r.msg.get_type() == "MISSION_ITEM_REACHED"}
     assert sorted(reached) == [0, 1, 2, 3]
     assert reached[0] < reached[1] < reached[2] < reached[3]

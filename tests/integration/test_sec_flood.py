@@ -6,18 +6,19 @@ hit both phases alike. Ground port: 1000 messages/s (10x a set-point stream at t
 control rate), a tenth of them foreign commands; sim port: 1000 datagrams/s (10x the
 emulator's) of broken-CRC frame bundles and foreign heartbeats from a foreign address.
 
-Lateness. The issue asks for LATE_US p99 within 10 % of the quiet run. Measured here (2
-shared cores, Python): quiet p99 0.5-2.1 ms, flooded 1.8-2.8 ms, ratio 1.4-3.4 - not within
-10 %, and said so. The flood costs the autopilot CPU (9 % -> 21-23 % of a core: every datagram
-is parsed in the loop's thread), which shows as lateness. With other engineers' runs on
-the same 2 cores (load average 3-5) flooded p99 reached 5.5 and 8.3 ms (ratio 4.2): the
-loop wakes for every datagram, and the scheduler delays a process that wakes 2000 times a
-second more when the cores are contested. What is asserted is that the loop keeps its
-period: no deadline missed at the 99th percentile (flooded p99 lateness < one period), and
-the p99 tick interval (period + p99 lateness) flooded over quiet <= 1.6 (measured 1.03-1.12
-on a quiet machine, 1.53 at load average 3.8). LATE_US is the max over each 50 ms telemetry
-window, so its p99 is about the 99.8th percentile of single ticks. The raw p99 ratio is
-reported in the message.
+Lateness. The issue asks for the loop's lateness p99 within 10 % of the quiet run. The loop
+spins a guard before each deadline, reads ground datagrams only while one still fits before
+it, and runs the garbage collector right after each tick (process.py). Measured with
+``python bench/flood.py --seconds 30`` on this 2-core machine: per-tick lateness p99 39 us
+flooded vs 59 us quiet (0.66), LATE_US p99 163 vs 160 us (1.02); under SCHED_FIFO
+(``--rt-priority 20``) 197 vs 251 us (0.78). Before those changes: 465 vs 339 us (1.37).
+Asserted here, on the per-tick lateness (``onboard --lateness-log``, ~900 ticks per phase in
+this 10 s run): flooded p99 <= 1.1 x quiet p99 + 0.25 ms. The 0.25 ms is for the scheduler
+noise of a shared 2-core machine, where the flooder itself (this process, 2000 datagrams/s)
+takes CPU from the stack: in 10 s runs the flooded p99 came out 0.66x to 1.9x the quiet one
+(263 vs 136 us at the worst), while a flood parsed in front of a deadline, as in session 1,
+cost 1-3 ms. Also asserted: no deadline missed at the 99th percentile of the LATE_US windows
+(max over each 50 ms telemetry window).
 """
 
 from __future__ import annotations
@@ -49,12 +50,13 @@ def test_flood_10x_keeps_period_memory_and_hover(tmp_path: Path) -> None:
     assert r["ground_sent"] >= 0.95 * (100 * r["quiet_wall_s"] + 1000 * r["flood_wall_s"])
     assert r["late_n_quiet"] >= 100 and r["late_n_flood"] >= 100, summary
     # the loop keeps its period
-    period_ratio = (PERIOD_US + r["late_p99_flood_us"]) / (PERIOD_US + r["late_p99_quiet_us"])
-    assert period_ratio <= 1.6, (
-        f"p99 tick interval flooded/quiet {period_ratio:.3f}; "
-        f"LATE_US p99 ratio {r['late_p99_ratio']:.2f}: {summary}")
+    assert r["tick_n_quiet"] >= 700 and r["tick_n_flood"] >= 700, summary
+    tq, tf = r["tick_late_p99_quiet_us"], r["tick_late_p99_flood_us"]
+    assert tf <= 1.1 * tq + 250.0, (
+        f"per-tick lateness p99 flooded {tf:.0f} us vs quiet {tq:.0f} us: {summary}")
     assert r["late_p99_flood_us"] < PERIOD_US, summary
-    print({k: summary[k] for k in ("late_p99_quiet_us", "late_p99_flood_us", "late_p99_ratio",
+    print({k: summary[k] for k in ("tick_late_p99_quiet_us", "tick_late_p99_flood_us",
+                                   "late_p99_quiet_us", "late_p99_flood_us", "late_p99_ratio",
                                    "cpu_quiet_pct", "cpu_flood_pct", "rss_growth_mb")})
     # memory and queues stay bounded
     assert r["rss_growth_mb"] < 50.0, summary
