@@ -107,10 +107,12 @@ class FastEncoder:
 
     def __init__(self, mav: Any) -> None:
         self.mav = mav
-        self._specs: dict[Any, tuple[Any, Any, list[int] | None, int, int, bytes]] = {}
-        self._attrs: dict[Any, tuple[str, ...]] = {}
+        self._specs: dict[Any, tuple[Any, Any, list[int] | None, tuple[int, ...], int, int,
+                                     bytes]] = {}
+        self._getters: dict[Any, Any] = {}
 
-    def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, int, int, bytes]:
+    def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, tuple[int, ...], int, int,
+                                       bytes]:
         spec = self._specs.get(cls)
         if spec is None:
             names = list(cls.fieldnames)
@@ -120,18 +122,25 @@ class FastEncoder:
             arrays = [i for i, (n, ln) in enumerate(zip(cls.ordered_fieldnames,
                                                         cls.array_lengths, strict=True))
                       if ln and types[n] != "char"]
+            chars = tuple(i for i, n in enumerate(cls.ordered_fieldnames) if types[n] == "char")
             getter = operator.itemgetter(*order) if len(order) > 1 else (
                 lambda a, _i=order[0]: (a[_i],))
-            spec = (cls.unpacker, getter, arrays or None, cls.id >> 16,
+            spec = (cls.unpacker, getter, arrays or None, chars, cls.id >> 16,
                     cls.id & 0xFFFF, bytes((cls.crc_extra,)))
             self._specs[cls] = spec
         return spec
 
     def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
-        packer, getter, arrays, id_hi, id_lo, crc_extra = self._spec(cls)
+        packer, getter, arrays, chars, id_hi, id_lo, crc_extra = self._spec(cls)
         wire = getter(args)
+        if chars:  # text given as str packs as its bytes (only the char fields are looked at)
+            wire = list(wire)
+            for i in chars:
+                v = wire[i]
+                if isinstance(v, str):
+                    wire[i] = v.encode()
         if arrays is None:
-            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in wire])
+            payload = packer.pack(*wire)
         else:
             flat: list[Any] = []
             k = 0
@@ -140,7 +149,7 @@ class FastEncoder:
                 flat.extend(wire[i])
                 k = i + 1
             flat.extend(wire[k:])
-            payload = packer.pack(*[v.encode() if isinstance(v, str) else v for v in flat])
+            payload = packer.pack(*flat)
         payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trailing-zero truncation
         mav = self.mav
         body = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
@@ -155,9 +164,11 @@ class FastEncoder:
         decoded text, and packs that), so the bytes are pymavlink's for any content.
         """
         cls = type(msg)
-        attrs = self._attrs.get(cls)
-        if attrs is None:
-            attrs = tuple(f"_{n}_raw" if t == "char" else n
-                          for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True))
-            self._attrs[cls] = attrs
-        return self.encode(cls, tuple([getattr(msg, a) for a in attrs]))
+        get = self._getters.get(cls)
+        if get is None:
+            attrs = [f"_{n}_raw" if t == "char" else n
+                     for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
+            one = operator.attrgetter(*attrs)
+            get = one if len(attrs) > 1 else (lambda m, _g=one: (_g(m),))
+            self._getters[cls] = get
+        return self.encode(cls, get(msg))

@@ -379,19 +379,24 @@ class Simulator:
         an, ae, ad = truth.accel_ned_m_s2
         sf = (an, ae, ad - g)  # specific force = a - g (NED)
         ab, gb = self._accel_bias, self._gyro_bias
-        accel = tuple(
-            r[i][0] * sf[0] + r[i][1] * sf[1] + r[i][2] * sf[2]
-            + nf * (ab[i] + p.accel_noise_m_s2 * float(noise[i])) for i in range(3)
-        )
-        gyro = tuple(truth.rates_frd_rad_s[i] + nf * (gb[i] + p.gyro_noise_rad_s
-                                                        * float(noise[3 + i])) for i in range(3))
-        mn = (p.mag_north_gauss, p.mag_east_gauss, p.mag_down_gauss)
-        mag = tuple(r[i][0] * mn[0] + r[i][1] * mn[1] + r[i][2] * mn[2]
-                    + nf * p.mag_noise_gauss * float(noise[6 + i]) for i in range(3))
+        nz = noise.tolist()  # 16 Python floats at once (the same values float() gives)
+        an_, gn_, mn_ = p.accel_noise_m_s2, p.gyro_noise_rad_s, p.mag_noise_gauss
+        r0, r1, r2 = r
+        s0, s1, s2 = sf
+        accel = (r0[0] * s0 + r0[1] * s1 + r0[2] * s2 + nf * (ab[0] + an_ * nz[0]),
+                 r1[0] * s0 + r1[1] * s1 + r1[2] * s2 + nf * (ab[1] + an_ * nz[1]),
+                 r2[0] * s0 + r2[1] * s1 + r2[2] * s2 + nf * (ab[2] + an_ * nz[2]))
+        w = truth.rates_frd_rad_s
+        gyro = (w[0] + nf * (gb[0] + gn_ * nz[3]), w[1] + nf * (gb[1] + gn_ * nz[4]),
+                w[2] + nf * (gb[2] + gn_ * nz[5]))
+        m0, m1, m2 = p.mag_north_gauss, p.mag_east_gauss, p.mag_down_gauss
+        mag = (r0[0] * m0 + r0[1] * m1 + r0[2] * m2 + nf * mn_ * nz[6],
+               r1[0] * m0 + r1[1] * m1 + r1[2] * m2 + nf * mn_ * nz[7],
+               r2[0] * m0 + r2[1] * m1 + r2[2] * m2 + nf * mn_ * nz[8])
         alt_amsl = p.origin_alt_m + truth.alt_m
-        pres = baro_pressure_hpa(alt_amsl) + nf * p.baro_noise_hpa * float(noise[9])
+        pres = baro_pressure_hpa(alt_amsl) + nf * p.baro_noise_hpa * nz[9]
         baro = BaroSample(pres, 44330.77 * (1.0 - (pres / 1013.25) ** 0.190263), 20.0)
-        mocap = self._mocap(truth, noise[10:16], drop, nf)
+        mocap = self._mocap(truth, nz[10:16], drop, nf)
         v = self._battery_voltage(self._current_a)
         soc = self._soc
         batt = BatterySample(v, self._current_a, soc, self._consumed_mah, p.batt_cells)
@@ -402,7 +407,7 @@ class Simulator:
             baro, mocap, batt, truth,
         )
 
-    def _mocap(self, truth: Truth, noise: np.ndarray, drop: float, nf: float
+    def _mocap(self, truth: Truth, noise: list[float], drop: float, nf: float
                ) -> MocapSample | None:
         p = self.params
         dt = p.frame_dt_s
@@ -419,11 +424,10 @@ class Simulator:
             return None
         t_cap, v = hist[0]
         pn = nf * p.mocap_pos_noise_m
-        pos = (v[0] + pn * float(noise[0]), v[1] + pn * float(noise[1]),
-               v[2] + pn * float(noise[2]))
+        pos = (v[0] + pn * noise[0], v[1] + pn * noise[1], v[2] + pn * noise[2])
         # Small attitude error: q (x) [1, d/2].
         an = nf * p.mocap_att_noise_rad * 0.5
-        dx, dy, dz = an * float(noise[3]), an * float(noise[4]), an * float(noise[5])
+        dx, dy, dz = an * noise[3], an * noise[4], an * noise[5]
         w, x, y, z = v[3], v[4], v[5], v[6]
         qn = (w - x * dx - y * dy - z * dz, x + w * dx + y * dz - z * dy,
               y + w * dy + z * dx - x * dz, z + w * dz + x * dy - y * dx)
