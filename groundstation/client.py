@@ -245,6 +245,34 @@ class Transaction(abc.ABC):
         self.sent += len(msgs)
         return msgs
 
+    # The retry/timeout plumbing every exchange shares: a reply is awaited for ``timeout_s``
+    # from each send; ``on_tick`` acts once that deadline has passed.
+    def _is_reply(self, msg: Any, kind: str) -> bool:
+        """``msg`` is a ``kind`` from the target and the exchange is still running."""
+        return not (self.done or msg.get_type() != kind or not self._from_target(msg))
+
+    def _due(self, now_s: float) -> bool:
+        """The exchange is running and its deadline has passed (time to resend or give up)."""
+        return not (self.done or now_s < self.deadline)
+
+    def _send_timed(self, now_s: float, *msgs: Any) -> list[Any]:
+        """Send ``msgs`` (may be none) and wait ``timeout_s`` from ``now_s`` for the answer."""
+        self.deadline = now_s + self.timeout_s
+        return self._out(list(msgs))
+
+    def _send_first(self, now_s: float, *msgs: Any) -> list[Any]:
+        """:meth:`_send_timed` as try 1 (``tries`` counts the sends of one request)."""
+        self.tries = 1
+        return self._send_timed(now_s, *msgs)
+
+    def _resend(self, now_s: float, *msgs: Any) -> list[Any]:
+        """:meth:`_send_timed` as the next try."""
+        self.tries += 1
+        return self._send_timed(now_s, *msgs)
+
+    def _give_up(self, text: str) -> list[Any]:
+        return self._fail(ClientTimeout(text))
+
     @abc.abstractmethod
     def start(self, now_s: float) -> list[Any]:
         """The first messages of the exchange."""
@@ -289,11 +317,10 @@ class CommandTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._send_timed(now_s, self._msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
-        if self.done or msg.get_type() != "COMMAND_ACK" or not self._from_target(msg):
+        if not self._is_reply(msg, "COMMAND_ACK"):
             return []
         if msg.command != self.command or msg.target_system not in (0, self.own_sysid):
             return []
@@ -303,18 +330,15 @@ class CommandTransaction(Transaction):
         return self._finish(int(msg.result))
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.confirmation >= self.retries:
-            return self._fail(
-                ClientTimeout(
-                    f"no COMMAND_ACK for {self.what} from {self.target_sysid}/{self.target_compid} "
-                    f"after {self.confirmation + 1} tries ({self.timeout_s:.2f} s each)"
-                )
+            return self._give_up(
+                f"no COMMAND_ACK for {self.what} from {self.target_sysid}/{self.target_compid} "
+                f"after {self.confirmation + 1} tries ({self.timeout_s:.2f} s each)"
             )
         self.confirmation += 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._send_timed(now_s, self._msg())
 
 
 class ParamReadTransaction(Transaction):
@@ -349,12 +373,10 @@ class ParamReadTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._send_first(now_s, self._msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
-        if self.done or msg.get_type() != "PARAM_VALUE" or not self._from_target(msg):
+        if not self._is_reply(msg, "PARAM_VALUE"):
             return []
         pid = _param_id(msg)
         if (self.name is not None and pid == self.name) or (
@@ -366,19 +388,15 @@ class ParamReadTransaction(Transaction):
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.tries > self.retries:
-            return self._fail(
-                ClientTimeout(
-                    f"no PARAM_VALUE for {self.name if self.name is not None else self.index} "
-                    f"from {self.target_sysid}/{self.target_compid} after {self.tries} tries "
-                    "(unknown parameter?)"
-                )
+            return self._give_up(
+                f"no PARAM_VALUE for {self.name if self.name is not None else self.index} "
+                f"from {self.target_sysid}/{self.target_compid} after {self.tries} tries "
+                "(unknown parameter?)"
             )
-        self.tries += 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._resend(now_s, self._msg())
 
 
 def _check_param_name(name: str) -> None:
@@ -425,12 +443,10 @@ class ParamSetTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._send_first(now_s, self._msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
-        if self.done or msg.get_type() != "PARAM_VALUE" or not self._from_target(msg):
+        if not self._is_reply(msg, "PARAM_VALUE"):
             return []
         if _param_id(msg) != self.name:
             return []
@@ -441,7 +457,7 @@ class ParamSetTransaction(Transaction):
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.tries > self.retries:
             if self.echoed is not None:
@@ -451,15 +467,11 @@ class ParamSetTransaction(Transaction):
                         f"(asked {format_param_value(self.value)})"
                     )
                 )
-            return self._fail(
-                ClientTimeout(
-                    f"no PARAM_VALUE echo for {self.name} from {self.target_sysid}/"
-                    f"{self.target_compid} after {self.tries} tries (unknown parameter?)"
-                )
+            return self._give_up(
+                f"no PARAM_VALUE echo for {self.name} from {self.target_sysid}/"
+                f"{self.target_compid} after {self.tries} tries (unknown parameter?)"
             )
-        self.tries += 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._resend(now_s, self._msg())
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -511,14 +523,13 @@ class ParamListTransaction(Transaction):
 
     def start(self, now_s: float) -> list[Any]:
         self.list_tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._list_msg()])
+        return self._send_timed(now_s, self._list_msg())
 
     def missing(self) -> list[int]:
         return [] if self.count is None else [i for i in range(self.count) if i not in self.entries]
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
-        if self.done or msg.get_type() != "PARAM_VALUE" or not self._from_target(msg):
+        if not self._is_reply(msg, "PARAM_VALUE"):
             return []
         count, index = int(msg.param_count), int(msg.param_index)
         if self.count is None:
@@ -535,19 +546,16 @@ class ParamListTransaction(Transaction):
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.count is None:
             if self.list_tries > self.retries:
-                return self._fail(
-                    ClientTimeout(
-                        f"no PARAM_VALUE from {self.target_sysid}/{self.target_compid} after "
-                        f"{self.list_tries} PARAM_REQUEST_LIST"
-                    )
+                return self._give_up(
+                    f"no PARAM_VALUE from {self.target_sysid}/{self.target_compid} after "
+                    f"{self.list_tries} PARAM_REQUEST_LIST"
                 )
             self.list_tries += 1
-            self.deadline = now_s + self.timeout_s
-            return self._out([self._list_msg()])
+            return self._send_timed(now_s, self._list_msg())
         missing = self.missing()
         exhausted = [i for i in missing if self.index_tries.get(i, 0) >= self.index_retries]
         if exhausted:
@@ -566,8 +574,7 @@ class ParamListTransaction(Transaction):
                     self.target_sysid, self.target_compid, b"", i
                 )
             )
-        self.deadline = now_s + self.timeout_s
-        return self._out(out)
+        return self._send_timed(now_s, *out)
 
 
 class MissionUploadTransaction(Transaction):
@@ -606,9 +613,7 @@ class MissionUploadTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._count_msg()])
+        return self._send_first(now_s, self._count_msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
         kind = msg.get_type()
@@ -622,8 +627,7 @@ class MissionUploadTransaction(Transaction):
             self.requested.add(int(msg.seq))
             self.item_requests += 1
             self.tries = 0
-            self.deadline = now_s + self.timeout_s
-            return self._out([self.msgs[msg.seq]])
+            return self._send_timed(now_s, self.msgs[msg.seq])
         if kind == "MISSION_ACK":
             if msg.type == mavlink.MAV_MISSION_ACCEPTED:
                 if len(self.requested) < len(self.items):
@@ -639,7 +643,7 @@ class MissionUploadTransaction(Transaction):
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.tries > self.retries:
             where = (
@@ -647,16 +651,14 @@ class MissionUploadTransaction(Transaction):
                 if not self.requested
                 else f"vehicle stopped after requesting {len(self.requested)} of {len(self.items)}"
             )
-            return self._fail(ClientTimeout(f"mission upload timed out: {where}"))
-        self.tries += 1
-        self.deadline = now_s + self.timeout_s
+            return self._give_up(f"mission upload timed out: {where}")
         if not self.requested:
-            return self._out([self._count_msg()])
+            return self._resend(now_s, self._count_msg())
         if len(self.requested) == len(self.items):
             # All sent, no ACK: the ACK (or our last item) was lost; a vehicle answers a
             # repeated last item with its MISSION_ACK again.
-            return self._out([self.msgs[-1]])
-        return []
+            return self._resend(now_s, self.msgs[-1])
+        return self._resend(now_s)  # the vehicle owns the item re-requests: just wait again
 
 
 class MissionDownloadTransaction(Transaction):
@@ -702,9 +704,7 @@ class MissionDownloadTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._list_msg()])
+        return self._send_first(now_s, self._list_msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
         kind = msg.get_type()
@@ -714,12 +714,10 @@ class MissionDownloadTransaction(Transaction):
             return []
         if kind == "MISSION_COUNT" and self.count is None:
             self.count = int(msg.count)
-            self.tries = 1
-            self.deadline = now_s + self.timeout_s
             if self.count == 0:
                 self._finish([])
-                return self._out([self._ack_msg(mavlink.MAV_MISSION_ACCEPTED)])
-            return self._out([self._request_msg()])
+                return self._send_first(now_s, self._ack_msg(mavlink.MAV_MISSION_ACCEPTED))
+            return self._send_first(now_s, self._request_msg())
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.count is not None:
             if msg.seq != len(self.items):
                 return []  # a duplicate of one we have, or out of order: wait for ours
@@ -728,19 +726,17 @@ class MissionDownloadTransaction(Transaction):
             except ValueError as exc:
                 self._fail(MissionError(f"mission item {msg.seq} is invalid: {exc}"))
                 return self._out([self._ack_msg(mavlink.MAV_MISSION_ERROR)])
-            self.tries = 1
-            self.deadline = now_s + self.timeout_s
             if len(self.items) == self.count:
                 self._finish(list(self.items))
-                return self._out([self._ack_msg(mavlink.MAV_MISSION_ACCEPTED)])
-            return self._out([self._request_msg()])
+                return self._send_first(now_s, self._ack_msg(mavlink.MAV_MISSION_ACCEPTED))
+            return self._send_first(now_s, self._request_msg())
         if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
             why = mission_result_name(msg.type)
             return self._fail(MissionError(f"mission download refused: {why}"))
         return []
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.tries > (self.retries if self.count is None else self.item_retries):
             where = (
@@ -748,11 +744,9 @@ class MissionDownloadTransaction(Transaction):
                 if self.count is None
                 else f"no MISSION_ITEM_INT {len(self.items)} of {self.count}"
             )
-            return self._fail(ClientTimeout(f"mission download timed out: {where}"))
-        self.tries += 1
+            return self._give_up(f"mission download timed out: {where}")
         self.rerequests += 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._list_msg() if self.count is None else self._request_msg()])
+        return self._resend(now_s, self._list_msg() if self.count is None else self._request_msg())
 
 
 class MissionClearTransaction(Transaction):
@@ -778,27 +772,21 @@ class MissionClearTransaction(Transaction):
         )
 
     def start(self, now_s: float) -> list[Any]:
-        self.tries = 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+        return self._send_first(now_s, self._msg())
 
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
-        if self.done or msg.get_type() != "MISSION_ACK" or not self._from_target(msg):
+        if not self._is_reply(msg, "MISSION_ACK"):
             return []
         if msg.type == mavlink.MAV_MISSION_ACCEPTED:
             return self._finish(0)
         return self._fail(MissionError(f"mission clear refused: {mission_result_name(msg.type)}"))
 
     def on_tick(self, now_s: float) -> list[Any]:
-        if self.done or now_s < self.deadline:
+        if not self._due(now_s):
             return []
         if self.tries > self.retries:
-            return self._fail(
-                ClientTimeout(f"no MISSION_ACK to MISSION_CLEAR_ALL after {self.tries} tries")
-            )
-        self.tries += 1
-        self.deadline = now_s + self.timeout_s
-        return self._out([self._msg()])
+            return self._give_up(f"no MISSION_ACK to MISSION_CLEAR_ALL after {self.tries} tries")
+        return self._resend(now_s, self._msg())
 
 
 # --- fast receive ----------------------------------------------------------------------------
