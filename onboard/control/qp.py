@@ -119,7 +119,57 @@ class _Factored:
         self.Hinv = Linv.T @ Linv
 
 
-class HildrethSolver:
+class _SetupCache:
+    """What every solver keeps of its last set-up: the checked (H, A) and the ids of the
+    arrays passed to it (see :func:`_cached_call`); the subclass defines ``_setup``."""
+
+    def __init__(self) -> None:
+        self._H: FloatArray | None = None
+        self._A: FloatArray | None = None
+        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
+
+    def _reuses(self, H: FloatArray, A: FloatArray) -> bool:
+        """The checked (H, A) equal those of the last set-up."""
+        return _same(self._H, H) and _same(self._A, A)
+
+    def _checked(
+        self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray
+    ) -> tuple[bool, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(fast, H, f, A, b)``: on the per-step call of a controller (``fast``) the
+        arguments as given with the checked A of the set-up, else all through
+        :func:`_as_arrays`."""
+        if _cached_call(self._ids, H, f, A, b):
+            return True, H, f, cast(FloatArray, self._A), b
+        return (False, *_as_arrays(H, f, A, b))
+
+    def _sync(
+        self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Check the arguments and run ``_setup(H, A)`` unless (H, A) are those of the last
+        set-up; returns the checked ``(f, b)``."""
+        if not _cached_call(self._ids, H, f, A, b):
+            ids = (H, A)
+            H, f, A, b = _as_arrays(H, f, A, b)
+            if not self._reuses(H, A):
+                self._setup(H, A)  # type: ignore[attr-defined]
+            self._ids = ids
+        return f, b
+
+
+def _trivial(
+    H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray, t0: float
+) -> Solution | None:
+    """The answer without the solver, or None: no rows gives -H^-1 f, a non-finite f or b
+    gives ``"error"`` (the failure policy of the module docstring)."""
+    if A.shape[0] == 0:
+        x = -np.linalg.solve(H, f)
+        return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
+        return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
+    return None
+
+
+class HildrethSolver(_SetupCache):
     """Hildreth's quadratic programming procedure, Eq. (B.19)-(B.21).
 
     Dual (B.16): min 0.5 l'P l + l'K, l >= 0, with P = A H^-1 A' and K = b + A H^-1 f;
@@ -157,9 +207,7 @@ class HildrethSolver:
         self.rel_tol = rel_tol
         self.feas_tol = feas_tol
         self.max_iter = max_iter
-        self._H: FloatArray | None = None
-        self._A: FloatArray | None = None
-        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
+        super().__init__()
         self._lam = np.zeros(0)
 
     def _setup(self, H: FloatArray, A: FloatArray) -> None:
@@ -208,12 +256,7 @@ class HildrethSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        if not _cached_call(self._ids, H, f, A, b):
-            ids = (H, A)
-            H, f, A, b = _as_arrays(H, f, A, b)
-            if not (_same(self._H, H) and _same(self._A, A)):
-                self._setup(H, A)
-            self._ids = ids
+        f, b = self._sync(H, f, A, b)
         A = cast(FloatArray, self._A)  # the checked A of the set-up
         x_unc = -(self._Hinv @ f)
         m = A.shape[0]
@@ -286,7 +329,7 @@ class HildrethSolver:
         return Solution(x, status, it, time.perf_counter() - t0, act)
 
 
-class OsqpSolver:
+class OsqpSolver(_SetupCache):
     """OSQP (ADMM), set up once per (H, A), then ``update`` + warm start each step.
 
     Parameters
@@ -303,9 +346,7 @@ class OsqpSolver:
     def __init__(self, eps: float = 1e-9, max_iter: int = 50000):
         self.eps = eps
         self.max_iter = max_iter
-        self._H: FloatArray | None = None
-        self._A: FloatArray | None = None
-        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
+        super().__init__()
 
     def _setup(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> None:
         # imported here, not at module level: osqp (and scipy.sparse, which it pulls in) cost
@@ -334,18 +375,12 @@ class OsqpSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        fast = _cached_call(self._ids, H, f, A, b)
         ids = (H, A)
-        if fast:
-            A = cast(FloatArray, self._A)  # the checked A of the set-up
-        else:
-            H, f, A, b = _as_arrays(H, f, A, b)
-        if A.shape[0] == 0:
-            x = -np.linalg.solve(H, f)
-            return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
-            return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
-        if fast or (_same(self._H, H) and _same(self._A, A)):
+        fast, H, f, A, b = self._checked(H, f, A, b)
+        early = _trivial(H, f, A, b, t0)
+        if early is not None:
+            return early
+        if fast or self._reuses(H, A):
             self._prob.update(q=f, u=b)
         else:
             self._setup(H, f, A, b)
@@ -371,7 +406,7 @@ class OsqpSolver:
         return Solution(x.copy(), status, its, time.perf_counter() - t0, act)
 
 
-class DaqpSolver:
+class DaqpSolver(_SetupCache):
     """DAQP dual active-set solver: workspace set up once per (H, A), warm-started.
 
     Parameters
@@ -387,9 +422,7 @@ class DaqpSolver:
     def __init__(self, primal_tol: float = 1e-10, iter_limit: int = 2000):
         self.primal_tol = primal_tol
         self.iter_limit = iter_limit
-        self._H: FloatArray | None = None
-        self._A: FloatArray | None = None
-        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
+        super().__init__()
 
     def _setup(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> None:
         self._fac = _Factored(H)
@@ -407,18 +440,12 @@ class DaqpSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        fast = _cached_call(self._ids, H, f, A, b)
         ids = (H, A)
-        if fast:
-            A = cast(FloatArray, self._A)  # the checked A of the set-up
-        else:
-            H, f, A, b = _as_arrays(H, f, A, b)
-        if A.shape[0] == 0:
-            x = -np.linalg.solve(H, f)
-            return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
-            return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
-        if fast or (_same(self._H, H) and _same(self._A, A)):
+        fast, H, f, A, b = self._checked(H, f, A, b)
+        early = _trivial(H, f, A, b, t0)
+        if early is not None:
+            return early
+        if fast or self._reuses(H, A):
             self._f[:] = f
             np.minimum(b, _DAQP_INF, out=self._bu)
             self._model.update(f=self._f, bupper=self._bu)
@@ -444,7 +471,7 @@ class DaqpSolver:
         return Solution(x, status, its, time.perf_counter() - t0, act)
 
 
-class ClosedFormSolver:
+class ClosedFormSolver(_SetupCache):
     """Exact solution when every constraint row involves only x_0 (and an optional slack).
 
     Structure (the scalar-input MPC with constraints on the first move only, section 4.2.2):
@@ -469,9 +496,7 @@ class ClosedFormSolver:
     name = "closed-form"
 
     def __init__(self) -> None:
-        self._H: FloatArray | None = None
-        self._A: FloatArray | None = None
-        self._ids: tuple[object, object] | None = None  # (H, A) as passed to the last set-up
+        super().__init__()
 
     def _setup(self, H: FloatArray, A: FloatArray) -> None:
         n = H.shape[0]
@@ -523,12 +548,7 @@ class ClosedFormSolver:
 
     def solve(self, H: FloatArray, f: FloatArray, A: FloatArray, b: FloatArray) -> Solution:
         t0 = time.perf_counter()
-        if not _cached_call(self._ids, H, f, A, b):
-            ids = (H, A)
-            H, f, A, b = _as_arrays(H, f, A, b)
-            if not (_same(self._H, H) and _same(self._A, A)):
-                self._setup(H, A)
-            self._ids = ids
+        f, b = self._sync(H, f, A, b)
         bl = b.tolist()
         if not (all_finite(f) and (math.isfinite(sum(bl)) or all(map(math.isfinite, bl)))):
             return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)
