@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
-import os
 import socket
 import sys
 import tempfile
@@ -70,37 +69,8 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
-def cpu_s(pid: int) -> float:
-    """User + system CPU time of ``pid`` so far, s (``/proc/PID/stat``)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _socket_inodes(pid: int) -> set[int]:
-    out = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            out.add(int(target[8:-1]))
-    return out
-
-
-def udp_sockets(pid: int) -> list[dict[str, int]]:
-    """The UDP sockets of ``pid``: local port, receive queue bytes and kernel drops."""
-    inodes = _socket_inodes(pid)
-    rows = []
-    with open(f"/proc/{pid}/net/udp") as f:
-        next(f)
-        for line in f:
-            c = line.split()
-            if int(c[9]) in inodes:
-                rows.append({"port": int(c[1].split(":")[1], 16),
-                             "rx_queue": int(c[4].split(":")[1], 16), "drops": int(c[12])})
-    return rows
+cpu_s = fuzz.cpu_s  # user + system CPU time of a pid so far, s
+udp_sockets = fuzz.udp_sockets  # a pid's UDP sockets: port, rx_queue bytes, kernel drops
 
 
 # ------------------------------------------------------------------ traffic
@@ -146,8 +116,7 @@ class Traffic:
         self.sim_hb = bytes(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(fsim))
 
 
-def p(values: list[float], q: float) -> float:
-    return float(np.percentile(values, q)) if values else math.nan
+p = fuzz.percentile  # p(values, q): the q th percentile, nan when empty
 
 
 # ------------------------------------------------------------------ the run
@@ -208,9 +177,7 @@ def run_flood(
         with fuzz.Stack(wd, seed, onboard_args=(*onboard_args, "--lateness-log",
                                                 str(late_log))) as st:
             st.listeners.append(listen)
-            if not st.hover():
-                raise RuntimeError(
-                    f"hover did not start; onboard log:\n{st.log_text('onboard')[-2000:]}")
+            fuzz.require_hover(st)
             if not target:
                 raise RuntimeError("no POSITION_TARGET_LOCAL_NED from the autopilot")
             st.heartbeat = False  # from here our schedule sends the ground's heartbeats
@@ -298,13 +265,7 @@ def run_flood(
     finally:
         if tmp is not None:
             tmp.cleanup()
-    q = np.array(pos["quiet"]) if pos["quiet"] else np.zeros((1, 3))
-    centre = q.mean(axis=0)
-
-    def excursion(key: str) -> float:
-        arr = np.array(pos[key]) if pos[key] else np.zeros((0, 3))
-        return float(np.max(np.linalg.norm(arr - centre, axis=1))) if len(arr) else math.nan
-
+    hover_alt_m, excursion = fuzz.excursions(pos)
     lq, lf = p(late["quiet"], 99), p(late["flood"], 99)
     tq, tf = p(tick_late["quiet"], 99), p(tick_late["flood"], 99)
     report.update({
@@ -333,9 +294,9 @@ def run_flood(
         "rss_growth_mb": max(rss_max, rss_after) - rss_before,
         "rx_queue_max_bytes": rx_max,
         "kernel_drops": sum(s["drops"] for s in socks),
-        "hover_alt_m": float(-centre[2]),
-        "excursion_quiet_m": excursion("quiet"),
-        "excursion_flood_m": excursion("flood"),
+        "hover_alt_m": hover_alt_m,
+        "excursion_quiet_m": excursion["quiet"],
+        "excursion_flood_m": excursion["flood"],
         "param_answered": answered is not None,
         "param_reply_s": param_s,
         "armed_after": bool(hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),

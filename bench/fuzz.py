@@ -389,28 +389,69 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def rx_queue_bytes(pid: int) -> int:
-    """Bytes waiting in the receive queues of ``pid``'s UDP sockets (``/proc/PID/net/udp``)."""
-    inodes = set()
+def socket_inodes(pid: int) -> set[int]:
+    """Inodes of the sockets ``pid`` has open (``/proc/PID/fd``)."""
+    out = set()
     for fd in os.listdir(f"/proc/{pid}/fd"):
         try:
-            t = os.readlink(f"/proc/{pid}/fd/{fd}")
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
         except OSError:
             continue
-        if t.startswith("socket:["):
-            inodes.add(int(t[8:-1]))
-    total = 0
+        if target.startswith("socket:["):
+            out.add(int(target[8:-1]))
+    return out
+
+
+def udp_sockets(pid: int) -> list[dict[str, int]]:
+    """The UDP sockets of ``pid``: local port, receive queue bytes and kernel drops."""
+    inodes = socket_inodes(pid)
+    rows = []
     with open(f"/proc/{pid}/net/udp") as f:
         next(f)
         for line in f:
             c = line.split()
             if int(c[9]) in inodes:
-                total += int(c[4].split(":")[1], 16)
-    return total
+                rows.append({"port": int(c[1].split(":")[1], 16),
+                             "rx_queue": int(c[4].split(":")[1], 16), "drops": int(c[12])})
+    return rows
+
+
+def rx_queue_bytes(pid: int) -> int:
+    """Bytes waiting in the receive queues of ``pid``'s UDP sockets (``/proc/PID/net/udp``)."""
+    return sum(s["rx_queue"] for s in udp_sockets(pid))
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The ``q`` th percentile of ``values`` (nan when there are none)."""
+    return float(np.percentile(values, q)) if values else math.nan
 
 
 def p99(values: list[float]) -> float:
-    return float(np.percentile(values, 99)) if values else math.nan
+    return percentile(values, 99)
+
+
+def require_hover(st: Stack) -> None:
+    """Take off (:meth:`Stack.hover`); raise with the onboard log's tail if it did not."""
+    if not st.hover():
+        raise RuntimeError(
+            f"hover did not start; onboard log:\n{st.log_text('onboard')[-2000:]}"
+        )
+
+
+Position = tuple[float, float, float]
+
+
+def excursions(pos: dict[str, list[Position]]) -> tuple[float, dict[str, float]]:
+    """``(hover_alt_m, {phase: excursion_m})``: the mean truth position of the ``"quiet"``
+    phase (origin if none) and each phase's largest distance from it, m (nan if empty)."""
+    q = np.array(pos["quiet"]) if pos["quiet"] else np.zeros((1, 3))
+    centre = q.mean(axis=0)
+
+    def excursion(key: str) -> float:
+        arr = np.array(pos[key]) if pos[key] else np.zeros((0, 3))
+        return float(np.max(np.linalg.norm(arr - centre, axis=1))) if len(arr) else math.nan
+
+    return float(-centre[2]), {key: excursion(key) for key in pos}
 
 
 def run_fuzz(
@@ -447,10 +488,7 @@ def run_fuzz(
 
     try:
         with Stack(wd, seed, onboard_args=onboard_args) as st:
-            if not st.hover():
-                raise RuntimeError(
-                    f"hover did not start; onboard log:\n{st.log_text('onboard')[-2000:]}"
-                )
+            require_hover(st)
             st.listeners.append(listen)
             pid = st.procs["onboard"].pid
             c0, w0 = cpu_s(pid), time.monotonic()
@@ -518,13 +556,7 @@ def run_fuzz(
     finally:
         if tmp is not None:
             tmp.cleanup()
-    q = np.array(pos["quiet"]) if pos["quiet"] else np.zeros((1, 3))
-    centre = q.mean(axis=0)
-
-    def excursion(key: str) -> float:
-        arr = np.array(pos[key]) if pos[key] else np.zeros((0, 3))
-        return float(np.max(np.linalg.norm(arr - centre, axis=1))) if len(arr) else math.nan
-
+    hover_alt_m, excursion = excursions(pos)
     report.update(
         {
             "frames": sent,
@@ -536,9 +568,9 @@ def run_fuzz(
             "exceptions": sum(t.count("Traceback") for t in logs.values()),
             "late_p99_quiet_us": p99(late["quiet"]),
             "late_p99_fuzz_us": p99(late["fuzz"]),
-            "hover_alt_m": float(-centre[2]),
-            "excursion_quiet_m": excursion("quiet"),
-            "excursion_fuzz_m": excursion("fuzz"),
+            "hover_alt_m": hover_alt_m,
+            "excursion_quiet_m": excursion["quiet"],
+            "excursion_fuzz_m": excursion["fuzz"],
             "param_answered_onboard": answered_ap,
             "param_answered_sim": answered_sim,
             "armed_after": bool(
