@@ -19,12 +19,16 @@ Without the add-on the formulation has no integral action, so a model error (e.g
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from onboard.control.config import AxisLimits, EfficientMpcConfig
-from onboard.control.mpc import LiveBounds, resolve_solver_name
+from onboard.control.mpc import (
+    LiveBounds,
+    add_input_rows,
+    check_axis_model,
+    checked_measurement,
+    resolve_solver_name,
+)
 from onboard.control.observer import kalman_gain_dare
 from onboard.control.qp import all_finite, make_solver
 from onboard.control.types import (
@@ -86,20 +90,11 @@ class EfficientMpc(LiveBounds):
     def __init__(
         self, axis: Axis, model: DiscreteModel, config: EfficientMpcConfig, limits: AxisLimits
     ) -> None:
-        if axis not in ("north", "east", "alt"):
-            raise ValueError(f"unknown axis {axis!r}")
-        if abs(model.ts_s - config.ts_s) > 1e-12:
-            raise ValueError(f"model.ts_s={model.ts_s} differs from config.ts_s={config.ts_s}")
-        if np.shape(model.B)[1] != 1 or np.shape(model.C)[0] != 1:
-            raise ValueError("EfficientMpc is single-input single-output")
+        check_axis_model(axis, model, config.ts_s, "EfficientMpc")
         self.axis = axis
         self.config = config
         self.ts_s = config.ts_s
-        self._model_nominal = model
-        self._limits_nominal = limits
-        self._limits = limits
-        self._effectiveness = 1.0
-        self._relax = True
+        self._init_bounds(model, limits)
         n = np.shape(model.A)[0]
         self.K = kalman_gain_dare(
             np.asarray(model.A), np.asarray(model.C), config.observer_q * np.eye(n),
@@ -148,7 +143,6 @@ class EfficientMpc(LiveBounds):
         b0: list[float] = []
         bu: list[float] = []
         bx: list[FloatArray] = []
-        C2 = np.tril(np.ones((hu, hu)))
         zx = np.zeros(n)
 
         def add(row: FloatArray, c0: float, cu: float, cx: FloatArray, slack: bool) -> None:
@@ -161,18 +155,8 @@ class EfficientMpc(LiveBounds):
             bu.append(cu)
             bx.append(cx)
 
-        for i in range(ku):  # (2.19): amplitude
-            if math.isfinite(lim.u_max):
-                add(C2[i], lim.u_max, -1.0, zx, False)
-            if math.isfinite(lim.u_min):
-                add(-C2[i], -lim.u_min, 1.0, zx, False)
-        for i in range(ku):  # W dU <= w: moves
-            e = np.zeros(hu)
-            e[i] = 1.0
-            if math.isfinite(lim.du_max):
-                add(e, lim.du_max, 0.0, zx, False)
-            if math.isfinite(lim.du_min):
-                add(-e, -lim.du_min, 0.0, zx, False)
+        # (2.19): amplitude, then W dU <= w: moves
+        add_input_rows(lim, hu, ku, lambda row, c0, cu: add(row, c0, cu, zx, False))
         # (2.21): outputs, y = C A^P x + S(P) u_prev + Theta dU
         if first:
             yrows = theta_matrix(self.S, (1,), hu)
@@ -244,11 +228,7 @@ class EfficientMpc(LiveBounds):
 
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One step: QP for the moves, apply the first within the hard bounds, observer."""
-        y = float(y_meas)
-        if not math.isfinite(y):
-            raise ValueError(f"y_meas must be finite, got {y_meas}")
-        if not math.isfinite(float(ref.setpoint)):
-            raise ValueError(f"ref.setpoint must be finite, got {ref.setpoint}")
+        y = checked_measurement(y_meas, ref)
         lim = self._limits
         x = self.x_hat
         H, f, A, b = self.build_qp(x, self.u_prev, y, ref)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -71,6 +72,49 @@ def _clip_move(u_prev: float, du: float, lim: AxisLimits) -> tuple[float, float]
     return u, u - u_prev
 
 
+def check_axis_model(axis: str, model: DiscreteModel, ts_s: float, kind: str) -> None:
+    """The constructor checks both MPCs share: a known axis, the model at the controller's
+    sample time ``ts_s`` (s), single input and single output (``kind`` names the class)."""
+    if axis not in ("north", "east", "alt"):
+        raise ValueError(f"unknown axis {axis!r}")
+    if abs(model.ts_s - ts_s) > 1e-12:
+        raise ValueError(f"model.ts_s={model.ts_s} differs from config.ts_s={ts_s}")
+    if np.shape(model.B)[1] != 1 or np.shape(model.C)[0] != 1:
+        raise ValueError(f"{kind} is single-input single-output")
+
+
+def checked_measurement(y_meas: float, ref: AxisReference) -> float:
+    """``y_meas`` as a float; ValueError if it or ``ref.setpoint`` is not finite."""
+    y = float(y_meas)
+    if not math.isfinite(y):
+        raise ValueError(f"y_meas must be finite, got {y_meas}")
+    if not math.isfinite(float(ref.setpoint)):
+        raise ValueError(f"ref.setpoint must be finite, got {ref.setpoint}")
+    return y
+
+
+def add_input_rows(
+    lim: AxisLimits, nc: int, ku: int, add: Callable[[FloatArray, float, float], None]
+) -> None:
+    """The input rows of both MPCs' constraints, for the first ``ku`` of ``nc`` moves:
+    amplitude u(k+i) = u_prev + C2 dU within [u_min, u_max] (M1, N1; Eq. 2.19), then the
+    moves du(k+i) within [du_min, du_max] (M2, N2; Eq. 2.34). Infinite bounds give no row.
+    ``add(row, c0, cu)`` takes ``row @ dU <= c0 + cu * u_prev``."""
+    C2 = np.tril(np.ones((nc, nc)))
+    for i in range(ku):  # amplitude
+        if math.isfinite(lim.u_max):
+            add(C2[i], lim.u_max, -1.0)
+        if math.isfinite(lim.u_min):
+            add(-C2[i], -lim.u_min, 1.0)
+    for i in range(ku):  # moves
+        e = np.zeros(nc)
+        e[i] = 1.0
+        if math.isfinite(lim.du_max):
+            add(e, lim.du_max, 0.0)
+        if math.isfinite(lim.du_min):
+            add(-e, -lim.du_min, 0.0)
+
+
 class LiveBounds:
     """Live bound and fault-notice changes shared by both MPCs (state kept).
 
@@ -87,6 +131,14 @@ class LiveBounds:
     def _build_model(self, model: DiscreteModel) -> None: ...  # pragma: no cover
 
     def _build_constraints(self) -> None: ...  # pragma: no cover
+
+    def _init_bounds(self, model: DiscreteModel, limits: AxisLimits) -> None:
+        """Nominal model and bounds, no fault notice (the constructors' common state)."""
+        self._model_nominal = model
+        self._limits_nominal = limits
+        self._limits = limits
+        self._effectiveness = 1.0
+        self._relax = True
 
     def set_limits(self, limits: AxisLimits) -> None:
         """New bounds (state kept). Effectiveness relaxation, if any, is re-applied."""
@@ -148,20 +200,11 @@ class IntegralMpc(LiveBounds):
     def __init__(
         self, axis: Axis, model: DiscreteModel, config: MpcConfig, limits: AxisLimits
     ) -> None:
-        if axis not in ("north", "east", "alt"):
-            raise ValueError(f"unknown axis {axis!r}")
-        if abs(model.ts_s - config.ts_s) > 1e-12:
-            raise ValueError(f"model.ts_s={model.ts_s} differs from config.ts_s={config.ts_s}")
-        if np.shape(model.B)[1] != 1 or np.shape(model.C)[0] != 1:
-            raise ValueError("IntegralMpc is single-input single-output")
+        check_axis_model(axis, model, config.ts_s, "IntegralMpc")
         self.axis = axis
         self.config = config
         self.ts_s = config.ts_s
-        self._model_nominal = model
-        self._limits_nominal = limits
-        self._limits = limits
-        self._effectiveness = 1.0
-        self._relax = True
+        self._init_bounds(model, limits)
         self._model = model
         self._build_model(model)
         A, _, C = self._aug
@@ -228,7 +271,6 @@ class IntegralMpc(LiveBounds):
         b0: list[float] = []
         bu: list[float] = []
         bx: list[FloatArray] = []
-        C2 = np.tril(np.ones((nc, nc)))
         zero_x = np.zeros(n)
 
         def add(row: FloatArray, c0: float, cu: float, cx: FloatArray) -> None:
@@ -239,18 +281,8 @@ class IntegralMpc(LiveBounds):
             bu.append(cu)
             bx.append(cx)
 
-        for i in range(ku):  # M1, N1: amplitude, u(k+i) = u_prev + C2 dU
-            if math.isfinite(lim.u_max):
-                add(C2[i], lim.u_max, -1.0, zero_x)
-            if math.isfinite(lim.u_min):
-                add(-C2[i], -lim.u_min, 1.0, zero_x)
-        for i in range(ku):  # M2, N2: moves, Eq. (2.34)
-            e = np.zeros(nc)
-            e[i] = 1.0
-            if math.isfinite(lim.du_max):
-                add(e, lim.du_max, 0.0, zero_x)
-            if math.isfinite(lim.du_min):
-                add(-e, -lim.du_min, 0.0, zero_x)
+        # M1, N1: amplitude, u(k+i) = u_prev + C2 dU; M2, N2: moves, Eq. (2.34)
+        add_input_rows(lim, nc, ku, lambda row, c0, cu: add(row, c0, cu, zero_x))
         self._y_rows: list[int] = []
         for i in range(ky):  # M3, N3: outputs (thesis N3 repeats Y^min: a typo, Y^max here)
             if lim.y_max is not None:
@@ -359,11 +391,7 @@ class IntegralMpc(LiveBounds):
 
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One MPC step: solve, apply the first move within the hard bounds, update observer."""
-        y = float(y_meas)
-        if not math.isfinite(y):
-            raise ValueError(f"y_meas must be finite, got {y_meas}")
-        if not math.isfinite(float(ref.setpoint)):
-            raise ValueError(f"ref.setpoint must be finite, got {ref.setpoint}")
+        y = checked_measurement(y_meas, ref)
         x = self.x_hat
         u_prev = self.u_prev
         H, f, A, b = self.build_qp(x, u_prev, ref)
