@@ -313,13 +313,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="length of each phase, s")
     ap.add_argument("--block-s", type=float, default=2.0, help="quiet/flood block length, s")
     ap.add_argument("--factor", type=float, default=10.0, help="flood rate / normal rate")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                    help="run onboard with --rt-priority N (SCHED_FIFO; root or CAP_SYS_NICE)")
+    fuzz.add_stack_args(ap)
     ns = ap.parse_args(argv)
     if not 0 < ns.seconds <= 600 or not 1 <= ns.factor <= 100:
         ap.error("--seconds must be in (0, 600] and --factor in 1..100")
-    extra = () if ns.rt_priority is None else ("--rt-priority", str(ns.rt_priority))
+    extra = fuzz.onboard_extra(ns)
     r = run_flood(ns.seconds, ns.block_s, ns.factor, seed=ns.seed, onboard_args=extra)
     print(f"flood: {r['factor']:g}x for {r['flood_wall_s']:.1f} s "
           f"(ground {r['ground_rate_flood_hz']:.0f}/s, sim port {r['sim_rate_flood_hz']:.0f}/s "

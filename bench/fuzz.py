@@ -583,20 +583,30 @@ def run_fuzz(
     return report
 
 
+def add_stack_args(ap: argparse.ArgumentParser) -> None:
+    """The options of the stack both benches start: ``--seed`` and ``--rt-priority``."""
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="run onboard with --rt-priority N (SCHED_FIFO; root or CAP_SYS_NICE)")
+
+
+def onboard_extra(ns: argparse.Namespace) -> tuple[str, ...]:
+    """The ``onboard`` arguments the options of :func:`add_stack_args` ask for."""
+    return () if ns.rt_priority is None else ("--rt-priority", str(ns.rt_priority))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench/fuzz.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--target", choices=("onboard", "sim", "both"), default="both")
     ap.add_argument("--frames", type=int, default=20_000, help="datagrams to send (bounded)")
     ap.add_argument("--max-s", type=float, default=60.0, help="stop the fuzz phase after this long")
     ap.add_argument("--rate-hz", type=float, default=4000.0, help="datagrams per second")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                    help="run onboard with --rt-priority N (SCHED_FIFO; root or CAP_SYS_NICE)")
+    add_stack_args(ap)
     ns = ap.parse_args(argv)
     if not 1 <= ns.frames <= 10_000_000 or not 0 < ns.max_s <= 3600:
         ap.error("--frames must be in 1..1e7 and --max-s in (0, 3600]")
     targets = ("onboard", "sim") if ns.target == "both" else (ns.target,)
-    extra = () if ns.rt_priority is None else ("--rt-priority", str(ns.rt_priority))
+    extra = onboard_extra(ns)
     rows = [run_fuzz(t, ns.frames, ns.max_s, ns.seed, ns.rate_hz, onboard_args=extra)
             for t in targets]
     cols = [
