@@ -73,8 +73,11 @@ def test_replay_byte_identical_and_paced(tmp_path: Path) -> None:
     assert [d for _t, d in got] == frames  # header, payload and CRC identical
     t = np.array([a for a, _d in got])
     dev = np.abs((t - t[0]) - np.arange(60) * DT_S)
-    assert np.percentile(dev, 95) < 0.005 and dev.max() < 0.015, dev.max()
-    assert res["wall_s"] == pytest.approx(59 * DT_S, abs=0.05)
+    # Paced: unpaced, the 60 frames would leave within ~1 ms and frame k would be k x 20 ms
+    # early. The bounds leave room for a loaded machine (measured here: p95 0.1-1 ms quiet,
+    # up to 13 ms with both cores busy), so they test the pacing, not the machine.
+    assert np.percentile(dev, 95) < 0.03 and dev.max() < 0.08, dev.max()
+    assert res["wall_s"] == pytest.approx(59 * DT_S, abs=0.1)
 
 
 def test_rate_zero_filter_and_offset(tmp_path: Path) -> None:
@@ -84,7 +87,7 @@ def test_rate_zero_filter_and_offset(tmp_path: Path) -> None:
     res, got = _run(p, 30, rate=0, topics=["/mavlink/1/25/*"])
     assert time.monotonic() - t0 < 2.0
     assert res["sent"] == 30 and [d for _t, d in got] == frames[1::2]
-    res, got = _run(p, 30, rate=0, start_offset_s=0.5)  # skips log times < 0.5 s: first 25
+    res, got = _run(p, 35, rate=0, start_offset_s=0.5)  # skips log times < 0.5 s: first 25
     assert res["sent"] == 35 and [d for _t, d in got] == frames[25:]
     res, got = _run(p, 120, rate=0, loop=True, max_loops=2)
     assert res["loops"] == 2 and len(got) == 120
