@@ -17,3 +17,4 @@ def stack() -> Iterator[Stack]:
         yield s
     finally:
         s.close()
+

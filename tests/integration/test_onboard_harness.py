@@ -279,3 +279,28 @@ def test_stack_starts_both_processes_and_close_ends_them() -> None:
     finally:
         stack.close()
     assert stack.alive() == {"sim": False, "onboard": False}
+
+
+def hover_scenario_toml(name: str, land_s: float, alt_m: float = 0.5) -> str:
+    """A short scenario file: take off at 1 s to ``alt_m``, hover, land at ``land_s``."""
+    return f"""\
+name = "{name}"
+description = "take off at 1 s to {alt_m} m, hover, land at {land_s:g} s"
+duration_s = {land_s + 2.0}
+tracking_window_s = [{land_s - 3.0}, {land_s}]
+
+[sim]
+payload_kg = 0.0
+
+[[mission]]
+cmd = "delay_until"
+t_s = 1.0
+[[mission]]
+cmd = "takeoff"
+alt_m = {alt_m}
+[[mission]]
+cmd = "delay_until"
+t_s = {land_s}
+[[mission]]
+cmd = "land"
+"""

@@ -21,6 +21,7 @@ import pytest
 import zstandard
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
+from test_onboard_harness import hover_scenario_toml
 from typer.testing import CliRunner
 
 import groundstation.scenario as scenario_mod
@@ -34,27 +35,7 @@ from groundstation.scenario import (
 )
 from qball_common.signing import generate_key_file, load_key
 
-SHORT_TOML = """\
-name = "signed-hover"
-description = "take off at 1 s to 0.5 m, hover, land at 7 s"
-duration_s = 9.0
-tracking_window_s = [4.0, 7.0]
-
-[sim]
-payload_kg = 0.0
-
-[[mission]]
-cmd = "delay_until"
-t_s = 1.0
-[[mission]]
-cmd = "takeoff"
-alt_m = 0.5
-[[mission]]
-cmd = "delay_until"
-t_s = 7.0
-[[mission]]
-cmd = "land"
-"""
+SHORT_TOML = hover_scenario_toml("signed-hover", land_s=7.0)
 
 
 @pytest.fixture

@@ -17,6 +17,7 @@ import subprocess
 import sys
 
 import pytest
+from test_onboard_harness import hover_scenario_toml
 
 from groundstation.scenario import (
     METRIC_KEYS,
@@ -173,23 +174,7 @@ def test_unknown_scenario_and_bad_file_are_clear_errors(tmp_path):
     assert "no scenario 'nope'" in proc.stderr and "Traceback" not in proc.stderr
 
 
-_HOVER_TOML = """\
-name = "short-hover"
-description = "take off at 1 s to 0.5 m, hover, land at 5 s"
-duration_s = 7.0
-tracking_window_s = [3.0, 5.0]
-[[mission]]
-cmd = "delay_until"
-t_s = 1.0
-[[mission]]
-cmd = "takeoff"
-alt_m = 0.5
-[[mission]]
-cmd = "delay_until"
-t_s = 5.0
-[[mission]]
-cmd = "land"
-"""
+_HOVER_TOML = hover_scenario_toml("short-hover", land_s=5.0)
 
 
 def test_lockstep_run_puts_the_chain_on_one_core_and_restores_the_ground(tmp_path):
