@@ -294,10 +294,11 @@ class Autopilot:
         t0 = time.perf_counter()
         to_ground, to_sim = out.to_ground, out.to_sim
         control_tick = est is not None
-        if control_tick:
-            self._telemetry(now, est, to_ground)
         # 1 Hz of wall time, and at once when armed or mode changes: in lockstep a second of
-        # wall time is 20 s of flight, and a log would otherwise date the change that late
+        # wall time is 20 s of flight, and a log would otherwise date the change that late.
+        # Before this tick's telemetry: its SERVO_OUTPUT_RAW already has the new state's
+        # outputs (e.g. the stop duty of the tick that disarmed), so a log read in order
+        # attributes it to that state.
         state = (self.armed, self.mode)
         if now.wall_s >= self._next_hb_wall or state != self._hb_state:
             self._next_hb_wall = now.wall_s + 1.0
@@ -305,6 +306,8 @@ class Autopilot:
             to_ground.append(self._heartbeat())
             to_ground.append(self._sys_status())
             to_sim.append(self._heartbeat())
+        if control_tick:
+            self._telemetry(now, est, to_ground)
         for severity, text in self._events:
             to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
         self._events.clear()

@@ -33,3 +33,23 @@ def test_arm_and_mode_change_are_announced_in_the_same_tick() -> None:
     n0 = len(lp.out_msgs)
     lp.run(0.2)
     assert _heartbeats(lp, n0) == []  # and then 1 Hz again
+
+
+def test_a_tick_sends_its_heartbeat_before_its_telemetry() -> None:
+    """The tick that disarms outputs the stop duty: its SERVO_OUTPUT_RAW must follow the
+    disarmed HEARTBEAT so that a log read in order gives it to the disarmed state."""
+    lp = Loop()
+    lp.run(0.2)
+    lp.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    both = 0
+    for k in range(60):  # arm, then disarm at every phase of the 20 Hz telemetry
+        if k % 6 == 5:
+            armed = lp.ap.armed
+            lp.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0 if armed else 1))
+        n0 = len(lp.out_msgs)
+        lp.run(0.01)
+        kinds = [m.get_type() for m in lp.out_msgs[n0:]]
+        if "HEARTBEAT" in kinds and "SERVO_OUTPUT_RAW" in kinds:
+            both += 1
+            assert kinds.index("HEARTBEAT") < kinds.index("SERVO_OUTPUT_RAW"), kinds
+    assert both >= 2
