@@ -39,6 +39,9 @@ from sim_vehicle.params import VehicleParams
 from sim_vehicle.simulator import Simulator
 from sim_vehicle.types import ActuatorCommand
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mpc_solve import _quiet  # noqa: E402  (one copy: fd 1 on /dev/null while OSQP prints)
+
 _GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 
 
@@ -169,19 +172,6 @@ def realtime(rate_hz: float, seconds: float, rt_priority: int | None = None) -> 
                 p.kill()
                 p.wait(3.0)
         link.close()
-
-
-def _quiet(fn, *args):  # type: ignore[no-untyped-def]
-    """Run ``fn`` with fd 1 on /dev/null (OSQP's C code prints "Polishing not needed")."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with open(os.devnull, "wb") as null:
-        os.dup2(null.fileno(), 1)
-        try:
-            return fn(*args)
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
 
 
 def main() -> None:

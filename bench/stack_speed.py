@@ -58,11 +58,11 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
     cpu: dict[str, float] = {}
     orig_start, orig_close = gs._Children.start, gs._Children.close
 
-    def start(self: Any, name: str, argv: list[str], *rest: Any) -> None:
+    def start(self: Any, name: str, argv: list[str]) -> None:
         if profile_dir is not None:  # argv = [python, "-m", module, ...]
             argv = [argv[0], str(Path(__file__).resolve()), "--child-profile",
                     str(Path(profile_dir) / f"{name}.prof"), *argv[2:]]
-        orig_start(self, name, argv, *rest)
+        orig_start(self, name, argv)
 
     def close(self: Any) -> None:
         for name, p in self.procs.items():

@@ -513,6 +513,7 @@ class OnboardProcess:
         guard_cap_ns = period_ns // 4
         fixed = self.opts.rt_guard_us
         guard_ns = min(int((RT_GUARD_S * 1e6 if fixed is None else fixed) * 1e3), guard_cap_ns)
+        self.rt_guard_us = guard_ns / 1e3
         overshoot_ns: list[int] = []  # how late select() came back from a timed sleep
         start_ns = time.monotonic_ns()
         k = 0

@@ -167,9 +167,9 @@ class _Spy:
             self.links.append(link)
             return link
 
-        def start(children, name, argv, *rest):
+        def start(children, name, argv):
             self.argv[name] = list(argv)
-            real_start(children, name, argv, *rest)
+            real_start(children, name, argv)
 
         monkeypatch.setattr(scenario_mod, "UdpLink", make_link)
         monkeypatch.setattr(scenario_mod._Children, "start", start)
