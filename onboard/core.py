@@ -197,6 +197,9 @@ class Autopilot:
         self._mission_seq = -1
         self._mission_hold_until: float | None = None
         self._mission_reached_sent = -1
+        self._mission_reached = -1
+        self._mission_item_started = False
+        self._mission_item_t0 = 0.0
         self._recovering = False
         self._effectiveness = 1.0
         self._qp_us = 0.0
@@ -525,7 +528,8 @@ class Autopilot:
         self.controllers = {}
         self._event(mavlink.MAV_SEVERITY_INFO, f"disarmed ({why})")
 
-    def _set_mode(self, mode: int, why: str) -> int:
+    def _set_mode(self, mode: int, why: str, keep_target: bool = False) -> int:
+        """Change mode; LOITER/GUIDED/LAND hold here unless ``keep_target`` (a mission's end)."""
         if mode not in MODE_NAMES:
             return mavlink.MAV_RESULT_DENIED
         if mode == self.mode:
@@ -540,11 +544,12 @@ class Autopilot:
             self._mission_seq = 0
             self._mission_hold_until = None
             self._mission_item_started = False
+            self._mission_item_t0 = self._vehicle_s
         elif mode == MODES["STABILIZE"]:
             if self.flying:
                 return mavlink.MAV_RESULT_DENIED  # no pilot sticks: STABILIZE only on the ground
         elif mode in (MODES["LOITER"], MODES["GUIDED"]):
-            if self.flying:
+            if self.flying and not keep_target:
                 self._hold_here(est)
             self._sp_stream_started = False
             self._pending_sp = None
@@ -745,9 +750,9 @@ class Autopilot:
         item = items[self._mission_seq]
         R = mavlink
         t = self._vehicle_s
-        if not getattr(self, "_mission_item_started", False):
+        if not self._mission_item_started:
             self._mission_item_started = True
-            self._mission_current_changed = True
+            self._mission_item_t0 = t
             if item.command == R.MAV_CMD_NAV_TAKEOFF:
                 if not self.flying:
                     self._start_flight()
@@ -769,6 +774,10 @@ class Autopilot:
         if item.command == R.MAV_CMD_NAV_TAKEOFF:
             if self.ramp is None and abs(est.alt_m - item.alt_m) < self.params["WP_RADIUS_M"]:
                 self._advance_mission()
+            elif self.ramp is not None:
+                self._mission_item_t0 = t  # the time-out counts once the climb reference is there
+            elif t - self._mission_item_t0 >= self.params["MIS_TKOFF_TMO_S"]:
+                self._abort_mission(f"takeoff not reached: {est.alt_m:.2f} of {item.alt_m:.2f} m")
         elif item.command == R.MAV_CMD_NAV_WAYPOINT:
             if self._mission_hold_until is None:
                 d = math.dist(
@@ -796,8 +805,17 @@ class Autopilot:
         self._mission_item_started = False
         if self._mission_seq >= len(self.missions.items):
             self._event(mavlink.MAV_SEVERITY_INFO, "mission complete")
-            if self.flying:
-                self._set_mode(MODES["LOITER"], "mission complete")
+            if self.flying:  # hold the last item's position (the target in effect), not "here"
+                self._set_mode(MODES["LOITER"], "mission complete", keep_target=True)
+
+    def _abort_mission(self, why: str) -> None:
+        """End the mission short of its last item: say why, hold the target in effect."""
+        self._event(mavlink.MAV_SEVERITY_WARNING, f"{why}, aborted")  # STATUSTEXT: 50 chars
+        self._mission_seq = len(self.missions.items)
+        self._mission_hold_until = None
+        self._mission_item_started = False
+        self.ramp = None
+        self._set_mode(MODES["LOITER"], "mission aborted", keep_target=True)
 
     # ------------------------------------------------------------------ control
     def _model_mass(self) -> float:
@@ -1128,7 +1146,7 @@ class Autopilot:
                         max(0, self._mission_seq), len(self.missions.items), 0, 0
                     )
                 )
-        reached = getattr(self, "_mission_reached", -1)
+        reached = self._mission_reached
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
             out.append(mavlink.MAVLink_mission_item_reached_message(reached))

@@ -113,6 +113,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("TKOFF_RATE_MS", 0.16, 0.01, 2.0, "take-off climb rate m/s (thesis: 0.8 m in 5 s)"),
     ParamSpec("LAND_RATE_MS", 0.3, 0.05, 2.0, "landing descent rate m/s"),
     ParamSpec("WP_RADIUS_M", 0.05, 0.005, 5.0, "waypoint acceptance radius m"),
+    ParamSpec(
+        "MIS_TKOFF_TMO_S", 15.0, 1.0, 600.0,
+        "mission take-off: abort to LOITER if not within WP_RADIUS_M this long after the climb s",
+    ),
     # fault tolerance
     ParamSpec("FTC_EFF", 1.0, 0.05, 1.0, "fault notice: actuator effectiveness now (section 4.4)"),
     ParamSpec("FTC_RELAX", 1, 0, 1, "relax du bounds on a fault notice", True),
