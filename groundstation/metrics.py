@@ -10,26 +10,38 @@ without a vehicle time (``STATUSTEXT``) get one by interpolating their receive t
 (receive time, vehicle time) pairs of the truth ``LOCAL_POSITION_NED``; emulator events that
 say ``t=...`` use that time. Altitude is ``-z_ned``.
 
-Definitions (all in the module so the scenario runner and the report agree):
+Definitions (all in the module so the scenario runner, the report and the README agree).
+Every metric uses **every sample** of its window; nothing is dropped for being bad.
 
+- flight window: from the take-off command (the autopilot's first ``takeoff to`` STATUSTEXT)
+  to the last truth sample. Without a take-off command there is no flight window and the
+  tracking metrics are None.
 - tracking error: 3-D distance between truth (1/25 ``LOCAL_POSITION_NED``) and the reference
   in effect (last 1/1 ``POSITION_TARGET_LOCAL_NED`` at or before the sample, zero-order
-  hold), over samples with a full position reference, altitude above ``airborne_alt_m`` and
-  inside the caller's ``window_s``.
+  hold), over every truth sample of the flight window (RMS and max).
 - payload overshoot: ``100 * (peak alt in [t_rel, t_rel + payload_window_s] - sp) / sp``,
   ``sp`` = altitude set-point in effect at release.
 - fault altitude loss: largest ``sp_alt - alt`` in ``[t_fault, t_fault + fault_window_s]``
   (0 if it never drops below the set-point).
 - fault recovery: time from the fault to the first instant after which ``|sp_alt - alt| <=
-  recovery_band_m`` (5 cm) holds for ``recovery_hold_s`` (2 s) without a break; None if it
-  never does inside the data.
-- steady-state offset: ``|mean(sp_alt - alt)|`` over the last ``steady_window_s`` seconds of
-  the tracking window (or ending at ``hold_end_s``): the bias that stays, not the noise around it.
+  recovery_band_m`` (5 cm) holds for ``recovery_hold_s`` (2 s) without a break; None if the
+  band was never left after the fault (nothing to recover from) or it never holds again.
+- hold windows: vehicle-time windows the scenario declares as hover holds
+  (``hold_windows_s``). Steady-state offset = ``|mean(sp_alt - alt)|`` over every truth
+  sample in them (the bias that stays, not the noise around it); hover thrust std = the
+  largest, over the windows, of the standard deviation of the total commanded thrust
+  ``sum_i K_motor max(0, duty_i - 0.06)`` (Eq. 3.7, Table 3.1's K_motor, the duty of every
+  1/1 ``SERVO_OUTPUT_RAW`` in the window: every tick when the telemetry runs at the control
+  rate, as in the scenarios); hover tilt = the largest truth tilt in them.
 - tilt: ``arccos(cos(roll) cos(pitch))`` of truth ``ATTITUDE`` (angle of the thrust axis
-  from vertical).
+  from vertical); max tilt over the flight window.
 - constraint violations: truth ``ATTITUDE`` samples with ``|roll|`` or ``|pitch|`` above
-  ``tilt_limit_rad``, plus armed ``SERVO_OUTPUT_RAW`` samples with any motor duty outside
-  ``[0.06 - tol, 0.1 + tol]``.
+  ``tilt_limit_rad`` (the envelope, per axis), over the whole recording.
+- duty saturation: ``100 * SAT_N / CTL_N`` from the autopilot's counters (NAMED_VALUE_FLOAT):
+  the share of flying ticks whose motor allocation cut the request or left a motor at a duty
+  bound (0.06 or 0.1), counted before the output clamp, over the flight window.
+- PWM min/max: over the armed ``SERVO_OUTPUT_RAW`` samples (the clamp keeps them in
+  0.06..0.1 by construction; saturation is what ``duty_saturation_pct`` counts).
 """
 
 from __future__ import annotations
@@ -49,12 +61,17 @@ from groundstation.logio import read_messages
 __all__ = [
     "FlightArrays",
     "compute_metrics",
+    "duty_saturation_pct",
     "fault_alt_loss_m",
     "fault_recovery_s",
     "flight_from_messages",
+    "hover_thrust_std_n",
+    "in_windows",
     "load_flight",
     "payload_overshoot_pct",
     "pwm_stats",
+    "takeoff_command_s",
+    "thrust_from_duty_n",
     "tilt_rad",
     "tracking_errors_m",
     "wanted_topic",
@@ -65,6 +82,7 @@ F = NDArray[np.float64]
 DUTY_MIN = 0.06  # Eq. (3.7): HiQ dead band ends here
 DUTY_MAX = 0.1
 US_PER_DUTY = 20000.0  # servoN_raw = round(duty * 20000)
+K_MOTOR_N = 120.0  # Table 3.1: steady-state thrust per unit duty above the dead band
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
@@ -90,6 +108,10 @@ class FlightArrays:
     tick_us: F
     events: tuple[tuple[float, str, str], ...]  # (t_s, "sysid/compid", text)
     messages_recorded: int
+    reached: tuple[tuple[float, int], ...] = ()  # (t_s, seq): MISSION_ITEM_REACHED
+    counters_t_s: F = dataclasses.field(default_factory=lambda: np.zeros(0))
+    ctl_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # CTL_N at counters_t_s
+    sat_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # SAT_N, same samples
 
     def __post_init__(self) -> None:
         for a, b in (("truth_t_s", "truth_ned_m"), ("ref_t_s", "ref_ned_m"),
@@ -112,8 +134,9 @@ def _f(v: Any) -> float:
 _WANTED = {
     (TRUTH, "LOCAL_POSITION_NED"), (AUTOPILOT, "POSITION_TARGET_LOCAL_NED"),
     (TRUTH, "ATTITUDE"), (AUTOPILOT, "SERVO_OUTPUT_RAW"), (AUTOPILOT, "HEARTBEAT"),
+    (AUTOPILOT, "MISSION_ITEM_REACHED"),
 }
-_WANTED_NAMED = {"QP_US", "TICK_US"}
+_WANTED_NAMED = {"QP_US", "TICK_US", "CTL_N", "SAT_N"}
 
 
 def wanted_topic(topic: str) -> bool:
@@ -156,6 +179,8 @@ def flight_from_messages(
     pwm_t, pwm, pwm_log = [], [], []
     hb_log, hb_armed = [], []
     qp, tick = [], []
+    cnt_t, ctl, sat = [], [], []
+    reached_log: list[tuple[int, int]] = []
     raw_events: list[tuple[int, str, str]] = []
     n_mav = 0
     for topic, log_ns, _seq, d in messages:
@@ -191,6 +216,13 @@ def flight_from_messages(
                 qp.append(_f(d["value"]))
             elif parts[5] == "TICK_US":
                 tick.append(_f(d["value"]))
+            elif parts[5] == "CTL_N":
+                cnt_t.append(d["time_boot_ms"] / 1e3)
+                ctl.append(_f(d["value"]))
+            elif parts[5] == "SAT_N":
+                sat.append(_f(d["value"]))
+        elif name == "MISSION_ITEM_REACHED" and src == AUTOPILOT:
+            reached_log.append((log_ns, int(d["seq"])))
         elif name == "STATUSTEXT":
             raw_events.append((log_ns, f"{src[0]}/{src[1]}", str(d["text"])))
     tl = np.asarray(truth_log, dtype=float)
@@ -206,6 +238,7 @@ def flight_from_messages(
         m = _T_RE.search(text) if text.startswith("SIM: ") else None
         t = float(m.group(1)) if m else vehicle_time(log_ns)
         events.append((t, src_s, text))
+    n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first
     # armed flag of each PWM sample: last heartbeat at or before it (no heartbeat: armed)
     if hb_log:
         idx = np.searchsorted(np.asarray(hb_log, dtype=float), np.asarray(pwm_log, float), "right")
@@ -228,6 +261,10 @@ def flight_from_messages(
         tick_us=_arr(tick),
         events=tuple(events),
         messages_recorded=n_mav,
+        reached=tuple((vehicle_time(ns), seq) for ns, seq in reached_log),
+        counters_t_s=_arr(cnt_t[:n_cnt]),
+        ctl_n=_arr(ctl[:n_cnt]),
+        sat_n=_arr(sat[:n_cnt]),
     )
 
 
@@ -253,13 +290,15 @@ def tracking_errors_m(
     ref_t_s: F,
     ref_ned_m: F,
     *,
-    airborne_alt_m: float = 0.05,
     window_s: tuple[float, float] | None = None,
 ) -> tuple[F, F]:
-    """(times, 3-D error norms) of the samples in the tracking window (module docstring)."""
+    """(times, 3-D error norms) of every sample in ``window_s`` with a position reference.
+
+    Only samples without a full position reference (before the first target, or a GUIDED
+    velocity set-point that ignores the position axes) have no error to count.
+    """
     r = zoh(t_s, ref_t_s, ref_ned_m)
     ok = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(pos_ned_m), axis=1)
-    ok &= -pos_ned_m[:, 2] > airborne_alt_m
     if window_s is not None:
         ok &= (t_s >= window_s[0]) & (t_s <= window_s[1])
     err = np.linalg.norm(pos_ned_m[ok] - r[ok], axis=1)
@@ -334,20 +373,76 @@ def _clean(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
+def takeoff_command_s(events: Iterable[tuple[float, str, str]]) -> float | None:
+    """Vehicle time (s) of the autopilot's first take-off command, or None."""
+    for t, src, text in events:
+        if src == "1/1" and text.startswith("takeoff to"):
+            return float(t)
+    return None
+
+
+def in_windows(t_s: F, windows: Iterable[tuple[float, float]]) -> NDArray[np.bool_]:
+    """True for the samples inside any of the closed ``[start, end]`` windows."""
+    sel = np.zeros(len(t_s), dtype=bool)
+    for a, b in windows:
+        sel |= (t_s >= a) & (t_s <= b)
+    return sel
+
+
+def thrust_from_duty_n(duty: F, k_motor_n: float = K_MOTOR_N) -> F:
+    """Total steady-state thrust (N) the duties command, ``sum K max(0, d - 0.06)`` (Eq. 3.7)."""
+    return np.sum(k_motor_n * np.maximum(0.0, np.asarray(duty, dtype=float) - DUTY_MIN), axis=1)
+
+
+def hover_thrust_std_n(
+    t_s: F, duty: F, windows: Iterable[tuple[float, float]]
+) -> float | None:
+    """Largest per-window standard deviation of the commanded total thrust (N); None if no
+    window holds two samples."""
+    thrust = thrust_from_duty_n(duty) if len(duty) else np.zeros(0)
+    worst: float | None = None
+    for a, b in windows:
+        sel = (t_s >= a) & (t_s <= b)
+        if np.count_nonzero(sel) >= 2:
+            sd = float(np.std(thrust[sel]))
+            worst = sd if worst is None else max(worst, sd)
+    return worst
+
+
+def duty_saturation_pct(
+    t_s: F, ctl_n: F, sat_n: F, window_s: tuple[float, float] | None = None
+) -> float | None:
+    """``100 * (SAT_N gained) / (CTL_N gained)`` over ``window_s`` (the whole log if None).
+
+    The counters are cumulative, so the window's share is exact between its first and last
+    samples; the counter value before the window is the last one before its start (0 if none).
+    """
+    if len(t_s) == 0:
+        return None
+    if window_s is None:
+        i0, i1 = -1, len(t_s) - 1
+    else:
+        i0 = int(np.searchsorted(t_s, window_s[0], side="left")) - 1
+        i1 = int(np.searchsorted(t_s, window_s[1], side="right")) - 1
+    if i1 < 0:
+        return None
+    c0, s0 = (0.0, 0.0) if i0 < 0 else (float(ctl_n[i0]), float(sat_n[i0]))
+    dc = float(ctl_n[i1]) - c0
+    if dc <= 0:
+        return None
+    return 100.0 * (float(sat_n[i1]) - s0) / dc
+
+
 def compute_metrics(
     path: str | Path,
     *,
-    takeoff_alt_m: float | None = None,
     window_s: tuple[float, float] | None = None,
-    airborne_alt_m: float = 0.05,
+    hold_windows_s: Iterable[tuple[float, float]] = (),
     tilt_limit_rad: float = 0.2618,
-    pwm_tol_duty: float = 1e-4,
     payload_window_s: float = 15.0,
     fault_window_s: float = 15.0,
     recovery_band_m: float = 0.05,
     recovery_hold_s: float = 2.0,
-    steady_window_s: float = 5.0,
-    hold_end_s: float | None = None,
     arrays: FlightArrays | None = None,
 ) -> dict[str, Any]:
     """Metrics of one recording (definitions in the module docstring).
@@ -356,36 +451,42 @@ def compute_metrics(
     ----------
     path : str or Path
         The MCAP recording.
-    takeoff_alt_m : float, optional
-        If given, ``airborne_alt_m`` becomes ``0.5 * takeoff_alt_m`` (m) unless that is lower.
     window_s : (float, float), optional
-        Vehicle-time window (s) for tracking error, tilt and steady state.
+        Vehicle-time flight window (s) for tracking error, max tilt and duty saturation;
+        default: from the take-off command to the end.
+    hold_windows_s : sequence of (float, float)
+        Hover holds (s) for the steady-state offset, hover thrust std and hover tilt.
 
     Returns
     -------
     dict
-        Every key of the scenario table; values not derivable from the log are None.
+        Every metric key of the scenario table; values not derivable from the log are None.
     """
     fa = arrays if arrays is not None else load_flight(path)
-    if takeoff_alt_m is not None:
-        airborne_alt_m = max(airborne_alt_m, 0.5 * takeoff_alt_m)
+    holds = [(float(a), float(b)) for a, b in hold_windows_s]
     out: dict[str, Any] = dict.fromkeys(
         ["rms_tracking_error_m", "max_tracking_error_m", "payload_overshoot_pct",
          "fault_max_alt_loss_m", "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad",
-         "pwm_min", "pwm_max", "constraint_violations", "floor_contacts_in_flight",
+         "hover_max_tilt_rad", "pwm_min", "pwm_max", "duty_saturation_pct",
+         "hover_thrust_std_n", "constraint_violations", "floor_contacts_in_flight",
          "qp_solve_us_p50", "qp_solve_us_p99", "tick_us_p99", "messages_recorded",
-         "sim_time_s"]
+         "sim_time_s", "takeoff_command_s"]
     )
     out["messages_recorded"] = fa.messages_recorded
     t, p = fa.truth_t_s, fa.truth_ned_m
     if len(t):
         out["sim_time_s"] = float(t[-1])
-    if len(t) and len(fa.ref_t_s):
-        te, err = tracking_errors_m(t, p, fa.ref_t_s, fa.ref_ned_m,
-                                    airborne_alt_m=airborne_alt_m, window_s=window_s)
+    t_cmd = takeoff_command_s(fa.events)
+    out["takeoff_command_s"] = t_cmd
+    flight = window_s
+    if flight is None and t_cmd is not None and len(t):
+        flight = (t_cmd, float(t[-1]))
+    if len(t) and len(fa.ref_t_s) and flight is not None:
+        _, err = tracking_errors_m(t, p, fa.ref_t_s, fa.ref_ned_m, window_s=flight)
         if len(err):
             out["rms_tracking_error_m"] = float(np.sqrt(np.mean(err**2)))
             out["max_tracking_error_m"] = float(np.max(err))
+    if len(t) and len(fa.ref_t_s):
         ealt = alt_error_m(t, p, fa.ref_t_s, fa.ref_ned_m)
         alt = -p[:, 2]
         rel = [e for e in fa.events if e[2].startswith("SIM: payload released")]
@@ -399,28 +500,34 @@ def compute_metrics(
         if flt:
             tf = flt[0][0]
             out["fault_max_alt_loss_m"] = _clean(fault_alt_loss_m(t, ealt, tf, fault_window_s))
-            out["fault_recovery_s"] = fault_recovery_s(t, ealt, tf, recovery_band_m,
-                                                       recovery_hold_s)
-        if len(te):
-            end = hold_end_s if hold_end_s is not None else float(te[-1])
-            sel = (t <= end) & (t >= end - steady_window_s) & np.isfinite(ealt)
-            sel &= alt > airborne_alt_m
+            after = (t >= tf) & np.isfinite(ealt)
+            if np.any(np.abs(ealt[after]) > recovery_band_m):  # the band was left: recovery
+                out["fault_recovery_s"] = fault_recovery_s(t, ealt, tf, recovery_band_m,
+                                                           recovery_hold_s)
+        if holds:
+            sel = in_windows(t, holds) & np.isfinite(ealt)
             if np.any(sel):
                 out["steady_state_offset_m"] = float(abs(np.mean(ealt[sel])))
     if len(fa.att_t_s):
-        sel = np.ones(len(fa.att_t_s), dtype=bool)
-        if window_s is not None:
-            sel = (fa.att_t_s >= window_s[0]) & (fa.att_t_s <= window_s[1])
-        tilt = tilt_rad(fa.roll_rad[sel], fa.pitch_rad[sel])
-        if len(tilt):
-            out["max_tilt_rad"] = _clean(float(np.nanmax(tilt)))
+        tilt_all = tilt_rad(fa.roll_rad, fa.pitch_rad)
+        if flight is not None:
+            sel = (fa.att_t_s >= flight[0]) & (fa.att_t_s <= flight[1])
+            if np.any(sel):
+                out["max_tilt_rad"] = _clean(float(np.nanmax(tilt_all[sel])))
+        if holds:
+            sel = in_windows(fa.att_t_s, holds)
+            if np.any(sel):
+                out["hover_max_tilt_rad"] = _clean(float(np.nanmax(tilt_all[sel])))
         ang_bad = int(np.sum((np.abs(fa.roll_rad) > tilt_limit_rad)
                              | (np.abs(fa.pitch_rad) > tilt_limit_rad)))
     else:
         ang_bad = 0
-    pmin, pmax, pwm_bad = pwm_stats(fa.pwm_duty, fa.pwm_armed, pwm_tol_duty)
+    pmin, pmax, _ = pwm_stats(fa.pwm_duty, fa.pwm_armed)
     out["pwm_min"], out["pwm_max"] = _clean(pmin), _clean(pmax)
-    out["constraint_violations"] = ang_bad + pwm_bad
+    out["constraint_violations"] = ang_bad
+    if holds and len(fa.pwm_t_s):
+        out["hover_thrust_std_n"] = hover_thrust_std_n(fa.pwm_t_s, fa.pwm_duty, holds)
+    out["duty_saturation_pct"] = duty_saturation_pct(fa.counters_t_s, fa.ctl_n, fa.sat_n, flight)
     out["floor_contacts_in_flight"] = sum(
         1 for e in fa.events if e[2].startswith("SIM: floor contact"))
     out["qp_solve_us_p50"] = _pct(fa.qp_us, 50)

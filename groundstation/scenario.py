@@ -41,6 +41,7 @@ from typing import Any
 
 from groundstation.client import ClientError, GroundClient
 from groundstation.missions import MissionItem, save_qgc_wpl
+from groundstation.validation import Expectations, ExpectError, check_flight
 from qball_common.ids import SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from qball_common.signing import SigningConfig, SigningKeyError
@@ -53,6 +54,9 @@ METRIC_KEYS = (
     "solver",
     "seed",
     "completed",
+    "valid",
+    "invalid_reasons",
+    "mission_completed",
     "sim_time_s",
     "wall_time_s",
     "speed_x_realtime",
@@ -63,8 +67,11 @@ METRIC_KEYS = (
     "fault_recovery_s",
     "steady_state_offset_m",
     "max_tilt_rad",
+    "hover_max_tilt_rad",
     "pwm_min",
     "pwm_max",
+    "duty_saturation_pct",
+    "hover_thrust_std_n",
     "constraint_violations",
     "floor_contacts_in_flight",
     "qp_solve_us_p50",
@@ -74,6 +81,14 @@ METRIC_KEYS = (
     "mcap_path",
 )
 CRASH_TILT_RAD = 1.2
+# The runner's autopilot telemetry at the control rate, so every tick's duties are recorded
+# (hover thrust std); a scenario's [onboard] table may set it otherwise.
+RUNNER_ONBOARD_DEFAULTS = {"TELEM_RATE_HZ": 100.0}
+REMOVED_KEYS = {
+    "tracking_window_s": "tracking error is over every sample from the take-off command to the "
+    "end; declare hover holds as hold_windows_s",
+    "steady_window_s": "use hold_windows_s = [[start, end], ...]",
+}
 CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
 SIM_PARAM_PREFIX = "SIM_"
 
@@ -94,14 +109,18 @@ class FlightFailed(ScenarioError):
         self.result = result
 
 
+class FlightInvalid(FlightFailed):
+    """The flight ran to its end but did not do what its scenario says (``invalid_reasons``)."""
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Scenario:
     name: str
     description: str
     figures: str
     duration_s: float
-    tracking_window_s: tuple[float, float]
-    steady_window_s: tuple[float, float] | None
+    hold_windows_s: tuple[tuple[float, float], ...]
+    expect: Expectations
     tilt_limit_rad: float
     payload_kg: float
     sim_params: dict[str, float]
@@ -114,11 +133,12 @@ class Scenario:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ScenarioError(f"{self.source}: duration_s must be > 0, got {self.duration_s}")
-        a, b = self.tracking_window_s
-        if not 0 <= a < b:
-            raise ScenarioError(
-                f"{self.source}: tracking_window_s must be [start, end] with start < end"
-            )
+        for a, b in self.hold_windows_s:
+            if not 0 <= a < b <= self.duration_s:
+                raise ScenarioError(
+                    f"{self.source}: hold_windows_s: [{a}, {b}] must have 0 <= start < end <= "
+                    f"duration_s ({self.duration_s})"
+                )
         if not self.mission:
             raise ScenarioError(f"{self.source}: no mission items")
 
@@ -217,17 +237,32 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise ScenarioError(
                 f"{where}: [sim] {k}: emulator parameters start with {SIM_PARAM_PREFIX}"
             )
-    steady = doc.get("steady_window_s")
+    for key, why in REMOVED_KEYS.items():
+        if key in doc:
+            raise ScenarioError(f"{where}: {key} is no longer read: {why}")
+    holds = doc.get("hold_windows_s", [])
+    if not isinstance(holds, list) or not all(
+        isinstance(w, list) and len(w) == 2 and all(isinstance(x, int | float) for x in w)
+        for w in holds
+    ):
+        raise ScenarioError(f"{where}: hold_windows_s must be a list of [start, end] pairs (s)")
+    if not doc.get("expect"):
+        raise ScenarioError(
+            f"{where}: no [expect] table: a scenario declares what must happen (take-off, "
+            "waypoints, events, mission_completed; see groundstation/validation.py)"
+        )
+    try:
+        expect = Expectations.from_toml(doc["expect"])
+    except ExpectError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
     try:
         return Scenario(
             name=str(doc.get("name", path.stem)),
             description=str(doc.get("description", "")),
             figures=str(doc.get("figures", "")),
             duration_s=float(doc.get("duration_s", 60.0)),
-            tracking_window_s=tuple(
-                float(x) for x in doc.get("tracking_window_s", (0.0, doc.get("duration_s", 60.0)))
-            ),  # type: ignore[arg-type]
-            steady_window_s=None if steady is None else (float(steady[0]), float(steady[1])),
+            hold_windows_s=tuple((float(a), float(b)) for a, b in holds),
+            expect=expect,
             tilt_limit_rad=float(doc.get("tilt_limit_rad", 0.2618)),
             payload_kg=payload,
             sim_params={k: float(v) for k, v in sim.items()},
@@ -402,6 +437,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         ),
     ]
     onboard_params = {
+        **RUNNER_ONBOARD_DEFAULTS,
         "CTRL_TYPE": CONTROLLERS.index(opts.controller),
         "MPC_SOLVER": SOLVERS.index(opts.solver),
         **sc.onboard_params,
@@ -521,28 +557,23 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         link.close()
         recorder.finish()
         _restore_thread_affinity(affinity_before)
-    if failure is None and completed:
-        alt_max = max(
-            (-float(i.z) for i in sc.mission if i.command == mavlink.MAV_CMD_NAV_TAKEOFF),
-            default=0.0,
-        )
-        if alt_max <= 0:
-            failure = "no take-off in the mission"
+    from groundstation.metrics import load_flight
+
+    arrays = load_flight(mcap_path)
     metrics = compute_metrics(
         mcap_path,
-        takeoff_alt_m=sc.takeoff_alt_m,
-        window_s=sc.tracking_window_s,
+        arrays=arrays,
+        hold_windows_s=sc.hold_windows_s,
         tilt_limit_rad=sc.tilt_limit_rad,
-        steady_window_s=(sc.steady_window_s[1] - sc.steady_window_s[0])
-        if sc.steady_window_s
-        else 5.0,
-        hold_end_s=sc.steady_window_s[1] if sc.steady_window_s else None,
     )
     if t_flown is not None:
         metrics["sim_time_s"] = t_flown
     sim_time = metrics.get("sim_time_s") or 0.0
-    if completed and failure is None and (metrics.get("rms_tracking_error_m") is None):
-        failure = "no take-off: the vehicle never left the floor"
+    mission_done, reasons = check_flight(arrays, sc.expect, len(sc.mission))
+    if failure is not None:
+        reasons.insert(0, failure)
+    elif not completed:
+        reasons.insert(0, "the flight did not run to its end")
     result: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     result.update({k: metrics.get(k) for k in METRIC_KEYS if k in metrics})
     result.update(
@@ -552,6 +583,9 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "solver": opts.solver,
             "seed": opts.seed,
             "completed": completed and failure is None,
+            "valid": completed and failure is None and not reasons,
+            "invalid_reasons": reasons,
+            "mission_completed": mission_done,
             "wall_time_s": wall_s,
             "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
             "mcap_path": str(mcap_path),
@@ -565,6 +599,12 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         raise FlightFailed(
             f"{sc.name} with {opts.controller}: {failure} (log: {mcap_path}, "
             f"children logs: {work})",
+            result,
+        )
+    if reasons:
+        raise FlightInvalid(
+            f"{sc.name} with {opts.controller}: invalid, because " + "; ".join(reasons)
+            + f" (log: {mcap_path})",
             result,
         )
     return result

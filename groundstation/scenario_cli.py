@@ -64,6 +64,8 @@ def scenario_list(
 
 
 def _fmt(v: object) -> str:
+    if isinstance(v, list):
+        return "; ".join(str(x) for x in v) or "-"
     if isinstance(v, float):
         return f"{v:.4g}"
     return "-" if v is None else str(v)

@@ -205,6 +205,8 @@ class Autopilot:
         self._qp_us = 0.0
         self._qp_it = 0
         self._tick_us = 0.0
+        self._ctl_ticks = 0  # flying ticks (attitude loop + allocation ran)
+        self._sat_ticks = 0  # ... of which the allocation saturated (SAT_N / CTL_N telemetry)
         self._outer_ran = False  # this tick ran the outer loops (telemetry waits a tick)
         self._refs_key: tuple[Any, ...] | None = None
         self._refs: dict[str, AxisReference] = {}
@@ -1016,6 +1018,10 @@ class Autopilot:
             thrust_n /= self._effectiveness
         mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
         d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
+        # duty saturation: the allocation cut the request, or a motor sits at a duty bound
+        self._ctl_ticks += 1
+        if mc.saturated or min(d) <= PWM_STOP + 1e-9 or max(d) >= PWM_MAX - 1e-9:
+            self._sat_ticks += 1
         return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
 
     def _ctrl_scales_gain(self) -> bool:
@@ -1109,6 +1115,8 @@ class Autopilot:
             ("QP_US", self._qp_us),
             ("QP_IT", float(self._qp_it)),
             ("LATE_US", self._late_us_max),
+            ("CTL_N", float(self._ctl_ticks)),
+            ("SAT_N", float(self._sat_ticks)),
         ):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self._late_us_max = 0.0

@@ -85,7 +85,8 @@ def test_takeoff_that_cannot_reach_its_altitude_aborts_with_a_reason() -> None:
         _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, n=1.0, p2=0.1),
     ]
     _fly(loop, items, 15.0)
-    aborted = [e for e in loop.events if e.startswith("takeoff not reached:") and e.endswith(", aborted")]
+    aborted = [e for e in loop.events
+               if e.startswith("takeoff not reached:") and e.endswith(", aborted")]
     assert aborted, loop.events
     assert " of 0.80 m" in aborted[0]
     assert "mission complete" not in loop.events

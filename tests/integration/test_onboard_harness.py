@@ -287,10 +287,14 @@ def hover_scenario_toml(name: str, land_s: float, alt_m: float = 0.5) -> str:
 name = "{name}"
 description = "take off at 1 s to {alt_m} m, hover, land at {land_s:g} s"
 duration_s = {land_s + 2.0}
-tracking_window_s = [{land_s - 3.0}, {land_s}]
+hold_windows_s = [[{land_s - 3.0}, {land_s}]]
 
 [sim]
 payload_kg = 0.0
+
+[expect]
+takeoff = {{ alt_m = {alt_m}, by_s = {land_s}, tol_m = 0.05 }}
+mission_completed = true
 
 [[mission]]
 cmd = "delay_until"

@@ -70,6 +70,16 @@ def _rows(seed: int) -> list[tuple[str, int, bytes]]:
         if i == 900:
             rows.append(("/mavlink/1/1/STATUSTEXT", log, message_to_json(
                 mavlink.MAVLink_statustext_message(4, b"mode LOITER"))))
+        if i == 200:
+            rows.append(("/mavlink/1/1/STATUSTEXT", log, message_to_json(
+                mavlink.MAVLink_statustext_message(6, b"takeoff to 0.80 m (mission)"))))
+        if i % 10 == 5:  # the duty-saturation counters and a mission item reached now and then
+            for name, v in (("CTL_N", float(i)), ("SAT_N", float(i // 7))):
+                rows.append((f"/mavlink/1/1/NAMED_VALUE_FLOAT/{name}", log, message_to_json(
+                    mavlink.MAVLink_named_value_float_message(ms, name.encode(), v))))
+            if i % 500 == 5:
+                rows.append(("/mavlink/1/1/MISSION_ITEM_REACHED", log, message_to_json(
+                    mavlink.MAVLink_mission_item_reached_message(i // 500))))
     return rows
 
 
@@ -116,13 +126,17 @@ def test_filtered_load_equals_full_reference_read(flight: Path) -> None:
     fast = load_flight(flight)
     _assert_same(fast, ref)
     n_mav = sum(1 for r in ref_rows if r[0].startswith("/mavlink/"))
-    assert fast.messages_recorded == n_mav == 2000 * 8 + 200 * 3 + 3
-    assert len(fast.events) == 3 and fast.events[0][0] == pytest.approx(5.0)
+    assert fast.messages_recorded == n_mav == 2000 * 8 + 200 * 3 + 4 + 200 * 2 + 4
+    assert len(fast.events) == 4 and fast.events[1][0] == pytest.approx(5.0)
+    assert len(fast.ctl_n) == 200 and [s for _, s in fast.reached] == [0, 1, 2, 3]
     assert np.isnan(fast.truth_ned_m[777, 2])
     m_fast = compute_metrics(flight, arrays=fast)
     m_ref = compute_metrics(flight, arrays=ref)
     assert m_fast == m_ref
     assert m_fast["rms_tracking_error_m"] is not None and m_fast["qp_solve_us_p99"] > 0
+    # flight window from the take-off command (i = 200): counters from the last sample before it
+    assert m_fast["duty_saturation_pct"] == pytest.approx(
+        100 * (1995 // 7 - 195 // 7) / (1995 - 195))
 
 
 def test_read_messages_fast_path_equals_mcap_reader(flight: Path) -> None:

@@ -59,6 +59,10 @@ def make_flight(path: Path, seed: int = 5) -> dict:
                 rec.record(sp, log)
                 ref_t.append(ti)
                 ref.append((np.nan, np.nan, np.nan) if mask else (sp.x, 0.0, -0.8))
+            if abs(ti - 5.0) < 1e-9:
+                e = mavlink.MAVLink_statustext_message(6, b"takeoff to 0.80 m (mission)")
+                e._header.srcSystem, e._header.srcComponent = 1, 1
+                rec.record(e, log)
             for at, text in ((20.0, "SIM: payload released t=20.00"),
                              (30.0, "SIM: fault applied t=30.00 mask=15 eff=0.90"),
                              (12.0, "SIM: floor contact t=12.00")):
@@ -74,21 +78,27 @@ def make_flight(path: Path, seed: int = 5) -> dict:
             "ref_t": np.array(ref_t), "ref": np.array(ref), "recorded": n_rec}
 
 
+HOLDS = ((12.0, 19.0), (35.0, 40.0))
+
+
 def test_metrics_match_independent_computation(tmp_path: Path) -> None:
     p = tmp_path / "flight.mcap"
     raw = make_flight(p)
-    m = compute_metrics(p)
+    m = compute_metrics(p, hold_windows_s=HOLDS)
     t = raw["t"]
-    # tracking error, reference in effect via an explicit pointer walk
+    assert m["takeoff_command_s"] == pytest.approx(5.0)
+    # tracking error over every sample from the take-off command (5 s) on, reference in effect
+    # via an explicit pointer walk
     errs, j = [], -1
     for i, ti in enumerate(t):
         while j + 1 < len(raw["ref_t"]) and raw["ref_t"][j + 1] <= ti + 1e-12:
             j += 1
-        if j < 0 or np.isnan(raw["ref"][j]).any() or raw["alt"][i] <= 0.05:
+        if ti < 5.0:
             continue
         r = raw["ref"][j]
         d = (raw["n"][i] - np.float32(r[0]), raw["e"][i] - r[1], -raw["alt"][i] - np.float32(r[2]))
         errs.append(math.sqrt(sum(float(x) ** 2 for x in d)))
+    assert len(errs) == int(np.sum(t >= 5.0))  # every sample, none dropped
     assert m["rms_tracking_error_m"] == pytest.approx(math.sqrt(np.mean(np.square(errs))), rel=1e-6)
     assert m["max_tracking_error_m"] == pytest.approx(max(errs), rel=1e-6)
     sel = (t >= 20) & (t <= 35)
@@ -104,20 +114,23 @@ def test_metrics_match_independent_computation(tmp_path: Path) -> None:
     t_back = ta[outside[-1] + 1] - 30.0
     assert ta[-1] - ta[outside[-1] + 1] >= 2.0
     assert m["fault_recovery_s"] == pytest.approx(t_back, abs=1e-9)
-    last = (t >= t[-1] - 5) & (raw["alt"] > 0.05)
+    hold = ((t >= 12) & (t <= 19)) | ((t >= 35) & (t <= 40))
     assert m["steady_state_offset_m"] == pytest.approx(
-        abs(float(np.mean(0.8 - raw["alt"][last].astype(float)))), rel=1e-5)
+        abs(float(np.mean(0.8 - raw["alt"][hold].astype(float)))), abs=1e-8)  # JSON float32 digits
     tilt = np.arccos(np.cos(raw["roll"].astype(float)) * np.cos(raw["pitch"].astype(float)))
-    assert m["max_tilt_rad"] == pytest.approx(float(tilt.max()), rel=1e-6)
-    armed = t >= 1.0
+    assert m["max_tilt_rad"] == pytest.approx(float(tilt[t >= 5.0].max()), rel=1e-6)
+    assert m["hover_max_tilt_rad"] == pytest.approx(float(tilt[hold].max()), rel=1e-6)
     duty_us = np.round(raw["duty"] * 20000) / 20000
+    thrust = np.sum(120.0 * np.maximum(0.0, duty_us - 0.06), axis=1)
+    stds = [float(np.std(thrust[(t >= a) & (t <= b)])) for a, b in HOLDS]
+    assert m["hover_thrust_std_n"] == pytest.approx(max(stds), rel=1e-9)
+    armed = t >= 1.0
     assert m["pwm_min"] == pytest.approx(duty_us[armed].min())
     assert m["pwm_max"] == pytest.approx(0.11)
     viol_ang = int(np.sum((np.abs(raw["roll"]) > 0.2618) | (np.abs(raw["pitch"]) > 0.2618)))
-    viol_pwm = int(np.sum(np.any((duty_us[armed] < 0.06 - 1e-4) | (duty_us[armed] > 0.1001),
-                                 axis=1)))
-    assert (viol_ang, viol_pwm) == (1, 1)
-    assert m["constraint_violations"] == viol_ang + viol_pwm
+    assert viol_ang == 1
+    assert m["constraint_violations"] == viol_ang  # the envelope only (duties are clamped)
+    assert m["duty_saturation_pct"] is None  # no counters in this log
     assert m["floor_contacts_in_flight"] == 1
     assert m["qp_solve_us_p50"] == pytest.approx(float(np.percentile(raw["qp"], 50)), rel=1e-6)
     assert m["qp_solve_us_p99"] == pytest.approx(float(np.percentile(raw["qp"], 99)), rel=1e-6)
