@@ -235,7 +235,8 @@ def flight_from_messages(
 
     events = []
     for log_ns, src_s, text in raw_events:
-        m = _T_RE.search(text) if text.startswith("SIM: ") else None
+        # an event that carries its vehicle time (the emulator's, the autopilot's take-off)
+        m = _T_RE.search(text) if text.startswith("SIM: ") or src_s == "1/1" else None
         t = float(m.group(1)) if m else vehicle_time(log_ns)
         events.append((t, src_s, text))
     n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first

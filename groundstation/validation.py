@@ -151,7 +151,7 @@ def check_flight(
         sel = t <= by
         ok = sel & (np.abs(alt - goal) <= exp.takeoff_tol_m)
         if not np.any(ok):
-            best = float(np.max(alt[sel])) if np.any(sel) else 0.0
+            best = max(0.0, float(np.max(alt[sel]))) if np.any(sel) else 0.0  # not "-0.00"
             reasons.append(f"take-off not reached: {best:.2f} of {goal:.2f} m by {by:.1f} s")
     if exp.visit:
         reasons += _check_visits(fa, exp)

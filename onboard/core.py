@@ -584,7 +584,7 @@ class Autopilot:
             self._event(mavlink.MAV_SEVERITY_INFO, "mode GUIDED (takeoff)")
         self._start_flight()
         self.ramp = (alt_m, self.params["TKOFF_RATE_MS"])
-        self._event(mavlink.MAV_SEVERITY_INFO, f"takeoff to {alt_m:.2f} m")
+        self._event(mavlink.MAV_SEVERITY_INFO, f"takeoff to {alt_m:.2f} m t={self._vehicle_s:.2f}")
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _start_flight(self) -> None:
@@ -760,7 +760,7 @@ class Autopilot:
                     self._start_flight()
                 self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m)
                 self.ramp = (item.alt_m, self.params["TKOFF_RATE_MS"])
-                self._event(R.MAV_SEVERITY_INFO, f"takeoff to {item.alt_m:.2f} m (mission)")
+                self._event(R.MAV_SEVERITY_INFO, f"takeoff to {item.alt_m:.2f} m (mission) t={t:.2f}")
             elif item.command == R.MAV_CMD_NAV_WAYPOINT:
                 self.target = Target(item.north_m, item.east_m, item.alt_m)
                 self.ramp = None
@@ -779,7 +779,8 @@ class Autopilot:
             elif self.ramp is not None:
                 self._mission_item_t0 = t  # the time-out counts once the climb reference is there
             elif t - self._mission_item_t0 >= self.params["MIS_TKOFF_TMO_S"]:
-                self._abort_mission(f"takeoff not reached: {est.alt_m:.2f} of {item.alt_m:.2f} m")
+                alt = max(0.0, est.alt_m)  # resting on the floor reads 0.00, not -0.00
+                self._abort_mission(f"takeoff not reached: {alt:.2f} of {item.alt_m:.2f} m")
         elif item.command == R.MAV_CMD_NAV_WAYPOINT:
             if self._mission_hold_until is None:
                 d = math.dist(

@@ -84,7 +84,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
         from onboard.control.efficient import EfficientMpc
 
         ecfg = EfficientMpcConfig(
-            t_ref_s=params["EMPC_TREF_S"],
+            t_ref_s=params["EMPC_TREF_XY_S" if xy else "EMPC_TREF_S"],
             integral_gain=params["EMPC_KI"],
             solver=params.enum("MPC_SOLVER"),
         )

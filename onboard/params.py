@@ -101,7 +101,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("MPC_OBS_A_ALT", 0.3, 0.05, 0.999, "altitude observer poles inside this radius"),
     ParamSpec(
-        "EMPC_TREF_S", 5.0, 0.01, 50.0, "efficient MPC reference time constant s (Table 4.1)"
+        "EMPC_TREF_S", 5.0, 0.01, 50.0,
+        "efficient MPC altitude reference time constant s (Table 4.1)",
+    ),
+    ParamSpec(
+        "EMPC_TREF_XY_S", 1.0, 0.01, 50.0,
+        "efficient MPC north/east reference time constant s (the thesis flew x/y on PID)",
     ),
     ParamSpec("EMPC_KI", 0.0, 0.0, 100.0, "efficient MPC decentralised integral gain (0 = off)"),
     ParamSpec("ATT_KI", 1.0, 0.0, 100.0, "attitude loop integral gain N m/(rad s) (0 = pure LQR)"),

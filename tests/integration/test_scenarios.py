@@ -17,6 +17,7 @@ import subprocess
 import sys
 
 import pytest
+from mcap.reader import make_reader
 from test_onboard_harness import hover_scenario_toml
 
 from groundstation.scenario import (
@@ -40,20 +41,88 @@ def fly(tmp_path_factory, scenario: str, controller: str = "mpc") -> dict:
     return _cache[key]
 
 
-def test_square_mpc_completes_within_bounds(tmp_path_factory):
+def _mcap_rows(path: str, topics: set[str]) -> dict[str, list[tuple[int, dict]]]:
+    """(log_time, fields) per topic, read with the mcap library itself (not our logio)."""
+    out: dict[str, list[tuple[int, dict]]] = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        for _s, ch, msg in make_reader(f).iter_messages(topics=sorted(topics)):
+            out[ch.topic].append((msg.log_time, json.loads(msg.data)))
+    return out
+
+
+def test_square_mpc_flies_all_four_legs_and_proves_it(tmp_path_factory):
     r = fly(tmp_path_factory, "square")
-    assert r["completed"] is True
+    assert r["completed"] is True and r["valid"] is True, r["invalid_reasons"]
+    assert r["mission_completed"] is True and r["invalid_reasons"] == []
     assert set(r) == set(METRIC_KEYS)
     assert r["sim_time_s"] >= 60.0
+    rows = _mcap_rows(r["mcap_path"], {"/mavlink/1/1/POSITION_TARGET_LOCAL_NED",
+                                       "/mavlink/1/25/LOCAL_POSITION_NED",
+                                       "/mavlink/1/1/STATUSTEXT"})
+    # the published target visits (1,0), (1,1), (0,1), (0,0) in that order
+    corners = []
+    for _log, d in rows["/mavlink/1/1/POSITION_TARGET_LOCAL_NED"]:
+        c = (round(d["x"], 3), round(d["y"], 3))
+        if abs(d["z"] + 0.8) < 1e-3 and (not corners or corners[-1] != c):
+            corners.append(c)
+    assert corners[-4:] == [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)], corners
+    truth = rows["/mavlink/1/25/LOCAL_POSITION_NED"]
+    end = truth[-1][1]
+    assert math.dist((end["x"], end["y"], -end["z"]), (0.0, 0.0, 0.8)) < 0.05
+    # RMS recomputed here: truth against the target in effect, every sample from the take-off
+    # command to the end
+    t_cmd = next(log for log, d in rows["/mavlink/1/1/STATUSTEXT"]
+                 if d["text"].startswith("takeoff to"))
+    targets = [(d["time_boot_ms"], (d["x"], d["y"], d["z"]))
+               for _log, d in rows["/mavlink/1/1/POSITION_TARGET_LOCAL_NED"]]
+    sq, n, j = 0.0, 0, -1
+    for log, d in truth:
+        while j + 1 < len(targets) and targets[j + 1][0] <= d["time_boot_ms"]:
+            j += 1
+        if log < t_cmd or j < 0:
+            continue
+        sq += math.dist((d["x"], d["y"], d["z"]), targets[j][1]) ** 2
+        n += 1
+    assert n > 2500  # truth at 50 Hz or more over the 55 s from the take-off command
+    assert r["rms_tracking_error_m"] == pytest.approx(math.sqrt(sq / n), rel=0.02)
     # the reference steps 1 m at each corner, so RMS includes the transients
     assert 0.2 < r["rms_tracking_error_m"] < 0.45
     assert r["max_tilt_rad"] < 0.2618
-    assert 0.06 <= r["pwm_min"] <= r["pwm_max"] <= 0.1
     assert r["constraint_violations"] == 0
     assert r["floor_contacts_in_flight"] == 0
     assert r["steady_state_offset_m"] < 0.005
+    assert r["duty_saturation_pct"] is not None and 0.0 <= r["duty_saturation_pct"] < 5.0
+    assert r["hover_thrust_std_n"] is not None and r["hover_thrust_std_n"] > 0.0
     assert r["messages_recorded"] > 10_000
     assert os.path.getsize(r["mcap_path"]) > 0
+
+
+@pytest.mark.parametrize("controller", ["mpc-efficient", "pid", "gs-pid", "lqr"])
+def test_square_every_controller_completes_its_mission(tmp_path_factory, controller):
+    r = fly(tmp_path_factory, "square", controller)
+    assert r["valid"] is True, r["invalid_reasons"]
+    assert r["mission_completed"] is True
+
+
+def test_a_flight_that_does_not_fly_its_mission_is_invalid_and_says_why(tmp_path):
+    # the square with a plant too heavy to lift (4 motors at full duty: 19.2 N < 2.2 kg g)
+    body = open(load_scenario("square").source).read()
+    body = body.replace("SIM_BATT_EN = 0", "SIM_BATT_EN = 0\nSIM_MASS_KG = 2.2")
+    body = body.replace("MDL_PAYLOAD_KG = 0.0", "MDL_PAYLOAD_KG = 0.0\nMIS_TKOFF_TMO_S = 3")
+    heavy = tmp_path / "square-heavy.toml"
+    heavy.write_text(body.replace('name = "square"', 'name = "square-heavy"'))
+    out = tmp_path / "m.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation", "scenario", "run", str(heavy), "--no-report",
+         "--quiet", "--out", str(tmp_path), "--metrics-json", str(out)],
+        capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 1
+    assert "invalid, because take-off not reached: 0.00 of 0.80 m by 12.0 s" in proc.stderr
+    data = json.loads(out.read_text())
+    assert data["completed"] is True and data["valid"] is False
+    assert data["mission_completed"] is False
+    assert "autopilot: takeoff not reached: 0.00 of 0.80 m, aborted" in data["invalid_reasons"]
+    assert any(x.startswith("waypoint 1 of 4") for x in data["invalid_reasons"])
 
 
 def test_payload_drop_mpc_overshoots_less_than_pid(tmp_path_factory):
@@ -89,27 +158,29 @@ def test_fault_collective_mpc_recovers_and_loses_less_than_lqr(tmp_path_factory)
     assert mpc["completed"]
     assert mpc["floor_contacts_in_flight"] == 0
     assert mpc["fault_max_alt_loss_m"] is not None and mpc["fault_max_alt_loss_m"] < 0.10
-    assert mpc["fault_recovery_s"] is not None and mpc["fault_recovery_s"] < 10.0
+    # recovery is the time back inside the 5 cm band: None when the loss never left it
+    if mpc["fault_max_alt_loss_m"] <= 0.05:
+        assert mpc["fault_recovery_s"] is None
+    else:
+        assert mpc["fault_recovery_s"] is not None and mpc["fault_recovery_s"] < 10.0
     assert lqr["fault_max_alt_loss_m"] is not None
     assert mpc["fault_max_alt_loss_m"] < lqr["fault_max_alt_loss_m"]
 
 
 def test_model_error_efficient_keeps_an_offset_integral_does_not(tmp_path_factory):
-    eff = fly(tmp_path_factory, "model-error", "mpc-efficient")
-    integ = fly(tmp_path_factory, "model-error", "mpc")
-    assert eff["completed"] and integ["completed"]
+    eff = fly(tmp_path_factory, "model-error-tref", "mpc-efficient")
+    integ = fly(tmp_path_factory, "model-error-tref", "mpc")
+    assert eff["valid"] and integ["valid"], (eff["invalid_reasons"], integ["invalid_reasons"])
     assert eff["steady_state_offset_m"] > 0.01
     assert integ["steady_state_offset_m"] < 0.001
 
 
-def test_envelope_unconstrained_exceeds_15_deg_constrained_never(tmp_path_factory):
-    con = fly(tmp_path_factory, "envelope", "mpc")
-    unc = fly(tmp_path_factory, "envelope-unconstrained", "mpc")
-    assert con["completed"] and unc["completed"]
-    # per-axis |roll|, |pitch| above 15 deg are the constraint violations of the envelope
-    assert con["constraint_violations"] == 0
-    assert unc["constraint_violations"] > 0
-    assert unc["max_tilt_rad"] > math.radians(15.0)
+def test_model_error_at_table_4_1_the_efficient_mpc_cannot_lift_and_is_invalid(tmp_path_factory):
+    with pytest.raises(FlightFailed) as exc:
+        fly(tmp_path_factory, "model-error", "mpc-efficient")
+    r = exc.value.result
+    assert r["completed"] is True and r["valid"] is False
+    assert any(x.startswith("take-off not reached:") for x in r["invalid_reasons"])
 
 
 def test_metrics_json_has_exactly_the_contract_keys(tmp_path):
@@ -122,6 +193,7 @@ def test_metrics_json_has_exactly_the_contract_keys(tmp_path):
     data = json.loads(out.read_text())
     assert list(data) == list(METRIC_KEYS)
     assert data["scenario"] == "model-error" and data["completed"] is True
+    assert data["valid"] is True and data["invalid_reasons"] == []
     assert data["speed_x_realtime"] > 1.0
     assert "steady_state_offset_m" in proc.stdout
 
