@@ -760,7 +760,9 @@ class Autopilot:
                     self._start_flight()
                 self.target = Target(self.target.north_m, self.target.east_m, self.ref_alt_m)
                 self.ramp = (item.alt_m, self.params["TKOFF_RATE_MS"])
-                self._event(R.MAV_SEVERITY_INFO, f"takeoff to {item.alt_m:.2f} m (mission) t={t:.2f}")
+                self._event(
+                    R.MAV_SEVERITY_INFO, f"takeoff to {item.alt_m:.2f} m (mission) t={t:.2f}"
+                )
             elif item.command == R.MAV_CMD_NAV_WAYPOINT:
                 self.target = Target(item.north_m, item.east_m, item.alt_m)
                 self.ramp = None
