@@ -29,9 +29,10 @@ THESIS = {
     ("payload-drop", "mpc"): "17 % overshoot",
     ("fault-collective", "mpc"): "0.7 m loss, recovers",
     ("fault-collective", "lqr"): "touches the floor (LQR+PID baseline)",
-    ("model-error", "mpc-efficient"): "clear offset (Fig. 4.3)",
+    ("model-error-tref", "mpc-efficient"): "clear offset (Fig. 4.3)",
     ("model-error", "mpc"): "offset-free",
-    ("envelope-unconstrained", "mpc"): "> 15 deg beyond 2 m steps",
+    ("model-error-tref", "mpc"): "offset-free",
+    ("envelope-unconstrained", "mpc"): "> 15 deg from the 2 m square",
     ("envelope", "mpc"): "< 15 deg",
 }
 COLUMNS = [
@@ -41,13 +42,25 @@ COLUMNS = [
     ("fault_recovery_s", "recovery s", "{:.1f}"),
     ("steady_state_offset_m", "offset m", "{:.4f}"),
     ("max_tilt_rad", "max tilt deg", "deg"),
-    ("pwm_min", "PWM min", "{:.4f}"),
-    ("pwm_max", "PWM max", "{:.4f}"),
+    ("hover_max_tilt_rad", "hover tilt deg", "deg"),
+    ("hover_thrust_std_n", "thrust std N", "{:.3f}"),
+    ("duty_saturation_pct", "duty sat %", "{:.1f}"),
     ("constraint_violations", "violations", "{}"),
     ("floor_contacts_in_flight", "floor", "{}"),
     ("qp_solve_us_p50", "QP us p50", "{:.0f}"),
+    ("tick_us_p99", "tick us p99", "{:.0f}"),
     ("speed_x_realtime", "x real time", "{:.1f}"),
 ]
+
+
+def row(name: str, ctrl: str, r: dict) -> str:
+    """One table row: the numbers of a valid flight, or why an invalid one is not a result."""
+    if r.get("valid"):
+        cells = ["yes"] + [fmt(r.get(k), spec) for k, _, spec in COLUMNS]
+    else:
+        why = "; ".join(r.get("invalid_reasons") or []) or "not completed"
+        cells = [f"no: {why}"] + [""] * len(COLUMNS)
+    return f"| {name} | {ctrl} | " + " | ".join(cells) + f" | {THESIS.get((name, ctrl), '')} |"
 
 
 def fmt(value: object, spec: str) -> str:
@@ -75,8 +88,10 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--signing-key: {exc}")
     ctrls = [c for c in ns.controllers.split(",") if c]
     names = [s for s in ns.scenarios.split(",") if s] or [s.name for s in list_scenarios()]
-    header = "| scenario | controller | " + " | ".join(c[1] for c in COLUMNS) + " | thesis |"
-    rows = [header, "|" + "---|" * (len(COLUMNS) + 3)]
+    header = ("| scenario | controller | valid | " + " | ".join(c[1] for c in COLUMNS)
+              + " | thesis |")
+    rows = [header, "|" + "---|" * (len(COLUMNS) + 4)]
+    n_valid = n_runs = 0
     t0 = time.monotonic()
     sim_total = wall_total = 0.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,22 +102,16 @@ def main(argv: list[str] | None = None) -> int:
                         name, RunOptions(controller=ctrl, out_dir=Path(tmp), report=False,
                                          signing_key=ns.signing_key)
                     )
-                    status = ""
-                except FlightFailed as exc:
-                    r, status = (
-                        exc.result,
-                        " (failed: " + str(exc).split(": ", 2)[-1].split(" (log")[0] + ")",
-                    )
+                except FlightFailed as exc:  # FlightInvalid too: the result says why
+                    r = exc.result
+                n_runs += 1
+                n_valid += bool(r.get("valid"))
                 sim_total += r.get("sim_time_s") or 0.0
                 wall_total += r.get("wall_time_s") or 0.0
-                cells = [fmt(r.get(k), spec) for k, _, spec in COLUMNS]
-                rows.append(
-                    f"| {name}{status} | {ctrl} | "
-                    + " | ".join(cells)
-                    + f" | {THESIS.get((name, ctrl), '')} |"
-                )
+                rows.append(row(name, ctrl, r))
                 print(rows[-1], file=sys.stderr, flush=True)
     table = "\n".join(rows)
+    table += f"\n\n{n_valid} of {n_runs} flights valid (seed 1)."
     table += (
         f"\n\nWhole stack in lockstep: {sim_total:.0f} s of flight in {wall_total:.0f} s of "
         f"flight wall time = {sim_total / max(wall_total, 1e-9):.1f}x real time "

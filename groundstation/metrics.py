@@ -90,6 +90,33 @@ TRUTH = (1, 25)
 AUTOPILOT = (1, 1)
 
 
+# One line per metric, for the report's table (the module docstring has the full text).
+DEFINITIONS: dict[str, str] = {
+    "valid": "the flight did what its scenario declares ([expect]); else invalid_reasons say why",
+    "mission_completed": "the autopilot reported the mission's last item reached",
+    "completed": "ran to its end without a crash or a dead process",
+    "rms_tracking_error_m": "RMS 3-D truth - target in effect, every sample, take-off command "
+    "to end",
+    "max_tracking_error_m": "largest 3-D truth - target, same samples",
+    "payload_overshoot_pct": "100 (peak alt within 15 s of release - set-point) / set-point",
+    "fault_max_alt_loss_m": "largest drop below the altitude set-point within 15 s of the fault",
+    "fault_recovery_s": "fault to back inside 5 cm for 2 s; None if the band was never left",
+    "steady_state_offset_m": "|mean altitude error| over every sample of the hold windows",
+    "max_tilt_rad": "largest truth tilt (thrust axis from vertical), take-off command to end",
+    "hover_max_tilt_rad": "largest truth tilt in the hold windows",
+    "pwm_min": "smallest armed motor duty (clamped to 0.06..0.1 by construction)",
+    "pwm_max": "largest armed motor duty",
+    "duty_saturation_pct": "share of flying ticks whose allocation cut the request or sat at a "
+    "duty bound, before the clamp",
+    "hover_thrust_std_n": "largest per-hold-window std of the total commanded thrust (Eq. 3.7)",
+    "constraint_violations": "truth samples with |roll| or |pitch| beyond the envelope",
+    "floor_contacts_in_flight": "emulator floor-contact events in flight",
+    "qp_solve_us_p50": "median QP time per tick (all axes), every QP_US sample",
+    "qp_solve_us_p99": "99th percentile of the same",
+    "tick_us_p99": "99th percentile of TICK_US (slowest tick per telemetry period)",
+}
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class FlightArrays:
     """Arrays loaded from one recording (times in s of vehicle time, NED in m)."""

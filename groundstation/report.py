@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from groundstation.metrics import (  # noqa: E402
+    DEFINITIONS,
     DUTY_MAX,
     DUTY_MIN,
     FlightArrays,
@@ -29,16 +30,26 @@ PNGS = ("trajectory_xy.png", "trajectory_3d.png", "altitude.png", "attitude.png"
 
 
 def metrics_markdown(metrics: dict[str, Any]) -> str:
-    """A two-column Markdown table of ``metrics`` (None shown as an em dash)."""
-    lines = ["| metric | value |", "|---|---|"]
+    """A Markdown table of ``metrics`` with each one's definition (None shown as an em dash),
+    under a line that says whether the flight is a result (``valid``) and, if not, why."""
+    lines = []
+    if "valid" in metrics:
+        if metrics["valid"]:
+            lines += ["**Valid**: the flight did what its scenario declares.", ""]
+        else:
+            why = "; ".join(metrics.get("invalid_reasons") or []) or "not completed"
+            lines += [f"**Invalid**, because {why}. The numbers below are not a result.", ""]
+    lines += ["| metric | value | definition |", "|---|---|---|"]
     for k, v in metrics.items():
         if v is None:
             s = "—"
         elif isinstance(v, float):
             s = f"{v:.4g}" if math.isfinite(v) else str(v)
+        elif isinstance(v, list):
+            s = "; ".join(str(x) for x in v) or "—"
         else:
             s = str(v)
-        lines.append(f"| {k} | {s} |")
+        lines.append(f"| {k} | {s} | {DEFINITIONS.get(k, '')} |")
     return "\n".join(lines) + "\n"
 
 

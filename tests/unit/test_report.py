@@ -29,4 +29,14 @@ def test_report_files(tmp_path: Path) -> None:
 
 def test_markdown_formatting() -> None:
     assert metrics_markdown({"a": 0.123456, "b": None, "c": 3}).splitlines()[2:] == [
-        "| a | 0.1235 |", "| b | — |", "| c | 3 |"]
+        "| a | 0.1235 |  |", "| b | — |  |", "| c | 3 |  |"]
+    rms = metrics_markdown({"rms_tracking_error_m": 0.3}).splitlines()[2]
+    assert rms.startswith("| rms_tracking_error_m | 0.3 | RMS 3-D truth - target")
+
+
+def test_markdown_says_an_invalid_flight_is_not_a_result() -> None:
+    md = metrics_markdown({"valid": False, "invalid_reasons": ["take-off not reached: 0.46 of "
+                                                               "0.80 m by 12.0 s"]})
+    assert md.splitlines()[0] == ("**Invalid**, because take-off not reached: 0.46 of 0.80 m by "
+                                  "12.0 s. The numbers below are not a result.")
+    assert metrics_markdown({"valid": True}).startswith("**Valid**")
