@@ -45,6 +45,7 @@ COLUMNS = [
     ("hover_max_tilt_rad", "hover tilt deg", "deg"),
     ("hover_thrust_std_n", "thrust std N", "{:.3f}"),
     ("duty_saturation_pct", "duty sat %", "{:.1f}"),
+    ("soft_fallback_pct", "soft %", "{:.1f}"),
     ("constraint_violations", "violations", "{}"),
     ("floor_contacts_in_flight", "floor", "{}"),
     ("qp_solve_us_p50", "QP us p50", "{:.0f}"),

@@ -40,6 +40,8 @@ Every metric uses **every sample** of its window; nothing is dropped for being b
 - duty saturation: ``100 * SAT_N / CTL_N`` from the autopilot's counters (NAMED_VALUE_FLOAT):
   the share of flying ticks whose motor allocation cut the request or left a motor at a duty
   bound (0.06 or 0.1), counted before the output clamp, over the flight window.
+- soft fallback: ``100 * SOFT_N / OUT_N``: the share of outer-loop steps of the flight window
+  whose hard output bounds were infeasible, so the step was solved with them soft (Eq. 2.35).
 - PWM min/max: over the armed ``SERVO_OUTPUT_RAW`` samples (the clamp keeps them in
   0.06..0.1 by construction; saturation is what ``duty_saturation_pct`` counts).
 """
@@ -61,7 +63,7 @@ from groundstation.logio import read_messages
 __all__ = [
     "FlightArrays",
     "compute_metrics",
-    "duty_saturation_pct",
+    "counter_share_pct",
     "fault_alt_loss_m",
     "fault_recovery_s",
     "flight_from_messages",
@@ -108,6 +110,8 @@ DEFINITIONS: dict[str, str] = {
     "pwm_max": "largest armed motor duty",
     "duty_saturation_pct": "share of flying ticks whose allocation cut the request or sat at a "
     "duty bound, before the clamp",
+    "soft_fallback_pct": "share of outer-loop steps whose hard output bounds were infeasible "
+    "and were solved soft (Eq. 2.35)",
     "hover_thrust_std_n": "largest per-hold-window std of the total commanded thrust (Eq. 3.7)",
     "constraint_violations": "truth samples with |roll| or |pitch| beyond the envelope",
     "floor_contacts_in_flight": "emulator floor-contact events in flight",
@@ -139,6 +143,8 @@ class FlightArrays:
     counters_t_s: F = dataclasses.field(default_factory=lambda: np.zeros(0))
     ctl_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # CTL_N at counters_t_s
     sat_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # SAT_N, same samples
+    out_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # OUT_N, same samples
+    soft_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # SOFT_N, same samples
 
     def __post_init__(self) -> None:
         for a, b in (("truth_t_s", "truth_ned_m"), ("ref_t_s", "ref_ned_m"),
@@ -163,7 +169,7 @@ _WANTED = {
     (TRUTH, "ATTITUDE"), (AUTOPILOT, "SERVO_OUTPUT_RAW"), (AUTOPILOT, "HEARTBEAT"),
     (AUTOPILOT, "MISSION_ITEM_REACHED"),
 }
-_WANTED_NAMED = {"QP_US", "TICK_US", "CTL_N", "SAT_N"}
+_WANTED_NAMED = {"QP_US", "TICK_US", "CTL_N", "SAT_N", "OUT_N", "SOFT_N"}
 
 
 def wanted_topic(topic: str) -> bool:
@@ -206,7 +212,7 @@ def flight_from_messages(
     pwm_t, pwm, pwm_log = [], [], []
     hb_log, hb_armed = [], []
     qp, tick = [], []
-    cnt_t, ctl, sat = [], [], []
+    cnt_t, ctl, sat, outer, soft = [], [], [], [], []
     reached_log: list[tuple[int, int]] = []
     raw_events: list[tuple[int, str, str]] = []
     n_mav = 0
@@ -248,6 +254,10 @@ def flight_from_messages(
                 ctl.append(_f(d["value"]))
             elif parts[5] == "SAT_N":
                 sat.append(_f(d["value"]))
+            elif parts[5] == "OUT_N":
+                outer.append(_f(d["value"]))
+            elif parts[5] == "SOFT_N":
+                soft.append(_f(d["value"]))
         elif name == "MISSION_ITEM_REACHED" and src == AUTOPILOT:
             reached_log.append((log_ns, int(d["seq"])))
         elif name == "STATUSTEXT":
@@ -267,6 +277,7 @@ def flight_from_messages(
         t = float(m.group(1)) if m else vehicle_time(log_ns)
         events.append((t, src_s, text))
     n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first
+    n_out = min(len(outer), len(soft), len(cnt_t))  # OUT_N, SOFT_N: same message group
     # armed flag of each PWM sample: last heartbeat at or before it (no heartbeat: armed)
     if hb_log:
         idx = np.searchsorted(np.asarray(hb_log, dtype=float), np.asarray(pwm_log, float), "right")
@@ -293,6 +304,8 @@ def flight_from_messages(
         counters_t_s=_arr(cnt_t[:n_cnt]),
         ctl_n=_arr(ctl[:n_cnt]),
         sat_n=_arr(sat[:n_cnt]),
+        out_n=_arr(outer[:n_out]),
+        soft_n=_arr(soft[:n_out]),
     )
 
 
@@ -437,10 +450,11 @@ def hover_thrust_std_n(
     return worst
 
 
-def duty_saturation_pct(
+def counter_share_pct(
     t_s: F, ctl_n: F, sat_n: F, window_s: tuple[float, float] | None = None
 ) -> float | None:
-    """``100 * (SAT_N gained) / (CTL_N gained)`` over ``window_s`` (the whole log if None).
+    """``100 * (sat_n gained) / (ctl_n gained)`` over ``window_s`` (the whole log if None):
+    duty saturation (SAT_N of CTL_N), soft fallback (SOFT_N of OUT_N).
 
     The counters are cumulative, so the window's share is exact between its first and last
     samples; the counter value before the window is the last one before its start (0 if none).
@@ -496,7 +510,8 @@ def compute_metrics(
         ["rms_tracking_error_m", "max_tracking_error_m", "payload_overshoot_pct",
          "fault_max_alt_loss_m", "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad",
          "hover_max_tilt_rad", "pwm_min", "pwm_max", "duty_saturation_pct",
-         "hover_thrust_std_n", "constraint_violations", "floor_contacts_in_flight",
+         "hover_thrust_std_n", "soft_fallback_pct", "constraint_violations",
+         "floor_contacts_in_flight",
          "qp_solve_us_p50", "qp_solve_us_p99", "tick_us_p99", "messages_recorded",
          "sim_time_s", "takeoff_command_s"]
     )
@@ -555,7 +570,10 @@ def compute_metrics(
     out["constraint_violations"] = ang_bad
     if holds and len(fa.pwm_t_s):
         out["hover_thrust_std_n"] = hover_thrust_std_n(fa.pwm_t_s, fa.pwm_duty, holds)
-    out["duty_saturation_pct"] = duty_saturation_pct(fa.counters_t_s, fa.ctl_n, fa.sat_n, flight)
+    out["duty_saturation_pct"] = counter_share_pct(fa.counters_t_s, fa.ctl_n, fa.sat_n, flight)
+    n_out = len(fa.out_n)
+    out["soft_fallback_pct"] = counter_share_pct(fa.counters_t_s[:n_out], fa.out_n, fa.soft_n,
+                                                 flight)
     out["floor_contacts_in_flight"] = sum(
         1 for e in fa.events if e[2].startswith("SIM: floor contact"))
     out["qp_solve_us_p50"] = _pct(fa.qp_us, 50)

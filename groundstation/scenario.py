@@ -72,6 +72,7 @@ METRIC_KEYS = (
     "pwm_max",
     "duty_saturation_pct",
     "hover_thrust_std_n",
+    "soft_fallback_pct",
     "constraint_violations",
     "floor_contacts_in_flight",
     "qp_solve_us_p50",

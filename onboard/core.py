@@ -207,6 +207,8 @@ class Autopilot:
         self._tick_us = 0.0
         self._ctl_ticks = 0  # flying ticks (attitude loop + allocation ran)
         self._sat_ticks = 0  # ... of which the allocation saturated (SAT_N / CTL_N telemetry)
+        self._outer_steps = 0  # outer-loop steps (OUT_N)
+        self._soft_steps = 0  # ... whose hard output bounds were infeasible: solved soft (SOFT_N)
         self._outer_ran = False  # this tick ran the outer loops (telemetry waits a tick)
         self._refs_key: tuple[Any, ...] | None = None
         self._refs: dict[str, AxisReference] = {}
@@ -969,6 +971,8 @@ class Autopilot:
             qp_s, qp_it = 0.0, 0
             self._output_bounds(refs)
             self._outer_ran = True
+            self._outer_steps += 1
+            fell_back = False
             for axis in AXES:
                 ctrl = self.controllers[axis]
                 cmd = ctrl.update(t_s, y[axis], refs[axis])
@@ -980,6 +984,8 @@ class Autopilot:
                 if cmd.solution is not None:
                     qp_s += cmd.solution.solve_time_s
                     qp_it += cmd.solution.iterations
+                    fell_back |= cmd.solution.status == "infeasible"  # hard bounds made soft
+            self._soft_steps += fell_back
             self._qp_us, self._qp_it = qp_s * 1e6, qp_it
         return self._inner(est)
 
@@ -1120,6 +1126,8 @@ class Autopilot:
             ("LATE_US", self._late_us_max),
             ("CTL_N", float(self._ctl_ticks)),
             ("SAT_N", float(self._sat_ticks)),
+            ("OUT_N", float(self._outer_steps)),
+            ("SOFT_N", float(self._soft_steps)),
         ):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self._late_us_max = 0.0

@@ -137,3 +137,15 @@ def test_payload_overshoot_is_the_peak_after_release() -> None:
     alt[1400] = 1.2  # before the release: not counted
     m = metrics(flight(alt=alt, events=ev))
     assert m["payload_overshoot_pct"] == pytest.approx(20.0)
+
+
+def test_soft_fallback_share_from_the_outer_step_counters() -> None:
+    ct = np.arange(0, 30, 0.05)
+    outer = np.maximum(0.0, (ct - 5.0) * 20).round()  # 20 Hz outer steps from 5 s
+    soft = np.minimum(outer, np.maximum(0.0, (ct - 15.0) * 20).round())  # all soft from 15 s
+    fa = flight(counters=(ct, np.zeros(ct.size), np.zeros(ct.size)))
+    fa = FlightArrays(**{**{f: getattr(fa, f) for f in fa.__slots__}, "out_n": outer,
+                         "soft_n": soft})
+    m = metrics(fa)
+    assert m["soft_fallback_pct"] == pytest.approx(100 * soft[-1] / outer[-1])
+    assert 55 < m["soft_fallback_pct"] < 60  # ~14.95 of ~24.95 s
