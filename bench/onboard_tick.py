@@ -1,8 +1,15 @@
 """Benchmark of the onboard autopilot's tick (issue 4).
 
-Part 1, in process: ``Autopilot.tick`` on the emulator's physics (no sockets), take-off to
-0.8 m and hover, once per controller and QP solver; compute time per tick (median, p99,
-max) over the airborne ticks, and the MPC-step ticks alone (every ``MPC_TS_S``).
+Part 1, in process: ``Autopilot.tick`` (both parts, telemetry included) on the emulator's
+physics (no sockets), take-off to 0.8 m and hover, once per controller and QP solver. The
+headline figures are raw percentiles (p50, p99, max) of the compute time of every airborne
+tick of ONE flight (from 0.1 s after the take-off command, i.e. without the tick that builds
+the controllers), and the same over the MPC-step ticks alone (every ``MPC_TS_S``):
+preemption, garbage collection and cold caches stay in. Beside them, clearly named, "p99
+min-of-N": the deterministic flight is flown ``--repeat`` times, each tick keeps its fastest
+flight, and the p99 is taken over those minima (the cost when nothing interferes, which is not
+what the control loop sees). ``bench/inflight_tick.py`` puts these beside the autopilot's own
+TICK_US telemetry of real flights.
 
 Part 2, real time: ``sim-vehicle --realtime`` and the onboard loop (``OnboardProcess`` in its
 own interpreter, ``--realtime``) at 100, 250 and 500 Hz, this script as the ground station
@@ -10,15 +17,18 @@ own interpreter, ``--realtime``) at 100, 250 and 500 Hz, this script as the grou
 overruns (a tick later than one period), tick compute time p99, and the onboard process's
 peak RSS (``getrusage`` in that process).
 
-Targets (issue 4): tick p99 <= 300 us with the default MPC; 100 Hz lateness p99 <= 1 ms; peak
-RSS <= 150 MB. Prints Markdown tables. ``--rt-seconds`` shortens the real-time runs (issue: 30).
+Targets (issue 4): tick p99 (one flight) <= 300 us with the default MPC; 100 Hz lateness p99
+<= 1 ms; peak RSS <= 150 MB. Prints Markdown tables. ``--rt-seconds`` shortens the real-time
+runs (issue: 30).
 
-    .venv/bin/python bench/onboard_tick.py [--flight-s 10] [--rt-seconds 10] [--rates 100,250,500]
+    .venv/bin/python bench/onboard_tick.py [--flight-s 10] [--repeat 3] [--skip-rt]
+                                           [--rt-seconds 10] [--rates 100,250,500]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -28,6 +38,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,22 +65,37 @@ def _cmd(cmd: int, *p: float) -> object:
     return _ground(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *q))
 
 
-def in_process(controller: str, solver: str, flight_s: float, repeat: int = 1) -> dict[str, float]:
+def in_process(controller: str, solver: str, flight_s: float, repeat: int = 1) -> dict[str, Any]:
     """Tick compute times (us) over an in-process take-off and hover.
 
-    The flight is deterministic (seeded), so it is flown ``repeat`` times and each tick keeps
-    its fastest pass: the spread over ticks stays, a tick preempted by another process does not.
+    Headline (``median``, ``p99``, ``max``, ``mpc_*``): every airborne tick of the first
+    flight. The flight is deterministic (seeded); with ``repeat`` > 1 it is flown again and
+    ``p99_min`` is the p99 over each tick's fastest flight (NaN for one flight). ``telemetry``
+    holds the TICK_US and QP_US values the autopilot itself sent in the first flight.
     """
     passes = [_flight(controller, solver, flight_s) for _ in range(max(1, repeat))]
-    times = np.min([p[0] for p in passes], axis=0)
-    mpc = np.min([p[1] for p in passes], axis=0) if len(passes[0][1]) else np.array([math.nan])
-    a, m, alt = times, mpc, passes[0][2]
+    a, m = passes[0].times_us, passes[0].mpc_times_us
+    if not len(m):
+        m = np.array([math.nan])
+    p99_min = (float(np.percentile(np.min([p.times_us for p in passes], axis=0), 99))
+               if len(passes) > 1 else math.nan)
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
             "max": float(a.max()), "mpc_median": float(np.median(m)),
-            "mpc_p99": float(np.percentile(m, 99)), "alt_m": alt}
+            "mpc_p99": float(np.percentile(m, 99)), "p99_min": p99_min, "ticks": len(a),
+            "alt_m": passes[0].alt_m, "telemetry": passes[0].telemetry}
 
 
-def _flight(controller: str, solver: str, flight_s: float) -> tuple[np.ndarray, np.ndarray, float]:
+@dataclasses.dataclass(frozen=True, slots=True)
+class Flight:
+    """One in-process flight: per-tick compute times and what the autopilot reported."""
+
+    times_us: np.ndarray  # every airborne tick, from 0.1 s after the take-off command
+    mpc_times_us: np.ndarray  # the ticks of those that ran an MPC step
+    alt_m: float  # truth altitude at the end
+    telemetry: dict[str, np.ndarray]  # TICK_US / QP_US sent while flying (as in a log)
+
+
+def _flight(controller: str, solver: str, flight_s: float) -> Flight:
     sim = Simulator(VehicleParams.load().replace(payload_kg=0.0), seed=1)
     ap = Autopilot(ParamStore({"MDL_PAYLOAD_KG": 0.0, "CTRL_TYPE": CONTROLLERS.index(controller),
                                "MPC_SOLVER": SOLVERS.index(solver)}))
@@ -77,6 +103,7 @@ def _flight(controller: str, solver: str, flight_s: float) -> tuple[np.ndarray, 
                _cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 0.8)]
     ts_s = ap.params["MPC_TS_S"]
     times, mpc_times = [], []
+    telem: dict[str, list[float]] = {"TICK_US": [], "QP_US": []}
     n = int(round((0.5 + flight_s) * 100))
     for k in range(n):
         f = sim.sensors()
@@ -85,6 +112,7 @@ def _flight(controller: str, solver: str, flight_s: float) -> tuple[np.ndarray, 
         ground = pending if k == 50 else []
         inp = TickInputs(gyro_rad_s=np.array(f.imu.gyro_frd_rad_s), mocap=mocap,
                          battery_v=f.battery.voltage_v, ground=ground)
+        flying_before = ap.flying
         t0 = time.perf_counter()
         out = ap.tick(Now(f.t_s, f.t_s), inp)
         dt_us = (time.perf_counter() - t0) * 1e6
@@ -92,9 +120,17 @@ def _flight(controller: str, solver: str, flight_s: float) -> tuple[np.ndarray, 
             times.append(dt_us)
             if abs(f.t_s / ts_s - round(f.t_s / ts_s)) < 1e-6:
                 mpc_times.append(dt_us)
+        if flying_before:  # the samples a log shows after the "takeoff" text (build included)
+            for msg in out.to_ground:
+                if msg.get_type() == "NAMED_VALUE_FLOAT":
+                    name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
+                    name = name.rstrip("\x00")
+                    if name in telem:
+                        telem[name].append(float(msg.value))
         assert out.duty is not None
         sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
-    return np.array(times), np.array(mpc_times), sim.truth.alt_m
+    return Flight(np.array(times), np.array(mpc_times), sim.truth.alt_m,
+                  {k: np.array(v) for k, v in telem.items()})
 
 
 CHILD = r"""
@@ -181,25 +217,30 @@ def main() -> None:
     ap.add_argument("--rates", default="100,250,500", help="real-time loop rates Hz")
     ap.add_argument("--skip-rt", action="store_true", help="in-process part only")
     ap.add_argument("--repeat", type=int, default=3,
-                    help="in-process passes per row; each tick keeps its fastest pass")
+                    help="in-process flights per row: the headline is the first flight's; "
+                         "the 'p99 min-of-N' column keeps each tick's fastest of N flights")
     ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
                     help="also fly each rate under SCHED_FIFO priority N (onboard --rt-priority)")
     ns = ap.parse_args()
     rows = [("mpc", s) for s in SOLVERS] + [(c, "auto") for c in CONTROLLERS if c != "mpc"]
+    n = ns.repeat
     print(f"## Tick compute time in process ({ns.flight_s:g} s take-off + hover, 100 Hz; "
-          f"fastest of {ns.repeat} passes per tick)\n")
-    print("| controller | solver | median us | p99 us | max us | MPC-step median us | "
-          "MPC-step p99 us | p99 / default |")
-    print("|---|---|---|---|---|---|---|---|")
+          f"p50/p99/max over every airborne tick of one flight; p99 min-of-{n}: each tick's "
+          f"fastest of {n} flights)\n")
+    print(f"| controller | solver | ticks | p50 us | p99 us | max us | p99 min-of-{n} us | "
+          "MPC-step p50 us | MPC-step p99 us | p99 / default |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     base = None
     for ctrl, solver in rows:
-        r = _quiet(in_process, ctrl, solver, ns.flight_s, ns.repeat)
+        r = _quiet(in_process, ctrl, solver, ns.flight_s, n)
         base = base or r["p99"]
-        print(f"| {ctrl} | {solver} | {r['median']:.0f} | {r['p99']:.0f} | {r['max']:.0f} | "
-              f"{r['mpc_median']:.0f} | {r['mpc_p99']:.0f} | {r['p99'] / base:.2f} |", flush=True)
+        p99_min = "-" if math.isnan(r["p99_min"]) else f"{r['p99_min']:.0f}"
+        print(f"| {ctrl} | {solver} | {r['ticks']} | {r['median']:.0f} | {r['p99']:.0f} | "
+              f"{r['max']:.0f} | {p99_min} | {r['mpc_median']:.0f} | {r['mpc_p99']:.0f} | "
+              f"{r['p99'] / base:.2f} |", flush=True)
         if (ctrl, solver) == ("mpc", "auto"):
             first = r
-    print(f"\nissue 4 in process: default MPC tick p99 {first['p99']:.0f} us "
+    print(f"\nissue 4 in process: default MPC tick p99 {first['p99']:.0f} us over one flight "
           f"({'met' if first['p99'] <= 300 else 'NOT met'}: <= 300 us); "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if ns.skip_rt:
