@@ -217,8 +217,10 @@ def test_replay_at_rate_1_keeps_the_recorded_timing(flight: Flight) -> None:
 
 def _independent_metrics(path: Path) -> dict[str, float]:
     """max tilt, PWM min/max while armed, RMS tracking error, QP p50: computed here from the
-    raw channels (definitions of groundstation.metrics' docstring / DESIGN section 6)."""
+    raw channels (definitions of groundstation.metrics' docstring / DESIGN section 6): tracking
+    and tilt over every sample from the take-off command (its STATUSTEXT says t=) to the end."""
     truth, refs, tilt, pwm, qp = [], [], [], [], []
+    t_cmd_ms = math.inf
     armed = False
     with open(path, "rb") as f:
         for _s, ch, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
@@ -229,7 +231,10 @@ def _independent_metrics(path: Path) -> dict[str, float]:
             elif t == "/mavlink/1/1/SERVO_OUTPUT_RAW" and armed:
                 pwm += [d[f"servo{i}_raw"] / 20000.0 for i in (1, 2, 3, 4)]
             elif t == "/mavlink/1/25/ATTITUDE":
-                tilt.append(math.acos(math.cos(d["roll"]) * math.cos(d["pitch"])))
+                tilt.append((d["time_boot_ms"],
+                             math.acos(math.cos(d["roll"]) * math.cos(d["pitch"]))))
+            elif t == "/mavlink/1/1/STATUSTEXT" and d["text"].startswith("takeoff to"):
+                t_cmd_ms = min(t_cmd_ms, 1000.0 * float(d["text"].rsplit("t=", 1)[1]))
             elif t == "/mavlink/1/25/LOCAL_POSITION_NED":
                 truth.append((d["time_boot_ms"], d["x"], d["y"], d["z"]))
             elif t == "/mavlink/1/1/POSITION_TARGET_LOCAL_NED":
@@ -244,10 +249,11 @@ def _independent_metrics(path: Path) -> dict[str, float]:
         while j + 1 < len(refs) and refs[j + 1][0] <= tb:
             j += 1
             cur = refs[j]
-        if cur is None or cur[1] is None or -z <= 0.05:
+        if cur is None or cur[1] is None or tb < t_cmd_ms:
             continue
         sq.append((x - cur[1]) ** 2 + (y - cur[2]) ** 2 + (z - cur[3]) ** 2)
-    return {"max_tilt_rad": max(tilt), "pwm_min": min(pwm), "pwm_max": max(pwm),
+    return {"max_tilt_rad": max(v for tb, v in tilt if tb >= t_cmd_ms),
+            "pwm_min": min(pwm), "pwm_max": max(pwm),
             "rms_tracking_error_m": math.sqrt(sum(sq) / len(sq)),
             "qp_solve_us_p50": float(np.median(qp))}
 
