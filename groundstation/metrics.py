@@ -117,7 +117,7 @@ DEFINITIONS: dict[str, str] = {
     "floor_contacts_in_flight": "emulator floor-contact events in flight",
     "qp_solve_us_p50": "median QP time per tick (all axes), every QP_US sample",
     "qp_solve_us_p99": "99th percentile of the same",
-    "tick_us_p99": "99th percentile of TICK_US (slowest tick per telemetry period)",
+    "tick_us_p99": "99th percentile of TICK_US (every tick in the scenarios: TELEM_CTL_HZ 100)",
 }
 
 

@@ -82,9 +82,9 @@ METRIC_KEYS = (
     "mcap_path",
 )
 CRASH_TILT_RAD = 1.2
-# The runner's autopilot telemetry at the control rate, so every tick's duties are recorded
-# (hover thrust std); a scenario's [onboard] table may set it otherwise.
-RUNNER_ONBOARD_DEFAULTS = {"TELEM_RATE_HZ": 100.0}
+# The runner records the control outputs at the tick rate (every tick's duties and TICK_US:
+# hover thrust std, in-flight tick time); a scenario's [onboard] table may set it otherwise.
+RUNNER_ONBOARD_DEFAULTS = {"TELEM_CTL_HZ": 100.0}
 REMOVED_KEYS = {
     "tracking_window_s": "tracking error is over every sample from the take-off command to the "
     "end; declare hover holds as hold_windows_s",
@@ -509,6 +509,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 children.pin(plan[0])
                 affinity_before = _set_thread_affinity(plan[1])
             if not opts.realtime:
+                # time stops a few frames past the end, however far behind the ground reads
+                client.param_set("SIM_HOLD_AT_S", sc.duration_s + 0.05, component=SIM_COMPID)
                 client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)  # time starts now
         except ClientError as exc:
             dead = children.dead()

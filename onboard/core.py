@@ -191,6 +191,7 @@ class Autopilot:
         self._last_frame_wall: float | None = None
         self._sim_link_lost = False
         self._next_telem_s = 0.0
+        self._next_ctl_telem_s = 0.0
         self._next_hb_wall = -math.inf
         self._hb_state: tuple[bool, int] | None = None  # (armed, mode) of the last heartbeat
         self._next_slow_s = 0.0
@@ -1076,8 +1077,23 @@ class Autopilot:
             0,
         )
 
+    def _control_telemetry(self, t: float, out: list[Any]) -> None:
+        """SERVO_OUTPUT_RAW and TICK_US at TELEM_CTL_HZ (the scenarios: every tick)."""
+        if t + 1e-9 < self._next_ctl_telem_s:
+            return
+        self._next_ctl_telem_s = max(self._next_ctl_telem_s + 1.0 / self.params["TELEM_CTL_HZ"], t)
+        pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
+        pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
+        out.append(
+            mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
+        )
+        out.append(mavlink.MAVLink_named_value_float_message(
+            int(round(t * 1000)), b"TICK_US", float(self._tick_us)))
+        self._tick_us = 0.0  # TICK_US is the slowest tick of each of its periods
+
     def _telemetry(self, now: Now, est: Estimate, out: list[Any]) -> None:
         t = now.vehicle_s
+        self._control_telemetry(t, out)
         if t + 1e-9 < self._next_telem_s:
             return
         period_s = 1.0 / self.params["TELEM_RATE_HZ"]
@@ -1114,13 +1130,7 @@ class Autopilot:
                 0.0,
             )
         )
-        pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
-        pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
-        out.append(
-            mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
-        )
         for name, value in (
-            ("TICK_US", self._tick_us),
             ("QP_US", self._qp_us),
             ("QP_IT", float(self._qp_it)),
             ("LATE_US", self._late_us_max),
@@ -1131,7 +1141,6 @@ class Autopilot:
         ):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self._late_us_max = 0.0
-        self._tick_us = 0.0  # TICK_US is the slowest tick of each telemetry period
         if self.flying:
             for i, axis in enumerate(AXES):
                 cmd = self.last_cmd.get(axis)

@@ -141,6 +141,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FENCE_ALT_M", 3.0, 0.3, 1000.0, "fence ceiling m"),
     ParamSpec("GCS_SYSID", 255, 1, 255, "the ground sysid allowed to command", True),
     ParamSpec("TELEM_RATE_HZ", 20, 1, 100, "telemetry rate (vehicle time) Hz", True),
+    ParamSpec(
+        "TELEM_CTL_HZ", 20, 1, 500, "SERVO_OUTPUT_RAW and TICK_US rate (vehicle time) Hz", True
+    ),
     ParamSpec("ENV_TILT_RAD", 0.2618, 0.01, 1.5, "flight envelope |roll|,|pitch| rad (15 deg)"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}

@@ -454,6 +454,9 @@ class HilServer:
                                 self.stats.actuators_ok += 1
                                 self.sim.step(cmd)
                                 self.stats.steps += 1
+                                end = self.sim.hold_at_s
+                                if end is not None and self.sim.t_s + 1e-9 >= end:
+                                    self.sim.hold = True  # the flight's end: time stands here
                                 if cfg.speed is None:
                                     self.send_frame()
                                 else:

@@ -61,6 +61,10 @@ def _set_hold(sim: Simulator, v: float) -> None:
     sim.hold = bool(round(v))
 
 
+def _set_hold_at(sim: Simulator, v: float) -> None:
+    sim.hold_at_s = None if v < 0 else float(v)
+
+
 PARAMS: tuple[ParamSpec, ...] = (
     *(ParamSpec(f"SIM_MOT{i + 1}_EFF", 0.0, 1.0, False, _eff_getter(i), _eff_setter(i),
                 f"motor {i + 1} effectiveness (fault), applied now") for i in range(4)),
@@ -86,6 +90,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               _replace("mocap_drop_prob"), "mocap dropout probability per sample"),
     ParamSpec("SIM_HOLD", 0.0, 1.0, True, lambda s: float(s.hold), _set_hold,
               "lockstep: 1 = time held at the current frame (start with --hold), 0 = run"),
+    ParamSpec("SIM_HOLD_AT_S", -1.0, 1e6, False,
+              lambda s: -1.0 if s.hold_at_s is None else s.hold_at_s, _set_hold_at,
+              "lockstep: hold time once it reaches this many s (-1 = never): a flight ends "
+              "there however far behind the ground is"),
 )
 PARAM_INDEX: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}
 

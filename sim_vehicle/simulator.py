@@ -85,6 +85,7 @@ class Simulator:
         p = self.params
         self.frame = 0
         self.hold = False  # lockstep hold (SIM_HOLD): the HIL server does not step while set
+        self.hold_at_s: float | None = None  # SIM_HOLD_AT_S: hold once time reaches it
         self.payload_attached = p.payload_kg > 0
         self._payload_kg = p.payload_kg
         mass = p.mass_kg + (self._payload_kg if self.payload_attached else 0.0)

@@ -345,6 +345,14 @@ def test_hold_keeps_time_at_zero_until_sim_hold_is_cleared(tmp_path: Any) -> Non
         times.clear()
         frames(20, reply=True)
         assert max(times) >= 10 * 10_000  # running again: 10 ms per answered frame
+        # SIM_HOLD_AT_S: time stops at the flight's end however many replies come
+        t_end_us = max(times) + 5 * 10_000
+        link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_HOLD_AT_S",
+                                                    t_end_us / 1e6, 9))
+        times.clear()
+        frames(40, reply=True)
+        assert max(times) == t_end_us
+        assert times[-10:] == [t_end_us] * 10
     finally:
         link.close()
         proc.terminate()
