@@ -99,7 +99,7 @@ SPECS: tuple[ParamSpec, ...] = (
         0.999,
         "north/east observer poles inside this radius (Eq. 2.49-2.51)",
     ),
-    ParamSpec("MPC_OBS_A_ALT", 0.3, 0.05, 0.999, "altitude observer poles inside this radius"),
+    ParamSpec("MPC_OBS_A_ALT", 0.8, 0.05, 0.999, "altitude observer poles inside this radius"),
     ParamSpec(
         "EMPC_TREF_S", 5.0, 0.01, 50.0,
         "efficient MPC altitude reference time constant s (Table 4.1)",
