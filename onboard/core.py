@@ -47,6 +47,15 @@ PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
 MIN_STREAM_HZ = 2.0
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 FORCE_DISARM_MAGIC = 21196
+# POSITION_TARGET_LOCAL_NED telemetry: position and velocity in use (the velocity is zero
+# without a feed-forward); acceleration, yaw and yaw rate ignored.
+TARGET_MASK_POS_VEL = (
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
 
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -993,15 +1002,12 @@ class Autopilot:
             roll_c = max(-env, min(env, roll_c))
         roll, pitch = float(est.euler_rad[0]), float(est.euler_rad[1])
         tilt_comp = max(0.5, math.cos(roll) * math.cos(pitch))
+        # No 1/effectiveness here: the outer controllers carry a fault notice in their model
+        # gain (set_effectiveness in _build_controllers), so their Lift already makes up for it.
         thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
-        if self._effectiveness < 1.0 and not self._ctrl_scales_gain():
-            thrust_n /= self._effectiveness
         mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
         d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
         return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
-
-    def _ctrl_scales_gain(self) -> bool:
-        return True  # the outer controllers take the effectiveness into their model gain
 
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self) -> Any:
@@ -1069,7 +1075,7 @@ class Autopilot:
             mavlink.MAVLink_position_target_local_ned_message(
                 ms,
                 mavlink.MAV_FRAME_LOCAL_NED,
-                0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
+                TARGET_MASK_POS_VEL,
                 tg.north_m,
                 tg.east_m,
                 -self.ref_alt_m,
