@@ -116,7 +116,6 @@ SPECS: tuple[ParamSpec, ...] = (
     # fault tolerance
     ParamSpec("FTC_EFF", 1.0, 0.05, 1.0, "fault notice: actuator effectiveness now (section 4.4)"),
     ParamSpec("FTC_RELAX", 1, 0, 1, "relax du bounds on a fault notice", True),
-    ParamSpec("FTC_EST_EN", 0, 0, 1, "onboard effectiveness estimator", True),
     ParamSpec("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (as PX4)", True),
     # failsafes
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),

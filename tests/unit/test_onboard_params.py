@@ -1,9 +1,12 @@
 """The autopilot's parameter table and its validation."""
 
+import ast
 import math
+from pathlib import Path
 
 import pytest
 
+import onboard
 from onboard.params import SPECS, ParamError, ParamStore
 
 
@@ -49,3 +52,34 @@ def test_toml_loads_enums_by_name(tmp_path):
     p.write_text('CTRL_TYPE = "fuzzy"\n')
     with pytest.raises(ParamError, match="fuzzy"):
         ParamStore.from_toml(p)
+
+
+def _code_strings(root: Path) -> set[str]:
+    """String literals of the onboard code outside the parameter table (docstrings left out)."""
+    found: set[str] = set()
+    for path in root.rglob("*.py"):
+        if path.name == "params.py" and path.parent == root:
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        docstrings = {
+            id(n.value)
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)
+        }
+        found |= {
+            n.value
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings
+        }
+    return found
+
+
+def test_every_served_parameter_is_read_by_the_autopilot_code():
+    """No stub parameters: each name in the table appears as a literal in the code that uses
+    it (FTC_EST_EN was served with nothing behind it)."""
+    strings = _code_strings(Path(onboard.__file__).parent)
+    unread = [s.name for s in SPECS if s.name not in strings]
+    assert unread == []
+    assert "FTC_EST_EN" not in {s.name for s in SPECS}
+    with pytest.raises(ParamError, match="no parameter 'FTC_EST_EN'"):
+        ParamStore().set("FTC_EST_EN", 1.0)
