@@ -47,15 +47,15 @@ PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
 MIN_STREAM_HZ = 2.0
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 FORCE_DISARM_MAGIC = 21196
-# POSITION_TARGET_LOCAL_NED telemetry: position and velocity in use (the velocity is zero
-# without a feed-forward); acceleration, yaw and yaw rate ignored.
-TARGET_MASK_POS_VEL = (
+# POSITION_TARGET_LOCAL_NED telemetry: position, velocity (zero without a feed-forward) and
+# yaw in use; acceleration and yaw rate ignored.
+TARGET_MASK_POS_VEL_YAW = (
     mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
+YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -108,12 +108,18 @@ class TickOutputs:
 
 @dataclasses.dataclass(slots=True)
 class Target:
-    """The position set-point in NED, with an optional velocity feed-forward."""
+    """The position set-point in NED, with an optional velocity feed-forward and yaw.
+
+    ``yaw_rad`` is a NED yaw set-point (clockwise seen from above, 0 = north); None keeps the
+    yaw set-point in effect (``Autopilot.yaw_sp_rad``): take-off, mission items, LOITER, LAND
+    and RTL hold the yaw the vehicle was last given.
+    """
 
     north_m: float = 0.0
     east_m: float = 0.0
     alt_m: float = 0.0
     vel_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float | None = None
 
 
 class Autopilot:
@@ -180,6 +186,7 @@ class Autopilot:
         self.payload_attached = params["MDL_PAYLOAD_KG"] > 0
         self.servo = SERVO_HOLD
         self.target = Target()
+        self.yaw_sp_rad = 0.0  # NED yaw set-point in effect (rad, [-pi, pi)); 0 from arming
         self.home = (0.0, 0.0)
         self.ramp: tuple[float, float] | None = None  # (alt target, rate m/s) for take-off/land
         self.ref_alt_m = 0.0
@@ -515,6 +522,7 @@ class Autopilot:
         self.flying = False
         self.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
         self.target = Target(self.home[0], self.home[1], 0.0)
+        self.yaw_sp_rad = 0.0
         self._event(mavlink.MAV_SEVERITY_INFO, "armed")
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -619,6 +627,7 @@ class Autopilot:
         mask = msg.type_mask
         ignore_pos = mask & 0b111 == 0b111
         ignore_vel = mask & 0b111000 == 0b111000
+        ignore_yaw = bool(mask & YAW_IGNORE)
         if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED,):
             self.counters["refused_setpoints"] += 1
             self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: frame")
@@ -627,6 +636,7 @@ class Autopilot:
         if (
             (not ignore_pos and not all(math.isfinite(v) for v in vals[:3]))
             or (not ignore_vel and not all(math.isfinite(v) for v in vals[3:]))
+            or (not ignore_yaw and not math.isfinite(msg.yaw))
             or (ignore_pos and ignore_vel)
         ):
             self.counters["refused_setpoints"] += 1
@@ -642,6 +652,7 @@ class Autopilot:
                 self.counters["refused_setpoints"] += 1
                 self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: outside fence")
                 return
+        yaw = None if ignore_yaw else float(msg.yaw)
         if ignore_pos:
             est = self.estimator.estimate()
             tgt = Target(
@@ -649,10 +660,11 @@ class Autopilot:
                 float(est.pos_ned_m[1]),
                 est.alt_m,
                 (msg.vx, msg.vy, msg.vz),
+                yaw,
             )
         else:
             vel = (0.0, 0.0, 0.0) if ignore_vel else (msg.vx, msg.vy, msg.vz)
-            tgt = Target(msg.x, msg.y, -msg.z, vel)
+            tgt = Target(msg.x, msg.y, -msg.z, vel, yaw)
         # A stream slower than 2 Hz is refused: a set-point applies once the one before it
         # came within 0.5 s (wall clock).
         prev = self._last_sp_wall
@@ -906,22 +918,23 @@ class Autopilot:
                 self.ref_alt_m = max(goal, self.ref_alt_m - rate * ts)
             if self.ref_alt_m == goal and goal > 0.0:  # a landing ramp stays until touch-down
                 self.ramp = None
-            self.target = Target(
-                self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s
-            )
+            self.target = dataclasses.replace(self.target, alt_m=self.ref_alt_m)
         else:
             self.ref_alt_m = self.target.alt_m
             if any(self.target.vel_ned_m_s):
                 vn, ve, vd = self.target.vel_ned_m_s
-                self.target = Target(
-                    self.target.north_m + vn * ts,
-                    self.target.east_m + ve * ts,
-                    self.target.alt_m - vd * ts,
-                    self.target.vel_ned_m_s,
+                tg = self.target
+                self.target = dataclasses.replace(
+                    tg,
+                    north_m=tg.north_m + vn * ts,
+                    east_m=tg.east_m + ve * ts,
+                    alt_m=tg.alt_m - vd * ts,
                 )
                 self.ref_alt_m = self.target.alt_m
 
     def _control(self, t_s: float, est: Estimate) -> np.ndarray:
+        if self.target.yaw_rad is not None:  # a target with a yaw: it becomes the set-point
+            self.yaw_sp_rad = _wrap_pi(self.target.yaw_rad)
         if not self.armed:
             return np.full(4, PWM_STOP)
         if not self.flying:
@@ -1005,7 +1018,11 @@ class Autopilot:
         # No 1/effectiveness here: the outer controllers carry a fault notice in their model
         # gain (set_effectiveness in _build_controllers), so their Lift already makes up for it.
         thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
-        mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
+        # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
+        # [-pi, pi), so the vehicle turns the short way.
+        mc = self.attitude.update(
+            est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, self.yaw_sp_rad), thrust_n
+        )
         d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
         return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
 
@@ -1075,7 +1092,7 @@ class Autopilot:
             mavlink.MAVLink_position_target_local_ned_message(
                 ms,
                 mavlink.MAV_FRAME_LOCAL_NED,
-                TARGET_MASK_POS_VEL,
+                TARGET_MASK_POS_VEL_YAW,
                 tg.north_m,
                 tg.east_m,
                 -self.ref_alt_m,
@@ -1083,7 +1100,7 @@ class Autopilot:
                 0.0,
                 0.0,
                 0.0,
-                0.0,
+                self.yaw_sp_rad,
                 0.0,
             )
         )
@@ -1138,6 +1155,11 @@ class Autopilot:
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
             out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    """An angle in [-pi, pi) (rad)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _floats(a: Any) -> list[float]:

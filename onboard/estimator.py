@@ -18,6 +18,8 @@ import numpy as np
 from onboard.control.linalg import solve_discrete_are
 from qball_common.frames import FloatArray
 
+_TWO_PI = 2.0 * math.pi
+
 
 @dataclasses.dataclass(slots=True)
 class Estimate:
@@ -149,7 +151,7 @@ class Estimator:
         qr = q * sr + r * cr
         x[6] = roll + dt * (p + qr * tp)
         x[7] = pitch + dt * (q * cr - r * sr)
-        x[8] += dt * (qr / cp)
+        x[8] = (x[8] + dt * (qr / cp) + math.pi) % _TWO_PI - math.pi  # yaw kept in [-pi, pi)
 
     def correct_mocap(self, t_s: float, pos_ned_m: FloatArray, quat: FloatArray) -> None:
         """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z]) taken at
@@ -185,7 +187,8 @@ class Estimator:
             g = self.att_gain
             x[6] += g * (roll - x[6])
             x[7] += g * (pitch - x[7])
-            x[8] += g * (((yaw - x[8]) + math.pi) % (2 * math.pi) - math.pi)
+            y8 = x[8] + g * (((yaw - x[8]) + math.pi) % _TWO_PI - math.pi)
+            x[8] = (y8 + math.pi) % _TWO_PI - math.pi
         self._last_mocap_s = t_s
 
     def estimate(self) -> Estimate:

@@ -70,6 +70,10 @@ class AttitudeConfig:
         payload) leaves against the proportional LQR.
     int_limit_n_m : (roll, pitch, yaw)
         Bound on the integral torque (N m), >= 0: anti-windup.
+    int_band_rad : (roll, pitch, yaw)
+        The integral runs only while the wrapped angle error is within this band (rad), > 0
+        (inf: always). Yaw 0.1: a yaw set-point step (e.g. 45 deg) would otherwise wind the
+        integral up during the turn and leave a 2 deg overshoot that takes seconds to bleed off.
     """
 
     inertia_kg_m2: tuple[float, float, float] = (0.03, 0.04, 0.03)
@@ -86,6 +90,7 @@ class AttitudeConfig:
     r_torque: tuple[float, float, float] = (16.0, 16.0, 16.0)
     ki_angle: tuple[float, float, float] = (0.0, 0.0, 0.0)
     int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 0.15)
+    int_band_rad: tuple[float, float, float] = (math.inf, math.inf, 0.1)
 
     def __post_init__(self) -> None:
         _triple("inertia_kg_m2", self.inertia_kg_m2, positive=True)
@@ -101,6 +106,9 @@ class AttitudeConfig:
         _triple("r_torque", self.r_torque, positive=True)
         _triple("ki_angle", self.ki_angle, positive=False)
         _triple("int_limit_n_m", self.int_limit_n_m, positive=False)
+        if len(self.int_band_rad) != 3 or not all(b > 0 for b in self.int_band_rad):
+            raise ValueError(f"int_band_rad must be 3 values > 0 (inf allowed), got "
+                             f"{self.int_band_rad}")
 
     @property
     def dt_s(self) -> float:
@@ -261,8 +269,10 @@ class AttitudeController:
         ki = self.config.ki_angle
         if ki[0] or ki[1] or ki[2]:
             dt, lim_i, acc = self.config.dt_s, self.config.int_limit_n_m, self._int
+            band = self.config.int_band_rad
             for i, e in enumerate((e_r, e_p, e_y)):
-                acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
+                if -band[i] <= e <= band[i]:
+                    acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
             tau_r += acc[0]
             tau_p += acc[1]
             tau_y += acc[2]

@@ -39,6 +39,7 @@ class _RefEstimator:
             [0.0, math.sin(roll) / math.cos(pitch), math.cos(roll) / math.cos(pitch)],
         ])
         self.euler = self.euler + DT * (T @ np.array([p, q, r]))
+        self.euler[2] = math.remainder(self.euler[2], 2 * math.pi)  # yaw reported in [-pi, pi]
 
     def correct(self, pos: np.ndarray, quat: np.ndarray) -> None:
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
@@ -52,6 +53,7 @@ class _RefEstimator:
         d = e - self.euler
         d[2] = math.remainder(d[2], 2 * math.pi)
         self.euler = self.euler + self.gain * d
+        self.euler[2] = math.remainder(self.euler[2], 2 * math.pi)
 
 
 def _riccati_gain(q_acc: float = 2.0, r_pos: float = 0.001) -> np.ndarray:
@@ -80,7 +82,7 @@ def test_fast_path_matches_numpy_reference_on_random_flight() -> None:
     truth = np.array([0.0, 0.0, 3.05])  # yaw near +pi, so the wrap is exercised
     pos = np.array([1.0, -2.0, -1.0])
     vel = rng.normal(0.0, 0.5, 3)
-    worst = 0.0
+    worst = yaw_max = 0.0
     for k in range(3000):
         gyro = rng.normal(0.0, 0.4, 3)
         truth = truth + DT * gyro * np.array([1.0, 1.0, 3.0])
@@ -96,10 +98,14 @@ def test_fast_path_matches_numpy_reference_on_random_flight() -> None:
             est.correct_mocap(t, p_meas, q)
             ref.correct(p_meas, q)
         s = est.estimate()
-        for got, want in ((s.pos_ned_m, ref.x[:, 0]), (s.vel_ned_m_s, ref.x[:, 1]),
-                          (s.euler_rad, ref.euler), (s.rates_rad_s, ref.rates)):
-            worst = max(worst, float(np.max(np.abs(got - want))))
+        d_euler = s.euler_rad - ref.euler
+        d_euler[2] = math.remainder(d_euler[2], 2 * math.pi)  # -pi and +pi are one yaw
+        for d in (s.pos_ned_m - ref.x[:, 0], s.vel_ned_m_s - ref.x[:, 1], d_euler,
+                  s.rates_rad_s - ref.rates):
+            worst = max(worst, float(np.max(np.abs(d))))
+        yaw_max = max(yaw_max, abs(float(s.euler_rad[2])))
     assert worst < 1e-12
+    assert yaw_max <= math.pi  # the estimate's yaw never leaves [-pi, pi] (ATTITUDE's range)
     assert est.rejected_gyro == 0 and est.rejected_mocap == 0
     # and the filter tracks: velocity error small, yaw wrapped into (-pi, pi]
     s = est.estimate()
