@@ -70,10 +70,12 @@ class AttitudeConfig:
         payload) leaves against the proportional LQR.
     int_limit_n_m : (roll, pitch, yaw)
         Bound on the integral torque (N m), >= 0: anti-windup.
-    int_band_rad : (roll, pitch, yaw)
-        The integral runs only while the wrapped angle error is within this band (rad), > 0
-        (inf: always). Yaw 0.1: a yaw set-point step (e.g. 45 deg) would otherwise wind the
-        integral up during the turn and leave a 2 deg overshoot that takes seconds to bleed off.
+    int_band_rad, int_rest_rad_s : (roll, pitch, yaw)
+        Conditional integration: the integral runs while the wrapped angle error is within
+        ``int_band_rad`` (rad) or the body rate within ``int_rest_rad_s`` (rad/s); both > 0,
+        inf allowed. Yaw 0.1 and 0.1: a yaw set-point step (45 deg) wound the integral up during
+        the turn and left a 2.3 deg overshoot that took > 10 s to bleed off; an error that
+        persists at rest (a weak motor's yaw torque) is still integrated away.
     """
 
     inertia_kg_m2: tuple[float, float, float] = (0.03, 0.04, 0.03)
@@ -91,6 +93,7 @@ class AttitudeConfig:
     ki_angle: tuple[float, float, float] = (0.0, 0.0, 0.0)
     int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 0.15)
     int_band_rad: tuple[float, float, float] = (math.inf, math.inf, 0.1)
+    int_rest_rad_s: tuple[float, float, float] = (math.inf, math.inf, 0.1)
 
     def __post_init__(self) -> None:
         _triple("inertia_kg_m2", self.inertia_kg_m2, positive=True)
@@ -106,9 +109,10 @@ class AttitudeConfig:
         _triple("r_torque", self.r_torque, positive=True)
         _triple("ki_angle", self.ki_angle, positive=False)
         _triple("int_limit_n_m", self.int_limit_n_m, positive=False)
-        if len(self.int_band_rad) != 3 or not all(b > 0 for b in self.int_band_rad):
-            raise ValueError(f"int_band_rad must be 3 values > 0 (inf allowed), got "
-                             f"{self.int_band_rad}")
+        for name in ("int_band_rad", "int_rest_rad_s"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(b > 0 for b in v):
+                raise ValueError(f"{name} must be 3 values > 0 (inf allowed), got {v}")
 
     @property
     def dt_s(self) -> float:
@@ -269,9 +273,9 @@ class AttitudeController:
         ki = self.config.ki_angle
         if ki[0] or ki[1] or ki[2]:
             dt, lim_i, acc = self.config.dt_s, self.config.int_limit_n_m, self._int
-            band = self.config.int_band_rad
-            for i, e in enumerate((e_r, e_p, e_y)):
-                if -band[i] <= e <= band[i]:
+            band, rest = self.config.int_band_rad, self.config.int_rest_rad_s
+            for i, (e, w) in enumerate(((e_r, w0), (e_p, w1), (e_y, w2))):
+                if -band[i] <= e <= band[i] or -rest[i] <= w <= rest[i]:
                     acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
             tau_r += acc[0]
             tau_p += acc[1]

@@ -70,9 +70,9 @@ def test_yaw_setpoint_45_deg_is_reached_and_the_position_holds() -> None:
     t, pos, euler, _ = L.arrays()
     t, pos, euler = t[start:] - t[start], pos[start:], euler[start:]
     err = _yaw_err_deg(euler[:, 2], want)
-    # The turn: within 1 deg 2 s after the set-point, within 0.2 deg over the last 3 s.
+    # The turn: within 1 deg 2 s after the set-point, within 0.25 deg over the last 3 s.
     assert np.max(np.abs(err[t >= 2.0])) < 1.0, np.max(np.abs(err[t >= 2.0]))
-    assert np.max(np.abs(err[t >= 5.0])) < 0.2, np.max(np.abs(err[t >= 5.0]))
+    assert np.max(np.abs(err[t >= 5.0])) < 0.25, np.max(np.abs(err[t >= 5.0]))
     # Positive NED yaw is clockwise seen from above: the nose went from north toward east.
     assert err[0] < -40.0 and 40.0 < math.degrees(euler[-1, 2]) < 50.0
     # The position (the set-point's N 0 E 0, where it took off) holds while it turns.

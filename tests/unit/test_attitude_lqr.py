@@ -181,26 +181,32 @@ def test_update_rejects_bad_inputs_with_named_field() -> None:
     np.testing.assert_array_equal(ctl.effectiveness, np.ones(4))
 
 
-def test_yaw_integral_runs_only_within_its_band() -> None:
-    """Conditional integration on yaw (int_band_rad 0.1): a 0.5 rad yaw error (a set-point
-    step) leaves the integral at zero, so the controller is the pure LQR; a 0.05 rad error
-    integrates at once."""
+def test_yaw_integral_is_held_while_turning_far_from_the_command() -> None:
+    """Conditional integration on yaw (int_band_rad 0.1, int_rest_rad_s 0.1): a 0.5 rad yaw
+    error while turning at 1 rad/s (a set-point step) leaves the integral at zero, so the
+    controller is the pure LQR; the same error at rest (a weak motor's yaw torque), or a
+    0.05 rad error while turning, integrates at once."""
     f0 = np.full(4, 3.4)
     plain, with_i = AttitudeController(), AttitudeController(ki_angle=(1.0, 1.0, 0.5))
     assert with_i.config.int_band_rad == (math.inf, math.inf, 0.1)
+    assert with_i.config.int_rest_rad_s == (math.inf, math.inf, 0.1)
     plain.reset(f0)
     with_i.reset(f0)
     for _ in range(50):
-        a = plain.update((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
-        b = with_i.update((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
+        a = plain.update((0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 13.7)
+        b = with_i.update((0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 13.7)
         np.testing.assert_array_equal(a.torque_frd_n_m, b.torque_frd_n_m)
-    plain.reset(f0)
-    with_i.reset(f0)
-    a = plain.update((0.0, 0.0, 0.05), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
-    b = with_i.update((0.0, 0.0, 0.05), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
-    assert not a.saturated and not b.saturated
-    # one step of -ki e dt on the yaw torque, nothing on roll and pitch
-    assert b.torque_frd_n_m[2] - a.torque_frd_n_m[2] == pytest.approx(-0.5 * 0.05 * 0.01, abs=1e-12)
-    np.testing.assert_allclose(b.torque_frd_n_m[:2], a.torque_frd_n_m[:2], atol=1e-15)
+    for e, w in ((0.5, 0.0), (0.05, 1.0)):
+        plain.reset(f0)
+        with_i.reset(f0)
+        a = plain.update((0.0, 0.0, e), (0.0, 0.0, w), (0.0, 0.0, 0.0), 13.7)
+        b = with_i.update((0.0, 0.0, e), (0.0, 0.0, w), (0.0, 0.0, 0.0), 13.7)
+        assert not a.saturated and not b.saturated
+        # one step of -ki e dt on the yaw torque, nothing on roll and pitch
+        assert b.torque_frd_n_m[2] - a.torque_frd_n_m[2] == pytest.approx(-0.5 * e * 0.01,
+                                                                           abs=1e-12)
+        np.testing.assert_allclose(b.torque_frd_n_m[:2], a.torque_frd_n_m[:2], atol=1e-15)
     with pytest.raises(ValueError, match="int_band_rad"):
         AttitudeController(int_band_rad=(1.0, 0.0, 0.1))
+    with pytest.raises(ValueError, match="int_rest_rad_s"):
+        AttitudeController(int_rest_rad_s=(1.0, 1.0, math.nan))
