@@ -45,6 +45,9 @@ SERVO_HOLD = 1.0
 SERVO_RELEASE = -1.0
 PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
 MIN_STREAM_HZ = 2.0
+BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
+UINT16_MAX = 65535
+INT16_MAX = 32767
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 FORCE_DISARM_MAGIC = 21196
 # POSITION_TARGET_LOCAL_NED telemetry: position, velocity (zero without a feed-forward) and
@@ -67,18 +70,36 @@ class Now:
     wall_s: float
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class Battery:
+    """The pack as the vehicle's battery monitor reports it (the emulator's BATTERY_STATUS).
+
+    ``voltage_v`` pack voltage (V); ``current_a`` (A), ``consumed_mah`` (mAh) and
+    ``remaining_pct`` (0..100) None where unknown; ``cells_mv`` the cell voltages (mV) as
+    measured, () when only the total is known.
+    """
+
+    voltage_v: float
+    current_a: float | None = None
+    consumed_mah: float | None = None
+    remaining_pct: int | None = None
+    cells_mv: tuple[int, ...] = ()
+
+
 @dataclasses.dataclass(slots=True)
 class TickInputs:
     """What arrived since the last tick.
 
     ``gyro_rad_s`` is set when a new HIL_SENSOR frame arrived (a control tick); None for a
-    housekeeping tick (messages and link failsafes only, no actuator output).
+    housekeeping tick (messages and link failsafes only, no actuator output). ``battery`` is
+    the latest battery report; ``battery_v`` a bare pack voltage (V) when that is all there is.
     """
 
     gyro_rad_s: np.ndarray | None = None
     accel_m_s2: np.ndarray | None = None
     mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
     battery_v: float | None = None
+    battery: Battery | None = None
     ground: list[Any] = dataclasses.field(default_factory=list)
     late_us: float = 0.0
     frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive
@@ -226,6 +247,8 @@ class Autopilot:
         self._fence_breached = False
         self._batt_low = False
         self._battery_v = math.nan
+        self._battery: Battery | None = None
+        self._next_batt_s = 0.0
         self._last_command: tuple[tuple[Any, ...], int] | None = None
         self._u_mean: dict[str, float] = {}
         self.counters = {
@@ -282,7 +305,11 @@ class Autopilot:
                 if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     to_ground.append(self._ack(msg, mavlink.MAV_RESULT_FAILED))
         to_ground.extend(self.missions.service(now.wall_s))
-        if inputs.battery_v is not None:
+        if inputs.battery is not None:
+            self._battery = inputs.battery
+            self._battery_v = inputs.battery.voltage_v
+        elif inputs.battery_v is not None:
+            self._battery = Battery(inputs.battery_v)
             self._battery_v = inputs.battery_v
         self._check_link_failsafes(now)
         duty = None
@@ -1046,15 +1073,24 @@ class Autopilot:
             | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         )
         healthy = 0 if self._sim_link_lost else sensors
-        volt = int(self._battery_v * 1000) if math.isfinite(self._battery_v) else 65535
+        if self._battery is not None:  # the same numbers as BATTERY_STATUS
+            sensors |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            if not self._batt_low and not self._sim_link_lost:
+                healthy |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        volt = (
+            min(UINT16_MAX - 1, max(0, int(self._battery_v * 1000)))
+            if math.isfinite(self._battery_v)
+            else UINT16_MAX
+        )
+        _, current_ca, _, remaining = self._battery_fields()
         return mavlink.MAVLink_sys_status_message(
             sensors,
             sensors,
             healthy,
             int(min(1000, self._tick_us / 10)),
             volt,
-            -1,
-            -1,
+            current_ca,
+            remaining,
             0,
             0,
             0,
@@ -1062,6 +1098,56 @@ class Autopilot:
             0,
             0,
             0,
+            0,
+            0,
+        )
+
+    def _battery_fields(self) -> tuple[list[int], int, int, int]:
+        """(voltages[10] mV, current cA, consumed mAh, remaining %) as BATTERY_STATUS has them,
+        the MAVLink "unknown" value (UINT16_MAX, -1) where the battery monitor gave none."""
+        b = self._battery
+        if b is None or not math.isfinite(b.voltage_v):
+            return [UINT16_MAX] * 10, -1, -1, -1
+        if b.cells_mv:
+            volts = [min(UINT16_MAX - 1, max(1, int(v))) for v in b.cells_mv[:10]]
+        else:  # total only: cell 0, spilling (UINT16_MAX - 1) at a time into the next cells
+            mv = max(0, int(round(b.voltage_v * 1000.0)))
+            volts = []
+            while mv > UINT16_MAX - 1 and len(volts) < 9:
+                volts.append(UINT16_MAX - 1)
+                mv -= UINT16_MAX - 1
+            volts.append(min(mv, UINT16_MAX - 1))
+        volts += [UINT16_MAX] * (10 - len(volts))
+        current = -1
+        if b.current_a is not None and math.isfinite(b.current_a):
+            current = min(32767, max(0, int(round(b.current_a * 100.0))))
+        consumed = -1
+        if b.consumed_mah is not None and math.isfinite(b.consumed_mah):
+            consumed = min(2**31 - 1, max(0, int(round(b.consumed_mah))))
+        remaining = -1 if b.remaining_pct is None else min(100, max(0, int(b.remaining_pct)))
+        return volts, current, consumed, remaining
+
+    def _battery_status(self) -> Any:
+        volts, current, consumed, remaining = self._battery_fields()
+        if self._battery is None:
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+        elif self._batt_low:  # below FS_BATT_V: the failsafe is landing
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        else:
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_OK
+        return mavlink.MAVLink_battery_status_message(
+            0,
+            mavlink.MAV_BATTERY_FUNCTION_ALL,
+            mavlink.MAV_BATTERY_TYPE_LIPO,
+            INT16_MAX,  # temperature not measured
+            volts,
+            current,
+            consumed,
+            -1,  # energy consumed: not estimated
+            remaining,
+            0,  # time remaining: not estimated
+            state,
+            [0, 0, 0, 0],  # no cells 11-14
             0,
             0,
         )
@@ -1143,6 +1229,9 @@ class Autopilot:
                             int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data
                         )
                     )
+        if t + 1e-9 >= self._next_batt_s:
+            self._next_batt_s = t + BATTERY_PERIOD_S
+            out.append(self._battery_status())
         if t + 1e-9 >= self._next_slow_s:
             self._next_slow_s = t + 0.2
             if self.missions.items and self.mode == MODES["AUTO"]:
@@ -1189,4 +1278,4 @@ def _param_id(raw: Any) -> str:
     return str(raw).split("\x00", 1)[0].strip()
 
 
-__all__ = ["Autopilot", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]
+__all__ = ["Autopilot", "Battery", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]

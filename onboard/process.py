@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.core import Autopilot, Now, TickInputs
+from onboard.core import Autopilot, Battery, Now, TickInputs
 from onboard.params import ParamError, ParamStore
 from qball_common import mavraw
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
@@ -57,7 +57,8 @@ _BATTERY = mavlink.MAVLink_battery_status_message
 _ACK = mavlink.MAVLink_command_ack_message
 _HS_IX = mavraw.field_index(_HIL_SENSOR, ["time_usec", "xacc", "xgyro"])
 _MC_IX = mavraw.field_index(_MOCAP, ["time_usec", "q", "x"])
-_BAT_IX = mavraw.field_index(_BATTERY, ["voltages"])[0]
+_BAT_IX = mavraw.field_index(
+    _BATTERY, ["voltages", "current_battery", "current_consumed", "battery_remaining"])
 _DECODED_IDS = {_ACK.id}  # unpacked by pymavlink (rare); sensors are unpacked inline
 
 
@@ -304,7 +305,8 @@ class OnboardProcess:
                                                np.array(v[q:q + 4], dtype=float)))
                 elif mid == _BATTERY.id:
                     v = mavraw.payload_fields(data, fr)
-                    self._battery(v[_BAT_IX:_BAT_IX + 10])
+                    iv, ic, im, ir = _BAT_IX
+                    self._battery(v[iv:iv + 10], v[ic], v[im], v[ir])
                 elif mid in _DECODED_IDS or any(g.signing is not None for g in self.gcs):
                     try:  # CRC already checked; the codec builds the message object
                         msg = sim.mav.decode(bytearray(data[fr.start:fr.end]))
@@ -344,10 +346,19 @@ class OnboardProcess:
         self._have_sensor = True
         self._frame_wall = time.monotonic()
 
-    def _battery(self, voltages: Sequence[int]) -> None:
-        cells = [v for v in voltages if v != 65535]
+    def _battery(self, voltages: Sequence[int], current_ca: int, consumed_mah: int,
+                 remaining_pct: int) -> None:
+        """The emulator's BATTERY_STATUS: cells in mV (UINT16_MAX unused; a total in cell 0
+        when the cells are not measured), current in cA, -1 where unknown."""
+        cells = tuple(int(v) for v in voltages if v != 65535)
         if cells:
-            self._inputs.battery_v = sum(cells) / 1000.0
+            self._inputs.battery = Battery(
+                sum(cells) / 1000.0,
+                current_ca / 100.0 if current_ca >= 0 else None,
+                float(consumed_mah) if consumed_mah >= 0 else None,
+                int(remaining_pct) if 0 <= remaining_pct <= 100 else None,
+                cells,
+            )
 
     def _from_sim(self, msg: Any) -> bool:
         """One decoded emulator message (the slow path); True for a sensor frame."""
@@ -361,7 +372,8 @@ class OnboardProcess:
             pos = np.array([msg.x, msg.y, msg.z], dtype=float)
             self._inputs.mocap.append((msg.time_usec * 1e-6, pos, q))
         elif t == "BATTERY_STATUS":
-            self._battery(msg.voltages)
+            self._battery(msg.voltages, msg.current_battery, msg.current_consumed,
+                          msg.battery_remaining)
         elif t == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE and \
                 msg.target_component == AUTOPILOT_COMPID:
             pass  # the ground got its ACK from us

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.core import Autopilot, Now, TickInputs
+from onboard.core import Autopilot, Battery, Now, TickInputs
 from onboard.params import ParamStore
 from qball_common.ids import MODES
 from qball_common.link import mavlink
@@ -53,6 +53,7 @@ class Loop:
         self.acks: list[Any] = []
         self.log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         self.events: list[str] = []
+        self.frame: Any = None  # the sensor frame of the last tick
 
     def send(self, msg: Any) -> None:
         self.pending.append(msg)
@@ -61,6 +62,7 @@ class Loop:
         n = int(round(duration_s * 100))
         for _ in range(n):
             frame = self.sim.sensors()
+            self.frame = frame
             t = frame.t_s
             mocap = []
             if frame.mocap is not None:
@@ -71,10 +73,14 @@ class Loop:
                         np.array(frame.mocap.quat),
                     )
                 )
+            b = frame.battery
+            # As sim_vehicle.hil reports it: equal cells in mV, current, consumed, remaining.
+            cell_mv = round(b.voltage_v / b.cells * 1000)
             inputs = TickInputs(
                 gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s),
                 mocap=mocap,
-                battery_v=frame.battery.voltage_v,
+                battery=Battery(b.cells * cell_mv / 1000.0, b.current_a, b.consumed_mah,
+                                round(b.soc * 100), (cell_mv,) * b.cells),
                 ground=self.pending,
             )
             self.pending = []

@@ -52,7 +52,8 @@ def test_telemetry_set_and_rates_kept_off_outer_ticks(ctrl: int) -> None:
         names = [_name(m) for m in msgs]
         if ran:
             outer_ticks += 1
-            assert not set(names) & set(PER_TELEMETRY + ["DFA:HZN_N"]), (t, names)
+            assert not set(names) & set(PER_TELEMETRY + ["DFA:HZN_N", "BATTERY_STATUS"]), (
+                t, names)
         for n in names:
             per_s[int(t + 1e-6)][n] += 1
     assert outer_ticks == 60  # 20 Hz outer loops over 3 s
@@ -64,6 +65,7 @@ def test_telemetry_set_and_rates_kept_off_outer_ticks(ctrl: int) -> None:
             assert per_s[s][n] == 20, (s, n, per_s[s][n])
         for n in ("DFA:HZN_N", "DFA:HZN_E", "DFA:HZN_A"):
             assert per_s[s][n] == 5, (s, n, per_s[s][n])
+        assert per_s[s]["BATTERY_STATUS"] == 2, (s, per_s[s]["BATTERY_STATUS"])
 
 
 def test_hzn_equals_controller_horizon() -> None:

@@ -93,7 +93,9 @@ def test_status_json_shows_the_autopilot_estimate(stack: tuple[Stack, GroundClie
     # The emulator's truth is on the link too: shown, but apart and labelled.
     assert snap["truth"]["source"].startswith("1/25 (emulator ground truth")
     assert abs(snap["truth"]["alt_m"]) < 0.02
-    assert 11.0 < snap["battery"]["voltage_v"] < 13.0  # 3S pack, SYS_STATUS of 1/1
+    assert 11.0 < snap["battery"]["voltage_v"] < 13.0  # 3S pack, BATTERY_STATUS of 1/1
+    assert snap["battery"]["current_a"] == pytest.approx(0.5, abs=0.01)  # disarmed: avionics
+    assert snap["battery"]["remaining_pct"] == 100
     assert snap["link"]["received"] > 0 and snap["link"]["lost"] == 0
 
 

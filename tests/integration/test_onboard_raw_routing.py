@@ -66,7 +66,10 @@ def test_raw_split_forwards_bytes_counts_bad_and_feeds_sensors() -> None:
         assert t_s == 0.015
         np.testing.assert_allclose(pos, [0.3, -0.2, -0.8], rtol=1e-6)
         np.testing.assert_array_equal(q, [1.0, 0.0, 0.0, 0.0])
-        assert abs(proc._inputs.battery_v - 12.0) < 1e-9
+        b = proc._inputs.battery  # cells 4.1 + 4.0 + 3.9 V, 1 A, 50 mAh used, 90 % left
+        assert b is not None and abs(b.voltage_v - 12.0) < 1e-9
+        assert (b.current_a, b.consumed_mah, b.remaining_pct, b.cells_mv) == (
+            1.0, 50.0, 90, (4100, 4000, 3900))
         proc._flush_ground()
         data, _ = gcs.recvfrom(65535)
         assert data == truth + att + text  # one datagram, each frame unchanged
