@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import math
 import statistics
 from typing import Any
 
@@ -132,23 +133,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
     args = ap.parse_args()
-    kw = {"timeout_s": 0.75, "retries": 3}
+    tmo, tries = 0.75, 3
     items = [MissionItem(i, 1, 16, x=0.1 * i, z=-0.8) for i in range(N_ITEMS)]
     cases = {
-        f"param list ({N_PARAMS})": lambda: ParamListTransaction(1, 1, gap_s=0.3, **kw),
-        f"mission download ({N_ITEMS})": lambda: MissionDownloadTransaction(1, 1, **kw),
-        f"mission upload ({N_ITEMS})": lambda: MissionUploadTransaction(1, 1, items, **kw),
+        f"param list ({N_PARAMS})": lambda: ParamListTransaction(
+            1, 1, gap_s=0.3, timeout_s=tmo, retries=tries),
+        f"mission download ({N_ITEMS})": lambda: MissionDownloadTransaction(
+            1, 1, timeout_s=tmo, retries=tries),
+        f"mission upload ({N_ITEMS})": lambda: MissionUploadTransaction(
+            1, 1, items, timeout_s=tmo, retries=tries),
     }
     print(f"{'protocol':<24} {'loss':>5} {'ok':>6} {'time_s':>8} {'sent':>6} "
           f"{'time x':>7} {'sent x':>7}")
     for name, make in cases.items():
-        base_t = base_s = None
+        base_t = base_s = math.nan  # the loss-free run's, set by its first row
         for p in (0.0, 0.1, 0.3):
             res = [run(make, p, seed) for seed in range(args.runs)]
             ok = sum(r[2] for r in res)
             t = statistics.median(r[0] for r in res)
             s = statistics.median(r[1] for r in res)
-            if base_t is None:
+            if p == 0.0:
                 base_t, base_s = t, s
             print(f"{name:<24} {p:>5.0%} {ok:>3}/{args.runs:<2} {t:>8.2f} {s:>6.0f} "
                   f"{t / base_t:>7.1f} {s / base_s:>7.1f}")

@@ -24,6 +24,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from mcap.reader import make_reader
 
@@ -76,17 +77,17 @@ def main() -> None:
     n = len(frames)
     datagrams = [f for f, _ in frames]
 
-    def old_decode() -> list:
+    def old_decode() -> list[Any]:
         mav = mavlink.MAVLink(None)
         mav.robust_parsing = True
-        out = []
+        out: list[Any] = []
         for d in datagrams:
             out.extend(mav.parse_buffer(d) or [])
         return out
 
-    def new_decode() -> list:
+    def new_decode() -> list[Any]:
         dec = FrameDecoder()
-        out = []
+        out: list[Any] = []
         for d in datagrams:
             out.extend(dec.decode(d) or [])
         return out

@@ -24,13 +24,20 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import daqp
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from onboard.control.config import AxisLimits, MpcConfig, default_limits  # noqa: E402
+from onboard.control.config import (  # noqa: E402
+    AxisLimits,
+    MpcConfig,
+    SolverName,
+    default_limits,
+)
 from onboard.control.models import axis_discrete  # noqa: E402
 from onboard.control.mpc import IntegralMpc  # noqa: E402
 from onboard.control.qp import make_solver  # noqa: E402
@@ -62,7 +69,10 @@ def reference(qps):
     return out
 
 
-def _quiet(fn, *args):  # type: ignore[no-untyped-def]
+_R = TypeVar("_R")
+
+
+def _quiet(fn: Callable[..., _R], *args: Any) -> _R:
     """Run ``fn`` with fd 1 on /dev/null (OSQP's C code prints "Polishing not needed")."""
     sys.stdout.flush()
     saved = os.dup(1)
@@ -75,7 +85,7 @@ def _quiet(fn, *args):  # type: ignore[no-untyped-def]
             os.close(saved)
 
 
-def update_times(cfg: MpcConfig, lim: AxisLimits, solver: str, steps: int, seed: int = 1):
+def update_times(cfg: MpcConfig, lim: AxisLimits, solver: SolverName, steps: int, seed: int = 1):
     """Microseconds per IntegralMpc.update in the same closed loop as ``record``."""
     model = axis_discrete("north", 1.4, cfg.ts_s)
     mpc = IntegralMpc("north", model, dataclasses.replace(cfg, solver=solver), lim)

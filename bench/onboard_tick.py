@@ -93,7 +93,8 @@ def _flight(controller: str, solver: str, flight_s: float) -> tuple[np.ndarray, 
             if abs(f.t_s / ts_s - round(f.t_s / ts_s)) < 1e-6:
                 mpc_times.append(dt_us)
         assert out.duty is not None
-        sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
+        d0, d1, d2, d3 = (float(d) for d in out.duty)
+        sim.step(ActuatorCommand((d0, d1, d2, d3), out.servo, out.armed))
     return np.array(times), np.array(mpc_times), sim.truth.alt_m
 
 

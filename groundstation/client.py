@@ -1179,7 +1179,7 @@ class GroundClient:
             self.target_sysid, self._comp(component), name=name,
             timeout_s=self.timeout_s, retries=self.retries,
         )
-        return tuple(self.run(txn))  # type: ignore[return-value]
+        return tuple(self.run(txn))
 
     def param_set(
         self,

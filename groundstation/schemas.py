@@ -61,11 +61,11 @@ class SchemaError(ValueError):
 
 
 @functools.cache
-def _classes_by_name() -> dict[str, type]:
+def _classes_by_name() -> dict[str, type[Any]]:
     return {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
 
 
-def message_class(name: str) -> type:
+def message_class(name: str) -> type[Any]:
     """The pymavlink class of message ``name`` (e.g. ``"HEARTBEAT"``); SchemaError if unknown."""
     try:
         return _classes_by_name()[name]
@@ -83,7 +83,7 @@ def _field_layout(name: str) -> tuple[tuple[str, str, int], ...]:
     )
 
 
-def _field_schema(cls: type, field: str, ftype: str, n: int) -> dict[str, Any]:
+def _field_schema(cls: type[Any], field: str, ftype: str, n: int) -> dict[str, Any]:
     desc_parts = []
     unit = cls.fieldunits_by_name.get(field)
     if unit:

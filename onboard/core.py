@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference
+from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference, FloatArray
 from onboard.estimator import Estimate, Estimator
 from onboard.mission import MissionProtocol
 from onboard.outer import build_axis_controller, output_limits
@@ -313,7 +313,8 @@ class Autopilot:
             self._battery_v = inputs.battery_v
         self._check_link_failsafes(now)
         duty = None
-        if control_tick:
+        est: Estimate | None = None
+        if inputs.gyro_rad_s is not None:  # a control tick
             self.estimator.predict(now.vehicle_s, inputs.gyro_rad_s)
             for t_s, pos, quat in inputs.mocap:
                 self.estimator.correct_mocap(t_s, pos, quat)
@@ -325,7 +326,7 @@ class Autopilot:
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
-        self._pending_finish = (now, est if control_tick else None, time.perf_counter() - t0)
+        self._pending_finish = (now, est, time.perf_counter() - t0)
         return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
 
     def tick_finish(self, out: TickOutputs) -> None:
@@ -349,7 +350,7 @@ class Autopilot:
             to_ground.append(self._heartbeat())
             to_ground.append(self._sys_status())
             to_sim.append(self._heartbeat())
-        if control_tick:
+        if est is not None:  # a control tick
             self._telemetry(now, est, to_ground)
         for severity, text in self._events:
             to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
@@ -921,13 +922,15 @@ class Autopilot:
         key = (tgt.north_m, tgt.east_m, tgt.vel_ned_m_s, self.ref_alt_m, self.ramp, ts)
         if key == self._refs_key:
             return self._refs  # same set-points as the last outer step (a hover): reuse them
-        alt_traj = None
+        alt_traj: FloatArray | None = None
         if self.ramp is not None:
             goal, rate = self.ramp
             step = rate * ts * (1 if goal > self.ref_alt_m else -1)
             k = np.arange(1, n_h + 1)
-            alt_traj = self.ref_alt_m + step * k
-            alt_traj = np.minimum(alt_traj, goal) if step > 0 else np.maximum(alt_traj, goal)
+            traj = self.ref_alt_m + step * k
+            alt_traj = (np.minimum(traj, goal) if step > 0 else np.maximum(traj, goal)).astype(
+                np.float64, copy=False
+            )
         self._refs_key = key
         self._refs = {
             "north": AxisReference(tgt.north_m, None, tgt.vel_ned_m_s[0]),

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from onboard.control.linalg import solve_discrete_are
+from onboard.control.types import Vector
 from qball_common.frames import FloatArray
 
 _TWO_PI = 2.0 * math.pi
@@ -153,7 +154,7 @@ class Estimator:
         x[7] = pitch + dt * (q * cr - r * sr)
         x[8] = (x[8] + dt * (qr / cp) + math.pi) % _TWO_PI - math.pi  # yaw kept in [-pi, pi)
 
-    def correct_mocap(self, t_s: float, pos_ned_m: FloatArray, quat: FloatArray) -> None:
+    def correct_mocap(self, t_s: float, pos_ned_m: Vector, quat: Vector) -> None:
         """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z]) taken at
         ``t_s`` (s). A sample that is not 3 + 4 finite values is counted and dropped."""
         pos = _finite3(pos_ned_m)

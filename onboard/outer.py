@@ -11,7 +11,7 @@ import dataclasses
 import math
 
 from onboard.control.types import Axis, AxisController
-from onboard.params import ParamStore
+from onboard.params import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS, ParamStore
 
 G_M_S2 = 9.81
 
@@ -58,7 +58,7 @@ def output_limits(params: ParamStore, axis: Axis, setpoint: float | None):
 
 def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> AxisController:
     """One axis controller of the type named by ``CTRL_TYPE``."""
-    kind = params.enum("CTRL_TYPE")
+    kind = params.choice("CTRL_TYPE", CONTROLLERS)
     ts_s = params["MPC_TS_S"]
     limits = output_limits(params, axis, None)
     xy = axis != "alt"
@@ -76,8 +76,8 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
                 nc=params.get_int("MPC_NC_XY" if xy else "MPC_NC_ALT"),
                 r_w=params["MPC_RW_XY" if xy else "MPC_RW_ALT"],
                 ts_s=ts_s,
-                constraint_policy=params.enum("MPC_CON_POL"),
-                solver=params.enum("MPC_SOLVER"),
+                constraint_policy=params.choice("MPC_CON_POL", CONSTRAINT_POLICIES),
+                solver=params.choice("MPC_SOLVER", SOLVERS),
                 observer_alpha=params["MPC_OBS_A_XY" if xy else "MPC_OBS_A_ALT"],
             )
             return IntegralMpc(axis, model, cfg, limits)
@@ -86,7 +86,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
         ecfg = EfficientMpcConfig(
             t_ref_s=params["EMPC_TREF_S"],
             integral_gain=params["EMPC_KI"],
-            solver=params.enum("MPC_SOLVER"),
+            solver=params.choice("MPC_SOLVER", SOLVERS),
         )
         return EfficientMpc(axis, model, ecfg, limits)
     bounds = {"u_min": limits.u_min, "u_max": limits.u_max}

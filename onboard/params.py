@@ -10,10 +10,15 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal, TypeVar
 
-CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
-SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
-CONSTRAINT_POLICIES = ("first", "horizon")
+if TYPE_CHECKING:  # types only: the table itself imports no control code
+    from onboard.control.config import ConstraintPolicy, SolverName
+
+ControllerName = Literal["mpc", "mpc-efficient", "pid", "gs-pid", "lqr"]
+CONTROLLERS: tuple[ControllerName, ...] = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
+SOLVERS: tuple[SolverName, ...] = ("auto", "hildreth", "osqp", "daqp", "closed-form")
+CONSTRAINT_POLICIES: tuple[ConstraintPolicy, ...] = ("first", "horizon")
 ENUMS: dict[str, tuple[str, ...]] = {
     "CTRL_TYPE": CONTROLLERS,
     "MPC_SOLVER": SOLVERS,
@@ -136,6 +141,9 @@ SPECS: tuple[ParamSpec, ...] = (
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 
 
+_Choice = TypeVar("_Choice", bound=str)
+
+
 class ParamError(ValueError):
     """A parameter name that does not exist or a value outside its bounds."""
 
@@ -177,6 +185,12 @@ class ParamStore:
 
     def enum(self, name: str) -> str:
         return ENUMS[name][self.get_int(name)]
+
+    def choice(self, name: str, options: tuple[_Choice, ...]) -> _Choice:
+        """:meth:`enum` typed by its options, e.g. ``choice("MPC_SOLVER", SOLVERS)``."""
+        if ENUMS.get(name) is not options:
+            raise ParamError(f"{name} is not an enumeration of {options}")
+        return options[self.get_int(name)]
 
     def index_of(self, name: str) -> int:
         for i, s in enumerate(SPECS):

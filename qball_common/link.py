@@ -185,7 +185,7 @@ class UdpLink:
         sg.allow_unsigned_callback = self._allow_unsigned
         # pymavlink records a stream's timestamp before it checks the signature, so one forged
         # frame with a huge timestamp would lock the stream out: check the signature first.
-        self.mav.check_signature = self._check_signature  # type: ignore[method-assign]
+        self.mav.check_signature = self._check_signature
 
     def _check_signature(self, msgbuf: bytearray, src_sys: int, src_comp: int) -> bool:
         sg = self.mav.signing

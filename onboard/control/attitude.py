@@ -29,7 +29,7 @@ import numpy as np
 from onboard.control.lqr import dlqr
 from onboard.control.mixer import MotorLimits, allocate_fast, torques_fast
 from onboard.control.models import discretise
-from onboard.control.types import FloatArray
+from onboard.control.types import FloatArray, Vector
 
 
 def _triple(name: str, v: tuple[float, float, float], positive: bool) -> None:
@@ -208,7 +208,7 @@ class AttitudeController:
         """Per-motor effectiveness in use (4,), as last set by :meth:`set_effectiveness`."""
         return np.array(self._lim.eff)
 
-    def set_effectiveness(self, eff4: FloatArray) -> None:
+    def set_effectiveness(self, eff4: Vector) -> None:
         """Per-motor effectiveness in [0, 1] (fault notice, section 4.4.2)."""
         cfg = self.config
         try:
@@ -216,7 +216,7 @@ class AttitudeController:
         except ValueError:
             raise ValueError(f"eff4 must be 4 values in [0, 1], got {eff4}") from None
 
-    def reset(self, thrust_n: FloatArray | None = None) -> None:
+    def reset(self, thrust_n: Vector | None = None) -> None:
         """Forget the thrust estimate: motors at rest, or at ``thrust_n`` (4, N)."""
         self._int = [0.0, 0.0, 0.0]
         if thrust_n is None:
@@ -225,13 +225,14 @@ class AttitudeController:
         f = np.asarray(thrust_n, dtype=float).reshape(-1)
         if f.shape != (4,) or not np.all(np.isfinite(f)) or np.any(f < 0):
             raise ValueError(f"thrust_n must be 4 finite values >= 0, got {thrust_n}")
-        self._thrust_hat = tuple(f.tolist())  # type: ignore[assignment]
+        f0, f1, f2, f3 = f.tolist()
+        self._thrust_hat = (f0, f1, f2, f3)
 
     def update(
         self,
-        euler_rad: FloatArray | tuple[float, float, float],
-        rates_rad_s: FloatArray | tuple[float, float, float],
-        cmd_euler_rad: FloatArray | tuple[float, float, float],
+        euler_rad: Vector,
+        rates_rad_s: Vector,
+        cmd_euler_rad: Vector,
         thrust_n: float,
     ) -> MotorCommand:
         """One loop step.

@@ -66,7 +66,7 @@ def dlqr(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray) -> FloatArr
     if np.any(np.linalg.eigvalsh(0.5 * (R + R.T)) <= 0):
         raise ValueError("R must be positive definite")
     P = solve_discrete_are(A, B, Q, R)
-    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    return np.asarray(np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), dtype=np.float64)
 
 
 def kalman_gain(A: FloatArray, C: FloatArray, Qn: FloatArray, Rn: FloatArray) -> FloatArray:

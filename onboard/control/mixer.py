@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.control.types import FloatArray
+from onboard.control.types import FloatArray, Vector
 
 G_M_S2 = 9.81
 K_MOTOR_N = 120.0  # Table 3.1
@@ -330,13 +330,13 @@ def torques_fast(f: tuple[float, ...], arm_m: float, c: float) -> tuple[float, f
 
 def allocate(
     thrust_n: float,
-    torque_frd_n_m: FloatArray,
+    torque_frd_n_m: Vector,
     arm_m: float = ARM_M,
     c: float = YAW_C,
     k_motor_n: float = K_MOTOR_N,
     deadband: float = DEADBAND_DUTY,
     duty_max: float = DUTY_MAX,
-    effectiveness: FloatArray | None = None,
+    effectiveness: Vector | None = None,
 ) -> Allocation:
     """Motor thrusts and duties for a collective thrust and FRD torques, saturating gracefully.
 

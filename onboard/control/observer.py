@@ -14,6 +14,7 @@ so the error obeys e(k+1) = (A - K C) e(k), Eq. (2.43).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from onboard.control.linalg import solve_discrete_are
 from onboard.control.types import DiscreteModel, FloatArray
@@ -155,7 +156,7 @@ def kalman_gain_dare(
     return At @ P @ Ct.T @ np.linalg.inv(S)
 
 
-def pole_placement_gain(A: FloatArray, C: FloatArray, poles: FloatArray) -> FloatArray:
+def pole_placement_gain(A: FloatArray, C: FloatArray, poles: ArrayLike) -> FloatArray:
     """Observer gain placing eig(A - K C) at ``poles`` (single output), section 2.3.4.
 
     Uses :func:`scipy.signal.place_poles` on the dual (A', C').

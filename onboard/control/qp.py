@@ -35,9 +35,10 @@ from typing import cast
 import daqp
 import numpy as np
 
+from onboard.control.config import SolverName
 from onboard.control.types import FloatArray, QpSolver, Solution
 
-SOLVER_NAMES: tuple[str, ...] = ("hildreth", "osqp", "daqp", "closed-form")
+SOLVER_NAMES: tuple[SolverName, ...] = ("hildreth", "osqp", "daqp", "closed-form")
 _DAQP_INF = 1e30
 
 
@@ -69,10 +70,10 @@ def _cached_call(
         and A is ids[1]
         and type(f) is np.ndarray
         and type(b) is np.ndarray
-        and f.dtype == np.float64  # type: ignore[attr-defined]
-        and b.dtype == np.float64  # type: ignore[attr-defined]
-        and f.shape == (H.shape[0],)  # type: ignore[union-attr, attr-defined]
-        and b.shape == (A.shape[0],)  # type: ignore[union-attr, attr-defined]
+        and f.dtype == np.float64
+        and b.dtype == np.float64
+        and f.shape == (H.shape[0],)  # type: ignore[attr-defined]
+        and b.shape == (A.shape[0],)  # type: ignore[attr-defined]
     )
 
 
@@ -162,7 +163,7 @@ def _trivial(
     """The answer without the solver, or None: no rows gives -H^-1 f, a non-finite f or b
     gives ``"error"`` (the failure policy of the module docstring)."""
     if A.shape[0] == 0:
-        x = -np.linalg.solve(H, f)
+        x = np.asarray(-np.linalg.solve(H, f), dtype=np.float64)
         return Solution(_finite_or_zero(x), "optimal", 0, time.perf_counter() - t0)
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(b))):
         return Solution(np.zeros_like(f), "error", 0, time.perf_counter() - t0)

@@ -18,12 +18,14 @@ clock (time comes in as ``t_s``).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+Vector = FloatArray | Sequence[float]  # a small vector an API also takes as a list or tuple
 Axis = Literal["north", "east", "alt"]
 AXES: tuple[Axis, ...] = ("north", "east", "alt")
 
@@ -91,7 +93,10 @@ class AxisCommand:
 class AxisController(Protocol):
     """One outer-loop controller of one axis (MPC, efficient MPC, PID, GS-PID, LQR)."""
 
-    ts_s: float
+    @property
+    def ts_s(self) -> float:
+        """Sample time (s)."""
+        ...
 
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One control step at time ``t_s`` with the measured output ``y_meas``."""

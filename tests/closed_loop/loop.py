@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.core import Autopilot, Battery, Now, TickInputs
+from onboard.core import Autopilot, Battery, Now, TickInputs, TickOutputs
 from onboard.params import ParamStore
 from qball_common.ids import MODES
 from qball_common.link import mavlink
@@ -26,6 +26,14 @@ def ground(msg: Any, sysid: int = 255) -> Any:
     """A message as the autopilot receives it from the ground (with a header)."""
     _GCS.srcSystem = sysid
     return mavlink.MAVLink(None).parse_buffer(msg.pack(_GCS))[0]
+
+
+def duties(out: TickOutputs) -> tuple[float, float, float, float]:
+    """The four motor duties of a control tick's outputs, as the emulator takes them."""
+    d = out.duty
+    if d is None:
+        raise ValueError("a housekeeping tick has no duties")
+    return float(d[0]), float(d[1]), float(d[2]), float(d[3])
 
 
 def command(cmd: int, *params: float) -> Any:
@@ -91,7 +99,7 @@ class Loop:
                     self.acks.append(m)
                 if m.get_type() == "STATUSTEXT":
                     self.events.append(m.text if isinstance(m.text, str) else m.text.decode())
-            duty = tuple(float(d) for d in out.duty)
+            duty = duties(out)
             self.sim.step(ActuatorCommand(duty, out.servo, out.armed))
             tr = self.sim.truth
             self.log.append((t, np.array(tr.pos_ned_m), np.array(tr.euler_rad), np.array(duty)))

@@ -5,18 +5,21 @@ cell 0, spilling past UINT16_MAX - 1 into the next cells."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from loop import Loop
 
 from onboard.core import Autopilot, Battery, Now, TickInputs
 from onboard.params import ParamStore
 from qball_common.link import mavlink
+from sim_vehicle.types import BatterySample
 
 UNUSED = 65535
 
 
 def _fly_collecting(L: Loop, seconds: float,
-                    kind: str = "BATTERY_STATUS") -> list[tuple[float, object, object]]:
+                    kind: str = "BATTERY_STATUS") -> list[tuple[float, BatterySample, Any]]:
     """Tick by tick: (vehicle s, the frame's BatterySample, message ``kind`` sent that tick)."""
     got = []
     for _ in range(int(round(seconds * 100))):
@@ -28,7 +31,7 @@ def _fly_collecting(L: Loop, seconds: float,
     return got
 
 
-def _check_against_emulator(rows: list[tuple[float, object, object]]) -> None:
+def _check_against_emulator(rows: list[tuple[float, BatterySample, Any]]) -> None:
     for _, b, m in rows:
         cells = [v for v in m.voltages if v != UNUSED]
         assert len(cells) == b.cells == 3 and list(m.voltages[3:]) == [UNUSED] * 7
@@ -79,7 +82,7 @@ def test_low_battery_failsafe_reports_critical() -> None:
     assert not s.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 
 
-def _first_battery_status(battery: Battery | None, battery_v: float | None = None) -> object:
+def _first_battery_status(battery: Battery | None, battery_v: float | None = None) -> Any:
     ap = Autopilot(ParamStore(), rate_hz=100.0)
     out = ap.tick(Now(0.0, 0.0), TickInputs(gyro_rad_s=np.zeros(3), battery=battery,
                                             battery_v=battery_v))

@@ -4,8 +4,9 @@ metrics use it) would otherwise change up to that late."""
 
 from __future__ import annotations
 
+from loop import Loop, command
+
 from qball_common.link import mavlink
-from tests.closed_loop.loop import Loop, command
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 

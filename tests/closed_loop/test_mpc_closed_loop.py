@@ -8,6 +8,7 @@ import pytest
 
 from onboard.control.config import (
     AxisLimits,
+    ConstraintPolicy,
     EfficientMpcConfig,
     MpcConfig,
     default_limits,
@@ -16,7 +17,7 @@ from onboard.control.config import (
 from onboard.control.efficient import EfficientMpc
 from onboard.control.models import G_M_S2, axis_discrete
 from onboard.control.mpc import IntegralMpc
-from onboard.control.types import AxisReference
+from onboard.control.types import Axis, AxisReference
 
 M_KG = 1.4
 TS = 0.05
@@ -45,7 +46,7 @@ def square(k: int) -> AxisReference:
 
 @pytest.mark.parametrize("axis", ["north", "alt"])
 @pytest.mark.parametrize("policy", ["first", "horizon"])
-def test_applied_u_and_du_stay_within_hard_bounds(axis: str, policy: str) -> None:
+def test_applied_u_and_du_stay_within_hard_bounds(axis: Axis, policy: ConstraintPolicy) -> None:
     rng = np.random.default_rng(7)
     model = axis_discrete(axis, M_KG, TS)
     base = default_mpc_config(axis)

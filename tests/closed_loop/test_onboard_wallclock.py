@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from loop import Loop, ground
+from loop import Loop, duties, ground
 
 from onboard.core import Now, TickInputs
 from qball_common.link import mavlink
@@ -41,7 +41,7 @@ def frames(lp: Loop, n: int, wall: Callable[[float], float],
         for m in out.to_ground:
             if m.get_type() == "STATUSTEXT":
                 texts.append((t, w, m.text if isinstance(m.text, str) else m.text.decode()))
-        lp.sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
+        lp.sim.step(ActuatorCommand(duties(out), out.servo, out.armed))
     return texts
 
 

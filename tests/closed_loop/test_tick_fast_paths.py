@@ -9,10 +9,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from loop import Loop
 
 import onboard.core
+from onboard.control.mpc import IntegralMpc
 from onboard.control.types import AXES
-from tests.closed_loop.loop import Loop
 
 PER_TELEMETRY = ["LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION",
                  "POSITION_TARGET_LOCAL_NED", "SERVO_OUTPUT_RAW", "NVF:TICK_US", "NVF:QP_US",
@@ -79,7 +80,9 @@ def test_hzn_equals_controller_horizon() -> None:
             if _name(m).startswith("DFA:HZN_"):
                 axis = AXES["NEA".index(_name(m)[-1])]
                 ctrl = lp.ap.controllers[axis]
+                assert isinstance(ctrl, IntegralMpc)  # the default controller
                 want = ctrl.predicted_horizon()
+                assert want is not None
                 assert m.data[0] == pytest.approx(ctrl.ts_s)
                 k = min(57, len(want))
                 assert np.allclose(np.array(m.data[1:1 + k]), want[:k], rtol=0, atol=1e-6)

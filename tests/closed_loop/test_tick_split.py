@@ -6,11 +6,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from loop import Loop, duties
 
 from onboard.core import Now, TickInputs
 from qball_common.link import mavlink
 from sim_vehicle.types import ActuatorCommand
-from tests.closed_loop.loop import Loop
 
 _MAV = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
@@ -26,7 +26,7 @@ def _split_run(lp: Loop, seconds: float, record: list[Any]) -> None:
         lp.pending = []
         out = lp.ap.tick_control(Now(f.t_s, f.t_s), inputs)
         assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in out.to_ground)
-        duty = tuple(float(d) for d in out.duty)  # what the process sends before finishing
+        duty = duties(out)  # what the process sends before finishing
         lp.ap.tick_finish(out)
         lp.ap.tick_finish(out)  # a second call adds nothing
         record.append((duty, [bytes(m.pack(_MAV)) for m in out.to_ground]))

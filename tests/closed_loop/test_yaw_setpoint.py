@@ -10,6 +10,7 @@ keeps the yaw in effect.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from loop import Loop, ground
@@ -30,7 +31,7 @@ POS_ONLY = (
 ALT_M = 0.8
 
 
-def _sp(north_m: float, east_m: float, yaw_rad: float, mask: int = POS_ONLY) -> object:
+def _sp(north_m: float, east_m: float, yaw_rad: float, mask: int = POS_ONLY) -> Any:
     return ground(M.MAVLink_set_position_target_local_ned_message(
         0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, north_m, east_m, -ALT_M, 0.0, 0.0, 0.0,
         0.0, 0.0, 0.0, yaw_rad, 0.0))
@@ -59,7 +60,7 @@ def _hover() -> Loop:
     return L
 
 
-def _last_target(L: Loop) -> object:
+def _last_target(L: Loop) -> Any:
     return [m for m in L.out_msgs if m.get_type() == "POSITION_TARGET_LOCAL_NED"][-1]
 
 

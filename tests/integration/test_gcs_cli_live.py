@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -47,7 +48,9 @@ def stack() -> Iterator[tuple[Stack, GroundClient]]:
 def read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
     """The next stdout line of ``proc`` ("" if none within ``timeout_s``)."""
     box: list[str] = []
-    t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    out = proc.stdout
+    assert out is not None, "started without stdout=PIPE"
+    t = threading.Thread(target=lambda: box.append(out.readline()), daemon=True)
     t.start()
     t.join(timeout_s)
     return box[0] if box else ""
@@ -222,7 +225,8 @@ def test_fly_by_hand_while_recording(stack: tuple[Stack, GroundClient], tmp_path
     assert any("ground link lost -> LAND" in t for _, _, t in obs.state.statustext)
     # The recording is finished (CRC-valid), holds the CLI's commands' ACKs (sent to every ground
     # link) and no failsafe, and the parameters of both components as metadata.
-    acks, texts = [], []
+    acks: list[dict[str, Any]] = []
+    texts: list[dict[str, Any]] = []
     with open(out, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}

@@ -66,7 +66,8 @@ def test_gcs_goto_yaw_30_turns_the_vehicle_and_reaches_the_point() -> None:
         assert abs(_yaw_err_deg(att_est.yaw)) < 1.0, math.degrees(att_est.yaw)
         assert abs(math.degrees(tgt.yaw) - YAW_DEG) < 1e-3
         assert not tgt.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        assert math.dist(obs.position_ned(), GOAL) < 0.05
+        pos = obs.position_ned()
+        assert pos is not None and math.dist(pos, GOAL) < 0.05
         # it turned clockwise seen from above (NED yaw +), from about 0 to 30 deg
         yaws = [math.degrees(y) for _, y in truth_yaw]
         assert min(yaws) < 2.0 and 28.0 < yaws[-1] < 32.0 and max(yaws) < 35.0, (min(yaws),

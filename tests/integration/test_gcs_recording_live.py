@@ -98,6 +98,7 @@ def read_all(path: Path) -> tuple[dict[str, Any], list[tuple[Any, Any, Any]], An
         reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         msgs = list(reader.iter_messages(log_time_order=False))
+    assert summary is not None, f"{path}: no summary"
     return {c.topic: c for c in summary.channels.values()}, msgs, summary
 
 

@@ -60,6 +60,7 @@ def test_raw_split_forwards_bytes_counts_bad_and_feeds_sensors() -> None:
         assert proc._drain() is True
         assert proc.sim.stats.bad_frames - before == 2
         assert proc._frame_usec == 20_000
+        assert proc._inputs.accel_m_s2 is not None
         np.testing.assert_allclose(proc._inputs.accel_m_s2, [0.1, 0.2, -9.81], rtol=1e-6)
         np.testing.assert_allclose(proc._latest_gyro, [0.01, -0.02, 0.03], rtol=1e-6)
         (t_s, pos, q), = proc._inputs.mocap
@@ -115,7 +116,7 @@ def test_odd_datagram_takes_the_parser_and_big_batches_split() -> None:
         proc.sim.wait(2.0)
         proc._drain()
         proc._flush_ground()
-        got = []
+        got: list[bytes] = []
         gcs.settimeout(0.5)
         while len(b"".join(got)) < len(b"".join(texts)):
             got.append(gcs.recvfrom(65535)[0])

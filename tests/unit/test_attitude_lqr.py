@@ -173,7 +173,7 @@ def test_update_rejects_bad_inputs_with_named_field() -> None:
     ]
     for field, args in cases:
         with pytest.raises(ValueError, match=field):
-            ctl.update(*args)
+            ctl.update(*args)  # type: ignore[arg-type]  # bad inputs on purpose
     # a rejected call leaves the state alone
     np.testing.assert_array_equal(ctl.thrust_estimate_n, np.zeros(4))
     with pytest.raises(ValueError, match="eff4"):

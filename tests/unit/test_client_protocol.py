@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -33,9 +34,9 @@ class Wire:
         self.gcs_rx = mavlink.MAVLink(None)
         self.veh_rx = mavlink.MAVLink(None)
 
-    def up(self, msgs: list) -> list:
+    def up(self, msgs: list[Any]) -> list[Any]:
         """Ground -> vehicle."""
-        out = []
+        out: list[Any] = []
         for m in msgs:
             out.extend(self.veh_rx.parse_buffer(m.pack(self.gcs)) or [])
         return out

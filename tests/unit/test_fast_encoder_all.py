@@ -7,10 +7,10 @@ from __future__ import annotations
 import socket
 
 import numpy as np
+from test_ground_fast_decode import random_message
 
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import FastEncoder
-from tests.unit.test_ground_fast_decode import random_message
 
 
 def test_every_message_id_packs_as_pymavlink_does() -> None:

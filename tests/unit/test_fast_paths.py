@@ -177,7 +177,8 @@ def test_efficient_lazy_horizon_equals_eager() -> None:
         ce = eager.update(k * cfg.ts_s, 0.02 * k, AxisReference(1.0))
         cl = lazy.update(k * cfg.ts_s, 0.02 * k, AxisReference(1.0))
         assert cl.predicted is None and ce.predicted is not None and cl.u == ce.u
-        assert np.array_equal(lazy.predicted_horizon(), ce.predicted)
+        pred = lazy.predicted_horizon()
+        assert pred is not None and np.array_equal(pred, ce.predicted)
 
 
 def _recorded_qps(cfg: MpcConfig, lim: AxisLimits, steps: int = 120):

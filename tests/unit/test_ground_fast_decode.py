@@ -13,6 +13,7 @@ import math
 import socket
 import struct
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -49,7 +50,8 @@ def _chars(rng: np.random.Generator, n: int, special: bool) -> bytes:
     return "".join(rng.choice(alphabet, size=k)).encode("utf-8")[:n]
 
 
-def random_message(cls: type, rng: np.random.Generator, special: bool) -> object:
+def random_message(cls: type[Any], rng: np.random.Generator, special: bool) -> Any:
+    """A message of pymavlink class ``cls`` with random field values (pymavlink is untyped)."""
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     args: list[object] = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
@@ -76,13 +78,13 @@ def _frames(seed: int, special: bool, per_id: int = 3) -> list[bytes]:
     return out
 
 
-def _reference(frames: bytes) -> list[object]:
+def _reference(frames: bytes) -> list[Any]:
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True
     return mav.parse_buffer(frames) or []
 
 
-def _same(fast: object, ref: object) -> None:
+def _same(fast: Any, ref: Any) -> None:
     assert fast.get_type() == ref.get_type()
     for name in ref.get_fieldnames():
         a, b = getattr(fast, name), getattr(ref, name)

@@ -12,6 +12,7 @@ import json
 import math
 import struct
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -139,9 +140,12 @@ def test_read_messages_fast_path_equals_mcap_reader(flight: Path) -> None:
 def test_several_chunks_and_lz4_and_unchunked_agree(tmp_path: Path) -> None:
     rows = _rows(3)[:4000]
     outs = []
-    for k, kw in enumerate([dict(chunk_size=4096, compression=CompressionType.LZ4),
-                            dict(chunk_size=1 << 20, compression=CompressionType.NONE),
-                            dict(use_chunking=False)]):
+    writer_options: list[dict[str, Any]] = [
+        dict(chunk_size=4096, compression=CompressionType.LZ4),
+        dict(chunk_size=1 << 20, compression=CompressionType.NONE),
+        dict(use_chunking=False),
+    ]
+    for k, kw in enumerate(writer_options):
         p = tmp_path / f"f{k}.mcap"
         _write(p, rows, **kw)
         outs.append(list(logio.read_messages(p, where=wanted_topic)))

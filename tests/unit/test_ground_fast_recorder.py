@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -82,8 +83,12 @@ def test_derived_poses_fast_equal_general_json(monkeypatch: pytest.MonkeyPatch) 
     """Received (float32) and locally built (ints, numpy floats) messages: same channels."""
     calls = []
     orig = McapRecorder._emit_pose_fast
-    monkeypatch.setattr(McapRecorder, "_emit_pose_fast",
-                        lambda self, *a: (calls.append(1), orig(self, *a)))
+
+    def counted(self: McapRecorder, *a: Any) -> Any:
+        calls.append(1)
+        return orig(self, *a)
+
+    monkeypatch.setattr(McapRecorder, "_emit_pose_fast", counted)
     rng = np.random.default_rng(17)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     msgs = []

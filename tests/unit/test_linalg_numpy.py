@@ -24,7 +24,7 @@ G = 9.81
 
 
 def _rel(x: np.ndarray, ref: np.ndarray) -> float:
-    return float(np.linalg.norm(x - ref) / max(np.linalg.norm(ref), 1e-300))
+    return float(np.linalg.norm(x - ref)) / max(float(np.linalg.norm(ref)), 1e-300)
 
 
 # ------------------------------------------------------------------------------ expm
@@ -60,7 +60,9 @@ def _zoh_scipy(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.
     return E[:n, :n], E[:n, n:]
 
 
-def _axis_ct(axis: str, mass: float, lag: float, drag: float = 0.0) -> tuple:
+def _axis_ct(
+    axis: str, mass: float, lag: float, drag: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (3.9)-(3.11), written out independently of onboard.control.models."""
     b = G if axis != "alt" else 1.0 / mass
     if lag == 0.0:
@@ -144,7 +146,10 @@ def test_dare_scalar_closed_form() -> None:
 def test_project_gains_match_scipy() -> None:
     from onboard.control.attitude import AttitudeController, attitude_axis_model
     from onboard.control.baselines_config import default_lqr_config
+    from onboard.control.efficient import EfficientMpc
     from onboard.control.lqr import LqrTracker, kalman_gain
+    from onboard.control.mpc import IntegralMpc
+    from onboard.control.types import AXES
     from onboard.estimator import Estimator
     from onboard.outer import build_axis_controller
     from onboard.params import CONTROLLERS, ParamStore
@@ -196,8 +201,9 @@ def test_project_gains_match_scipy() -> None:
     for kind in ("mpc", "mpc-efficient"):
         p = ParamStore()
         p.set("CTRL_TYPE", CONTROLLERS.index(kind))
-        for axis in ("north", "east", "alt"):
+        for axis in AXES:
             ctrl = build_axis_controller(p, axis, mass)
+            assert isinstance(ctrl, IntegralMpc | EfficientMpc)
             ocfg = ctrl.config
             lag = p["MPC_LAG_XY_S" if axis != "alt" else "MPC_LAG_ALT_S"]
             Am, Bm = _zoh_scipy(*_axis_ct(axis, mass, lag), p["MPC_TS_S"])

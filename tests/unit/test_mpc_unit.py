@@ -9,8 +9,10 @@ import pytest
 
 from onboard.control.config import (
     AxisLimits,
+    ConstraintPolicy,
     EfficientMpcConfig,
     MpcConfig,
+    SolverName,
     default_limits,
     default_mpc_config,
 )
@@ -42,7 +44,7 @@ def independent_F_Phi(A, B, C, np_, nc):
 
 
 @pytest.mark.parametrize("solver", SOLVER_NAMES)
-def test_unconstrained_equals_closed_form_254(solver: str) -> None:
+def test_unconstrained_equals_closed_form_254(solver: SolverName) -> None:
     m = axis_discrete("north", 1.4, 0.05, 0.2)
     cfg = MpcConfig(np_=30, nc=5, r_w=3.0, constraint_policy="first")
     mpc = IntegralMpc("north", m, cfg, AxisLimits(-INF, INF, -INF, INF))
@@ -72,9 +74,9 @@ def test_trajectory_setpoints_enter_rs() -> None:
 
 
 @pytest.mark.parametrize("solver", SOLVER_NAMES)
-def test_infeasible_hard_output_bounds_report_and_fall_back(solver: str) -> None:
+def test_infeasible_hard_output_bounds_report_and_fall_back(solver: SolverName) -> None:
     m = axis_discrete("north", 1.4, 0.05)
-    policy = "horizon" if solver in ("osqp",) else "first"
+    policy: ConstraintPolicy = "horizon" if solver in ("osqp",) else "first"
     cfg = MpcConfig(np_=20, nc=3, r_w=100.0, constraint_policy=policy, solver=solver)
     lim = AxisLimits(-0.03, 0.03, -0.06, 0.06, y_min=0.5, y_max=0.2, y_soft=False)
     mpc = IntegralMpc("north", m, cfg, lim)

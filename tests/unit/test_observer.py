@@ -12,10 +12,11 @@ from onboard.control.observer import (
     kalman_gain_iterative,
     pole_placement_gain,
 )
+from onboard.control.types import Axis
 
 
 @pytest.mark.parametrize("axis,drag", [("north", 0.0), ("east", 0.3), ("alt", 0.5)])
-def test_augmented_eigenvalues_are_plant_plus_one(axis: str, drag: float) -> None:
+def test_augmented_eigenvalues_are_plant_plus_one(axis: Axis, drag: float) -> None:
     m = axis_discrete(axis, 1.4, 0.05, drag)
     A, B, C = augment(m)
     got = np.sort(np.linalg.eigvals(A).real)

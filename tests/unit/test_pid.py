@@ -12,7 +12,7 @@ from onboard.control.baselines_config import (
     default_pid_config,
     pid_pole_placement,
 )
-from onboard.control.pid import GainScheduledPid, Pid, PidConfig
+from onboard.control.pid import AntiWindup, GainScheduledPid, Pid, PidConfig
 from onboard.control.types import AxisReference
 
 G = 9.81
@@ -40,7 +40,7 @@ OVERSHOOT_BOUND = 0.15
 
 
 @pytest.mark.parametrize("mode", ["back_calculation", "clamping"])
-def test_anti_windup_bounds_overshoot_and_plain_pid_exceeds_it(mode: str) -> None:
+def test_anti_windup_bounds_overshoot_and_plain_pid_exceeds_it(mode: AntiWindup) -> None:
     b = 1.0 / 1.4
     cfg = dataclasses.replace(default_pid_config("alt"), anti_windup=mode)
     ys = _run_blocked_step(Pid("alt", cfg), b, blocked_s=8.0, total_s=25.0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from onboard.control.config import AxisLimits, MpcConfig
+from onboard.control.config import AxisLimits, ConstraintPolicy, MpcConfig
 from onboard.control.models import axis_discrete
 from onboard.control.mpc import IntegralMpc
 from onboard.control.qp import SOLVER_NAMES, make_solver
@@ -35,7 +35,7 @@ def kkt_certificate(H, f, A, b, x, act_tol=1e-8):
     return float(res), float(np.min(r))
 
 
-def random_qp(rng: np.random.Generator, policy: str):
+def random_qp(rng: np.random.Generator, policy: ConstraintPolicy):
     axis = rng.choice(["north", "east", "alt"])
     ts = float(rng.choice([0.02, 0.05, 0.1]))
     model = axis_discrete(axis, float(rng.uniform(1.0, 2.0)), ts, float(rng.uniform(0, 0.5)))

@@ -126,7 +126,7 @@ def test_bad_input_counted_or_refused() -> None:
     with pytest.raises(RecorderError, match="flush_interval_s"):
         McapRecorder(io.BytesIO(), flush_interval_s=0)
     with pytest.raises(RecorderError, match="metadata 'vehicle' must be a dict"):
-        McapRecorder(io.BytesIO(), metadata={"vehicle": 3})
+        McapRecorder(io.BytesIO(), metadata={"vehicle": 3})  # type: ignore[dict-item]  # on purpose
     buf = io.BytesIO()
     with McapRecorder(buf) as rec:
         rec.record(object())  # not a MAVLink message
@@ -185,7 +185,9 @@ def test_sigkill_then_recover_loses_at_most_about_one_second(tmp_path: Path) -> 
         reader = make_reader(f, validate_crcs=True)
         times = [m.log_time for _s, c, m in reader.iter_messages()
                  if c.topic == "/mavlink/1/25/LOCAL_POSITION_NED"]
-        stats = reader.get_summary().statistics  # type: ignore[union-attr]
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        stats = summary.statistics
     assert stats.message_count == rep["messages"] == 3 * len(times)  # + /truth/pose, /tf
     lost_s = (t_kill_ns - times[-1]) / 1e9
     assert lost_s < 1.2, f"lost {lost_s:.2f} s"

@@ -5,6 +5,7 @@ refusal raises at once."""
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import pytest
 
@@ -14,22 +15,22 @@ from qball_common.link import mavlink
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 
 
-class _Client:
-    arm_when_ready = GroundClient.arm_when_ready
+class _Client(GroundClient):
+    """The real arm_when_ready over a fake arm and pump (no link)."""
 
-    def __init__(self, answers: list[int]) -> None:
+    def __init__(self, answers: list[int]) -> None:  # no GroundClient.__init__: no link
         self.answers = answers
         self.calls = 0
         self.pumped = 0
 
-    def arm(self, armed: bool = True) -> int:
+    def arm(self, armed: bool = True, force: bool = False) -> int:
         self.calls += 1
         r = self.answers.pop(0) if self.answers else mavlink.MAV_RESULT_ACCEPTED
         if r != mavlink.MAV_RESULT_ACCEPTED:
             raise CommandRefused(ARM, r)
         return r
 
-    def pump(self, timeout_s: float) -> list[object]:
+    def pump(self, timeout_s: float = 0.02) -> list[Any]:
         self.pumped += 1
         time.sleep(timeout_s)  # as the real pump waits for messages
         return []

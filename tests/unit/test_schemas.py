@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import random
+from typing import Any
 
 import jsonschema
 import numpy as np
@@ -14,8 +15,8 @@ from groundstation import schemas as S
 from qball_common.link import mavlink
 
 
-def _random_args(name: str, rng: np.random.Generator, pr: random.Random) -> list:
-    args = []
+def _random_args(name: str, rng: np.random.Generator, pr: random.Random) -> list[Any]:
+    args: list[Any] = []
     for _f, t, n in S._field_layout(name):
 
         def one(t: str = t) -> float | int:
@@ -101,4 +102,4 @@ def test_bad_input_gives_clear_errors() -> None:
     with pytest.raises(S.SchemaError, match="out of range"):
         S.encode_frame(S.json_to_message("ATTITUDE", {**good, "time_boot_ms": -1}), 1, 1, 0)
     with pytest.raises(S.SchemaError, match="must be an object"):
-        S.json_to_message("ATTITUDE", [1, 2])
+        S.json_to_message("ATTITUDE", [1, 2])  # type: ignore[arg-type]  # wrong on purpose

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from sim_vehicle.simulator import Simulator, cell_ocv_v
 from sim_vehicle.types import ActuatorCommand
 
 
-def quiet(**kw: object) -> VehicleParams:
+def quiet(**kw: Any) -> VehicleParams:
     return VehicleParams.load(noise_enabled=False, batt_enabled=False, **kw)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ K_MOTOR = 120.0
 W_MOTOR = 15.0
 
 
-def quiet(**kw: object) -> VehicleParams:
+def quiet(**kw: Any) -> VehicleParams:
     """Noise and battery off, as the issue's tests ask."""
     return VehicleParams.load(noise_enabled=False, batt_enabled=False, **kw)
 
