@@ -21,8 +21,10 @@ demo: venv
 test: venv
 	$(BIN)/python -m pytest -q tests
 
+# mypy checks what [tool.mypy] files lists in pyproject.toml (the packages, bench, tests).
 lint: venv
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: venv
 	$(BIN)/python bench/sim_speed.py
