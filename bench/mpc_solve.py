@@ -40,6 +40,8 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import daqp
 import numpy as np
@@ -51,7 +53,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from qp_kkt import kkt_residuals  # noqa: E402
 
-from onboard.control.config import AxisLimits, MpcConfig, default_limits  # noqa: E402
+from onboard.control.config import (  # noqa: E402
+    AxisLimits,
+    MpcConfig,
+    SolverName,
+    default_limits,
+)
 from onboard.control.models import axis_discrete  # noqa: E402
 from onboard.control.mpc import IntegralMpc  # noqa: E402
 from onboard.control.qp import make_solver  # noqa: E402
@@ -78,7 +85,7 @@ KKT_TOL = 1e-9  # worst relative KKT residual of a reference solution
 X_TOL = 1e-8  # max |x_daqp - x_osqp| / max(1, |x_daqp|) of the second-solver cross-check
 
 
-def _osqp_tight(H, f, A, b):  # type: ignore[no-untyped-def]
+def _osqp_tight(H, f, A, b):
     """x of OSQP called directly at eps 1e-12 with polishing (the independent cross-check)."""
     m = osqp.OSQP()
     m.setup(sp.triu(sp.csc_matrix(H), format="csc"), f, sp.csc_matrix(A),
@@ -112,7 +119,10 @@ def reference(qps):
     return out, worst, failures
 
 
-def _quiet(fn, *args):  # type: ignore[no-untyped-def]
+_R = TypeVar("_R")
+
+
+def _quiet(fn: Callable[..., _R], *args: Any) -> _R:
     """Run ``fn`` with fd 1 on /dev/null (OSQP's C code prints "Polishing not needed")."""
     sys.stdout.flush()
     saved = os.dup(1)
@@ -125,7 +135,7 @@ def _quiet(fn, *args):  # type: ignore[no-untyped-def]
             os.close(saved)
 
 
-def update_times(cfg: MpcConfig, lim: AxisLimits, solver: str, steps: int, seed: int = 1):
+def update_times(cfg: MpcConfig, lim: AxisLimits, solver: SolverName, steps: int, seed: int = 1):
     """Microseconds per IntegralMpc.update in the same closed loop as ``record``."""
     model = axis_discrete("north", 1.4, cfg.ts_s)
     mpc = IntegralMpc("north", model, dataclasses.replace(cfg, solver=solver), lim)
@@ -144,7 +154,7 @@ def update_times(cfg: MpcConfig, lim: AxisLimits, solver: str, steps: int, seed:
     return np.array(times[1:]) * 1e6
 
 
-def _pcts(one_pass_us, fastest_us, repeat):  # type: ignore[no-untyped-def]
+def _pcts(one_pass_us, fastest_us, repeat):
     return dict(med=float(np.median(one_pass_us)), p99=float(np.percentile(one_pass_us, 99)),
                 max=float(np.max(one_pass_us)),
                 p99_min=float(np.percentile(fastest_us, 99)) if repeat > 1 else math.nan)

@@ -128,7 +128,8 @@ def _flight(controller: str, solver: str, flight_s: float) -> Flight:
                     if name in telem:
                         telem[name].append(float(msg.value))
         assert out.duty is not None
-        sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
+        d0, d1, d2, d3 = (float(d) for d in out.duty)
+        sim.step(ActuatorCommand((d0, d1, d2, d3), out.servo, out.armed))
     return Flight(np.array(times), np.array(mpc_times), sim.truth.alt_m,
                   {k: np.array(v) for k, v in telem.items()})
 

@@ -124,6 +124,7 @@ def _num(tb: dict[str, Any], key: str, where: str, default: float | None = None)
     v = tb.get(key)
     if not _is_num(v):
         raise ExpectError(f"[expect] {where} {key}: a finite number".replace("  ", " "))
+    assert isinstance(v, int | float)  # _is_num: a finite int or float
     return float(v)
 
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference
+from onboard.control.types import AXES, AxisCommand, AxisController, AxisReference, FloatArray
 from onboard.estimator import Estimate, Estimator
 from onboard.mission import MissionProtocol
 from onboard.outer import build_axis_controller, output_limits
@@ -45,8 +45,20 @@ SERVO_HOLD = 1.0
 SERVO_RELEASE = -1.0
 PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
 MIN_STREAM_HZ = 2.0
+BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
+UINT16_MAX = 65535
+INT16_MAX = 32767
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 FORCE_DISARM_MAGIC = 21196
+# POSITION_TARGET_LOCAL_NED telemetry: position, velocity (zero without a feed-forward) and
+# yaw in use; acceleration and yaw rate ignored.
+TARGET_MASK_POS_VEL_YAW = (
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -58,18 +70,36 @@ class Now:
     wall_s: float
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class Battery:
+    """The pack as the vehicle's battery monitor reports it (the emulator's BATTERY_STATUS).
+
+    ``voltage_v`` pack voltage (V); ``current_a`` (A), ``consumed_mah`` (mAh) and
+    ``remaining_pct`` (0..100) None where unknown; ``cells_mv`` the cell voltages (mV) as
+    measured, () when only the total is known.
+    """
+
+    voltage_v: float
+    current_a: float | None = None
+    consumed_mah: float | None = None
+    remaining_pct: int | None = None
+    cells_mv: tuple[int, ...] = ()
+
+
 @dataclasses.dataclass(slots=True)
 class TickInputs:
     """What arrived since the last tick.
 
     ``gyro_rad_s`` is set when a new HIL_SENSOR frame arrived (a control tick); None for a
-    housekeeping tick (messages and link failsafes only, no actuator output).
+    housekeeping tick (messages and link failsafes only, no actuator output). ``battery`` is
+    the latest battery report; ``battery_v`` a bare pack voltage (V) when that is all there is.
     """
 
     gyro_rad_s: np.ndarray | None = None
     accel_m_s2: np.ndarray | None = None
     mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
     battery_v: float | None = None
+    battery: Battery | None = None
     ground: list[Any] = dataclasses.field(default_factory=list)
     late_us: float = 0.0
     frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive
@@ -99,12 +129,18 @@ class TickOutputs:
 
 @dataclasses.dataclass(slots=True)
 class Target:
-    """The position set-point in NED, with an optional velocity feed-forward."""
+    """The position set-point in NED, with an optional velocity feed-forward and yaw.
+
+    ``yaw_rad`` is a NED yaw set-point (clockwise seen from above, 0 = north); None keeps the
+    yaw set-point in effect (``Autopilot.yaw_sp_rad``): take-off, mission items, LOITER, LAND
+    and RTL hold the yaw the vehicle was last given.
+    """
 
     north_m: float = 0.0
     east_m: float = 0.0
     alt_m: float = 0.0
     vel_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float | None = None
 
 
 class Autopilot:
@@ -171,6 +207,7 @@ class Autopilot:
         self.payload_attached = params["MDL_PAYLOAD_KG"] > 0
         self.servo = SERVO_HOLD
         self.target = Target()
+        self.yaw_sp_rad = 0.0  # NED yaw set-point in effect (rad, [-pi, pi)); 0 from arming
         self.home = (0.0, 0.0)
         self.ramp: tuple[float, float] | None = None  # (alt target, rate m/s) for take-off/land
         self.ref_alt_m = 0.0
@@ -218,6 +255,8 @@ class Autopilot:
         self._fence_breached = False
         self._batt_low = False
         self._battery_v = math.nan
+        self._battery: Battery | None = None
+        self._next_batt_s = 0.0
         self._last_command: tuple[tuple[Any, ...], int] | None = None
         self._u_mean: dict[str, float] = {}
         self.counters = {
@@ -274,11 +313,16 @@ class Autopilot:
                 if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     to_ground.append(self._ack(msg, mavlink.MAV_RESULT_FAILED))
         to_ground.extend(self.missions.service(now.wall_s))
-        if inputs.battery_v is not None:
+        if inputs.battery is not None:
+            self._battery = inputs.battery
+            self._battery_v = inputs.battery.voltage_v
+        elif inputs.battery_v is not None:
+            self._battery = Battery(inputs.battery_v)
             self._battery_v = inputs.battery_v
         self._check_link_failsafes(now)
         duty = None
-        if control_tick:
+        est: Estimate | None = None
+        if inputs.gyro_rad_s is not None:  # a control tick
             self.estimator.predict(now.vehicle_s, inputs.gyro_rad_s)
             for t_s, pos, quat in inputs.mocap:
                 self.estimator.correct_mocap(t_s, pos, quat)
@@ -290,7 +334,7 @@ class Autopilot:
             duty = self._control(now.vehicle_s, est)
             self._duty = duty
             self.counters["ticks"] += 1
-        self._pending_finish = (now, est if control_tick else None, time.perf_counter() - t0)
+        self._pending_finish = (now, est, time.perf_counter() - t0)
         return TickOutputs(duty, self.servo, self.armed, to_ground, to_sim)
 
     def tick_finish(self, out: TickOutputs) -> None:
@@ -314,7 +358,7 @@ class Autopilot:
             to_ground.append(self._heartbeat())
             to_ground.append(self._sys_status())
             to_sim.append(self._heartbeat())
-        if control_tick:
+        if est is not None:  # a control tick
             self._telemetry(now, est, to_ground)
         for severity, text in self._events:
             to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
@@ -514,6 +558,7 @@ class Autopilot:
         self.flying = False
         self.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
         self.target = Target(self.home[0], self.home[1], 0.0)
+        self.yaw_sp_rad = 0.0
         self._event(mavlink.MAV_SEVERITY_INFO, "armed")
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -620,6 +665,7 @@ class Autopilot:
         mask = msg.type_mask
         ignore_pos = mask & 0b111 == 0b111
         ignore_vel = mask & 0b111000 == 0b111000
+        ignore_yaw = bool(mask & YAW_IGNORE)
         if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED,):
             self.counters["refused_setpoints"] += 1
             self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: frame")
@@ -628,6 +674,7 @@ class Autopilot:
         if (
             (not ignore_pos and not all(math.isfinite(v) for v in vals[:3]))
             or (not ignore_vel and not all(math.isfinite(v) for v in vals[3:]))
+            or (not ignore_yaw and not math.isfinite(msg.yaw))
             or (ignore_pos and ignore_vel)
         ):
             self.counters["refused_setpoints"] += 1
@@ -643,6 +690,7 @@ class Autopilot:
                 self.counters["refused_setpoints"] += 1
                 self._event(mavlink.MAV_SEVERITY_WARNING, "setpoint refused: outside fence")
                 return
+        yaw = None if ignore_yaw else float(msg.yaw)
         if ignore_pos:
             est = self.estimator.estimate()
             tgt = Target(
@@ -650,10 +698,11 @@ class Autopilot:
                 float(est.pos_ned_m[1]),
                 est.alt_m,
                 (msg.vx, msg.vy, msg.vz),
+                yaw,
             )
         else:
             vel = (0.0, 0.0, 0.0) if ignore_vel else (msg.vx, msg.vy, msg.vz)
-            tgt = Target(msg.x, msg.y, -msg.z, vel)
+            tgt = Target(msg.x, msg.y, -msg.z, vel, yaw)
         # A stream slower than 2 Hz is refused: a set-point applies once the one before it
         # came within 0.5 s (wall clock).
         prev = self._last_sp_wall
@@ -899,13 +948,15 @@ class Autopilot:
         key = (tgt.north_m, tgt.east_m, tgt.vel_ned_m_s, self.ref_alt_m, self.ramp, ts)
         if key == self._refs_key:
             return self._refs  # same set-points as the last outer step (a hover): reuse them
-        alt_traj = None
+        alt_traj: FloatArray | None = None
         if self.ramp is not None:
             goal, rate = self.ramp
             step = rate * ts * (1 if goal > self.ref_alt_m else -1)
             k = np.arange(1, n_h + 1)
-            alt_traj = self.ref_alt_m + step * k
-            alt_traj = np.minimum(alt_traj, goal) if step > 0 else np.maximum(alt_traj, goal)
+            traj = self.ref_alt_m + step * k
+            alt_traj = (np.minimum(traj, goal) if step > 0 else np.maximum(traj, goal)).astype(
+                np.float64, copy=False
+            )
         self._refs_key = key
         self._refs = {
             "north": AxisReference(tgt.north_m, None, tgt.vel_ned_m_s[0]),
@@ -923,22 +974,23 @@ class Autopilot:
                 self.ref_alt_m = max(goal, self.ref_alt_m - rate * ts)
             if self.ref_alt_m == goal and goal > 0.0:  # a landing ramp stays until touch-down
                 self.ramp = None
-            self.target = Target(
-                self.target.north_m, self.target.east_m, self.ref_alt_m, self.target.vel_ned_m_s
-            )
+            self.target = dataclasses.replace(self.target, alt_m=self.ref_alt_m)
         else:
             self.ref_alt_m = self.target.alt_m
             if any(self.target.vel_ned_m_s):
                 vn, ve, vd = self.target.vel_ned_m_s
-                self.target = Target(
-                    self.target.north_m + vn * ts,
-                    self.target.east_m + ve * ts,
-                    self.target.alt_m - vd * ts,
-                    self.target.vel_ned_m_s,
+                tg = self.target
+                self.target = dataclasses.replace(
+                    tg,
+                    north_m=tg.north_m + vn * ts,
+                    east_m=tg.east_m + ve * ts,
+                    alt_m=tg.alt_m - vd * ts,
                 )
                 self.ref_alt_m = self.target.alt_m
 
     def _control(self, t_s: float, est: Estimate) -> np.ndarray:
+        if self.target.yaw_rad is not None:  # a target with a yaw: it becomes the set-point
+            self.yaw_sp_rad = _wrap_pi(self.target.yaw_rad)
         if not self.armed:
             return np.full(4, PWM_STOP)
         if not self.flying:
@@ -1023,19 +1075,20 @@ class Autopilot:
             roll_c = max(-env, min(env, roll_c))
         roll, pitch = float(est.euler_rad[0]), float(est.euler_rad[1])
         tilt_comp = max(0.5, math.cos(roll) * math.cos(pitch))
+        # No 1/effectiveness here: the outer controllers carry a fault notice in their model
+        # gain (set_effectiveness in _build_controllers), so their Lift already makes up for it.
         thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
-        if self._effectiveness < 1.0 and not self._ctrl_scales_gain():
-            thrust_n /= self._effectiveness
-        mc = self.attitude.update(est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, 0.0), thrust_n)
+        # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
+        # [-pi, pi), so the vehicle turns the short way.
+        mc = self.attitude.update(
+            est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, self.yaw_sp_rad), thrust_n
+        )
         d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
         # duty saturation: the allocation cut the request, or a motor sits at a duty bound
         self._ctl_ticks += 1
         if mc.saturated or min(d) <= PWM_STOP + 1e-9 or max(d) >= PWM_MAX - 1e-9:
             self._sat_ticks += 1
         return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
-
-    def _ctrl_scales_gain(self) -> bool:
-        return True  # the outer controllers take the effectiveness into their model gain
 
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self) -> Any:
@@ -1057,15 +1110,24 @@ class Autopilot:
             | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         )
         healthy = 0 if self._sim_link_lost else sensors
-        volt = int(self._battery_v * 1000) if math.isfinite(self._battery_v) else 65535
+        if self._battery is not None:  # the same numbers as BATTERY_STATUS
+            sensors |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            if not self._batt_low and not self._sim_link_lost:
+                healthy |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        volt = (
+            min(UINT16_MAX - 1, max(0, int(self._battery_v * 1000)))
+            if math.isfinite(self._battery_v)
+            else UINT16_MAX
+        )
+        _, current_ca, _, remaining = self._battery_fields()
         return mavlink.MAVLink_sys_status_message(
             sensors,
             sensors,
             healthy,
             int(min(1000, self._tick_us / 10)),
             volt,
-            -1,
-            -1,
+            current_ca,
+            remaining,
             0,
             0,
             0,
@@ -1081,15 +1143,71 @@ class Autopilot:
         """SERVO_OUTPUT_RAW and TICK_US at TELEM_CTL_HZ (the scenarios: every tick)."""
         if t + 1e-9 < self._next_ctl_telem_s:
             return
-        self._next_ctl_telem_s = max(self._next_ctl_telem_s + 1.0 / self.params["TELEM_CTL_HZ"], t)
+        period_s = 1.0 / self.params["TELEM_CTL_HZ"]
+        if self._outer_ran and period_s >= 2.0 * self.dt_s - 1e-9:
+            return  # as the rest of the telemetry: not on a tick that ran the outer loops
+        self._next_ctl_telem_s = max(self._next_ctl_telem_s + period_s, t)
         pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
         pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
         out.append(
             mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
         )
-        out.append(mavlink.MAVLink_named_value_float_message(
-            int(round(t * 1000)), b"TICK_US", float(self._tick_us)))
+        out.append(
+            mavlink.MAVLink_named_value_float_message(
+                int(round(t * 1000)), b"TICK_US", float(self._tick_us)
+            )
+        )
         self._tick_us = 0.0  # TICK_US is the slowest tick of each of its periods
+
+    def _battery_fields(self) -> tuple[list[int], int, int, int]:
+        """(voltages[10] mV, current cA, consumed mAh, remaining %) as BATTERY_STATUS has them,
+        the MAVLink "unknown" value (UINT16_MAX, -1) where the battery monitor gave none."""
+        b = self._battery
+        if b is None or not math.isfinite(b.voltage_v):
+            return [UINT16_MAX] * 10, -1, -1, -1
+        if b.cells_mv:
+            volts = [min(UINT16_MAX - 1, max(1, int(v))) for v in b.cells_mv[:10]]
+        else:  # total only: cell 0, spilling (UINT16_MAX - 1) at a time into the next cells
+            mv = max(0, int(round(b.voltage_v * 1000.0)))
+            volts = []
+            while mv > UINT16_MAX - 1 and len(volts) < 9:
+                volts.append(UINT16_MAX - 1)
+                mv -= UINT16_MAX - 1
+            volts.append(min(mv, UINT16_MAX - 1))
+        volts += [UINT16_MAX] * (10 - len(volts))
+        current = -1
+        if b.current_a is not None and math.isfinite(b.current_a):
+            current = min(32767, max(0, int(round(b.current_a * 100.0))))
+        consumed = -1
+        if b.consumed_mah is not None and math.isfinite(b.consumed_mah):
+            consumed = min(2**31 - 1, max(0, int(round(b.consumed_mah))))
+        remaining = -1 if b.remaining_pct is None else min(100, max(0, int(b.remaining_pct)))
+        return volts, current, consumed, remaining
+
+    def _battery_status(self) -> Any:
+        volts, current, consumed, remaining = self._battery_fields()
+        if self._battery is None:
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+        elif self._batt_low:  # below FS_BATT_V: the failsafe is landing
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        else:
+            state = mavlink.MAV_BATTERY_CHARGE_STATE_OK
+        return mavlink.MAVLink_battery_status_message(
+            0,
+            mavlink.MAV_BATTERY_FUNCTION_ALL,
+            mavlink.MAV_BATTERY_TYPE_LIPO,
+            INT16_MAX,  # temperature not measured
+            volts,
+            current,
+            consumed,
+            -1,  # energy consumed: not estimated
+            remaining,
+            0,  # time remaining: not estimated
+            state,
+            [0, 0, 0, 0],  # no cells 11-14
+            0,
+            0,
+        )
 
     def _telemetry(self, now: Now, est: Estimate, out: list[Any]) -> None:
         t = now.vehicle_s
@@ -1118,7 +1236,7 @@ class Autopilot:
             mavlink.MAVLink_position_target_local_ned_message(
                 ms,
                 mavlink.MAV_FRAME_LOCAL_NED,
-                0b110111000000 if not any(tg.vel_ned_m_s) else 0b110111000000,
+                TARGET_MASK_POS_VEL_YAW,
                 tg.north_m,
                 tg.east_m,
                 -self.ref_alt_m,
@@ -1126,7 +1244,7 @@ class Autopilot:
                 0.0,
                 0.0,
                 0.0,
-                0.0,
+                self.yaw_sp_rad,
                 0.0,
             )
         )
@@ -1166,6 +1284,9 @@ class Autopilot:
                             int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data
                         )
                     )
+        if t + 1e-9 >= self._next_batt_s:
+            self._next_batt_s = t + BATTERY_PERIOD_S
+            out.append(self._battery_status())
         if t + 1e-9 >= self._next_slow_s:
             self._next_slow_s = t + 0.2
             if self.missions.items and self.mode == MODES["AUTO"]:
@@ -1178,6 +1299,11 @@ class Autopilot:
         if reached >= 0 and reached != self._mission_reached_sent:
             self._mission_reached_sent = reached
             out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    """An angle in [-pi, pi) (rad)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _floats(a: Any) -> list[float]:
@@ -1207,4 +1333,4 @@ def _param_id(raw: Any) -> str:
     return str(raw).split("\x00", 1)[0].strip()
 
 
-__all__ = ["Autopilot", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]
+__all__ = ["Autopilot", "Battery", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]

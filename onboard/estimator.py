@@ -16,7 +16,10 @@ from typing import Any
 import numpy as np
 
 from onboard.control.linalg import solve_discrete_are
+from onboard.control.types import Vector
 from qball_common.frames import FloatArray
+
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclasses.dataclass(slots=True)
@@ -149,9 +152,9 @@ class Estimator:
         qr = q * sr + r * cr
         x[6] = roll + dt * (p + qr * tp)
         x[7] = pitch + dt * (q * cr - r * sr)
-        x[8] += dt * (qr / cp)
+        x[8] = (x[8] + dt * (qr / cp) + math.pi) % _TWO_PI - math.pi  # yaw kept in [-pi, pi)
 
-    def correct_mocap(self, t_s: float, pos_ned_m: FloatArray, quat: FloatArray) -> None:
+    def correct_mocap(self, t_s: float, pos_ned_m: Vector, quat: Vector) -> None:
         """Fuse one mocap sample (position NED m, attitude quaternion [w, x, y, z]) taken at
         ``t_s`` (s). A sample that is not 3 + 4 finite values is counted and dropped."""
         pos = _finite3(pos_ned_m)
@@ -185,7 +188,8 @@ class Estimator:
             g = self.att_gain
             x[6] += g * (roll - x[6])
             x[7] += g * (pitch - x[7])
-            x[8] += g * (((yaw - x[8]) + math.pi) % (2 * math.pi) - math.pi)
+            y8 = x[8] + g * (((yaw - x[8]) + math.pi) % _TWO_PI - math.pi)
+            x[8] = (y8 + math.pi) % _TWO_PI - math.pi
         self._last_mocap_s = t_s
 
     def estimate(self) -> Estimate:

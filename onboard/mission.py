@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 from qball_common.link import mavlink
 
@@ -54,12 +55,12 @@ class Item:
         return started_s + self.param1
 
 
-def item_from_msg(msg: object) -> tuple[Item | None, int]:
+def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
     frame = int(msg.frame)
     command = int(msg.command)
     params = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
-    if msg.get_type() == "MISSION_ITEM_INT":  # type: ignore[attr-defined]
+    if msg.get_type() == "MISSION_ITEM_INT":
         x = float(msg.x) / XY_SCALE
         y = float(msg.y) / XY_SCALE
     else:
@@ -102,7 +103,10 @@ def item_from_msg(msg: object) -> tuple[Item | None, int]:
         seq,
         command,
         frame,
-        *params,
+        params[0],
+        params[1],
+        params[2],
+        params[3],
         north_m=x,
         east_m=y,
         down_m=z,
@@ -149,9 +153,9 @@ class MissionProtocol:
     def uploading(self) -> bool:
         return self._upload is not None
 
-    def handle(self, msg: object, wall_s: float) -> list[object]:
-        t = msg.get_type()  # type: ignore[attr-defined]
-        src = (msg.get_srcSystem(), msg.get_srcComponent())  # type: ignore[attr-defined]
+    def handle(self, msg: Any, wall_s: float) -> list[object]:
+        t = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         if getattr(msg, "mission_type", 0) not in (0, mavlink.MAV_MISSION_TYPE_MISSION):
             return [
                 self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0))

@@ -10,10 +10,15 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal, TypeVar
 
-CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
-SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
-CONSTRAINT_POLICIES = ("first", "horizon")
+if TYPE_CHECKING:  # types only: the table itself imports no control code
+    from onboard.control.config import ConstraintPolicy, SolverName
+
+ControllerName = Literal["mpc", "mpc-efficient", "pid", "gs-pid", "lqr"]
+CONTROLLERS: tuple[ControllerName, ...] = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
+SOLVERS: tuple[SolverName, ...] = ("auto", "hildreth", "osqp", "daqp", "closed-form")
+CONSTRAINT_POLICIES: tuple[ConstraintPolicy, ...] = ("first", "horizon")
 ENUMS: dict[str, tuple[str, ...]] = {
     "CTRL_TYPE": CONTROLLERS,
     "MPC_SOLVER": SOLVERS,
@@ -125,7 +130,6 @@ SPECS: tuple[ParamSpec, ...] = (
     # fault tolerance
     ParamSpec("FTC_EFF", 1.0, 0.05, 1.0, "fault notice: actuator effectiveness now (section 4.4)"),
     ParamSpec("FTC_RELAX", 1, 0, 1, "relax du bounds on a fault notice", True),
-    ParamSpec("FTC_EST_EN", 0, 0, 1, "onboard effectiveness estimator", True),
     ParamSpec("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (as PX4)", True),
     # failsafes
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),
@@ -147,6 +151,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("ENV_TILT_RAD", 0.2618, 0.01, 1.5, "flight envelope |roll|,|pitch| rad (15 deg)"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
+
+
+_Choice = TypeVar("_Choice", bound=str)
 
 
 class ParamError(ValueError):
@@ -190,6 +197,12 @@ class ParamStore:
 
     def enum(self, name: str) -> str:
         return ENUMS[name][self.get_int(name)]
+
+    def choice(self, name: str, options: tuple[_Choice, ...]) -> _Choice:
+        """:meth:`enum` typed by its options, e.g. ``choice("MPC_SOLVER", SOLVERS)``."""
+        if ENUMS.get(name) is not options:
+            raise ParamError(f"{name} is not an enumeration of {options}")
+        return options[self.get_int(name)]
 
     def index_of(self, name: str) -> int:
         for i, s in enumerate(SPECS):

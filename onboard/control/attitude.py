@@ -29,7 +29,7 @@ import numpy as np
 from onboard.control.lqr import dlqr
 from onboard.control.mixer import MotorLimits, allocate_fast, torques_fast
 from onboard.control.models import discretise
-from onboard.control.types import FloatArray
+from onboard.control.types import FloatArray, Vector
 
 
 def _triple(name: str, v: tuple[float, float, float], positive: bool) -> None:
@@ -70,6 +70,12 @@ class AttitudeConfig:
         payload) leaves against the proportional LQR.
     int_limit_n_m : (roll, pitch, yaw)
         Bound on the integral torque (N m), >= 0: anti-windup.
+    int_band_rad, int_rest_rad_s : (roll, pitch, yaw)
+        Conditional integration: the integral runs while the wrapped angle error is within
+        ``int_band_rad`` (rad) or the body rate within ``int_rest_rad_s`` (rad/s); both > 0,
+        inf allowed. Yaw 0.1 and 0.1: a yaw set-point step (45 deg) wound the integral up during
+        the turn and left a 2.3 deg overshoot that took > 10 s to bleed off; an error that
+        persists at rest (a weak motor's yaw torque) is still integrated away.
     """
 
     inertia_kg_m2: tuple[float, float, float] = (0.03, 0.04, 0.03)
@@ -86,6 +92,8 @@ class AttitudeConfig:
     r_torque: tuple[float, float, float] = (16.0, 16.0, 16.0)
     ki_angle: tuple[float, float, float] = (0.0, 0.0, 0.0)
     int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 0.15)
+    int_band_rad: tuple[float, float, float] = (math.inf, math.inf, 0.1)
+    int_rest_rad_s: tuple[float, float, float] = (math.inf, math.inf, 0.1)
 
     def __post_init__(self) -> None:
         _triple("inertia_kg_m2", self.inertia_kg_m2, positive=True)
@@ -101,6 +109,10 @@ class AttitudeConfig:
         _triple("r_torque", self.r_torque, positive=True)
         _triple("ki_angle", self.ki_angle, positive=False)
         _triple("int_limit_n_m", self.int_limit_n_m, positive=False)
+        for name in ("int_band_rad", "int_rest_rad_s"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(b > 0 for b in v):
+                raise ValueError(f"{name} must be 3 values > 0 (inf allowed), got {v}")
 
     @property
     def dt_s(self) -> float:
@@ -196,7 +208,7 @@ class AttitudeController:
         """Per-motor effectiveness in use (4,), as last set by :meth:`set_effectiveness`."""
         return np.array(self._lim.eff)
 
-    def set_effectiveness(self, eff4: FloatArray) -> None:
+    def set_effectiveness(self, eff4: Vector) -> None:
         """Per-motor effectiveness in [0, 1] (fault notice, section 4.4.2)."""
         cfg = self.config
         try:
@@ -204,7 +216,7 @@ class AttitudeController:
         except ValueError:
             raise ValueError(f"eff4 must be 4 values in [0, 1], got {eff4}") from None
 
-    def reset(self, thrust_n: FloatArray | None = None) -> None:
+    def reset(self, thrust_n: Vector | None = None) -> None:
         """Forget the thrust estimate: motors at rest, or at ``thrust_n`` (4, N)."""
         self._int = [0.0, 0.0, 0.0]
         if thrust_n is None:
@@ -213,13 +225,14 @@ class AttitudeController:
         f = np.asarray(thrust_n, dtype=float).reshape(-1)
         if f.shape != (4,) or not np.all(np.isfinite(f)) or np.any(f < 0):
             raise ValueError(f"thrust_n must be 4 finite values >= 0, got {thrust_n}")
-        self._thrust_hat = tuple(f.tolist())  # type: ignore[assignment]
+        f0, f1, f2, f3 = f.tolist()
+        self._thrust_hat = (f0, f1, f2, f3)
 
     def update(
         self,
-        euler_rad: FloatArray | tuple[float, float, float],
-        rates_rad_s: FloatArray | tuple[float, float, float],
-        cmd_euler_rad: FloatArray | tuple[float, float, float],
+        euler_rad: Vector,
+        rates_rad_s: Vector,
+        cmd_euler_rad: Vector,
         thrust_n: float,
     ) -> MotorCommand:
         """One loop step.
@@ -261,8 +274,10 @@ class AttitudeController:
         ki = self.config.ki_angle
         if ki[0] or ki[1] or ki[2]:
             dt, lim_i, acc = self.config.dt_s, self.config.int_limit_n_m, self._int
-            for i, e in enumerate((e_r, e_p, e_y)):
-                acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
+            band, rest = self.config.int_band_rad, self.config.int_rest_rad_s
+            for i, (e, w) in enumerate(((e_r, w0), (e_p, w1), (e_y, w2))):
+                if -band[i] <= e <= band[i] or -rest[i] <= w <= rest[i]:
+                    acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
             tau_r += acc[0]
             tau_p += acc[1]
             tau_y += acc[2]

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.core import Autopilot, Now, TickInputs
+from onboard.core import Autopilot, Battery, Now, TickInputs, TickOutputs
 from onboard.params import ParamStore
 from qball_common.ids import MODES
 from qball_common.link import mavlink
@@ -26,6 +26,14 @@ def ground(msg: Any, sysid: int = 255) -> Any:
     """A message as the autopilot receives it from the ground (with a header)."""
     _GCS.srcSystem = sysid
     return mavlink.MAVLink(None).parse_buffer(msg.pack(_GCS))[0]
+
+
+def duties(out: TickOutputs) -> tuple[float, float, float, float]:
+    """The four motor duties of a control tick's outputs, as the emulator takes them."""
+    d = out.duty
+    if d is None:
+        raise ValueError("a housekeeping tick has no duties")
+    return float(d[0]), float(d[1]), float(d[2]), float(d[3])
 
 
 def command(cmd: int, *params: float) -> Any:
@@ -53,6 +61,7 @@ class Loop:
         self.acks: list[Any] = []
         self.log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         self.events: list[str] = []
+        self.frame: Any = None  # the sensor frame of the last tick
 
     def send(self, msg: Any) -> None:
         self.pending.append(msg)
@@ -61,6 +70,7 @@ class Loop:
         n = int(round(duration_s * 100))
         for _ in range(n):
             frame = self.sim.sensors()
+            self.frame = frame
             t = frame.t_s
             mocap = []
             if frame.mocap is not None:
@@ -71,10 +81,14 @@ class Loop:
                         np.array(frame.mocap.quat),
                     )
                 )
+            b = frame.battery
+            # As sim_vehicle.hil reports it: equal cells in mV, current, consumed, remaining.
+            cell_mv = round(b.voltage_v / b.cells * 1000)
             inputs = TickInputs(
                 gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s),
                 mocap=mocap,
-                battery_v=frame.battery.voltage_v,
+                battery=Battery(b.cells * cell_mv / 1000.0, b.current_a, b.consumed_mah,
+                                round(b.soc * 100), (cell_mv,) * b.cells),
                 ground=self.pending,
             )
             self.pending = []
@@ -85,7 +99,7 @@ class Loop:
                     self.acks.append(m)
                 if m.get_type() == "STATUSTEXT":
                     self.events.append(m.text if isinstance(m.text, str) else m.text.decode())
-            duty = tuple(float(d) for d in out.duty)
+            duty = duties(out)
             self.sim.step(ActuatorCommand(duty, out.servo, out.armed))
             tr = self.sim.truth
             self.log.append((t, np.array(tr.pos_ned_m), np.array(tr.euler_rad), np.array(duty)))

@@ -11,9 +11,9 @@ at steady state, sum_i K_motor max(0, duty_i - 0.06), the formula of the scenari
 from __future__ import annotations
 
 import numpy as np
+from loop import Loop
 
 from sim_vehicle.params import VehicleParams
-from tests.closed_loop.loop import Loop
 
 K_MOTOR_N = 120.0
 DUTY_STOP = 0.06

@@ -4,12 +4,12 @@ take-off that cannot reach its altitude aborts with a reason (in process, no soc
 from __future__ import annotations
 
 import numpy as np
+from loop import Loop, command
 
 from onboard.mission import Item
 from qball_common.ids import MODES
 from qball_common.link import mavlink
 from sim_vehicle.params import VehicleParams
-from tests.closed_loop.loop import Loop, command
 
 LOCAL = mavlink.MAV_FRAME_LOCAL_NED
 

@@ -14,12 +14,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from loop import Loop, command
 
 from groundstation.scenario import CONTROLLERS, load_scenario
 from onboard.mission import Item
 from qball_common.link import mavlink
 from sim_vehicle.sim_params import set_param
-from tests.closed_loop.loop import Loop, command
 
 
 @dataclasses.dataclass
@@ -55,7 +55,7 @@ def fly(name: str, without: tuple[str, ...] = ()) -> Flight:
             steps.append((loop.sim.t_s, sol.status, slack))
         return out
 
-    loop.ap.tick = recording_tick
+    loop.ap.tick = recording_tick  # type: ignore[method-assign]
     loop.run(0.02)
     loop.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     loop.run(0.02)

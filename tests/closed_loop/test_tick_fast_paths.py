@@ -9,10 +9,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from loop import Loop
 
 import onboard.core
+from onboard.control.mpc import IntegralMpc
 from onboard.control.types import AXES
-from tests.closed_loop.loop import Loop
 
 PER_TELEMETRY = ["LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION",
                  "POSITION_TARGET_LOCAL_NED", "SERVO_OUTPUT_RAW", "NVF:TICK_US", "NVF:QP_US",
@@ -52,7 +53,8 @@ def test_telemetry_set_and_rates_kept_off_outer_ticks(ctrl: int) -> None:
         names = [_name(m) for m in msgs]
         if ran:
             outer_ticks += 1
-            assert not set(names) & set(PER_TELEMETRY + ["DFA:HZN_N"]), (t, names)
+            assert not set(names) & set(PER_TELEMETRY + ["DFA:HZN_N", "BATTERY_STATUS"]), (
+                t, names)
         for n in names:
             per_s[int(t + 1e-6)][n] += 1
     assert outer_ticks == 60  # 20 Hz outer loops over 3 s
@@ -64,6 +66,7 @@ def test_telemetry_set_and_rates_kept_off_outer_ticks(ctrl: int) -> None:
             assert per_s[s][n] == 20, (s, n, per_s[s][n])
         for n in ("DFA:HZN_N", "DFA:HZN_E", "DFA:HZN_A"):
             assert per_s[s][n] == 5, (s, n, per_s[s][n])
+        assert per_s[s]["BATTERY_STATUS"] == 2, (s, per_s[s]["BATTERY_STATUS"])
 
 
 def test_hzn_equals_controller_horizon() -> None:
@@ -77,7 +80,9 @@ def test_hzn_equals_controller_horizon() -> None:
             if _name(m).startswith("DFA:HZN_"):
                 axis = AXES["NEA".index(_name(m)[-1])]
                 ctrl = lp.ap.controllers[axis]
+                assert isinstance(ctrl, IntegralMpc)  # the default controller
                 want = ctrl.predicted_horizon()
+                assert want is not None
                 assert m.data[0] == pytest.approx(ctrl.ts_s)
                 k = min(57, len(want))
                 assert np.allclose(np.array(m.data[1:1 + k]), want[:k], rtol=0, atol=1e-6)

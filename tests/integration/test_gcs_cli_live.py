@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -47,7 +48,9 @@ def stack() -> Iterator[tuple[Stack, GroundClient]]:
 def read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
     """The next stdout line of ``proc`` ("" if none within ``timeout_s``)."""
     box: list[str] = []
-    t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    out = proc.stdout
+    assert out is not None, "started without stdout=PIPE"
+    t = threading.Thread(target=lambda: box.append(out.readline()), daemon=True)
     t.start()
     t.join(timeout_s)
     return box[0] if box else ""
@@ -93,7 +96,9 @@ def test_status_json_shows_the_autopilot_estimate(stack: tuple[Stack, GroundClie
     # The emulator's truth is on the link too: shown, but apart and labelled.
     assert snap["truth"]["source"].startswith("1/25 (emulator ground truth")
     assert abs(snap["truth"]["alt_m"]) < 0.02
-    assert 11.0 < snap["battery"]["voltage_v"] < 13.0  # 3S pack, SYS_STATUS of 1/1
+    assert 11.0 < snap["battery"]["voltage_v"] < 13.0  # 3S pack, BATTERY_STATUS of 1/1
+    assert snap["battery"]["current_a"] == pytest.approx(0.5, abs=0.01)  # disarmed: avionics
+    assert snap["battery"]["remaining_pct"] == 100
     assert snap["link"]["received"] > 0 and snap["link"]["lost"] == 0
 
 
@@ -220,7 +225,8 @@ def test_fly_by_hand_while_recording(stack: tuple[Stack, GroundClient], tmp_path
     assert any("ground link lost -> LAND" in t for _, _, t in obs.state.statustext)
     # The recording is finished (CRC-valid), holds the CLI's commands' ACKs (sent to every ground
     # link) and no failsafe, and the parameters of both components as metadata.
-    acks, texts = [], []
+    acks: list[dict[str, Any]] = []
+    texts: list[dict[str, Any]] = []
     with open(out, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}

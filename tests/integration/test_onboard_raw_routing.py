@@ -60,13 +60,17 @@ def test_raw_split_forwards_bytes_counts_bad_and_feeds_sensors() -> None:
         assert proc._drain() is True
         assert proc.sim.stats.bad_frames - before == 2
         assert proc._frame_usec == 20_000
+        assert proc._inputs.accel_m_s2 is not None
         np.testing.assert_allclose(proc._inputs.accel_m_s2, [0.1, 0.2, -9.81], rtol=1e-6)
         np.testing.assert_allclose(proc._latest_gyro, [0.01, -0.02, 0.03], rtol=1e-6)
         (t_s, pos, q), = proc._inputs.mocap
         assert t_s == 0.015
         np.testing.assert_allclose(pos, [0.3, -0.2, -0.8], rtol=1e-6)
         np.testing.assert_array_equal(q, [1.0, 0.0, 0.0, 0.0])
-        assert abs(proc._inputs.battery_v - 12.0) < 1e-9
+        b = proc._inputs.battery  # cells 4.1 + 4.0 + 3.9 V, 1 A, 50 mAh used, 90 % left
+        assert b is not None and abs(b.voltage_v - 12.0) < 1e-9
+        assert (b.current_a, b.consumed_mah, b.remaining_pct, b.cells_mv) == (
+            1.0, 50.0, 90, (4100, 4000, 3900))
         proc._flush_ground()
         data, _ = gcs.recvfrom(65535)
         assert data == truth + att + text  # one datagram, each frame unchanged
@@ -112,7 +116,7 @@ def test_odd_datagram_takes_the_parser_and_big_batches_split() -> None:
         proc.sim.wait(2.0)
         proc._drain()
         proc._flush_ground()
-        got = []
+        got: list[bytes] = []
         gcs.settimeout(0.5)
         while len(b"".join(got)) < len(b"".join(texts)):
             got.append(gcs.recvfrom(65535)[0])
