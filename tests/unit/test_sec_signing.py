@@ -225,3 +225,27 @@ def test_signed_links_talk_both_ways(key_file: Path) -> None:
         time.sleep(0.02)
         assert [m.get_type() for m in gcs.poll()] == ["COMMAND_ACK", "HEARTBEAT"]
         assert gcs.stats.signed_in == 2 and gcs.stats.rejected_signing == 0
+
+
+def test_last_timestamp_again_is_a_replay(pair: Pair, key_file: Path) -> None:
+    """A frame at the stream's last timestamp is refused: the spec wants it strictly above."""
+    key = load_key(key_file)
+    good = _packer(key)
+    frames = [_cmd(i).pack(good) for i in range(3)]
+    assert len(pair.send_all(frames)) == 3
+    # the last frame again, byte for byte
+    assert pair.send_all([frames[-1]]) == []
+    assert pair.rx.stats.rejected_replay == 1
+    # another command, validly signed at the same timestamp as that last frame
+    same_ts = _packer(key)
+    same_ts.signing.timestamp = int.from_bytes(frames[-1][-12:-6], "little")
+    other = _cmd(77).pack(same_ts)
+    assert other[-12:-6] == frames[-1][-12:-6] and other != frames[-1]
+    assert pair.send_all([other]) == []
+    assert pair.rx.stats.rejected_replay == 2
+    assert pair.rx.stats.rejected_bad_signature == 0 and pair.rx.stats.signed_in == 3
+    # one tick later is accepted
+    later = _packer(key)
+    later.signing.timestamp = int.from_bytes(frames[-1][-12:-6], "little") + 1
+    got = pair.send_all([_cmd(78).pack(later)])
+    assert [int(m.param7) for m in got] == [78]  # type: ignore[attr-defined]
