@@ -102,6 +102,7 @@ TARGETS = (
         "groundstation/metrics.py",
         (
             "wanted_topic",
+            "load_flight",
             "flight_from_messages",
             "zoh",
             "tracking_errors_m",
