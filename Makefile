@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint mutate bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,11 @@ test: venv
 
 lint: venv
 	$(BIN)/ruff check .
+
+# Mutation testing of the signing, link, failsafe, fence and metrics code (tools/mutate.py):
+# exits 1 if a mutant survives that tools/mutants_equivalent.toml does not explain.
+mutate: venv
+	$(BIN)/python tools/mutate.py
 
 bench: venv
 	$(BIN)/python bench/sim_speed.py

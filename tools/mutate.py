@@ -4,11 +4,15 @@
 A mutant is one small change in one function of a target file: a comparison's bound or sense
 (``<``/``<=``, ``>``/``>=``, ``==``/``!=``, ``is``/``is not``, ``in``/``not in``), ``and``/``or``,
 a dropped ``not``, ``+``/``-``, ``*``/``/``, ``&``/``|``, a number (+1 for an int, x2 for a
-float), ``True``/``False``, a removed ``return``/``raise`` or a removed call or state update
-(``pass`` in its place). Each mutant is written into a private copy of the tree (the working
-files are never touched) and the target's own tests run against that copy with ``pytest -x``:
-a failing test kills it. A mutant whose tests do not finish within the timeout also counts as
-killed (the tests noticed it; the table says "timeout").
+float), ``True``/``False``, or ``pass`` in place of a ``return``, a ``raise``, a method call on
+``self`` (an event, a save) or an assignment to an attribute or item (a state update, a
+counter). Each mutant is written into a private copy of the tree (the working files are never
+touched) and the target's own tests run against that copy with ``pytest -x``: a failing test
+kills it. A mutant whose tests do not finish within the timeout also counts as killed (the
+tests noticed it; the table says "timeout"). Two workers, each with its own copy and a server
+process that has imported numpy/pytest/pymavlink once and forks one pytest run per mutant
+(never the project's modules, which each run imports fresh from the mutated copy). At most
+``--max-per-function`` (80) mutants of one function, evenly spaced; none has that many today.
 
 Targets name their functions (``Class.method``), so edits elsewhere in a file leave the list
 valid; a target file that does not exist yet is skipped with a note, and so is a listed
@@ -17,8 +21,14 @@ change, not by line number, so ``tools/mutants_equivalent.toml`` (the reviewed s
 no test can kill, each with its reason) survives edits too.
 
 Prints a table (file:line, function, mutation, result), then "N killed, M survived" and the
-survivors. Exit status: 0 when every survivor is a listed equivalent, 1 when one is not,
-2 when the unmutated tests fail or the copy would not import its own sources.
+survivors. Exit status: 0 when every survivor is a listed equivalent, 1 when one is not (or a
+mutant could not be run), 2 when the unmutated tests fail or the copy would not import its own
+sources.
+
+Why our own script and not mutmut: mutmut 3 chooses what to mutate by file (plus per-line
+pragmas), so gating two functions of onboard/core.py would mean mutating its mission code too
+(another engineer's, and hundreds more mutants), and its own test mapping and string mutants
+would make the run longer than a CI step should be. This file is stdlib only.
 
 Run: ``.venv/bin/python tools/mutate.py [--jobs 2] [--target FILE]... [--list]``
 """
@@ -339,10 +349,17 @@ def plan(targets: tuple[Target, ...], max_per_function: int, notes: list[str]) -
 
 
 # -- running ---------------------------------------------------------------------------------
+# What a worker's copy holds: the packages, the tests, this tool and the pytest config (not
+# logs/, bench/ or anything else a working tree may have grown).
+COPIED = ("qball_common", "onboard", "groundstation", "sim_vehicle", "tests", "tools",
+          "pyproject.toml")
+
+
 def _tree_files(root: Path) -> list[str]:
+    """Tracked and new (not ignored) files of the working tree under COPIED."""
     out = subprocess.run(["git", "ls-files", "-z", "-co", "--exclude-standard"], cwd=root,
                          check=True, capture_output=True).stdout
-    return [f for f in out.decode().split("\0") if f]
+    return [f for f in out.decode().split("\0") if f and f.split("/")[0] in COPIED]
 
 
 # Imported once by each worker's server before it forks a pytest run per mutant (about 0.4 s
@@ -453,7 +470,7 @@ class Worker:
         import json
 
         assert self.server is not None and self.server.stdin is not None
-        args = ["-x", "-q", "-rf", "-p", "no:cacheprovider", "-o", "addopts=",
+        args = ["-x", "-q", "-rfE", "-p", "no:cacheprovider", "-o", "addopts=",
                 f"--basetemp={self.dir / '.pytest-tmp'}", *tests]
         t0 = time.monotonic()
         self.server.stdin.write(json.dumps({"args": args, "out": str(self.out)}) + "\n")
@@ -490,6 +507,8 @@ class Worker:
             if rc in (1, 2):  # tests failed / collection broke (the mutant showed)
                 hit = re.search(r"^(?:FAILED|ERROR) (\S+)", text, re.M)
                 return "failed", dt, hit.group(1).split("::")[-1] if hit else "collection"
+            if rc < 0:  # the test process died of a signal: the mutant showed too
+                return "failed", dt, f"crash (signal {-rc})"
             return "error", dt, f"pytest exit {rc}: " + text.strip()[-300:]
         finally:
             if path is not None:
