@@ -27,8 +27,9 @@ sources.
 
 Why our own script and not mutmut: mutmut 3 chooses what to mutate by file (plus per-line
 pragmas), so gating two functions of onboard/core.py would mean mutating its mission code too
-(another engineer's, and hundreds more mutants), and its own test mapping and string mutants
-would make the run longer than a CI step should be. This file is stdlib only.
+(another engineer's, and hundreds more mutants); it also mutates string literals (messages,
+which no safety rule here depends on), and its run was not measured here. This file is stdlib
+only and picks the tests per target file itself.
 
 Run: ``.venv/bin/python tools/mutate.py [--jobs 2] [--target FILE]... [--list]``
 """
@@ -580,6 +581,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-per-function", type=int, default=80,
                     help="at most this many mutants of one function (evenly spaced)")
     ap.add_argument("--list", action="store_true", help="print the mutants and exit")
+    ap.add_argument("--equivalents", type=Path, default=EQUIVALENT_FILE,
+                    help="the reviewed equivalent mutants (default tools/mutants_equivalent.toml)")
     ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)  # a worker's server
     args = ap.parse_args(argv)
     if args.serve:
@@ -595,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.function:
         for p in plans:
             p.mutants = [m for m in p.mutants if any(s in m.function for s in args.function)]
-    equivalents = load_equivalents(EQUIVALENT_FILE)
+    equivalents = load_equivalents(args.equivalents)
     total = sum(len(p.mutants) for p in plans)
     for n in notes:
         print(f"note: {n}")
@@ -651,7 +654,7 @@ def main(argv: list[str] | None = None) -> int:
     for eid in sorted(equivalents):
         if eid in ran and eid not in surv_ids:
             print(f"note: listed as equivalent but killed (remove it from "
-                  f"{EQUIVALENT_FILE.name}): {eid}")
+                  f"{args.equivalents.name}): {eid}")
         elif eid not in ran and not args.target and not args.function:
             print(f"note: listed as equivalent but no longer generated (stale): {eid}")
     print(f"{killed} killed ({timeouts_n} by timeout), {len(survivors)} survived "
