@@ -178,8 +178,8 @@ def check_flight(
             d = float(np.linalg.norm(pos[-1] - np.array([n, e, -a])))
             if d > exp.end_tol_m:
                 reasons.append(
-                    f"ended {d:.2f} m from ({n:.2f}, {e:.2f}, {a:.2f}), more than "
-                    f"{exp.end_tol_m:.2f} m"
+                    f"ended {d:.3f} m from ({n:.2f}, {e:.2f}, {a:.2f}), more than "
+                    f"{exp.end_tol_m:.3f} m"
                 )
     for _, src, text in fa.events:
         if src == "1/1" and (text.startswith("failsafe") or text.endswith("aborted")):

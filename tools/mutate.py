@@ -70,6 +70,7 @@ FAILSAFE_TESTS = (
 )
 METRICS_TESTS = (
     "tests/unit/test_metrics_mutants.py",
+    "tests/unit/test_metrics_checks.py",
     "tests/unit/test_metrics.py",
     # the rest of that file compares two loaders that both call the mutated code
     "tests/unit/test_ground_fast_metrics.py::test_wanted_topic_rejects_odd_names",
@@ -125,13 +126,17 @@ TARGETS = (
             "pwm_stats",
             "_pct",
             "_clean",
+            "takeoff_command_s",
+            "in_windows",
+            "thrust_from_duty_n",
+            "hover_thrust_std_n",
+            "counter_share_pct",
             "compute_metrics",
         ),
         METRICS_TESTS,
     ),
-    # Scenario validation: being written; skipped (with a note) until the file exists.
-    Target("groundstation/validation.py", None,
-           ("tests/unit/test_validation.py", "tests/unit/test_scenario_validation.py")),
+    # Scenario validation: every function of the file.
+    Target("groundstation/validation.py", None, ("tests/unit/test_validation.py",)),
 )
 
 _SWAP_CMP: dict[type, type] = {

@@ -134,11 +134,17 @@ def test_payload_drop_mpc_overshoots_less_than_pid(tmp_path_factory):
     assert mpc["payload_overshoot_pct"] < 17.0  # the thesis's MPC figure (Fig. 4.21)
 
 
-def test_payload_drop_constrained_overshoots_less(tmp_path_factory):
+def test_payload_drop_constrained_says_it_fell_back_and_that_it_did_not_hold(tmp_path_factory):
+    """The hard 2 cm band is infeasible after the release: the steps solved soft are counted,
+    and the altitude that oscillates around the set-point to the end makes the flight invalid."""
+    with pytest.raises(FlightFailed) as exc:
+        fly(tmp_path_factory, "payload-drop-constrained", "mpc")
+    con = exc.value.result
+    assert con["completed"] is True and con["valid"] is False
+    assert any(r.startswith("ended ") for r in con["invalid_reasons"]), con["invalid_reasons"]
+    assert con["soft_fallback_pct"] is not None and con["soft_fallback_pct"] > 5.0
     free = fly(tmp_path_factory, "payload-drop", "mpc")
-    con = fly(tmp_path_factory, "payload-drop-constrained", "mpc")
-    assert con["completed"]
-    assert con["payload_overshoot_pct"] < free["payload_overshoot_pct"]
+    assert free["soft_fallback_pct"] == 0.0  # no hard band, nothing to fall back from
 
 
 def test_payload_drop_scheduled_mpc_meets_the_5_pct_aim(tmp_path_factory):

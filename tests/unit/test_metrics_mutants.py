@@ -41,7 +41,7 @@ def _arrays(**kw: Any) -> FlightArrays:
 
 
 def _metrics(**kw: Any) -> dict[str, Any]:
-    opts = {k: kw.pop(k) for k in list(kw) if k in ("takeoff_alt_m", "window_s")}
+    opts = {k: kw.pop(k) for k in list(kw) if k in ("hold_windows_s", "window_s")}
     return compute_metrics("unused.mcap", arrays=_arrays(**kw), **opts)
 
 
@@ -127,15 +127,14 @@ def test_zoh_with_one_reference_and_with_none() -> None:
     assert out.shape == (2, 3) and np.isnan(out).all()
 
 
-def test_tracking_error_window_and_floor_are_inclusive_and_nan_rows_drop() -> None:
+def test_tracking_error_window_is_inclusive_keeps_low_samples_and_nan_rows_drop() -> None:
     t = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     pos = np.array([[0.1, 0, -1.0], [0.2, 0, -1.0], [0.3, 0, -0.05], [0.4, 0, -1.0],
                     [np.nan, 0, -1.0], [0.6, 0, -1.0], [0.7, 0, -1.0]])
     ref = np.array([[0.0, 0.0, -1.0]])
-    tt, err = tracking_errors_m(t, pos, np.array([0.0]), ref, airborne_alt_m=0.05,
-                                window_s=(1.0, 5.0))
-    np.testing.assert_array_equal(tt, [1.0, 3.0, 5.0])  # 2.0 at the floor, 4.0 not finite
-    np.testing.assert_allclose(err, [0.2, 0.4, 0.6])
+    tt, err = tracking_errors_m(t, pos, np.array([0.0]), ref, window_s=(1.0, 5.0))
+    np.testing.assert_array_equal(tt, [1.0, 2.0, 3.0, 5.0])  # 2.0 near the floor counts
+    np.testing.assert_allclose(err, [0.2, math.hypot(0.3, 0.95), 0.4, 0.6])
 
 
 def test_payload_overshoot_window_is_inclusive_and_needs_a_positive_setpoint() -> None:
@@ -186,15 +185,17 @@ def test_clean_turns_none_nan_and_inf_into_none() -> None:
 
 
 # -- compute_metrics on arrays ----------------------------------------------------------------
-def test_takeoff_altitude_raises_the_airborne_floor_to_half_of_it() -> None:
+def test_the_flight_window_starts_at_the_take_off_command() -> None:
     t = np.arange(6.0)
-    alt = np.array([0.3, 0.3, 0.5, 0.5, 0.7, 0.7])  # 0.3 m: below half of 0.8 m
+    alt = np.array([0.3, 0.3, 0.5, 0.5, 0.7, 0.7])
     north = np.array([9.0, 9.0, 0.1, 0.1, 0.2, 0.2])
     pos = np.column_stack([north, np.zeros(6), -alt])
     ref = np.array([[0.0, 0.0, -0.5]])
     m = _metrics(truth_t_s=t, truth_ned_m=pos, ref_t_s=np.array([0.0]), ref_ned_m=ref,
-                 takeoff_alt_m=0.8)
-    errs = np.hypot(north[2:], alt[2:] - 0.5)
+                 events=((0.5, "1/1", "mode GUIDED"),
+                         (2.0, "1/1", "takeoff to 0.50 m (mission) t=2.00")))
+    errs = np.hypot(north[2:], alt[2:] - 0.5)  # from t = 2.0 inclusive, every sample
+    assert m["takeoff_command_s"] == 2.0
     assert m["rms_tracking_error_m"] == pytest.approx(float(np.sqrt(np.mean(errs ** 2))))
 
 
@@ -207,13 +208,13 @@ def test_a_release_with_the_setpoint_on_the_floor_has_no_overshoot() -> None:
     assert m["payload_overshoot_pct"] is None
 
 
-def test_steady_state_skips_samples_at_the_airborne_floor() -> None:
+def test_steady_state_counts_every_sample_of_the_hold_windows() -> None:
     t = np.arange(4.0)
     alt = np.array([0.8, 0.8, 0.05, 0.8])
     pos = np.column_stack([np.zeros(4), np.zeros(4), -alt])
     m = _metrics(truth_t_s=t, truth_ned_m=pos, ref_t_s=np.array([0.0]),
-                 ref_ned_m=np.array([[0.0, 0.0, -0.9]]))
-    assert m["steady_state_offset_m"] == pytest.approx(0.1)
+                 ref_ned_m=np.array([[0.0, 0.0, -0.9]]), hold_windows_s=[(1.0, 3.0)])
+    assert m["steady_state_offset_m"] == pytest.approx((0.1 + 0.85 + 0.1) / 3)
 
 
 def test_tilt_window_is_inclusive_and_violations_count_strictly_above_the_limit() -> None:

@@ -62,7 +62,7 @@ def test_three_legs_are_not_a_square() -> None:
     assert any("waypoint 4 of 4 (0.00, 0.00, 0.80): the autopilot's target never went there"
                in r for r in reasons), reasons
     assert "mission not completed: last item reached 9 of 10" in reasons
-    assert any(r.startswith("ended 1.00 m from (0.00, 0.00, 0.80)") for r in reasons), reasons
+    assert any(r.startswith("ended 1.000 m from (0.00, 0.00, 0.80)") for r in reasons), reasons
 
 
 def test_a_take_off_that_stays_low_is_named_with_its_altitude() -> None:
