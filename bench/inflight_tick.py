@@ -15,11 +15,11 @@ For each controller, in one run (so the figures are comparable):
    (sysid 1, compid 1) in its MCAP, while flying (after its "takeoff to" text, until
    "landed"/"disarmed"), p50/p99/max.
 
-TICK_US is not sent every tick: ``onboard/core.py`` sends it with the telemetry (TELEM_RATE_HZ,
-vehicle time), and each value is the slowest tick since the previous one. The script measures
-which every-Nth tick it is from the recording (spacing of the samples' ``time_boot_ms`` against
-the loop period) and prints it. So rows 2 and 3 are maxima over N ticks and compare with each
-other; row 1 is per tick. QP_US is the QP solve time of the last MPC step (the three axes
+TICK_US goes out at ``TELEM_CTL_HZ`` (vehicle time), each value the slowest tick since the
+previous one; the scenario runner and the in-process flight here set 100 Hz, every tick. The
+script measures which every-Nth tick it is from the recording (spacing of the samples'
+``time_boot_ms`` against the loop period) and prints it. Row 1 is the loop's own timing of the
+tick, rows 2 and 3 what the autopilot reports (its TICK_US also counts the telemetry part). QP_US is the QP solve time of the last MPC step (the three axes
 summed), sent with the same telemetry (0 for controllers without a QP).
 """
 

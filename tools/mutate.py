@@ -69,6 +69,7 @@ FAILSAFE_TESTS = (
     "tests/closed_loop/test_onboard_wallclock.py",
 )
 METRICS_TESTS = (
+    "tests/unit/test_metrics_new_mutants.py",
     "tests/unit/test_metrics_mutants.py",
     "tests/unit/test_metrics_checks.py",
     "tests/unit/test_metrics.py",
@@ -136,7 +137,8 @@ TARGETS = (
         METRICS_TESTS,
     ),
     # Scenario validation: every function of the file.
-    Target("groundstation/validation.py", None, ("tests/unit/test_validation.py",)),
+    Target("groundstation/validation.py", None,
+           ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py")),
 )
 
 _SWAP_CMP: dict[type, type] = {

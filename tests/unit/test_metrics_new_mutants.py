@@ -1,0 +1,1 @@
+"""Mutation survivors of the new metrics / validation code, killed (being written)."""
