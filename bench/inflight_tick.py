@@ -19,8 +19,9 @@ TICK_US goes out at ``TELEM_CTL_HZ`` (vehicle time), each value the slowest tick
 previous one; the scenario runner and the in-process flight here set 100 Hz, every tick. The
 script measures which every-Nth tick it is from the recording (spacing of the samples'
 ``time_boot_ms`` against the loop period) and prints it. Row 1 is the loop's own timing of the
-tick, rows 2 and 3 what the autopilot reports (its TICK_US also counts the telemetry part). QP_US is the QP solve time of the last MPC step (the three axes
-summed), sent with the same telemetry (0 for controllers without a QP).
+tick, rows 2 and 3 what the autopilot reports (its TICK_US also counts the telemetry part).
+QP_US is the QP solve time of the last MPC step (the three axes summed), sent with the same
+telemetry (0 for controllers without a QP).
 """
 
 from __future__ import annotations
