@@ -17,7 +17,7 @@ PWM_LO, PWM_HI = 1200, 2000  # SERVO_OUTPUT_RAW carries duty * 20000: 0.06 .. 0.
 @pytest.fixture
 def stack() -> Iterator[Stack]:
     # Telemetry at the tick rate: SERVO_OUTPUT_RAW then shows every duty the loop sent.
-    s = Stack(params={"TELEM_RATE_HZ": 100})
+    s = Stack(params={"TELEM_RATE_HZ": 100, "TELEM_CTL_HZ": 100})
     try:
         s.start()
         yield s

@@ -127,7 +127,10 @@ def test_cli_signed_run_completes_and_mcap_holds_no_key(
     m = json.loads(metrics.read_text())
     assert m["completed"] is True
     assert m["sim_time_s"] >= 9.0
-    assert m["max_tracking_error_m"] < 0.1  # hovered at 0.5 m: it flew, not just ran
+    # hovered at 0.5 m: it flew, not just ran (the errors count the climb from the take-off
+    # command on, so the max is the climb's lag)
+    assert m["valid"] is True, m["invalid_reasons"]
+    assert m["rms_tracking_error_m"] < 0.05 and m["max_tracking_error_m"] < 0.2
     mcap_path = Path(m["mcap_path"])
     assert mcap_path.is_file() and mcap_path.parent == out
     assert m["messages_recorded"] > 1000

@@ -157,9 +157,9 @@ def test_param_set_mot1_eff_takes_effect(sim: Any) -> None:
         t = c.frame(t, [1.0] * 4 + [1.0]).time_usec
     assert _roll_rate(c) == 0.0  # symmetric thrust, truth has no noise
     c.link.send(mavlink.MAVLink_param_request_list_message(1, 25))
-    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(14)]
-    assert {v.param_count for v in values} == {14}
-    assert sorted(v.param_index for v in values) == list(range(14))
+    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(15)]
+    assert {v.param_count for v in values} == {15}
+    assert sorted(v.param_index for v in values) == list(range(15))
     c.link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_MOT1_EFF", 0.5,
                                                   mavlink.MAV_PARAM_TYPE_REAL32))
     pv = c.until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_MOT1_EFF")
