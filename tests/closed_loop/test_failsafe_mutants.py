@@ -18,6 +18,7 @@ import pytest
 from loop import Loop, command, ground  # tests/closed_loop on sys.path (rootdir import)
 
 from onboard.core import Now, TickInputs
+from onboard.estimator import Estimate
 from qball_common.ids import MODES
 from qball_common.link import mavlink
 from sim_vehicle.simulator import Simulator
@@ -46,7 +47,7 @@ def hover(_hover_once: Loop) -> Loop:
 
 
 def _est(lp: Loop, n: float = 0.0, e: float = 0.0, alt: float = 0.8, roll: float = 0.0,
-         pitch: float = 0.0) -> object:
+         pitch: float = 0.0) -> Estimate:
     """The autopilot's estimate moved to (n, e) m from home at ``alt``, with roll/pitch (rad)."""
     est = lp.ap.estimator.estimate()
     return dataclasses.replace(est, pos_ned_m=np.array([HOME[0] + n, HOME[1] + e, -alt]),
@@ -65,7 +66,9 @@ def _control_tick(lp: Loop, wall_s: float) -> list[str]:
                                          np.array(f.mocap.quat))]
     out = lp.ap.tick(Now(f.t_s, wall_s), TickInputs(gyro_rad_s=np.array(f.imu.gyro_frd_rad_s),
                                                     mocap=mocap, battery_v=f.battery.voltage_v))
-    lp.sim.step(ActuatorCommand(tuple(float(d) for d in out.duty), out.servo, out.armed))
+    assert out.duty is not None
+    d0, d1, d2, d3 = (float(d) for d in out.duty)
+    lp.sim.step(ActuatorCommand((d0, d1, d2, d3), out.servo, out.armed))
     return [m.text for m in out.to_ground if m.get_type() == "STATUSTEXT"]
 
 

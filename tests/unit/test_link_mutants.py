@@ -105,7 +105,7 @@ def test_read_timestamp_trusts_only_short_digit_strings(tmp_path: Path) -> None:
 
 def test_write_timestamp_keeps_the_maximum_mode_0600_and_none_is_a_no_op(tmp_path: Path) -> None:
     """Kills ``return -> pass`` for a None path and the file mode 0o600 -> 0o601."""
-    assert write_timestamp(None, 5) is None
+    write_timestamp(None, 5)  # a None path writes nothing (and does not raise)
     p = tmp_path / "k.ts"
     write_timestamp(p, 500)
     write_timestamp(p, 300)  # never down
@@ -220,7 +220,7 @@ def test_icmp_refusal_is_skipped_other_socket_errors_raise() -> None:
 
     link, sock = _udpin()
     sock.items += [ConnectionRefusedError(errno.ECONNREFUSED, "refused"), (HB, A)]
-    assert [m.get_type() for m in link.poll()] == ["HEARTBEAT"]  # type: ignore[attr-defined]
+    assert [m.get_type() for m in link.poll()] == ["HEARTBEAT"]
     assert link.stats.datagrams_in == 1
     sock.items.append(OSError(errno.EIO, "i/o"))
     with pytest.raises(OSError, match="i/o"):
