@@ -209,8 +209,8 @@ def flight_from_messages(
     truth_t, truth_p, truth_log = [], [], []
     ref_t, ref_p = [], []
     att_t, roll, pitch = [], [], []
-    pwm_t, pwm, pwm_log = [], [], []
-    hb_log, hb_armed = [], []
+    pwm_t, pwm, pwm_hb = [], [], []  # pwm_hb: armed flag of the last heartbeat read before it
+    armed_now: bool | None = None  # None until the first heartbeat
     qp, tick = [], []
     cnt_t, ctl, sat, outer, soft = [], [], [], [], []
     reached_log: list[tuple[int, int]] = []
@@ -240,10 +240,9 @@ def flight_from_messages(
         elif name == "SERVO_OUTPUT_RAW" and src == AUTOPILOT:
             pwm_t.append(d["time_usec"] / 1e6)
             pwm.append([d[f"servo{i}_raw"] / US_PER_DUTY for i in range(1, 5)])
-            pwm_log.append(log_ns)
+            pwm_hb.append(armed_now)
         elif name == "HEARTBEAT" and src == AUTOPILOT:
-            hb_log.append(log_ns)
-            hb_armed.append(bool(int(d["base_mode"]) & ARMED_FLAG))
+            armed_now = bool(int(d["base_mode"]) & ARMED_FLAG)
         elif name == "NAMED_VALUE_FLOAT" and src == AUTOPILOT and len(parts) > 5:
             if parts[5] == "QP_US":
                 qp.append(_f(d["value"]))
@@ -278,13 +277,12 @@ def flight_from_messages(
         events.append((t, src_s, text))
     n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first
     n_out = min(len(outer), len(soft), len(cnt_t))  # OUT_N, SOFT_N: same message group
-    # armed flag of each PWM sample: last heartbeat at or before it (no heartbeat: armed)
-    if hb_log:
-        idx = np.searchsorted(np.asarray(hb_log, dtype=float), np.asarray(pwm_log, float), "right")
-        armed_hb = np.asarray(hb_armed, dtype=bool)
-        armed = np.where(idx > 0, armed_hb[np.maximum(idx - 1, 0)], False)
+    # armed flag of each PWM sample: the last heartbeat before it in the log's order (the
+    # autopilot sends a tick's heartbeat before its telemetry); no heartbeat at all: armed
+    if armed_now is not None:  # there were heartbeats: before the first one, not armed
+        armed = np.array([bool(a) for a in pwm_hb], dtype=bool)
     else:
-        armed = np.ones(len(pwm_log), dtype=bool)
+        armed = np.ones(len(pwm_hb), dtype=bool)
     return FlightArrays(
         truth_t_s=tt,
         truth_ned_m=_arr(truth_p, 3),
