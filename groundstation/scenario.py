@@ -477,6 +477,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     wall_timeout = opts.wall_timeout_s or (
         sc.duration_s * 1.5 + 30.0 if opts.realtime else max(60.0, sc.duration_s * 3.0)
     )
+    term_before = _raise_on_sigterm()
     try:
         link.open()
         recorder.start()
@@ -560,6 +561,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         link.close()
         recorder.finish()
         _restore_thread_affinity(affinity_before)
+        if term_before is not None:
+            signal.signal(signal.SIGTERM, term_before)
     from groundstation.metrics import load_flight
 
     arrays = load_flight(mcap_path)
@@ -611,6 +614,25 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             result,
         )
     return result
+
+
+class Terminated(ScenarioError):
+    """The runner got SIGTERM mid-flight (its children were ended first)."""
+
+
+def _raise_on_sigterm() -> Any:
+    """SIGTERM raises :class:`Terminated` while a flight runs, so the ``finally`` that ends the
+    children runs (Python's default handler would leave them flying). Returns the previous
+    handler, or None off the main thread (where no handler can be set)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def _handler(signum: int, frame: Any) -> None:
+        raise Terminated("terminated (SIGTERM): children ended, the recording kept")
+
+    return signal.signal(signal.SIGTERM, _handler)
 
 
 def _signing_config(key_file: str | Path | None) -> SigningConfig | None:

@@ -217,6 +217,39 @@ def _children_of(pid: int) -> list[int]:
     return [int(x) for x in out.stdout.split()]
 
 
+def test_sigterm_to_the_runner_ends_its_children_and_keeps_the_recording(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "scenario", "run", "square", "--no-report",
+         "--out", str(tmp_path)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    kids: list[int] = []
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if "flying" in line:
+                break
+        kids = [p for p in _children_of(proc.pid)
+                if b"sim_vehicle" in _cmdline(p) or b"onboard" in _cmdline(p)]
+        assert len(kids) == 2
+        proc.send_signal(signal.SIGTERM)
+        err = proc.stderr.read()
+        assert proc.wait(timeout=20) == 1
+        assert "terminated (SIGTERM)" in err and "Traceback" not in err
+        for pid in kids:  # ended by the runner, not left flying (reaped or gone)
+            assert not os.path.exists(f"/proc/{pid}") or b"" == _cmdline(pid) or \
+                open(f"/proc/{pid}/stat").read().split()[2] == "Z"
+        mcaps = list(tmp_path.glob("square-mpc-*.mcap"))
+        assert len(mcaps) == 1 and mcaps[0].stat().st_size > 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in kids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+
 def test_a_killed_child_stops_the_run_with_a_clear_error_and_no_orphan(tmp_path):
     killed: list[int] = []
 
