@@ -546,8 +546,12 @@ def run_fuzz(
             pos["after"] = []
             st.wait_for(lambda m: False, 1.0)
             crashed = [n for n, p in st.procs.items() if p.poll() is not None]
-            answered_ap = st.param_read("TELEM_RATE_HZ", 1) is not None
-            answered_sim = st.param_read("SIM_FLT_T_S", SIM_COMPID) is not None
+            # asked as a ground station does: re-sent every 3 s, up to 3 times (the fuzz's
+            # backlog drains at the ground budget first: 2-3 s, longer on a loaded machine)
+            answered_ap = any(st.param_read("TELEM_RATE_HZ", 1) is not None for _ in range(3))
+            answered_sim = any(
+                st.param_read("SIM_FLT_T_S", SIM_COMPID) is not None for _ in range(3)
+            )
             hb = st.wait_for(
                 lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 2.0
             )

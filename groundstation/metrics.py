@@ -11,7 +11,9 @@ without a vehicle time (``STATUSTEXT``) get one by interpolating their receive t
 say ``t=...`` use that time. Altitude is ``-z_ned``.
 
 Definitions (all in the module so the scenario runner, the report and the README agree).
-Every metric uses **every sample** of its window; nothing is dropped for being bad.
+Every metric uses **every sample** of its window; nothing is dropped for being bad. A sample is
+one instant of vehicle time: a frame the held emulator re-sends (at the scenario's end) with the
+time of the last one is that same instant, counted once.
 
 - flight window: from the take-off command (the autopilot's first ``takeoff to`` STATUSTEXT)
   to the last truth sample. Without a take-off command there is no flight window and the
@@ -283,17 +285,20 @@ def flight_from_messages(
         armed = np.array([bool(a) for a in pwm_hb], dtype=bool)
     else:
         armed = np.ones(len(pwm_hb), dtype=bool)
+    # one sample per instant of vehicle time: a held emulator re-sends its last frame (the
+    # scenario's end, SIM_HOLD_AT_S), and those copies are not more flight
+    k_tr, k_att, k_pwm = _later(tt), _later(_arr(att_t)), _later(_arr(pwm_t))
     return FlightArrays(
-        truth_t_s=tt,
-        truth_ned_m=_arr(truth_p, 3),
+        truth_t_s=tt[k_tr],
+        truth_ned_m=_arr(truth_p, 3)[k_tr],
         ref_t_s=_arr(ref_t),
         ref_ned_m=_arr(ref_p, 3),
-        att_t_s=_arr(att_t),
-        roll_rad=_arr(roll),
-        pitch_rad=_arr(pitch),
-        pwm_t_s=_arr(pwm_t),
-        pwm_duty=_arr(pwm, 4),
-        pwm_armed=np.asarray(armed, dtype=bool),
+        att_t_s=_arr(att_t)[k_att],
+        roll_rad=_arr(roll)[k_att],
+        pitch_rad=_arr(pitch)[k_att],
+        pwm_t_s=_arr(pwm_t)[k_pwm],
+        pwm_duty=_arr(pwm, 4)[k_pwm],
+        pwm_armed=np.asarray(armed, dtype=bool)[k_pwm],
         qp_us=_arr(qp),
         tick_us=_arr(tick),
         events=tuple(events),
@@ -305,6 +310,12 @@ def flight_from_messages(
         out_n=_arr(outer[:n_out]),
         soft_n=_arr(soft[:n_out]),
     )
+
+
+def _later(t_s: F) -> NDArray[np.bool_]:
+    """True for each sample later than every sample before it (a re-sent instant is False)."""
+    before = np.concatenate(([-np.inf], np.maximum.accumulate(t_s)[:-1]))
+    return np.asarray(t_s > before, dtype=bool)
 
 
 # -- pure functions --------------------------------------------------------------------------

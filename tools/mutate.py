@@ -117,6 +117,7 @@ TARGETS = (
             "wanted_topic",
             "load_flight",
             "flight_from_messages",
+            "_later",
             "zoh",
             "tracking_errors_m",
             "alt_error_m",

@@ -149,3 +149,20 @@ def test_soft_fallback_share_from_the_outer_step_counters() -> None:
     m = metrics(fa)
     assert m["soft_fallback_pct"] == pytest.approx(100 * soft[-1] / outer[-1])
     assert 55 < m["soft_fallback_pct"] < 60  # ~14.95 of ~24.95 s
+
+
+def test_a_re_sent_instant_counts_once() -> None:
+    from groundstation.metrics import flight_from_messages
+
+    def row(topic: str, i: int, **d: object) -> tuple[str, int, int, dict]:
+        return (topic, 1_000_000 * i, 0, d)
+
+    rows = []
+    for i, (ms, z) in enumerate([(10, -0.5), (20, -0.6), (30, -0.7), (30, -0.7), (30, -0.7)]):
+        rows.append(row("/mavlink/1/25/LOCAL_POSITION_NED", i, time_boot_ms=ms, x=0.0, y=0.0,
+                        z=z))
+        rows.append(row("/mavlink/1/25/ATTITUDE", i, time_boot_ms=ms, roll=0.1 * i, pitch=0.0))
+    fa = flight_from_messages(rows)
+    np.testing.assert_array_equal(fa.truth_t_s, [0.01, 0.02, 0.03])  # the held copies dropped
+    np.testing.assert_array_equal(fa.truth_ned_m[:, 2], [-0.5, -0.6, -0.7])
+    np.testing.assert_allclose(fa.roll_rad, [0.0, 0.1, 0.2])
