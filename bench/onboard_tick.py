@@ -44,7 +44,8 @@ import numpy as np
 
 from groundstation.client import GroundClient
 from onboard.core import Autopilot, Now, TickInputs
-from onboard.params import CONTROLLERS, SOLVERS, ParamStore
+from onboard.params import ParamStore
+from qball_common.constants import CONTROLLERS, SOLVERS, enum_index
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from sim_vehicle.params import VehicleParams
 from sim_vehicle.simulator import Simulator
@@ -98,8 +99,9 @@ class Flight:
 def _flight(controller: str, solver: str, flight_s: float) -> Flight:
     sim = Simulator(VehicleParams.load().replace(payload_kg=0.0), seed=1)
     # TELEM_CTL_HZ 100 as the scenario runner has it: TICK_US of every tick, comparable
-    ap = Autopilot(ParamStore({"MDL_PAYLOAD_KG": 0.0, "CTRL_TYPE": CONTROLLERS.index(controller),
-                               "MPC_SOLVER": SOLVERS.index(solver), "TELEM_CTL_HZ": 100.0}))
+    ap = Autopilot(ParamStore({"MDL_PAYLOAD_KG": 0.0, "TELEM_CTL_HZ": 100.0,
+                               "CTRL_TYPE": enum_index("CTRL_TYPE", controller),
+                               "MPC_SOLVER": enum_index("MPC_SOLVER", solver)}))
     pending = [_cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
                _cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 0.8)]
     ts_s = ap.params["MPC_TS_S"]

@@ -42,12 +42,13 @@ from typing import Any
 from groundstation.client import ClientError, GroundClient
 from groundstation.missions import MissionItem, save_qgc_wpl
 from groundstation.validation import Expectations, ExpectError, check_flight
+from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
+from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
+from qball_common.constants import enum_index
 from qball_common.ids import SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from qball_common.signing import SigningConfig, SigningKeyError
 
-CONTROLLERS = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
-SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
 METRIC_KEYS = (
     "scenario",
     "controller",
@@ -386,6 +387,15 @@ def _vehicle_time_s(client: GroundClient) -> float:
     return -1.0 if msg is None else msg.time_boot_ms / 1000.0
 
 
+def selection_params(controller: str, solver: str) -> dict[str, int]:
+    """``CTRL_TYPE`` and ``MPC_SOLVER`` that select ``controller`` and ``solver`` onboard, by name
+    through the autopilot's own table (``qball_common.constants.ENUMS``), never a copy of it."""
+    return {
+        "CTRL_TYPE": enum_index("CTRL_TYPE", controller),
+        "MPC_SOLVER": enum_index("MPC_SOLVER", solver),
+    }
+
+
 def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     """Fly one scenario; return the metrics dict (``METRIC_KEYS``). Raises ScenarioError on failure
     (after ending the children and keeping what was recorded)."""
@@ -439,8 +449,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     ]
     onboard_params = {
         **RUNNER_ONBOARD_DEFAULTS,
-        "CTRL_TYPE": CONTROLLERS.index(opts.controller),
-        "MPC_SOLVER": SOLVERS.index(opts.solver),
+        **selection_params(opts.controller, opts.solver),
         **sc.onboard_params,
     }
     metadata: dict[str, dict[str, Any]] = {

@@ -11,9 +11,8 @@ import dataclasses
 import math
 
 from onboard.control.types import Axis, AxisController
-from onboard.params import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS, ParamStore
-
-G_M_S2 = 9.81
+from onboard.params import ParamStore
+from qball_common.constants import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -10,20 +10,13 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal, TypeVar
+from typing import TypeVar
 
-if TYPE_CHECKING:  # types only: the table itself imports no control code
-    from onboard.control.config import ConstraintPolicy, SolverName
-
-ControllerName = Literal["mpc", "mpc-efficient", "pid", "gs-pid", "lqr"]
-CONTROLLERS: tuple[ControllerName, ...] = ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
-SOLVERS: tuple[SolverName, ...] = ("auto", "hildreth", "osqp", "daqp", "closed-form")
-CONSTRAINT_POLICIES: tuple[ConstraintPolicy, ...] = ("first", "horizon")
-ENUMS: dict[str, tuple[str, ...]] = {
-    "CTRL_TYPE": CONTROLLERS,
-    "MPC_SOLVER": SOLVERS,
-    "MPC_CON_POL": CONSTRAINT_POLICIES,
-}
+from qball_common.constants import (  # the one table of names; the ground converts through it
+    CONTROLLERS,
+    ENUMS,
+    SOLVERS,
+)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -13,14 +13,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal
 
 from onboard.control.types import Axis
+from qball_common.constants import CONSTRAINT_POLICIES, SOLVERS
+from qball_common.constants import ConstraintPolicy as ConstraintPolicy  # re-exported
+from qball_common.constants import SolverName as SolverName  # re-exported
 
-ConstraintPolicy = Literal["first", "horizon"]
-SolverName = Literal["auto", "hildreth", "osqp", "daqp", "closed-form"]
-_SOLVERS = ("auto", "hildreth", "osqp", "daqp", "closed-form")
-_POLICIES = ("first", "horizon")
+
+def _check_names(constraint_policy: str, solver: str) -> None:
+    if constraint_policy not in CONSTRAINT_POLICIES:
+        raise ValueError(
+            f"constraint_policy must be one of {CONSTRAINT_POLICIES}, got {constraint_policy!r}"
+        )
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
 
 
 def _finite_or_inf(name: str, value: float) -> None:
@@ -151,12 +157,7 @@ class MpcConfig:
             raise ValueError(f"r_w must be finite and >= 0, got {self.r_w}")
         if not (self.ts_s > 0.0 and math.isfinite(self.ts_s)):
             raise ValueError(f"ts_s must be finite and > 0, got {self.ts_s}")
-        if self.constraint_policy not in _POLICIES:
-            raise ValueError(
-                f"constraint_policy must be one of {_POLICIES}, got {self.constraint_policy!r}"
-            )
-        if self.solver not in _SOLVERS:
-            raise ValueError(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
+        _check_names(self.constraint_policy, self.solver)
         if not 0.0 < self.observer_alpha <= 1.0:
             raise ValueError(f"observer_alpha must be in (0, 1], got {self.observer_alpha}")
         if not (self.observer_q > 0.0 and math.isfinite(self.observer_q)):
@@ -242,12 +243,7 @@ class EfficientMpcConfig:
             raise ValueError(f"r_w must be finite and >= 0, got {self.r_w}")
         if not (self.integral_gain >= 0.0 and math.isfinite(self.integral_gain)):
             raise ValueError(f"integral_gain must be finite and >= 0, got {self.integral_gain}")
-        if self.constraint_policy not in _POLICIES:
-            raise ValueError(
-                f"constraint_policy must be one of {_POLICIES}, got {self.constraint_policy!r}"
-            )
-        if self.solver not in _SOLVERS:
-            raise ValueError(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
+        _check_names(self.constraint_policy, self.solver)
         if not 0.0 < self.observer_alpha <= 1.0:
             raise ValueError(f"observer_alpha must be in (0, 1], got {self.observer_alpha}")
         if not (self.observer_q > 0.0 and math.isfinite(self.observer_q)):

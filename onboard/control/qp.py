@@ -35,10 +35,10 @@ from typing import cast
 import daqp
 import numpy as np
 
-from onboard.control.config import SolverName
 from onboard.control.types import FloatArray, QpSolver, Solution
+from qball_common.constants import SOLVERS, SolverName
 
-SOLVER_NAMES: tuple[SolverName, ...] = ("hildreth", "osqp", "daqp", "closed-form")
+SOLVER_NAMES: tuple[SolverName, ...] = tuple(s for s in SOLVERS if s != "auto")  # the real ones
 _DAQP_INF = 1e30
 
 
