@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from qball_common.constants import G_M_S2
 from qball_common.ids import SIM_COMPID
 from qball_common.link import mavlink
 
@@ -85,7 +86,7 @@ def _sim_bundle(rng: np.random.Generator) -> bytes:
         m.MAVLink_local_position_ned_message(t // 1000, 0, 0, -0.5, 0, 0, 0),
         m.MAVLink_attitude_message(t // 1000, 0, 0, 0, 0, 0, 0),
         m.MAVLink_att_pos_mocap_message(t, [1, 0, 0, 0], 0, 0, -0.5),
-        m.MAVLink_hil_sensor_message(t, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 1013, 0, 0, 0, 0),
+        m.MAVLink_hil_sensor_message(t, 0, 0, -G_M_S2, 0, 0, 0, 0, 0, 0, 1013, 0, 0, 0, 0),
     ]
     out = bytearray()
     for msg in msgs:

@@ -37,12 +37,13 @@ import numpy as np
 from groundstation.logio import read_messages
 from groundstation.scenario import FlightFailed, RunOptions, run_scenario
 from onboard.process import parse_args as onboard_args
+from qball_common.ids import AUTOPILOT_COMPID, VEHICLE_SYSID
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mpc_solve import _quiet  # noqa: E402
 from onboard_tick import in_process  # noqa: E402
 
-AUTOPILOT = (1, 1)
+AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
 NAMES = ("TICK_US", "QP_US")
 
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from groundstation.missions import MissionItem, is_local_frame
 from groundstation.status import TelemetryState
-from qball_common.ids import MODES
+from qball_common.ids import MODES, param_id
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import HEADER_LEN, crc_ok, split_frames
 
@@ -104,13 +104,6 @@ def command_name(command: int) -> str:
 
 def _src(msg: Any) -> tuple[int, int]:
     return msg.get_srcSystem(), msg.get_srcComponent()
-
-
-def _param_id(msg: Any) -> str:
-    pid = msg.param_id
-    if isinstance(pid, bytes):
-        pid = pid.decode("ascii", errors="replace")
-    return str(pid).split("\x00", 1)[0]
 
 
 def _f32(value: float) -> float:
@@ -378,7 +371,7 @@ class ParamReadTransaction(Transaction):
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
         if not self._is_reply(msg, "PARAM_VALUE"):
             return []
-        pid = _param_id(msg)
+        pid = param_id(msg.param_id)
         if (self.name is not None and pid == self.name) or (
             self.name is None and msg.param_index == self.index
         ):
@@ -448,7 +441,7 @@ class ParamSetTransaction(Transaction):
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
         if not self._is_reply(msg, "PARAM_VALUE"):
             return []
-        if _param_id(msg) != self.name:
+        if param_id(msg.param_id) != self.name:
             return []
         echoed = float(msg.param_value)
         self.echoed = echoed
@@ -538,7 +531,7 @@ class ParamListTransaction(Transaction):
         self.deadline = now_s + self.gap_s
         if 0 <= index < self.count:
             self.entries[index] = ParamEntry(
-                _param_id(msg), float(msg.param_value), int(msg.param_type), index
+                param_id(msg.param_id), float(msg.param_value), int(msg.param_type), index
             )
         if self.count is not None and len(self.entries) == self.count:
             ordered = [self.entries[i] for i in range(self.count)]

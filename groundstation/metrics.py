@@ -59,6 +59,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.logio import read_messages
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N, US_PER_DUTY
+from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 
 __all__ = [
     "FlightArrays",
@@ -81,15 +83,11 @@ __all__ = [
 ]
 
 F = NDArray[np.float64]
-DUTY_MIN = 0.06  # Eq. (3.7): HiQ dead band ends here
-DUTY_MAX = 0.1
-US_PER_DUTY = 20000.0  # servoN_raw = round(duty * 20000)
-K_MOTOR_N = 120.0  # Table 3.1: steady-state thrust per unit duty above the dead band
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
-TRUTH = (1, 25)
-AUTOPILOT = (1, 1)
+TRUTH = (VEHICLE_SYSID, SIM_COMPID)  # the emulator's truth, forwarded by the autopilot
+AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
 
 
 # One line per metric, for the report's table (the module docstring has the full text).
@@ -399,7 +397,7 @@ def pwm_stats(duty: F, armed: NDArray[np.bool_], tol: float = 1e-4) -> tuple[flo
     d = duty[armed]
     if len(d) == 0:
         return math.nan, math.nan, 0
-    bad = np.any((d < DUTY_MIN - tol) | (d > DUTY_MAX + tol), axis=1)
+    bad = np.any((d < DUTY_DEADBAND - tol) | (d > DUTY_MAX + tol), axis=1)
     return float(d.min()), float(d.max()), int(bad.sum())
 
 
@@ -430,7 +428,8 @@ def in_windows(t_s: F, windows: Iterable[tuple[float, float]]) -> NDArray[np.boo
 
 def thrust_from_duty_n(duty: F, k_motor_n: float = K_MOTOR_N) -> F:
     """Total steady-state thrust (N) the duties command, ``sum K max(0, d - 0.06)`` (Eq. 3.7)."""
-    return np.sum(k_motor_n * np.maximum(0.0, np.asarray(duty, dtype=float) - DUTY_MIN), axis=1)
+    above = np.maximum(0.0, np.asarray(duty, dtype=float) - DUTY_DEADBAND)
+    return np.sum(k_motor_n * above, axis=1)
 
 
 def hover_thrust_std_n(

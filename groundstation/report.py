@@ -15,13 +15,12 @@ import numpy as np  # noqa: E402
 
 from groundstation.metrics import (  # noqa: E402
     DEFINITIONS,
-    DUTY_MAX,
-    DUTY_MIN,
     FlightArrays,
     compute_metrics,
     load_flight,
     zoh,
 )
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX  # noqa: E402
 
 __all__ = ["metrics_markdown", "write_report"]
 
@@ -168,7 +167,7 @@ def _pwm(fa: FlightArrays, path: Path) -> Path:
     for i, ax in enumerate(axes):
         if len(fa.pwm_t_s):
             ax.plot(fa.pwm_t_s, fa.pwm_duty[:, i], lw=0.8)
-        ax.axhline(DUTY_MIN, color="r", ls=":", lw=1)
+        ax.axhline(DUTY_DEADBAND, color="r", ls=":", lw=1)
         ax.axhline(DUTY_MAX, color="r", ls=":", lw=1)
         ax.set_ylabel(f"motor {i + 1}")
     axes[-1].set_xlabel("time (s)")

@@ -26,6 +26,14 @@ from onboard.estimator import Estimate, Estimator
 from onboard.mission import MissionProtocol
 from onboard.outer import build_axis_controller, output_limits
 from onboard.params import SPECS, ParamError, ParamStore
+from qball_common.constants import (
+    DUTY_DEADBAND,
+    DUTY_IDLE,
+    DUTY_MAX,
+    G_M_S2,
+    K_MOTOR_N,
+    US_PER_DUTY,
+)
 from qball_common.frames import quat_from_euler
 from qball_common.ids import (
     GCS_COMPID,
@@ -34,13 +42,10 @@ from qball_common.ids import (
     MODE_NAMES,
     MODES,
     SIM_COMPID,
+    param_id,
 )
 from qball_common.link import mavlink
 
-G_M_S2 = 9.81
-PWM_STOP = 0.06
-PWM_IDLE = 0.0605
-PWM_MAX = 0.1
 SERVO_HOLD = 1.0
 SERVO_RELEASE = -1.0
 PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
@@ -115,9 +120,9 @@ class TickOutputs:
 
     def actuator_message(self, time_usec: int, lockstep: bool) -> Any:
         controls = [0.0] * 16
-        duty = self.duty if self.duty is not None else np.full(4, PWM_STOP)
+        duty = self.duty if self.duty is not None else np.full(4, DUTY_DEADBAND)
         for i in range(4):
-            controls[i] = float(duty[i]) / 0.1
+            controls[i] = float(duty[i]) / DUTY_MAX
         controls[4] = self.servo
         return mavlink.MAVLink_hil_actuator_controls_message(
             time_usec,
@@ -180,7 +185,7 @@ class Autopilot:
             "izz": 0.03,
             "arm_m": 0.2,
             "c": 1.0,
-            "k_motor_n": 120.0,
+            "k_motor_n": K_MOTOR_N,
             "w_motor_rad_s": 15.0,
         }
         v.update(vehicle or {})
@@ -219,7 +224,7 @@ class Autopilot:
         self._outer_values = self._outer_params()
         self._next_mpc_s = 0.0
         self._vehicle_s = 0.0
-        self._duty = np.full(4, PWM_STOP)
+        self._duty = np.full(4, DUTY_DEADBAND)
         self._events: list[tuple[int, str]] = []
         self._last_gcs_hb_wall: float | None = None
         self._last_sp_wall: float | None = None
@@ -410,17 +415,17 @@ class Autopilot:
                 if msg.param_index >= 0:
                     name, value = self.params.by_index(msg.param_index)
                 else:
-                    name = _param_id(msg.param_id)
+                    name = param_id(msg.param_id)
                     value = self.params[name]
                 to_ground.append(
                     self._param_value(name, value, self.params.index_of(name), len(SPECS))
                 )
             except (ParamError, KeyError):
                 self._event(
-                    mavlink.MAV_SEVERITY_WARNING, f"param read: no {_param_id(msg.param_id)!r}"
+                    mavlink.MAV_SEVERITY_WARNING, f"param read: no {param_id(msg.param_id)!r}"
                 )
         elif t == "PARAM_SET":
-            name = _param_id(msg.param_id)
+            name = param_id(msg.param_id)
             try:
                 self.params.set(name, float(msg.param_value))
             except ParamError as exc:
@@ -729,7 +734,7 @@ class Autopilot:
             # time stands still with its frames (a loaded machine can stall the emulator), so
             # the loss is reported and the flight resumes with the next frame.
             if self.armed and not self.lockstep:
-                self._duty = np.full(4, PWM_STOP)
+                self._duty = np.full(4, DUTY_DEADBAND)
                 self._do_disarm("vehicle link lost")
         if not (self.armed and self.flying):
             return
@@ -992,9 +997,9 @@ class Autopilot:
         if self.target.yaw_rad is not None:  # a target with a yaw: it becomes the set-point
             self.yaw_sp_rad = _wrap_pi(self.target.yaw_rad)
         if not self.armed:
-            return np.full(4, PWM_STOP)
+            return np.full(4, DUTY_DEADBAND)
         if not self.flying:
-            return np.full(4, PWM_IDLE)
+            return np.full(4, DUTY_IDLE)
         # Landing complete: near the floor with the reference at the floor.
         if (
             self.ramp is not None
@@ -1008,7 +1013,7 @@ class Autopilot:
             self._do_disarm("landed")
             if self.mode == MODES["AUTO"]:
                 self._advance_mission()
-            return np.full(4, PWM_STOP)
+            return np.full(4, DUTY_DEADBAND)
         if t_s + 1e-9 >= self._next_mpc_s:
             ts = self.controllers["alt"].ts_s
             self._next_mpc_s += ts
@@ -1086,9 +1091,10 @@ class Autopilot:
         d = mc.duty.tolist() if isinstance(mc.duty, np.ndarray) else [float(x) for x in mc.duty]
         # duty saturation: the allocation cut the request, or a motor sits at a duty bound
         self._ctl_ticks += 1
-        if mc.saturated or min(d) <= PWM_STOP + 1e-9 or max(d) >= PWM_MAX - 1e-9:
+        if mc.saturated or min(d) <= DUTY_DEADBAND + 1e-9 or max(d) >= DUTY_MAX - 1e-9:
             self._sat_ticks += 1
-        return np.array([PWM_STOP if x < PWM_STOP else PWM_MAX if x > PWM_MAX else x for x in d])
+        lo, hi = DUTY_DEADBAND, DUTY_MAX
+        return np.array([lo if x < lo else hi if x > hi else x for x in d])
 
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self) -> Any:
@@ -1147,7 +1153,7 @@ class Autopilot:
         if self._outer_ran and period_s >= 2.0 * self.dt_s - 1e-9:
             return  # as the rest of the telemetry: not on a tick that ran the outer loops
         self._next_ctl_telem_s = max(self._next_ctl_telem_s + period_s, t)
-        pwm = [int(round(d * 20000)) for d in _floats(self._duty)]
+        pwm = [int(round(d * US_PER_DUTY)) for d in _floats(self._duty)]
         pwm += [int(round(1500 + 500 * self.servo))] + [0] * 3
         out.append(
             mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
@@ -1325,12 +1331,6 @@ def _carry_observer(old: Any, new: Any) -> None:
         and np.shape(x_old) == np.shape(x_new)
     ):
         new.x_hat = np.array(x_old, dtype=float)
-
-
-def _param_id(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0].strip()
 
 
 __all__ = ["Autopilot", "Battery", "Now", "TickInputs", "TickOutputs", "GCS_COMPID"]

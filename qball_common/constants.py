@@ -1,6 +1,8 @@
-"""Names every program shares: the autopilot's enumerations.
+"""Names and numbers every program shares: the autopilot's enumerations, gravity, the HiQ PWM range.
 
-Pure (imports only ``typing``), so the control library may import it too.
+Pure (imports only ``typing``), so the control library may import it too. The emulator's own
+physical parameters stay in ``sim_vehicle/qball_x4.toml`` with their units and sources; a test
+checks that the ones named here agree with it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,13 @@ ENUMS: dict[str, tuple[str, ...]] = {
     "MPC_SOLVER": SOLVERS,
     "MPC_CON_POL": CONSTRAINT_POLICIES,
 }
+
+G_M_S2 = 9.81  # standard gravity, as the thesis computes with it
+K_MOTOR_N = 120.0  # Table 3.1: steady-state thrust per unit duty above the dead band, Eq. (3.7)
+DUTY_DEADBAND = 0.06  # HiQ: the lowest PWM duty, motor stop; thrust grows above it (Eq. 3.7)
+DUTY_IDLE = 0.0605  # armed on the ground: just above the dead band, the motors spin
+DUTY_MAX = 0.1  # HiQ full scale; HIL_ACTUATOR_CONTROLS carries duty / DUTY_MAX
+US_PER_DUTY = 20000.0  # SERVO_OUTPUT_RAW: servoN_raw = round(duty * US_PER_DUTY) (20 ms period)
 
 
 def enum_index(param: str, name: str) -> int:

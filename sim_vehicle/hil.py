@@ -22,7 +22,8 @@ from typing import Any
 
 from fastcrc.crc16 import mcrf4xx as _fast_mcrf4xx
 
-from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID
+from qball_common.constants import DUTY_MAX
+from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID, param_id
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import FastEncoder
 from sim_vehicle.params import VehicleParams
@@ -102,7 +103,7 @@ def sanitize_controls(controls: Any, mode: int) -> tuple[ActuatorCommand | None,
                       min(1.0, max(0.0, c3)))
     servo = min(1.0, max(-1.0, c4))
     clamped = (d0 != c0) + (d1 != c1) + (d2 != c2) + (d3 != c3) + (servo != c4)
-    cmd = ActuatorCommand((d0 * 0.1, d1 * 0.1, d2 * 0.1, d3 * 0.1), servo,
+    cmd = ActuatorCommand((d0 * DUTY_MAX, d1 * DUTY_MAX, d2 * DUTY_MAX, d3 * DUTY_MAX), servo,
                           bool(int(mode) & HIL_MODE_ARMED))
     return cmd, clamped
 
@@ -320,11 +321,11 @@ class HilServer:
         elif kind == "PARAM_REQUEST_READ" and self._addressed(msg):
             idx = msg.param_index
             if idx < 0:
-                idx = PARAM_INDEX.get(_param_id(msg.param_id), -1)
+                idx = PARAM_INDEX.get(param_id(msg.param_id), -1)
             if 0 <= idx < len(PARAMS):
                 self._send(self._param_value(idx))
         elif kind == "PARAM_SET" and self._addressed(msg):
-            name = _param_id(msg.param_id)
+            name = param_id(msg.param_id)
             if name not in PARAM_INDEX:
                 self.stats.params_refused += 1
                 self.statustext(f"SIM: unknown param {name[:30]}", mavlink.MAV_SEVERITY_WARNING)
@@ -522,9 +523,3 @@ class HilServer:
                 self.send_frame()
             self._heartbeat(now)
             self._report_bad(now)
-
-
-def _param_id(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0].strip()

@@ -13,6 +13,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, G_M_S2, K_MOTOR_N
+
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("qball_x4.toml")
 
 _DRAG_KEYS = ("k1_n_s_m", "k2_n_s_m", "k3_n_s_m", "k4_n_m_s_rad", "k5_n_m_s_rad", "k6_n_m_s_rad")
@@ -24,6 +26,8 @@ class VehicleParams:
 
     Units are in the names. ``drag`` is (K1, K2, K3) in N s/m then (K4, K5, K6) in
     N m s/rad, Eq. (3.1)-(3.6). ``mass_kg`` is the body without payload (Table 3.1).
+    The shipped TOML is the source; the defaults repeat it, the constants the autopilot also
+    uses by name from ``qball_common.constants`` (a test checks that the TOML agrees).
     """
 
     mass_kg: float = 1.4
@@ -32,12 +36,12 @@ class VehicleParams:
     izz_kg_m2: float = 0.03
     arm_m: float = 0.2
     yaw_coeff_c: float = 1.0
-    g_m_s2: float = 9.81
+    g_m_s2: float = G_M_S2
     drag: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.001, 0.001, 0.001)
-    k_motor_n: float = 120.0
+    k_motor_n: float = K_MOTOR_N
     w_motor_rad_s: float = 15.0
-    pwm_deadband: float = 0.06
-    pwm_max: float = 0.1
+    pwm_deadband: float = DUTY_DEADBAND
+    pwm_max: float = DUTY_MAX
     payload_kg: float = 0.3
     payload_arm_m: float = 0.1
     servo_s_per_60deg: float = 0.1

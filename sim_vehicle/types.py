@@ -8,10 +8,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from qball_common.constants import DUTY_DEADBAND
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # [w, x, y, z], body FRD -> NED
-
-MOTOR_STOP_DUTY = 0.06
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -29,7 +29,7 @@ class ActuatorCommand:
         Disarmed motors produce no thrust.
     """
 
-    duty: tuple[float, float, float, float] = (MOTOR_STOP_DUTY,) * 4
+    duty: tuple[float, float, float, float] = (DUTY_DEADBAND,) * 4
     servo: float = 1.0
     armed: bool = True
 

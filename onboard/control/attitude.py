@@ -30,6 +30,7 @@ from onboard.control.lqr import dlqr
 from onboard.control.mixer import MotorLimits, allocate_fast, torques_fast
 from onboard.control.models import discretise
 from onboard.control.types import FloatArray, Vector
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N
 
 
 def _triple(name: str, v: tuple[float, float, float], positive: bool) -> None:
@@ -81,11 +82,11 @@ class AttitudeConfig:
     inertia_kg_m2: tuple[float, float, float] = (0.03, 0.04, 0.03)
     arm_m: float = 0.2
     c: float = 1.0
-    k_motor_n: float = 120.0
+    k_motor_n: float = K_MOTOR_N
     w_motor_rad_s: float = 15.0
     rate_hz: float = 100.0
-    deadband: float = 0.06
-    duty_max: float = 0.1
+    deadband: float = DUTY_DEADBAND
+    duty_max: float = DUTY_MAX
     q_angle: tuple[float, float, float] = (400.0, 400.0, 100.0)
     q_rate: tuple[float, float, float] = (4.0, 4.0, 4.0)
     q_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -28,9 +28,9 @@ from __future__ import annotations
 import math
 
 from onboard.control.lqr import LqrTrackerConfig
-from onboard.control.models import G_M_S2
 from onboard.control.pid import PidConfig
 from onboard.control.types import Axis
+from qball_common.constants import G_M_S2
 
 MASS_KG = 1.4  # Table 3.1
 PAYLOAD_KG = 0.3  # section 4.3.3 (design default)

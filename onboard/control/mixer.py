@@ -29,11 +29,8 @@ from typing import Any
 import numpy as np
 
 from onboard.control.types import FloatArray, Vector
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, G_M_S2, K_MOTOR_N
 
-G_M_S2 = 9.81
-K_MOTOR_N = 120.0  # Table 3.1
-DEADBAND_DUTY = 0.06  # HiQ: 0.06 is motor stop
-DUTY_MAX = 0.1  # HiQ full scale
 ARM_M = 0.2  # Table 3.1, l
 YAW_C = 1.0  # Table 3.1, c (thrust-to-moment factor)
 
@@ -96,7 +93,7 @@ def u_from_thrust_torque(
 def thrust_from_duty(
     duty: FloatArray | float,
     k_motor_n: float = K_MOTOR_N,
-    deadband: float = DEADBAND_DUTY,
+    deadband: float = DUTY_DEADBAND,
     duty_max: float = DUTY_MAX,
 ) -> FloatArray:
     """Steady state of Eq. (3.7): F = K_motor * max(0, duty - deadband) (N).
@@ -116,7 +113,7 @@ def thrust_from_duty(
 def duty_from_thrust(
     thrust_n: FloatArray | float,
     k_motor_n: float = K_MOTOR_N,
-    deadband: float = DEADBAND_DUTY,
+    deadband: float = DUTY_DEADBAND,
     duty_max: float = DUTY_MAX,
 ) -> FloatArray:
     """Steady-state inverse of Eq. (3.7): duty = deadband + F / K_motor, saturated to
@@ -130,7 +127,7 @@ def duty_from_thrust(
 
 
 def hover_duty(
-    mass_kg: float, k_motor_n: float = K_MOTOR_N, deadband: float = DEADBAND_DUTY
+    mass_kg: float, k_motor_n: float = K_MOTOR_N, deadband: float = DUTY_DEADBAND
 ) -> float:
     """Duty of each motor at hover: deadband + m g / (4 K_motor) (~0.0886 for 1.4 kg)."""
     if mass_kg <= 0:
@@ -334,7 +331,7 @@ def allocate(
     arm_m: float = ARM_M,
     c: float = YAW_C,
     k_motor_n: float = K_MOTOR_N,
-    deadband: float = DEADBAND_DUTY,
+    deadband: float = DUTY_DEADBAND,
     duty_max: float = DUTY_MAX,
     effectiveness: Vector | None = None,
 ) -> Allocation:

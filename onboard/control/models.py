@@ -15,8 +15,7 @@ import numpy as np
 
 from onboard.control.linalg import expm
 from onboard.control.types import Axis, DiscreteModel, FloatArray
-
-G_M_S2 = 9.81
+from qball_common.constants import G_M_S2
 
 
 def axis_continuous(

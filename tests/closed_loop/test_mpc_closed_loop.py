@@ -15,9 +15,10 @@ from onboard.control.config import (
     default_mpc_config,
 )
 from onboard.control.efficient import EfficientMpc
-from onboard.control.models import G_M_S2, axis_discrete
+from onboard.control.models import axis_discrete
 from onboard.control.mpc import IntegralMpc
 from onboard.control.types import Axis, AxisReference
+from qball_common.constants import G_M_S2
 
 M_KG = 1.4
 TS = 0.05

@@ -1,4 +1,4 @@
-"""The names the programs share are defined once (qball_common.constants).
+"""The names and numbers the programs share are defined once (qball_common.constants, ids).
 
 The runner selects the controller and the solver by name through the autopilot's own table, so
 the index it sends and the one the autopilot decodes agree by construction, whatever the order.
@@ -13,7 +13,10 @@ from groundstation import scenario
 from onboard import params as onboard_params
 from onboard.control import config, qp
 from onboard.params import ParamError, ParamStore
+from qball_common import constants
 from qball_common.constants import CONTROLLERS, ENUMS, SOLVERS, enum_index
+from qball_common.ids import param_id
+from sim_vehicle.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("onboard", "groundstation", "sim_vehicle", "qball_common")
@@ -60,6 +63,25 @@ def test_an_unknown_name_is_refused_by_name():
         config.MpcConfig(solver="fuzzy")  # type: ignore[arg-type]
 
 
+def test_the_emulator_toml_agrees_with_the_shared_constants():
+    p = VehicleParams.load()
+    assert p.g_m_s2 == constants.G_M_S2 == 9.81
+    assert p.k_motor_n == constants.K_MOTOR_N == 120.0  # Table 3.1
+    assert p.pwm_deadband == constants.DUTY_DEADBAND == 0.06  # thesis 4.1.2
+    assert p.pwm_max == constants.DUTY_MAX == 0.1
+    assert constants.DUTY_DEADBAND < constants.DUTY_IDLE < constants.DUTY_MAX
+    assert round(constants.DUTY_MAX * constants.US_PER_DUTY) == 2000  # full scale: 2000 us
+
+
+@pytest.mark.parametrize(
+    "raw, name",
+    [(b"MPC_SOLVER\x00\x00\x00\x00\x00\x00", "MPC_SOLVER"), ("CTRL_TYPE\x00junk", "CTRL_TYPE"),
+     (b"SIM_HOLD        ", "SIM_HOLD"), ("FS_BATT_V", "FS_BATT_V"), (b"\xffX\x00", "\ufffdX")],
+)
+def test_param_id_decodes_the_wire_field(raw, name):
+    assert param_id(raw) == name
+
+
 def _scan(pred) -> list[str]:
     hits = []
     for pkg in PACKAGES:
@@ -70,6 +92,16 @@ def _scan(pred) -> list[str]:
                 if pred(node):
                     hits.append(f"{f.relative_to(ROOT)}:{node.lineno}")  # type: ignore[attr-defined]
     return hits
+
+
+def test_gravity_and_the_pwm_numbers_are_written_once():
+    once = {9.81, 0.0605, 20000.0}  # gravity, armed idle, us per duty
+
+    def is_copy(node: ast.AST) -> bool:
+        return (isinstance(node, ast.Constant) and type(node.value) in (int, float)
+                and node.value in once)
+
+    assert _scan(is_copy) == []
 
 
 def test_the_name_lists_are_written_once():

@@ -39,7 +39,7 @@ def test_control_library_takes_only_the_constants_from_common():
         common = {m for m in _modules(f) if m.split(".")[0] == "qball_common"}
         assert common <= CONTROL_MAY_IMPORT, f"{f.name} imports {common - CONTROL_MAY_IMPORT}"
         users |= {f.name} if common else set()
-    assert {"config.py", "qp.py"} <= users  # the solver and constraint-policy names
+    assert {"config.py", "mixer.py", "models.py"} <= users  # the names, the PWM range, gravity
 
 
 def test_the_constants_module_is_pure():
