@@ -17,8 +17,9 @@ this 10 s run): flooded p99 <= 1.1 x quiet p99 + 0.5 ms. The 0.5 ms is for the s
 noise of a shared 2-core machine, where the flooder itself (this process, 2000 datagrams/s)
 takes CPU from the stack: in 10 s runs the flooded p99 came out 0.66x to 1.9x the quiet one
 (263 vs 136 us at the worst; one fresh-clone CI run, 454 vs 120 us, failed the earlier
-0.25 ms allowance), while a flood parsed in front of a deadline, as in session 1, cost 1-3 ms. Also asserted: no deadline missed at the 99th percentile of the LATE_US windows
-(max over each 50 ms telemetry window).
+0.25 ms allowance), while a flood parsed in front of a deadline, as in session 1, cost 1-3 ms.
+Also asserted: no deadline missed at the 99th percentile of the LATE_US windows (max over each
+50 ms telemetry window).
 """
 
 from __future__ import annotations
