@@ -11,10 +11,19 @@ where each package is imported from before flying. The default head is this chec
 tree. Runs: every scenario with mpc and pid (``--all``: every controller).
 
 The metrics JSON of each pair must be equal apart from the timing keys (``TIMING_KEYS``);
-floats are compared exactly. Prints a table and exits 1 on any difference. ``--out DIR`` keeps
-every metrics JSON (``DIR/<tree>/<scenario>-<controller>.json``); with ``--reuse`` a revision's
-results already there are read instead of flown again (a commit's code cannot change; a
-directory tree is always flown).
+floats are compared exactly. Two flights of one tree do not always give equal JSON: the
+recording ends a frame earlier or later (``sim_time_s`` +-0.05 s, so every metric whose window
+runs to the end moves), and ``fault-single``'s fault notice is sent on the runner's clock, so
+it lands at a vehicle time that varies. Where the JSON differs the script compares the two
+recordings sample by sample (truth position and attitude, the duties, keyed by vehicle time)
+from the lift-off (before it the runner configures on its own clock, and the recorder's first
+duty samples come and go) up to 0.1 s before the first input that is not the vehicle's: the
+end of the shorter recording, or the autopilot's first PARAM_VALUE after lift-off (the
+notice). Equal there is "same flight";
+anything else is a difference. Prints a table and exits 1 on a difference. ``--out DIR`` keeps
+every metrics JSON and MCAP (``DIR/<tree>/<scenario>-<controller>.*``); with ``--reuse`` a
+revision's results already there are read instead of flown again (a commit's code cannot
+change; a directory tree is always flown).
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ import argparse
 import io
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -37,6 +47,13 @@ TIMING_KEYS = frozenset({
 TIMING_PREFIXES = ("qp_solve_us_",)
 DEFAULT_CONTROLLERS = ("mpc", "pid")
 PACKAGES = ("groundstation", "onboard", "sim_vehicle", "qball_common")
+SERIES = {  # topic -> (vehicle time field, its unit in s, compared fields)
+    "/mavlink/1/25/LOCAL_POSITION_NED": ("time_boot_ms", 1e-3, ("x", "y", "z", "vx", "vy", "vz")),
+    "/mavlink/1/25/ATTITUDE": ("time_boot_ms", 1e-3, ("roll", "pitch", "yaw")),
+    "/mavlink/1/1/SERVO_OUTPUT_RAW": ("time_usec", 1e-6, tuple(f"servo{i}_raw" for i in "12345")),
+}
+PARAM_VALUE = "/mavlink/1/1/PARAM_VALUE"
+MARGIN_S = 0.1  # samples compared up to this much before that input (recording order slack)
 
 
 def _git(*args: str) -> str:
@@ -82,7 +99,8 @@ class Tree:
 
     def fly(self, scenario: str, controller: str, out: Path, reuse: bool) -> dict[str, Any]:
         path = out / self.label / f"{scenario}-{controller}.json"
-        if reuse and self.rev is not None and path.exists():
+        kept = path.exists() and path.with_suffix(".mcap").exists()
+        if reuse and self.rev is not None and kept:
             return dict(json.loads(path.read_text()))
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix="compare-trees-") as logs:
@@ -92,10 +110,49 @@ class Tree:
                  "--metrics-json", str(path)],
                 cwd=self.path, env=self.env(), capture_output=True, text=True,
             )
-        if not path.exists():  # exit 1 for an invalid flight still writes its metrics
-            raise SystemExit(f"{self.label} {scenario} {controller}: no metrics "
-                             f"(exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
-        return dict(json.loads(path.read_text()))
+            if not path.exists():  # exit 1 for an invalid flight still writes its metrics
+                raise SystemExit(f"{self.label} {scenario} {controller}: no metrics "
+                                 f"(exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+            result = dict(json.loads(path.read_text()))
+            shutil.move(result["mcap_path"], path.with_suffix(".mcap"))
+        return result
+
+
+def samples(mcap: Path) -> tuple[dict[tuple[str, int], tuple[Any, ...]], float, float, float]:
+    """The compared samples by (topic, vehicle time), the vehicle times (s) of the lift-off
+    (truth 5 cm up), of the last sample, and of the first PARAM_VALUE after lift-off (inf: none)."""
+    from groundstation.logio import read_messages
+
+    out: dict[tuple[str, int], tuple[Any, ...]] = {}
+    end_s, lift_s, notice_s = 0.0, float("inf"), float("inf")
+    wanted = set(SERIES) | {PARAM_VALUE}
+    for topic, _ns, _seq, d in read_messages(mcap, where=lambda t: t in wanted):
+        if topic == PARAM_VALUE:
+            if lift_s < end_s and notice_s == float("inf"):
+                notice_s = end_s
+            continue
+        tkey, unit, fields = SERIES[topic]
+        out[(topic, int(d[tkey]))] = tuple(d[f] for f in fields)
+        end_s = max(end_s, int(d[tkey]) * unit)
+        if lift_s == float("inf") and topic.endswith("LOCAL_POSITION_NED") and d["z"] < -0.05:
+            lift_s = end_s
+    return out, lift_s, end_s, notice_s
+
+
+def same_flight(a: Path, b: Path) -> str | None:
+    """None if the recordings differ before the first input that is not the vehicle's, else
+    a note on what the two share ("... up to t = X s")."""
+    sa, lift_a, end_a, notice_a = samples(a)
+    sb, lift_b, end_b, notice_b = samples(b)
+    upto = min(end_a, end_b, notice_a, notice_b)
+    unit = {topic: u for topic, (_f, u, _c) in SERIES.items()}
+    start = min(lift_a, lift_b)
+    keys = {k for k in sa.keys() | sb.keys() if start <= k[1] * unit[k[0]] <= upto - MARGIN_S}
+    if not keys or any(sa.get(k) != sb.get(k) for k in keys):
+        return None
+    why = "notice" if upto in (notice_a, notice_b) else "end of the shorter recording"
+    return (f"{len(keys)} samples equal from lift-off at {start:.2f} s to {upto:.2f} s ({why}; "
+            f"ends {end_a:.2f}/{end_b:.2f} s)")
 
 
 def is_timing(key: str) -> bool:
@@ -137,14 +194,19 @@ def main(argv: list[str] | None = None) -> int:
                 a = base.fly(scenario, ctrl, out, ns.reuse)
                 b = head.fly(scenario, ctrl, out, ns.reuse)
                 diff = differences(a, b)
-                n_diff += bool(diff)
-                what = "identical" if not diff else "DIFFERENT: " + ", ".join(
-                    f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff)
+                stem = f"{scenario}-{ctrl}.mcap"
+                same = same_flight(out / base.label / stem, out / head.label / stem) if diff else ""
+                n_diff += same is None
+                what = "identical" if not diff else (
+                    ("same flight: " + str(same) + "; metrics differ: " if same is not None
+                     else "DIFFERENT: ")
+                    + ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff))
                 print(f"| {scenario} | {ctrl} | {a.get('valid')}/{b.get('valid')} | {what} |",
                       flush=True)
     n = len(scenarios) * len(controllers)
-    print(f"\n{n - n_diff} of {n} runs identical apart from "
-          f"{', '.join(sorted(TIMING_KEYS))}, {TIMING_PREFIXES[0]}*")
+    print(f"\n{n - n_diff} of {n} runs the same flight (metrics identical apart from "
+          f"{', '.join(sorted(TIMING_KEYS))}, {TIMING_PREFIXES[0]}*, or the recordings equal "
+          "sample by sample up to the first input that is not the vehicle's)")
     return 1 if n_diff else 0
 
 
