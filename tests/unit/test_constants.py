@@ -60,7 +60,7 @@ def test_an_unknown_name_is_refused_by_name():
     with pytest.raises(ValueError, match="CTRL_TYPE: 'fuzzy' is not one of mpc, mpc-efficient"):
         enum_index("CTRL_TYPE", "fuzzy")
     with pytest.raises(ValueError, match="solver must be one of"):
-        config.MpcConfig(solver="fuzzy")  # type: ignore[arg-type]
+        config.MpcConfig(solver="fuzzy")
 
 
 def test_the_emulator_toml_agrees_with_the_shared_constants():
