@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from test_onboard_harness import hover_scenario_toml
@@ -315,5 +316,14 @@ def test_lockstep_run_puts_the_chain_on_one_core_and_restores_the_ground(tmp_pat
     assert os.sched_getaffinity(0) == before  # the runner's own threads are given back
     free = run_scenario(str(scenario), RunOptions(out_dir=tmp_path / "free", report=False,
                                                   pin_cpus=False))
-    # where the processes run changes nothing in lockstep: same flight to the bit
-    assert free["rms_tracking_error_m"] == r["rms_tracking_error_m"]
+    # where the processes run changes nothing in lockstep: the same flight to the bit, sample
+    # for sample at every vehicle time both recordings hold (UDP to the ground may drop a
+    # datagram on a loaded machine: the lockstep chain does not wait for the recorder, so the
+    # sets of recorded samples, and with them the RMS, can differ in the 4th digit)
+    from groundstation.metrics import load_flight
+
+    a, b = load_flight(r["mcap_path"]), load_flight(free["mcap_path"])
+    common, ia, ib = np.intersect1d(a.truth_t_s, b.truth_t_s, return_indices=True)
+    assert len(common) >= 0.95 * max(len(a.truth_t_s), len(b.truth_t_s))
+    np.testing.assert_array_equal(a.truth_ned_m[ia], b.truth_ned_m[ib])
+    assert free["rms_tracking_error_m"] == pytest.approx(r["rms_tracking_error_m"], rel=0.01)
