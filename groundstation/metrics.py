@@ -146,6 +146,18 @@ class FlightArrays:
     out_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # OUT_N, same samples
     soft_n: F = dataclasses.field(default_factory=lambda: np.zeros(0))  # SOFT_N, same samples
 
+    @classmethod
+    def empty(cls, **fields: Any) -> FlightArrays:
+        """The arrays of a recording with no samples, with ``fields`` set (tests, empty logs)."""
+        e = np.zeros(0)
+        base: dict[str, Any] = dict(
+            truth_t_s=e, truth_ned_m=np.zeros((0, 3)), ref_t_s=e, ref_ned_m=np.zeros((0, 3)),
+            att_t_s=e, roll_rad=e, pitch_rad=e, pwm_t_s=e, pwm_duty=np.zeros((0, 4)),
+            pwm_armed=np.zeros(0, dtype=bool), qp_us=e, tick_us=e, events=(),
+            messages_recorded=0)
+        base.update(fields)
+        return cls(**base)
+
     def __post_init__(self) -> None:
         for a, b in (("truth_t_s", "truth_ned_m"), ("ref_t_s", "ref_ned_m"),
                      ("pwm_t_s", "pwm_duty")):

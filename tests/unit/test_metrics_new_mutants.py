@@ -39,13 +39,7 @@ def _truth(log_s: float, ms: int) -> tuple[str, int, int, dict[str, Any]]:
 
 
 def _arrays(**kw: Any) -> FlightArrays:
-    e = np.zeros(0)
-    base: dict[str, Any] = dict(
-        truth_t_s=e, truth_ned_m=np.zeros((0, 3)), ref_t_s=e, ref_ned_m=np.zeros((0, 3)),
-        att_t_s=e, roll_rad=e, pitch_rad=e, pwm_t_s=e, pwm_duty=np.zeros((0, 4)),
-        pwm_armed=np.zeros(0, dtype=bool), qp_us=e, tick_us=e, events=(), messages_recorded=0)
-    base.update(kw)
-    return FlightArrays(**base)
+    return FlightArrays.empty(**kw)
 
 
 # -- flight_from_messages --------------------------------------------------------------------------
