@@ -34,6 +34,9 @@ import numpy as np
 
 from onboard.core import Autopilot, Battery, Now, TickInputs
 from onboard.params import ParamError, ParamStore
+from onboard.routing import GROUND_DATAGRAM_BYTES as GROUND_DATAGRAM_BYTES  # re-exported
+from onboard.routing import GroundLink, route_ground
+from onboard.state import Severity
 from qball_common import mavraw
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
@@ -49,7 +52,6 @@ RT_GUARD_S = 0.0003  # real time: the last 0.3 ms before a deadline is spun, not
 RT_GUARD_MIN_NS = 100_000  # ... then, by default, 1.5 x the p99 of the measured wake-up delay
 RT_GUARD_WINDOW = 200  # timed sleeps per guard update (2 s at 100 Hz)
 LOCKSTEP_FLUSH_S = 0.005  # lockstep: ground output held at most this long (wall)
-GROUND_DATAGRAM_BYTES = 1400  # batched ground output per datagram (fits an Ethernet MTU)
 
 _HIL_SENSOR = mavlink.MAVLink_hil_sensor_message
 _MOCAP = mavlink.MAVLink_att_pos_mocap_message
@@ -60,39 +62,6 @@ _MC_IX = mavraw.field_index(_MOCAP, ["time_usec", "q", "x"])
 _BAT_IX = mavraw.field_index(
     _BATTERY, ["voltages", "current_battery", "current_consumed", "battery_remaining"])
 _DECODED_IDS = {_ACK.id}  # unpacked by pymavlink (rare); sensors are unpacked inline
-
-
-class GroundLink(UdpLink):
-    """A ground link whose sends can be held while ``corked`` and go out at :meth:`flush`
-    as few datagrams (frames concatenated, each datagram at most ``GROUND_DATAGRAM_BYTES``)."""
-
-    def __init__(self, *args: Any, **kw: Any) -> None:
-        super().__init__(*args, **kw)
-        self.corked = False
-        self._out = bytearray()
-
-    def send_bytes(self, buf: bytes) -> bool:
-        if not self.corked:
-            return super().send_bytes(buf)
-        if self._sock is None or self.peer is None:
-            return False
-        if self._out and len(self._out) + len(buf) > GROUND_DATAGRAM_BYTES:
-            self.flush()
-        self._out += buf
-        self.stats.messages_out += 1
-        return True
-
-    def flush(self) -> None:
-        """Send what is held (one datagram per ``GROUND_DATAGRAM_BYTES``)."""
-        if not self._out:
-            return
-        data, self._out = bytes(self._out), bytearray()
-        if self._sock is None or self.peer is None:
-            return
-        try:
-            self._sock.sendto(data, self.peer)
-        except OSError:
-            self.stats.send_errors += 1
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -243,23 +212,13 @@ class OnboardProcess:
                     budget -= 1
                 self._dgram_ns = cost
             self._ground_read += link.stats.datagrams_in - before
+            gcs_sysid = self.core.params.get_int("GCS_SYSID")
             for msg in msgs:
-                if msg.get_type() == "SETUP_SIGNING":  # never routed on: it carries the key
-                    self._inputs.ground.append(msg)
-                    continue
-                tc = getattr(msg, "target_component", None)
-                ts = getattr(msg, "target_system", None)
-                if tc == SIM_COMPID and ts in (VEHICLE_SYSID, 0):
-                    if msg.get_srcSystem() != self.core.params.get_int("GCS_SYSID"):
-                        self._inputs.ground.append(msg)  # foreign: the core refuses and counts it
-                        continue
+                route = route_ground(msg, gcs_sysid)
+                if route.to_sim:
                     self.sim.forward(msg)
-                    if msg.get_type() == "HEARTBEAT":
-                        self._inputs.ground.append(msg)
-                    continue
-                if tc == 0 and msg.get_type() in ("PARAM_REQUEST_LIST",):
-                    self.sim.forward(msg)  # broadcast: both components answer
-                self._inputs.ground.append(msg)
+                if route.to_core:
+                    self._inputs.ground.append(msg)
         return out_of_time
 
     def _drain_sim(self) -> bool:
@@ -327,8 +286,7 @@ class OnboardProcess:
             self._next_refuse_note = now + 1.0
             addr = self.sim.last_rx_addr
             where = f"{addr[0]}:{addr[1]}" if addr else "?"
-            self.core._event(mavlink.MAV_SEVERITY_WARNING,
-                             f"refused vehicle data from {where}"[:50])
+            self.core.events.note(Severity.WARNING, f"refused vehicle data from {where}"[:50])
 
     def _forward_raw(self) -> None:
         """Send the held emulator frames (truth, parameters, texts) on to the ground."""
@@ -401,9 +359,9 @@ class OnboardProcess:
         wall = time.monotonic()
         self._last_tick_wall = wall
         out = self.core.tick_control(Now(self._vehicle_s, wall), inputs)
-        if self.core.signing_request is not None:
-            self._apply_signing(*self.core.signing_request)
-            self.core.signing_request = None
+        signing = self.core.take_signing_request()
+        if signing is not None:
+            self._apply_signing(*signing)
         return out
 
     # ---------------------------------------------------------------- signing
@@ -488,7 +446,7 @@ class OnboardProcess:
                 out = self._tick(control=False)
                 self._emit(out)
                 if not self._have_sensor and time.monotonic() - last_hello > 0.2:
-                    self.sim.send(self.core._heartbeat())
+                    self.sim.send(self.core.telemetry.heartbeat())
                     last_hello = time.monotonic()
             else:
                 self._forward_raw()
@@ -529,7 +487,7 @@ class OnboardProcess:
         overshoot_ns: list[int] = []  # how late select() came back from a timed sleep
         start_ns = time.monotonic_ns()
         k = 0
-        self.sim.send(self.core._heartbeat())
+        self.sim.send(self.core.telemetry.heartbeat())
         while not self._deadline_passed(t_end):
             k += 1
             deadline = start_ns + k * period_ns

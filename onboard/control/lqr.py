@@ -25,7 +25,7 @@ import numpy as np
 
 from onboard.control.linalg import solve_discrete_are
 from onboard.control.models import axis_discrete
-from onboard.control.types import Axis, AxisCommand, AxisReference, FloatArray
+from onboard.control.types import Axis, AxisCommand, AxisControllerBase, AxisReference, FloatArray
 
 _AXES = ("north", "east", "alt")
 
@@ -125,7 +125,7 @@ class LqrTrackerConfig:
             raise ValueError(f"u_min must be < u_max, got u_min={self.u_min}, u_max={self.u_max}")
 
 
-class LqrTracker:
+class LqrTracker(AxisControllerBase):
     """App. A tracker (A.7)-(A.10) of one axis, an ``AxisController``.
 
     Parameters

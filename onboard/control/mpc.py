@@ -24,6 +24,8 @@ from onboard.control.qp import all_finite, make_solver
 from onboard.control.types import (
     Axis,
     AxisCommand,
+    AxisController,
+    AxisControllerBase,
     AxisReference,
     DiscreteModel,
     FloatArray,
@@ -115,13 +117,15 @@ def add_input_rows(
             add(-e, -lim.du_min, 0.0)
 
 
-class LiveBounds:
-    """Live bound and fault-notice changes shared by both MPCs (state kept).
+class LiveBounds(AxisControllerBase):
+    """What both MPCs share: live bound and fault-notice changes (state kept) and the observer
+    hand-over of a live rebuild.
 
     The host class provides ``_limits_nominal``, ``_effectiveness``, ``_relax``,
-    ``_model_nominal``, ``_build_model(model)`` and ``_build_constraints()``.
+    ``_model_nominal``, ``_build_model(model)``, ``_build_constraints()`` and ``x_hat``.
     """
 
+    x_hat: FloatArray
     _limits_nominal: AxisLimits
     _limits: AxisLimits
     _effectiveness: float
@@ -167,6 +171,19 @@ class LiveBounds:
     @property
     def limits(self) -> AxisLimits:
         return self._limits
+
+    def carry_observer(self, old: AxisController) -> None:
+        """Keep the observer's estimate across a live rebuild of the same kind of controller.
+
+        A rebuild from rest (dx_m = 0) dropped the estimated increments and bumped the vehicle
+        (1-5 cm in altitude) on every parameter change, even a solver switch.
+        """
+        if (
+            type(old) is type(self)
+            and isinstance(old, LiveBounds)
+            and np.shape(old.x_hat) == np.shape(self.x_hat)
+        ):
+            self.x_hat = np.array(old.x_hat, dtype=float)
 
 
 class IntegralMpc(LiveBounds):

@@ -20,7 +20,7 @@ import math
 from collections.abc import Mapping
 from typing import Literal
 
-from onboard.control.types import Axis, AxisCommand, AxisReference
+from onboard.control.types import Axis, AxisCommand, AxisControllerBase, AxisReference
 
 AntiWindup = Literal["back_calculation", "clamping", "none"]
 _AXES = ("north", "east", "alt")
@@ -96,7 +96,7 @@ class PidConfig:
             raise ValueError(f"u_trim must be within [u_min, u_max], got {self.u_trim}")
 
 
-class Pid:
+class Pid(AxisControllerBase):
     """Position PID of one axis, an :class:`~onboard.control.types.AxisController`.
 
     Parameters
@@ -220,7 +220,7 @@ class Pid:
         return AxisCommand(u=u, du=du, estimate=(y, self._v_hat))
 
 
-class GainScheduledPid:
+class GainScheduledPid(AxisControllerBase):
     """PID whose config is scheduled on the vehicle mass (payload state), Fig. 4.23.
 
     Between the masses of ``configs_by_mass`` gains, limits and trim are interpolated
@@ -236,6 +236,8 @@ class GainScheduledPid:
     mass_kg : float, optional
         Initial mass (kg); default the heaviest entry (payload attached).
     """
+
+    schedules_on_payload = True
 
     def __init__(
         self,

@@ -19,10 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from onboard.control.config import AxisLimits
 
 FloatArray = NDArray[np.float64]
 Vector = FloatArray | Sequence[float]  # a small vector an API also takes as a list or tuple
@@ -91,12 +94,27 @@ class AxisCommand:
 
 
 class AxisController(Protocol):
-    """One outer-loop controller of one axis (MPC, efficient MPC, PID, GS-PID, LQR)."""
+    """One outer-loop controller of one axis (MPC, efficient MPC, PID, GS-PID, LQR).
+
+    Every member is required. The capabilities only some controllers have are members too,
+    with a documented no-op where a controller lacks them (``AxisControllerBase`` holds those
+    defaults), so the autopilot calls them without asking what it holds.
+    """
 
     @property
     def ts_s(self) -> float:
         """Sample time (s)."""
         ...
+
+    @property
+    def schedules_on_payload(self) -> bool:
+        """True when :meth:`set_payload` reschedules the controller (GS-PID); the others are
+        rebuilt for a new mass instead."""
+        ...
+
+    predict_horizon: bool
+    """Fill ``AxisCommand.predicted`` on every step (False: on demand, by
+    :meth:`predicted_horizon`). Controllers without a horizon ignore it."""
 
     def update(self, t_s: float, y_meas: float, ref: AxisReference) -> AxisCommand:
         """One control step at time ``t_s`` with the measured output ``y_meas``."""
@@ -111,6 +129,44 @@ class AxisController(Protocol):
         """Fault notice (section 4.4.2): actuator effectiveness is now ``effectiveness``
         in (0, 1]; update the model gain and, if ``relax_du``, relax the du bounds."""
         ...
+
+    def set_limits(self, limits: AxisLimits) -> None:
+        """New u/du/output bounds, state kept (the MPCs' output band, Eq. 2.35)."""
+        ...
+
+    def set_payload(self, attached: bool) -> None:
+        """The payload is now ``attached`` (or released)."""
+        ...
+
+    def predicted_horizon(self) -> FloatArray | None:
+        """The last step's predicted outputs over the horizon; None without a horizon."""
+        ...
+
+    def carry_observer(self, old: AxisController) -> None:
+        """After :meth:`reset`, take over ``old``'s observer estimate (a live rebuild of the same
+        kind of controller keeps its estimated increments: no bump)."""
+        ...
+
+
+class AxisControllerBase:
+    """The no-op defaults of the optional ``AxisController`` members; a controller that has
+    the capability overrides the member."""
+
+    predict_horizon: bool = False  # no horizon to predict
+    schedules_on_payload: bool = False
+
+    def set_limits(self, limits: AxisLimits) -> None:
+        """No output constraints: the u bounds are fixed when the controller is built, and a
+        parameter change rebuilds it."""
+
+    def set_payload(self, attached: bool) -> None:
+        """Not scheduled on the payload: a new design mass means a rebuild (MDL_PLD_UPD)."""
+
+    def predicted_horizon(self) -> FloatArray | None:
+        return None
+
+    def carry_observer(self, old: AxisController) -> None:
+        """Nothing to carry: :meth:`reset` starts the estimate at the measurement."""
 
 
 class QpSolver(Protocol):

@@ -41,8 +41,8 @@ def _hover_once() -> Loop:
 @pytest.fixture()
 def hover(_hover_once: Loop) -> Loop:
     lp = copy.deepcopy(_hover_once)
-    lp.ap.home = HOME  # home as recorded at arming, rounded so the fence edges are exact
-    lp.ap._events.clear()
+    lp.ap.state.home = HOME  # home as recorded at arming, rounded so the fence edges are exact
+    lp.ap.events.pending.clear()
     return lp
 
 
@@ -56,7 +56,7 @@ def _est(lp: Loop, n: float = 0.0, e: float = 0.0, alt: float = 0.8, roll: float
 
 def _texts(lp: Loop) -> list[str]:
     """Event texts raised since the last tick_finish (what the next STATUSTEXTs will say)."""
-    return [t for _, t in lp.ap._events]
+    return [t for _, t in lp.ap.events.pending]
 
 
 def _control_tick(lp: Loop, wall_s: float) -> list[str]:
@@ -83,19 +83,19 @@ def test_fence_edges_are_inside_and_a_breach_is_held_at_the_fence_around_home(ho
     fence, ceiling = ap.params["FENCE_XY_M"], ap.params["FENCE_ALT_M"]
     for n, e, alt in ((fence, 0.0, 0.8), (-fence, 0.0, 0.8), (0.0, fence, 0.8),
                       (0.0, -fence, 0.8), (fence, -fence, ceiling)):
-        ap._check_vehicle_failsafes(_est(hover, n, e, alt))
+        ap._vehicle_failsafes(_est(hover, n, e, alt))
         assert _texts(hover) == [], (n, e, alt)
     assert ap.mode == MODES["GUIDED"]
     out = _est(hover, fence + 1.0, -(fence + 2.0))
     for _ in range(3):  # staying outside: one breach, one event
-        ap._check_vehicle_failsafes(out)
+        ap._vehicle_failsafes(out)
     assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"]
     assert ap.mode == MODES["LOITER"]
     # held at the fence, on the side of the breach, measured from home
     assert (ap.target.north_m, ap.target.east_m) == (HOME[0] + fence, HOME[1] - fence)
     assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)
-    ap._check_vehicle_failsafes(_est(hover))  # back inside: the fence re-arms
-    ap._check_vehicle_failsafes(_est(hover, 0.0, 0.0, ceiling + 0.5))
+    ap._vehicle_failsafes(_est(hover))  # back inside: the fence re-arms
+    ap._vehicle_failsafes(_est(hover, 0.0, 0.0, ceiling + 0.5))
     assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"] * 2
     assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)  # min(reference, ceiling)
 
@@ -104,23 +104,23 @@ def test_fence_edges_are_inside_and_a_breach_is_held_at_the_fence_around_home(ho
 def test_tilt_trigger_on_roll_or_pitch_and_recovery_below_half_the_envelope(hover: Loop) -> None:
     ap = hover.ap
     fs, env = ap.params["FS_TILT_RAD"], ap.params["ENV_TILT_RAD"]
-    ap._check_vehicle_failsafes(_est(hover, roll=fs))
-    ap._check_vehicle_failsafes(_est(hover, pitch=-fs))
+    ap._vehicle_failsafes(_est(hover, roll=fs))
+    ap._vehicle_failsafes(_est(hover, pitch=-fs))
     assert _texts(hover) == []  # at the bound: not beyond it
-    ap._check_vehicle_failsafes(_est(hover, roll=fs + 0.01))
+    ap._vehicle_failsafes(_est(hover, roll=fs + 0.01))
     assert _texts(hover) == [f"failsafe: tilt {fs + 0.01:.2f} rad -> attitude recovery"]
-    assert ap._heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
-    before = dict(ap.controllers)
+    assert ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
+    before = dict(ap.stack.controllers)
     for tilt in (0.2, 0.5 * env):  # inside the envelope but not below half of it: keep recovering
-        ap._check_vehicle_failsafes(_est(hover, pitch=tilt))
+        ap._vehicle_failsafes(_est(hover, pitch=tilt))
     assert len(_texts(hover)) == 1
-    ap._check_vehicle_failsafes(_est(hover, roll=0.5 * env - 1e-3))
-    ap._check_vehicle_failsafes(_est(hover))
+    ap._vehicle_failsafes(_est(hover, roll=0.5 * env - 1e-3))
+    ap._vehicle_failsafes(_est(hover))
     assert _texts(hover)[1:] == ["attitude recovered"]  # once
-    assert ap._heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
+    assert ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
     # the outer loops restart from where the vehicle is: new controllers on every axis
-    assert all(ap.controllers[a] is not before[a] for a in before)
-    ap._check_vehicle_failsafes(_est(hover, pitch=-(fs + 0.01)))  # pitch alone triggers too
+    assert all(ap.stack.controllers[a] is not before[a] for a in before)
+    ap._vehicle_failsafes(_est(hover, pitch=-(fs + 0.01)))  # pitch alone triggers too
     assert _texts(hover)[2:] == [f"failsafe: tilt {fs + 0.01:.2f} rad -> attitude recovery"]
 
 
@@ -128,12 +128,12 @@ def test_tilt_trigger_on_roll_or_pitch_and_recovery_below_half_the_envelope(hove
 def test_battery_failsafe_strictly_below_the_threshold_once(hover: Loop) -> None:
     ap = hover.ap
     ap.params.set("FS_BATT_V", 10.5)
-    ap._battery_v = 10.5
-    ap._check_vehicle_failsafes(_est(hover))
+    ap.state.battery_v = 10.5
+    ap._vehicle_failsafes(_est(hover))
     assert _texts(hover) == [] and ap.mode == MODES["GUIDED"]
-    ap._battery_v = 10.4
+    ap.state.battery_v = 10.4
     for _ in range(2):
-        ap._check_vehicle_failsafes(_est(hover))
+        ap._vehicle_failsafes(_est(hover))
     assert _texts(hover) == ["failsafe: battery 10.40 V -> LAND", "mode LAND (battery)"]
     assert ap.mode == MODES["LAND"]
 
@@ -141,12 +141,12 @@ def test_battery_failsafe_strictly_below_the_threshold_once(hover: Loop) -> None
 def test_battery_threshold_zero_is_off_and_any_positive_one_is_on(hover: Loop) -> None:
     low = copy.deepcopy(hover)
     hover.ap.params.set("FS_BATT_V", 0.0)
-    hover.ap._battery_v = -1.0  # a broken reading: with the failsafe off, nothing happens
-    hover.ap._check_vehicle_failsafes(_est(hover))
+    hover.ap.state.battery_v = -1.0  # a broken reading: with the failsafe off, nothing happens
+    hover.ap._vehicle_failsafes(_est(hover))
     assert _texts(hover) == [] and hover.ap.mode == MODES["GUIDED"]
     low.ap.params.set("FS_BATT_V", 0.5)
-    low.ap._battery_v = 0.4
-    low.ap._check_vehicle_failsafes(_est(low))
+    low.ap.state.battery_v = 0.4
+    low.ap._vehicle_failsafes(_est(low))
     assert _texts(low) == ["failsafe: battery 0.40 V -> LAND", "mode LAND (battery)"]
 
 
@@ -183,9 +183,9 @@ def test_lockstep_vehicle_link_loss_is_reported_and_the_flight_goes_on(hover: Lo
     _control_tick(hover, 50.0)
     assert _housekeeping(hover, 50.6) == ["vehicle link lost"]
     assert hover.ap.armed and hover.ap.flying
-    assert hover.ap._heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
+    assert hover.ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
     assert _control_tick(hover, 50.61) == ["vehicle link restored"]
-    assert hover.ap.armed and hover.ap._heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
+    assert hover.ap.armed and hover.ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
 
 
 def test_setpoint_stream_timeout_is_strict(hover: Loop) -> None:
@@ -194,7 +194,7 @@ def test_setpoint_stream_timeout_is_strict(hover: Loop) -> None:
         0, 0, 0, 0, 0, 0, 0, 0))
     for w in (60.0, 60.25):  # two within 0.5 s: the stream has started
         assert _housekeeping(hover, w, ground=[sp], frame_seen=True) == []
-    assert hover.ap._sp_stream_started
+    assert hover.ap.guidance.stream_started
     assert _housekeeping(hover, 61.25, frame_seen=True) == []  # FS_SP_TMO_S = 1 s exactly
     texts = _housekeeping(hover, 61.25 + 1e-6, frame_seen=True)
     assert texts == ["failsafe: setpoint stream lost -> LOITER", "mode LOITER (failsafe)"]

@@ -119,7 +119,7 @@ def test_live_horizon_change_moves_command_within_du_bound() -> None:
         if k % 40 == 0:
             lp.send(_sp(0.5, 0.0, 0.8))
         lp.run(0.01)
-        u.append(lp.ap.u["north"])
+        u.append(lp.ap.stack.u["north"])
     du = np.abs(np.diff(u))
     assert lp.ap.params["MPC_NP_XY"] == 40
     assert du.max() <= 0.06 + 1e-9  # MPC_DU_XY_MAX (thesis: d sin in (-0.06, 0.06) per step)
@@ -146,7 +146,7 @@ def test_a_retried_command_gets_the_first_answer_even_after_the_state_moved_on()
     take = [0, 0, 0, float("nan"), 0, 0, 0.3]
     L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_TAKEOFF, 0, *take)))
     L.run(6.0)  # the 0.3 m ramp ends after ~2 s
-    assert L.ap.ramp is None and L.ap.flying
+    assert L.ap.state.ramp is None and L.ap.flying
     L.send(ground(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_TAKEOFF, 1, *take)))
     L.run(0.02)
     # a fresh take-off in flight is refused ...

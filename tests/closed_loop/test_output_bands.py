@@ -47,7 +47,7 @@ def fly(name: str, without: tuple[str, ...] = ()) -> Flight:
 
     def recording_tick(now, inputs):
         out = tick(now, inputs)
-        ctrl = loop.ap.controllers.get("alt")  # built at take-off
+        ctrl = loop.ap.stack.controllers.get("alt")  # built at take-off
         sol = getattr(ctrl, "last_solution", None)
         if sol is not None and sol is not last[0]:
             last[0] = sol

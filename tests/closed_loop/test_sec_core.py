@@ -89,16 +89,16 @@ def test_setup_signing_refused_while_armed_accepted_disarmed() -> None:
     assert lp.ap.armed
     lp.send(_setup_signing(key))
     lp.run(0.02)
-    assert lp.ap.signing_request is None
+    assert lp.ap.ground.signing_request is None
     assert lp.ap.counters["setup_signing_refused"] == 1
     assert "signing setup refused: armed" in lp.events
     lp.send(_setup_signing(key, sysid=7))  # foreign, even disarmed later: refused
     lp.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0))
     lp.run(0.02)
-    assert not lp.ap.armed and lp.ap.signing_request is None
+    assert not lp.ap.armed and lp.ap.ground.signing_request is None
     lp.send(_setup_signing(key))
     lp.run(0.02)
-    assert lp.ap.signing_request == (key, 123456)
+    assert lp.ap.ground.signing_request == (key, 123456)
     texts = [m for m in lp.out_msgs if m.get_type() == "STATUSTEXT"]
     blob = b"".join(m.text.encode() if isinstance(m.text, str) else m.text for m in texts)
     assert key not in blob and key.hex().encode() not in blob.lower()
@@ -124,7 +124,7 @@ def test_vehicle_link_loss_reported_within_timeout_and_disarms() -> None:
     assert lost_at is not None
     assert 0.5 <= lost_at - t_last <= 0.5 + 0.021
     assert not ap.armed
-    hb = ap._heartbeat()
+    hb = ap.telemetry.heartbeat()
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED == 0
     assert hb.system_status == mavlink.MAV_STATE_CRITICAL
     duty = out.actuator_message(0, lockstep=True)

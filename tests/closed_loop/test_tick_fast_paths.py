@@ -33,10 +33,10 @@ def _fly(lp: Loop, seconds: float) -> list[tuple[float, bool, list[Any]]]:
     """Per tick: vehicle time, whether the outer loops ran, the messages to the ground."""
     ticks = []
     for _ in range(int(round(seconds * 100))):
-        before = [lp.ap.last_cmd.get(a) for a in AXES]
+        before = [lp.ap.stack.last_cmd.get(a) for a in AXES]
         n0 = len(lp.out_msgs)
         lp.run(0.01)
-        ran = any(lp.ap.last_cmd.get(a) is not b for a, b in zip(AXES, before, strict=True))
+        ran = any(lp.ap.stack.last_cmd.get(a) is not b for a, b in zip(AXES, before, strict=True))
         ticks.append((lp.log[-1][0], ran, lp.out_msgs[n0:]))
     return ticks
 
@@ -79,7 +79,7 @@ def test_hzn_equals_controller_horizon() -> None:
         for m in ticks[-1][2]:
             if _name(m).startswith("DFA:HZN_"):
                 axis = AXES["NEA".index(_name(m)[-1])]
-                ctrl = lp.ap.controllers[axis]
+                ctrl = lp.ap.stack.controllers[axis]
                 assert isinstance(ctrl, IntegralMpc)  # the default controller
                 want = ctrl.predicted_horizon()
                 assert want is not None
@@ -96,13 +96,13 @@ def test_tick_us_includes_telemetry(monkeypatch: pytest.MonkeyPatch) -> None:
     clock = [0.0]
     monkeypatch.setattr(onboard.core, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
     lp = Loop()
-    real = lp.ap._telemetry
+    real = lp.ap.telemetry.send
 
     def slow_telemetry(*a: Any) -> None:
         clock[0] += 500e-6
         real(*a)
 
-    monkeypatch.setattr(lp.ap, "_telemetry", slow_telemetry)
+    monkeypatch.setattr(lp.ap.telemetry, "send", slow_telemetry)
     lp.arm_and_takeoff(0.8)
     ticks = _fly(lp, 2.0)
     vals = [m.value for _, _, msgs in ticks for m in msgs if _name(m) == "NVF:TICK_US"]

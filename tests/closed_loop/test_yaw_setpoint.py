@@ -122,6 +122,6 @@ def test_yaw_error_is_wrapped_the_vehicle_turns_the_short_way() -> None:
     yaw_deg = np.degrees(euler[start:, 2])
     assert np.min(np.abs(yaw_deg)) > 165.0, np.min(np.abs(yaw_deg))
     assert abs(_yaw_err_deg(euler[-1:, 2], math.radians(-170.0))[0]) < 1.0
-    assert abs(math.degrees(L.ap.yaw_sp_rad) + 170.0) < 1e-4  # float32 on the wire
+    assert abs(math.degrees(L.ap.state.yaw_sp_rad) + 170.0) < 1e-4  # float32 on the wire
     # the estimate's yaw stayed in [-pi, pi] through the wrap
     assert abs(L.ap.estimator.estimate().euler_rad[2]) <= math.pi

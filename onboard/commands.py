@@ -1,0 +1,157 @@
+"""COMMAND_LONG / COMMAND_INT in, exactly one COMMAND_ACK out (an edge module: it speaks MAVLink).
+
+A command is decoded into a ``CommandIntent`` (its number, the seven parameters, who sent it) and
+executed on the pure rooms, whose ``Result`` becomes the ACK's MAV_RESULT. A retry (MAVLink's
+``confirmation`` > 0) of the command just answered gets the same answer without running again:
+the first copy may have been executed and only its ACK lost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Protocol
+
+from onboard.modes import Modes
+from onboard.params import ParamStore
+from onboard.state import Events, FlightState, Result, Severity
+from qball_common.ids import MODES, SIM_COMPID
+from qball_common.link import mavlink
+
+PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
+FORCE_DISARM_MAGIC = 21196
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+R = mavlink
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CommandIntent:
+    """One command as the rooms see it: ``params`` are param1..7 (COMMAND_INT: x, y, z last)."""
+
+    command: int
+    params: tuple[float, ...]
+    src: tuple[int, int]  # (sysid, compid) of the sender, who gets the ACK
+    kind: str  # "COMMAND_LONG" or "COMMAND_INT"
+    confirmation: int = 0
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        """What a retry repeats (repr: NaN == NaN)."""
+        return (*self.src, self.kind, self.command, tuple(repr(v) for v in self.params))
+
+
+def decode_command(msg: Any) -> CommandIntent:
+    """A COMMAND_LONG or COMMAND_INT message as an intent."""
+    p = [msg.param1, msg.param2, msg.param3, msg.param4]
+    kind = msg.get_type()
+    if kind == "COMMAND_INT":
+        p += [msg.x, msg.y, msg.z]
+    else:
+        p += [msg.param5, msg.param6, msg.param7]
+    return CommandIntent(
+        msg.command,
+        tuple(p),
+        (msg.get_srcSystem(), msg.get_srcComponent()),
+        kind,
+        getattr(msg, "confirmation", 0),
+    )
+
+
+def ack(msg: Any, result: int) -> Any:
+    """The COMMAND_ACK of ``msg`` with ``result`` (MAV_RESULT)."""
+    return mavlink.MAVLink_command_ack_message(
+        msg.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+    )
+
+
+class Payload(Protocol):
+    def gripper(self, grab: bool) -> None: ...
+
+
+class Commands:
+    """Executes commands on the rooms; ``handle`` answers one message with its ACK."""
+
+    def __init__(
+        self,
+        state: FlightState,
+        params: ParamStore,
+        events: Events,
+        modes: Modes,
+        payload: Payload,
+        sysid: int,
+    ) -> None:
+        self.state = state
+        self.params = params
+        self.events = events
+        self.modes = modes
+        self.payload = payload
+        self.sysid = sysid
+        self._last: tuple[tuple[Any, ...], int] | None = None
+
+    def handle(self, msg: Any, to_sim: list[Any]) -> Any:
+        """The ACK for ``msg``; a retry of the command just answered gets the same answer."""
+        intent = decode_command(msg)
+        key = intent.key
+        last = self._last
+        if last is not None and intent.confirmation > 0 and last[0] == key:
+            return ack(msg, last[1])
+        result = self.execute(intent, to_sim)
+        self._last = (key, result)
+        return ack(msg, result)
+
+    def execute(self, c: CommandIntent, to_sim: list[Any]) -> Result:
+        """Run one command; INJECT_FAILURE appends the command for the emulator to ``to_sim``."""
+        cmd, p = c.command, c.params
+        m = self.modes
+        if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                return m.arm()
+            if p[0] == 0.0:
+                return m.disarm(force=int(p[1]) == FORCE_DISARM_MAGIC)
+            return Result.DENIED
+        if cmd == R.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & CUSTOM:
+                return Result.UNSUPPORTED
+            return m.set_mode(int(p[1]), "command")
+        if cmd == R.MAV_CMD_NAV_TAKEOFF:
+            return m.takeoff(p[6])
+        if cmd == R.MAV_CMD_NAV_LAND:
+            return m.land()
+        if cmd == R.MAV_CMD_MISSION_START:
+            return m.set_mode(MODES["AUTO"], "command")
+        if cmd == R.MAV_CMD_DO_GRIPPER:
+            if p[1] not in (0.0, 1.0):
+                return Result.DENIED
+            self.payload.gripper(p[1] == 1.0)
+            return Result.ACCEPTED
+        if cmd == R.MAV_CMD_DO_SET_SERVO:
+            if int(p[0]) != PAYLOAD_SERVO_CHANNEL or not (
+                math.isfinite(p[1]) and 800 <= p[1] <= 2200
+            ):
+                return Result.DENIED
+            self.state.servo = max(-1.0, min(1.0, (p[1] - 1500.0) / 500.0))
+            return Result.ACCEPTED
+        if cmd == R.MAV_CMD_INJECT_FAILURE:
+            return self._inject_failure(c, to_sim)
+        return Result.UNSUPPORTED  # REQUEST_MESSAGE (AUTOPILOT_VERSION) included
+
+    def _inject_failure(self, c: CommandIntent, to_sim: list[Any]) -> Result:
+        """Motor failures only, passed on to the emulator; refused unless enabled and armed."""
+        p = c.params
+        if self.params.get_int("SYS_FAILURE_EN") != 1 or not self.state.armed:
+            return Result.DENIED
+        if (
+            int(p[0]) != R.FAILURE_UNIT_SYSTEM_MOTOR
+            or int(p[1]) not in (R.FAILURE_TYPE_OK, R.FAILURE_TYPE_OFF)
+            or not 0 <= int(p[2]) <= 4
+        ):
+            return Result.UNSUPPORTED
+        to_sim.append(
+            mavlink.MAVLink_command_long_message(
+                self.sysid, SIM_COMPID, c.command, 0, *[float(v) for v in p]
+            )
+        )
+        self.events.note(
+            Severity.WARNING, f"failure injected: motor {int(p[2])} type {int(p[1])}"
+        )
+        return Result.ACCEPTED

@@ -1,0 +1,168 @@
+"""Mission execution in AUTO: what each item does, when it is done, and the mission's end.
+
+Item semantics (the protocol and validation are ``onboard.mission``'s):
+
+* NAV_TAKEOFF: climb at TKOFF_RATE_MS (lift-off first if on the ground); done within
+  WP_RADIUS_M of its altitude; aborted to LOITER if not done MIS_TKOFF_TMO_S after the climb
+  reference got there.
+* NAV_WAYPOINT: fly to it; done p1 seconds after coming within p2 (else WP_RADIUS_M) of it.
+* NAV_LAND: land at its north/east; done on touch-down.
+* NAV_DELAY: wait p1 s, or until the vehicle clock reads p2 h p3 min p4 s (p1 = -1).
+* DO_GRIPPER: p2 = 1 grab, 0 release; done at once.
+
+After the last item the vehicle holds the target in effect in LOITER. Pure: no MAVLink (the
+item numbers are MAV_CMD's, pinned to the dialect by a unit test).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from typing import TYPE_CHECKING, Protocol
+
+from onboard.estimator import Estimate
+from onboard.params import ParamStore
+from onboard.state import Events, FlightState, Result, Severity, Target
+from qball_common.ids import MODES
+
+if TYPE_CHECKING:
+    from onboard.mission import Item
+
+
+class ItemCommand(enum.IntEnum):
+    """The MAV_CMD numbers of the items a mission may hold."""
+
+    NAV_WAYPOINT = 16
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    NAV_DELAY = 93
+    DO_GRIPPER = 211
+
+
+class ItemSource(Protocol):
+    """Where the uploaded items are (the mission protocol)."""
+
+    items: list[Item]
+
+
+class FlightActions(Protocol):
+    """What an item may ask of the rest of the autopilot."""
+
+    def start_flight(self) -> None: ...
+
+    def gripper(self, grab: bool) -> None: ...
+
+    def set_mode(self, mode: int, why: str, keep_target: bool = False) -> Result: ...
+
+
+class MissionExec:
+    """The current item (``seq``), its hold, and the last item reported reached."""
+
+    def __init__(
+        self,
+        state: FlightState,
+        params: ParamStore,
+        events: Events,
+        source: ItemSource,
+        actions: FlightActions,
+    ) -> None:
+        self.state = state
+        self.params = params
+        self.events = events
+        self.source = source
+        self.actions = actions
+        self.seq = -1
+        self.reached = -1  # the last item done (MISSION_ITEM_REACHED)
+        self._hold_until: float | None = None
+        self._item_started = False
+        self._item_t0 = 0.0
+
+    def has_items(self) -> bool:
+        return bool(self.source.items)
+
+    def begin(self) -> None:
+        """AUTO entered: from the first item."""
+        self.seq = 0
+        self._hold_until = None
+        self._item_started = False
+        self._item_t0 = self.state.vehicle_s
+
+    def run(self, est: Estimate) -> None:
+        """One control tick of the mission (AUTO and armed only)."""
+        s = self.state
+        if s.mode != MODES["AUTO"] or not s.armed:
+            return
+        items = self.source.items
+        if not 0 <= self.seq < len(items):
+            return
+        item = items[self.seq]
+        t = s.vehicle_s
+        if not self._item_started:
+            self._item_started = True
+            self._item_t0 = t
+            if item.command == ItemCommand.NAV_TAKEOFF:
+                if not s.flying:
+                    self.actions.start_flight()
+                s.target = Target(s.target.north_m, s.target.east_m, s.ref_alt_m)
+                s.ramp = (item.alt_m, self.params["TKOFF_RATE_MS"])
+                self.events.note(
+                    Severity.INFO, f"takeoff to {item.alt_m:.2f} m (mission) t={t:.2f}"
+                )
+            elif item.command == ItemCommand.NAV_WAYPOINT:
+                s.target = Target(item.north_m, item.east_m, item.alt_m)
+                s.ramp = None
+            elif item.command == ItemCommand.NAV_LAND:
+                s.target = Target(item.north_m, item.east_m, s.ref_alt_m)
+                s.ramp = (0.0, self.params["LAND_RATE_MS"])
+            elif item.command == ItemCommand.NAV_DELAY:
+                self._hold_until = item.delay_until_s(t)
+            elif item.command == ItemCommand.DO_GRIPPER:
+                self.actions.gripper(item.param2 == 1.0)
+                self.advance()
+                return
+        if item.command == ItemCommand.NAV_TAKEOFF:
+            if s.ramp is None and abs(est.alt_m - item.alt_m) < self.params["WP_RADIUS_M"]:
+                self.advance()
+            elif s.ramp is not None:
+                self._item_t0 = t  # the time-out counts once the climb reference is there
+            elif t - self._item_t0 >= self.params["MIS_TKOFF_TMO_S"]:
+                alt = max(0.0, est.alt_m)  # resting on the floor reads 0.00, not -0.00
+                self.abort(f"takeoff not reached: {alt:.2f} of {item.alt_m:.2f} m")
+        elif item.command == ItemCommand.NAV_WAYPOINT:
+            if self._hold_until is None:
+                d = math.dist(
+                    (est.pos_ned_m[0], est.pos_ned_m[1], est.alt_m),
+                    (item.north_m, item.east_m, item.alt_m),
+                )
+                # p2: acceptance radius
+                radius = item.param2 if item.param2 > 0 else self.params["WP_RADIUS_M"]
+                if d < radius:
+                    self._hold_until = t + item.param1
+            elif t >= self._hold_until:
+                self.advance()
+        elif item.command == ItemCommand.NAV_LAND:
+            if not s.flying:
+                self.advance()
+        elif item.command == ItemCommand.NAV_DELAY:
+            if self._hold_until is not None and t + 1e-9 >= self._hold_until:
+                self.advance()
+
+    def advance(self) -> None:
+        """The current item is done: on to the next, or the mission is complete."""
+        self.reached = self.seq
+        self.seq += 1
+        self._hold_until = None
+        self._item_started = False
+        if self.seq >= len(self.source.items):
+            self.events.note(Severity.INFO, "mission complete")
+            if self.state.flying:  # hold the last item's position (the target in effect)
+                self.actions.set_mode(MODES["LOITER"], "mission complete", keep_target=True)
+
+    def abort(self, why: str) -> None:
+        """End the mission short of its last item: say why, hold the target in effect."""
+        self.events.note(Severity.WARNING, f"{why}, aborted")  # STATUSTEXT: 50 chars
+        self.seq = len(self.source.items)
+        self._hold_until = None
+        self._item_started = False
+        self.state.ramp = None
+        self.actions.set_mode(MODES["LOITER"], "mission aborted", keep_target=True)

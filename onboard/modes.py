@@ -1,0 +1,159 @@
+"""The mode state machine: arming, the flight modes (ArduCopter's numbers: 0 STABILIZE, 3 AUTO,
+4 GUIDED, 5 LOITER, 6 RTL, 9 LAND), take-off, landing and disarming.
+
+Pure: each transition returns a ``Result`` (MAV_RESULT's numbers), the command edge
+(``onboard.commands``) turns it into a COMMAND_ACK. The failsafes that switch modes are a rule
+table of their own (``onboard.failsafes``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from onboard.control_stack import ControlStack
+from onboard.estimator import Estimate, Estimator
+from onboard.guidance import Guidance
+from onboard.mission_exec import MissionExec
+from onboard.params import ParamStore
+from onboard.state import Events, FlightState, Result, Severity, Target
+from qball_common.ids import MODE_NAMES, MODES
+
+
+class Modes:
+    """Arming and mode changes on the shared ``FlightState``."""
+
+    def __init__(
+        self,
+        state: FlightState,
+        params: ParamStore,
+        events: Events,
+        estimator: Estimator,
+        guidance: Guidance,
+        stack: ControlStack,
+        mission: MissionExec,
+    ) -> None:
+        self.state = state
+        self.params = params
+        self.events = events
+        self.estimator = estimator
+        self.guidance = guidance
+        self.stack = stack
+        self.mission = mission
+
+    def arm(self) -> Result:
+        """Arm on the ground with a fresh position estimate; home is where it stands."""
+        s = self.state
+        if s.armed:
+            return Result.ACCEPTED
+        est = self.estimator.estimate()
+        if not est.valid or est.mocap_age_s > 0.5:
+            self.events.note(Severity.WARNING, "arm refused: no position estimate")
+            return Result.TEMPORARILY_REJECTED
+        if est.alt_m > 0.1:
+            return Result.DENIED
+        s.armed = True
+        s.flying = False
+        s.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
+        s.target = Target(s.home[0], s.home[1], 0.0)
+        s.yaw_sp_rad = 0.0
+        self.events.note(Severity.INFO, "armed")
+        return Result.ACCEPTED
+
+    def disarm(self, force: bool) -> Result:
+        """Disarm on the ground; in flight only with ``force`` (the MAVLink magic number)."""
+        if not self.state.armed:
+            return Result.ACCEPTED
+        if self.state.flying and not force:
+            self.events.note(Severity.WARNING, "disarm refused: in flight")
+            return Result.DENIED
+        self.do_disarm("command")
+        return Result.ACCEPTED
+
+    def do_disarm(self, why: str) -> None:
+        s = self.state
+        s.armed = False
+        s.flying = False
+        s.ramp = None
+        self.stack.stop()
+        self.events.note(Severity.INFO, f"disarmed ({why})")
+
+    def set_mode(self, mode: int, why: str, keep_target: bool = False) -> Result:
+        """Change mode; LOITER/GUIDED/LAND hold here unless ``keep_target`` (a mission's end)."""
+        s = self.state
+        if mode not in MODE_NAMES:
+            return Result.DENIED
+        if mode == s.mode:
+            return Result.ACCEPTED
+        est = self.estimator.estimate()
+        if mode == MODES["AUTO"]:
+            if not self.mission.has_items():
+                self.events.note(Severity.WARNING, "AUTO refused: no mission")
+                return Result.DENIED
+            if not s.armed:
+                return Result.TEMPORARILY_REJECTED
+            self.mission.begin()
+        elif mode == MODES["STABILIZE"]:
+            if s.flying:
+                return Result.DENIED  # no pilot sticks: STABILIZE only on the ground
+        elif mode in (MODES["LOITER"], MODES["GUIDED"]):
+            if s.flying and not keep_target:
+                self.guidance.hold_here(est)
+            self.guidance.reset_stream()
+        elif mode == MODES["LAND"]:
+            if s.flying:
+                self.guidance.hold_here(est)
+                s.ramp = (0.0, self.params["LAND_RATE_MS"])
+        elif mode == MODES["RTL"]:
+            if s.flying:
+                s.target = Target(s.home[0], s.home[1], s.ref_alt_m)
+        s.mode = mode
+        self.events.note(Severity.INFO, f"mode {MODE_NAMES[mode]} ({why})")
+        return Result.ACCEPTED
+
+    def land(self) -> Result:
+        """NAV_LAND: LAND from here (armed only)."""
+        if not self.state.armed:
+            return Result.TEMPORARILY_REJECTED
+        return self.set_mode(MODES["LAND"], "command")
+
+    def takeoff(self, alt_m: float) -> Result:
+        """NAV_TAKEOFF to ``alt_m`` (m) at TKOFF_RATE_MS; a retry of the same one is accepted."""
+        s = self.state
+        if not math.isfinite(alt_m) or not 0.1 <= alt_m <= self.params["FENCE_ALT_M"]:
+            return Result.DENIED
+        if not s.armed:
+            return Result.TEMPORARILY_REJECTED
+        if s.flying:
+            if s.ramp is not None and abs(s.ramp[0] - alt_m) < 1e-6:
+                return Result.ACCEPTED  # a retry of the same take-off
+            return Result.TEMPORARILY_REJECTED
+        if s.mode not in (MODES["GUIDED"], MODES["AUTO"]):
+            s.mode = MODES["GUIDED"]
+            self.events.note(Severity.INFO, "mode GUIDED (takeoff)")
+        self.start_flight()
+        s.ramp = (alt_m, self.params["TKOFF_RATE_MS"])
+        self.events.note(Severity.INFO, f"takeoff to {alt_m:.2f} m t={s.vehicle_s:.2f}")
+        return Result.ACCEPTED
+
+    def start_flight(self) -> None:
+        """Lift-off from where the vehicle is: reference at its altitude, controllers fresh."""
+        s = self.state
+        est = self.estimator.estimate()
+        s.flying = True
+        s.ref_alt_m = max(0.0, est.alt_m)
+        s.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), s.ref_alt_m)
+        self.stack.start(est, s.vehicle_s)
+
+    def landed(self, est: Estimate) -> bool:
+        """Landing complete (near the floor with the reference at the floor): disarm, True."""
+        s = self.state
+        ramp = s.ramp
+        if not (ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0 and est.alt_m < 0.05):
+            return False
+        s.flying = False
+        s.ramp = None
+        self.events.note(Severity.INFO, "landed")
+        self.do_disarm("landed")
+        if s.mode == MODES["AUTO"]:
+            self.mission.advance()
+        return True

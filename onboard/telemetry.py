@@ -1,0 +1,300 @@
+"""Telemetry out (an edge module: it builds pymavlink messages): HEARTBEAT and SYS_STATUS,
+SERVO_OUTPUT_RAW and TICK_US at TELEM_CTL_HZ, the rest at TELEM_RATE_HZ (LOCAL_POSITION_NED,
+ATTITUDE, ATTITUDE_QUATERNION, POSITION_TARGET_LOCAL_NED, the NAMED_VALUE_FLOAT counters, the
+DEBUG_FLOAT_ARRAY horizons), BATTERY_STATUS at 2 Hz, the mission's progress, STATUSTEXT events,
+and the actuator message to the emulator. It reads the rooms and decides nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from onboard.control.types import AXES
+from onboard.control_stack import ControlStack
+from onboard.estimator import Estimate
+from onboard.failsafes import FailsafeMonitor, VehicleLinkWatch
+from onboard.mission import MissionProtocol
+from onboard.mission_exec import MissionExec
+from onboard.params import ParamStore
+from onboard.state import Events, FlightState, Now
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, US_PER_DUTY
+from qball_common.frames import quat_from_euler
+from qball_common.ids import HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODES
+from qball_common.link import mavlink
+
+BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
+SLOW_PERIOD_S = 0.2  # horizons and MISSION_CURRENT at 5 Hz of vehicle time
+UINT16_MAX = 65535
+INT16_MAX = 32767
+# POSITION_TARGET_LOCAL_NED: position, velocity (zero without a feed-forward) and yaw in use;
+# acceleration and yaw rate ignored.
+TARGET_MASK_POS_VEL_YAW = (
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_usec: int,
+                     lockstep: bool) -> Any:
+    """HIL_ACTUATOR_CONTROLS: duty / DUTY_MAX per motor (stop without duties), the servo."""
+    controls = [0.0] * 16
+    d = duty if duty is not None else np.full(4, DUTY_DEADBAND)
+    for i in range(4):
+        controls[i] = float(d[i]) / DUTY_MAX
+    controls[4] = servo
+    return mavlink.MAVLink_hil_actuator_controls_message(
+        time_usec, controls, HIL_MODE_ARMED if armed else 0, HIL_FLAG_LOCKSTEP if lockstep else 0
+    )
+
+
+def _floats(a: Any) -> list[float]:
+    """A small vector as plain floats (one call, not one float() per element)."""
+    return a.tolist() if isinstance(a, np.ndarray) else [float(x) for x in a]
+
+
+class Telemetry:
+    """What the ground sees, at its rates; ``tick_us`` and ``late_us_max`` per period."""
+
+    def __init__(
+        self,
+        state: FlightState,
+        params: ParamStore,
+        events: Events,
+        stack: ControlStack,
+        failsafes: FailsafeMonitor,
+        link: VehicleLinkWatch,
+        missions: MissionProtocol,
+        mission: MissionExec,
+    ) -> None:
+        self.state = state
+        self.params = params
+        self.events = events
+        self.stack = stack
+        self.failsafes = failsafes
+        self.link = link
+        self.missions = missions
+        self.mission = mission
+        self.tick_us = 0.0  # the slowest tick of the TICK_US period
+        self.late_us_max = 0.0
+        self._next_telem_s = 0.0
+        self._next_ctl_telem_s = 0.0
+        self._next_hb_wall = -math.inf
+        self._hb_state: tuple[bool, int] | None = None  # (armed, mode) of the last heartbeat
+        self._next_slow_s = 0.0
+        self._next_batt_s = 0.0
+        self._reached_sent = -1
+
+    def finish(self, now: Now, est: Estimate | None, duty: np.ndarray, to_ground: list[Any],
+               to_sim: list[Any]) -> None:
+        """A tick's heartbeats, telemetry (control ticks: ``est`` given) and event texts."""
+        # 1 Hz of wall time, and at once when armed or mode changes: in lockstep a second of
+        # wall time is 20 s of flight, and a log would otherwise date the change that late.
+        # Before this tick's telemetry: its SERVO_OUTPUT_RAW already has the new state's
+        # outputs (e.g. the stop duty of the tick that disarmed), so a log read in order
+        # attributes it to that state.
+        hb_state = (self.state.armed, self.state.mode)
+        if now.wall_s >= self._next_hb_wall or hb_state != self._hb_state:
+            self._next_hb_wall = now.wall_s + 1.0
+            self._hb_state = hb_state
+            to_ground.append(self.heartbeat())
+            to_ground.append(self.sys_status())
+            to_sim.append(self.heartbeat())
+        if est is not None:
+            self.send(now, est, duty, to_ground)
+        for severity, text in self.events.pending:
+            to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
+        self.events.pending.clear()
+
+    def heartbeat(self) -> Any:
+        s = self.state
+        base = CUSTOM | (ARMED_FLAG if s.armed else 0)
+        if self.link.lost or self.failsafes.active("tilt"):
+            status = mavlink.MAV_STATE_CRITICAL
+        elif s.armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, s.mode, status, 3
+        )
+
+    def sys_status(self) -> Any:
+        sensors = (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        )
+        lost = self.link.lost
+        healthy = 0 if lost else sensors
+        if self.state.battery is not None:  # the same numbers as BATTERY_STATUS
+            sensors |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            if not self.failsafes.active("battery") and not lost:
+                healthy |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        v = self.state.battery_v
+        volt = min(UINT16_MAX - 1, max(0, int(v * 1000))) if math.isfinite(v) else UINT16_MAX
+        _, current_ca, _, remaining = self.battery_fields()
+        load = int(min(1000, self.tick_us / 10))
+        return mavlink.MAVLink_sys_status_message(
+            sensors, sensors, healthy, load, volt, current_ca, remaining, *([0] * 9)
+        )
+
+    def battery_fields(self) -> tuple[list[int], int, int, int]:
+        """(voltages[10] mV, current cA, consumed mAh, remaining %) as BATTERY_STATUS has them,
+        the MAVLink "unknown" value (UINT16_MAX, -1) where the battery monitor gave none."""
+        b = self.state.battery
+        if b is None or not math.isfinite(b.voltage_v):
+            return [UINT16_MAX] * 10, -1, -1, -1
+        if b.cells_mv:
+            volts = [min(UINT16_MAX - 1, max(1, int(v))) for v in b.cells_mv[:10]]
+        else:  # total only: cell 0, spilling (UINT16_MAX - 1) at a time into the next cells
+            mv = max(0, int(round(b.voltage_v * 1000.0)))
+            volts = []
+            while mv > UINT16_MAX - 1 and len(volts) < 9:
+                volts.append(UINT16_MAX - 1)
+                mv -= UINT16_MAX - 1
+            volts.append(min(mv, UINT16_MAX - 1))
+        volts += [UINT16_MAX] * (10 - len(volts))
+        current = -1
+        if b.current_a is not None and math.isfinite(b.current_a):
+            current = min(32767, max(0, int(round(b.current_a * 100.0))))
+        consumed = -1
+        if b.consumed_mah is not None and math.isfinite(b.consumed_mah):
+            consumed = min(2**31 - 1, max(0, int(round(b.consumed_mah))))
+        remaining = -1 if b.remaining_pct is None else min(100, max(0, int(b.remaining_pct)))
+        return volts, current, consumed, remaining
+
+    def battery_status(self) -> Any:
+        volts, current, consumed, remaining = self.battery_fields()
+        if self.state.battery is None:
+            charge = mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+        elif self.failsafes.active("battery"):  # below FS_BATT_V: the failsafe is landing
+            charge = mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        else:
+            charge = mavlink.MAV_BATTERY_CHARGE_STATE_OK
+        return mavlink.MAVLink_battery_status_message(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
+            INT16_MAX,  # temperature not measured
+            volts, current, consumed,
+            -1,  # energy consumed: not estimated
+            remaining,
+            0,  # time remaining: not estimated
+            charge,
+            [0, 0, 0, 0],  # no cells 11-14
+            0, 0,
+        )
+
+    def _due(self, t: float, next_s: float, rate_hz: float) -> bool:
+        """Due at ``t``, and not on a tick that ran the outer loops (it waits one tick then,
+        same messages, same rate, which keeps the slowest tick short)."""
+        if t + 1e-9 < next_s:
+            return False
+        period_s = 1.0 / rate_hz
+        return not (self.stack.outer_ran and period_s >= 2.0 * self.stack.dt_s - 1e-9)
+
+    def control_telemetry(self, t: float, duty: np.ndarray, out: list[Any]) -> None:
+        """SERVO_OUTPUT_RAW and TICK_US at TELEM_CTL_HZ (the scenarios: every tick)."""
+        rate_hz = self.params["TELEM_CTL_HZ"]
+        if not self._due(t, self._next_ctl_telem_s, rate_hz):
+            return
+        self._next_ctl_telem_s = max(self._next_ctl_telem_s + 1.0 / rate_hz, t)
+        pwm = [int(round(d * US_PER_DUTY)) for d in _floats(duty)]
+        pwm += [int(round(1500 + 500 * self.state.servo))] + [0] * 3
+        out.append(
+            mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
+        )
+        out.append(
+            mavlink.MAVLink_named_value_float_message(
+                int(round(t * 1000)), b"TICK_US", float(self.tick_us)
+            )
+        )
+        self.tick_us = 0.0  # TICK_US is the slowest tick of each of its periods
+
+    def send(self, now: Now, est: Estimate, duty: np.ndarray, out: list[Any]) -> None:
+        """A control tick's telemetry, each message at its rate."""
+        t = now.vehicle_s
+        self.control_telemetry(t, duty, out)
+        rate_hz = self.params["TELEM_RATE_HZ"]
+        if not self._due(t, self._next_telem_s, rate_hz):
+            return
+        self._next_telem_s = max(self._next_telem_s + 1.0 / rate_hz, t)
+        ms = int(round(t * 1000))
+        p, v, e, w = (
+            _floats(est.pos_ned_m),
+            _floats(est.vel_ned_m_s),
+            _floats(est.euler_rad),
+            _floats(est.rates_rad_s),
+        )
+        out.append(mavlink.MAVLink_local_position_ned_message(ms, *p, *v))
+        out.append(mavlink.MAVLink_attitude_message(ms, *e, *w))
+        q = quat_from_euler(*e)
+        out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *w, [0.0] * 4))
+        s, st = self.state, self.stack
+        tg = s.target
+        out.append(
+            mavlink.MAVLink_position_target_local_ned_message(
+                ms, mavlink.MAV_FRAME_LOCAL_NED, TARGET_MASK_POS_VEL_YAW,
+                tg.north_m, tg.east_m, -s.ref_alt_m, *tg.vel_ned_m_s,
+                0.0, 0.0, 0.0, s.yaw_sp_rad, 0.0,
+            )
+        )
+        for name, value in (
+            ("QP_US", st.qp_us),
+            ("QP_IT", float(st.qp_it)),
+            ("LATE_US", self.late_us_max),
+            ("CTL_N", float(st.ctl_ticks)),
+            ("SAT_N", float(st.sat_ticks)),
+            ("OUT_N", float(st.outer_steps)),
+            ("SOFT_N", float(st.soft_steps)),
+        ):
+            out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
+        self.late_us_max = 0.0
+        if s.flying:
+            self._axes(t, ms, out)
+        if t + 1e-9 >= self._next_batt_s:
+            self._next_batt_s = t + BATTERY_PERIOD_S
+            out.append(self.battery_status())
+        if t + 1e-9 >= self._next_slow_s:
+            self._next_slow_s = t + SLOW_PERIOD_S
+            n_items = len(self.missions.items)
+            if n_items and s.mode == MODES["AUTO"]:
+                seq = max(0, self.mission.seq)
+                out.append(mavlink.MAVLink_mission_current_message(seq, n_items, 0, 0))
+        reached = self.mission.reached
+        if reached >= 0 and reached != self._reached_sent:
+            self._reached_sent = reached
+            out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+
+    def _axes(self, t: float, ms: int, out: list[Any]) -> None:
+        """U_NOR/U_EAS/U_ALT, and at 5 Hz the predicted horizons HZN_N/E/A."""
+        st = self.stack
+        for i, axis in enumerate(AXES):
+            cmd = st.last_cmd.get(axis)
+            if cmd is None:
+                continue
+            out.append(
+                mavlink.MAVLink_named_value_float_message(
+                    ms, f"U_{axis[:3].upper()}".encode(), cmd.u
+                )
+            )
+            if t + 1e-9 < self._next_slow_s:
+                continue
+            pred = cmd.predicted
+            if pred is None:  # the MPCs compute their horizon on demand (predict_horizon off)
+                stepped = st.stepped.get(axis)
+                pred = stepped.predicted_horizon() if stepped is not None else None
+            if pred is not None:
+                data = [float(st.controllers[axis].ts_s)]
+                data += np.asarray(pred[:57], dtype=float).tolist()
+                data += [0.0] * (58 - len(data))
+                out.append(
+                    mavlink.MAVLink_debug_float_array_message(
+                        int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data
+                    )
+                )
