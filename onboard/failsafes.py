@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 from onboard.estimator import Estimate
 from onboard.params import ParamStore
@@ -137,7 +137,7 @@ class FailsafeMonitor:
     def check(
         self,
         phase: Phase,
-        signals: dict[str, float | None],
+        signals: Mapping[str, float | None],
         params: ParamStore,
         mode: Callable[[], int],
         apply: Callable[[Transition], None],

@@ -26,8 +26,8 @@ mutant could not be run), 2 when the unmutated tests fail or the copy would not 
 sources.
 
 Why our own script and not mutmut: mutmut 3 chooses what to mutate by file (plus per-line
-pragmas), so gating two functions of onboard/core.py would mean mutating its mission code too
-(another engineer's, and hundreds more mutants); it also mutates string literals (messages,
+pragmas), so gating the failsafe functions of onboard/core.py would mean mutating the rest of the
+core too (hundreds more mutants); it also mutates string literals (messages,
 which no safety rule here depends on), and its run was not measured here. This file is stdlib
 only and picks the tests per target file itself.
 
@@ -63,6 +63,7 @@ EQUIVALENT_FILE = ROOT / "tools" / "mutants_equivalent.toml"
 # the first failure, so a killed mutant costs little).
 SIGNING_TESTS = ("tests/unit/test_link_mutants.py", "tests/unit/test_sec_signing.py")
 FAILSAFE_TESTS = (
+    "tests/unit/test_onboard_failsafe_rules.py",
     "tests/closed_loop/test_failsafe_mutants.py",
     "tests/closed_loop/test_sec_core.py",
     "tests/closed_loop/test_onboard_vehicle_failsafes.py",
@@ -105,9 +106,23 @@ TARGETS = (
         ),
         SIGNING_TESTS,
     ),
+    # The failsafe rule table's evaluation and signals, and where the core applies them.
+    Target(
+        "onboard/failsafes.py",
+        (
+            "FailsafeMonitor.check",
+            "FailsafeMonitor.evaluate",
+            "link_signals",
+            "vehicle_signals",
+            "VehicleLinkWatch.seen",
+            "VehicleLinkWatch.frame",
+            "VehicleLinkWatch.expired",
+        ),
+        FAILSAFE_TESTS,
+    ),
     Target(
         "onboard/core.py",
-        ("Autopilot._check_link_failsafes", "Autopilot._check_vehicle_failsafes"),
+        ("Autopilot._link_failsafes", "Autopilot._vehicle_failsafes", "Autopilot._apply"),
         FAILSAFE_TESTS,
     ),
     # By name: functions added to metrics.py later are reported as not mutated until listed.

@@ -185,7 +185,8 @@ def test_lockstep_vehicle_link_loss_is_reported_and_the_flight_goes_on(hover: Lo
     assert hover.ap.armed and hover.ap.flying
     assert hover.ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
     assert _control_tick(hover, 50.61) == ["vehicle link restored"]
-    assert hover.ap.armed and hover.ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
+    assert hover.ap.armed
+    assert hover.ap.telemetry.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
 
 
 def test_setpoint_stream_timeout_is_strict(hover: Loop) -> None:

@@ -63,7 +63,8 @@ def test_only_the_emulator_feeds_the_loop() -> None:
         assert proc._latest_gyro.tolist() == [0.0, 0.0, 0.0]
         # a stranger's datagram is refused unparsed (one count each), a foreign frame each
         assert proc.sim.stats.rejected_foreign == 30 + 20
-        notes = [t for _, t in proc.core.events.pending if t.startswith("refused vehicle data from")]
+        notes = [t for _, t in proc.core.events.pending
+                 if t.startswith("refused vehicle data from")]
         assert notes == [f"refused vehicle data from 127.0.0.1:{stranger.getsockname()[1]}"]
         # the emulator still flies it afterwards
         emu.sendto(_hil_sensor(20_000), dest)
