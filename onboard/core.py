@@ -273,7 +273,7 @@ class Autopilot:
         return self.state.mode
 
     def _apply(self, t: Transition, est: Estimate | None = None) -> None:
-        """A failsafe fired or cleared: say so, then act."""
+        """A failsafe fired or cleared: say so, then act (``est``: a vehicle-phase rule's)."""
         rule = t.rule
         self.events.note(Severity.INFO if t.cleared else rule.severity, t.text)
         if rule.action is Action.LEVEL:
@@ -281,16 +281,21 @@ class Autopilot:
                 self.stack.rebuild()  # the outer loops take over again from here
         elif rule.action is Action.LAND:
             self.modes.set_mode(MODES["LAND"], rule.why)
-        else:
+        elif rule.action is Action.LOITER:
             self.modes.set_mode(MODES["LOITER"], rule.why)
-        if rule.action is Action.LOITER_AT_FENCE and est is not None:
-            s, fence = self.state, self.params["FENCE_XY_M"]
-            n, e = est.pos_ned_m[0] - s.home[0], est.pos_ned_m[1] - s.home[1]
-            clip = lambda v: max(-fence, min(fence, v))  # noqa: E731
-            s.target = Target(
-                s.home[0] + clip(n), s.home[1] + clip(e),
-                min(s.ref_alt_m, self.params["FENCE_ALT_M"]),
-            )
+        else:
+            assert rule.action is Action.LOITER_AT_FENCE and est is not None
+            self.modes.set_mode(MODES["LOITER"], rule.why)
+            self._hold_at_fence(est)
+
+    def _hold_at_fence(self, est: Estimate) -> None:
+        """The target at the fence edge nearest the breach, measured from home."""
+        s, fence = self.state, self.params["FENCE_XY_M"]
+        n, e = est.pos_ned_m[0] - s.home[0], est.pos_ned_m[1] - s.home[1]
+        clip = lambda v: max(-fence, min(fence, v))  # noqa: E731
+        s.target = Target(
+            s.home[0] + clip(n), s.home[1] + clip(e), min(s.ref_alt_m, self.params["FENCE_ALT_M"])
+        )
 
     # ------------------------------------------------------------------ actions of the rooms
     def start_flight(self) -> None:

@@ -159,10 +159,10 @@ class FailsafeMonitor:
         latched = self._latched[rule.name]
         if rule.rearm is Rearm.HYSTERESIS and latched:
             assert rule.clear_param is not None
-            if value is not None and value < rule.clear_factor * params[rule.clear_param]:
-                self._latched[rule.name] = False
-                return Transition(rule, value, cleared=True)
-            return None
+            if value is None or not value < rule.clear_factor * params[rule.clear_param]:
+                return None
+            self._latched[rule.name] = False
+            return Transition(rule, value, cleared=True)
         limit = 0.0 if rule.threshold is None else params[rule.threshold]
         if (
             value is None

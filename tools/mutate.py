@@ -122,7 +122,12 @@ TARGETS = (
     ),
     Target(
         "onboard/core.py",
-        ("Autopilot._link_failsafes", "Autopilot._vehicle_failsafes", "Autopilot._apply"),
+        (
+            "Autopilot._link_failsafes",
+            "Autopilot._vehicle_failsafes",
+            "Autopilot._apply",
+            "Autopilot._hold_at_fence",
+        ),
         FAILSAFE_TESTS,
     ),
     # By name: functions added to metrics.py later are reported as not mutated until listed.

@@ -98,6 +98,7 @@ def test_fence_edges_are_inside_and_a_breach_is_held_at_the_fence_around_home(ho
     ap._vehicle_failsafes(_est(hover, 0.0, 0.0, ceiling + 0.5))
     assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"] * 2
     assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)  # min(reference, ceiling)
+    assert (ap.target.north_m, ap.target.east_m) == HOME  # inside north/east: held there
 
 
 # -- tilt ----------------------------------------------------------------------------------------
@@ -201,3 +202,20 @@ def test_setpoint_stream_timeout_is_strict(hover: Loop) -> None:
     assert texts == ["failsafe: setpoint stream lost -> LOITER", "mode LOITER (failsafe)"]
     assert hover.ap.mode == MODES["LOITER"]
     assert math.isfinite(hover.ap.target.north_m)
+
+
+def test_setpoint_stream_failsafe_needs_a_stream_in_guided(hover: Loop) -> None:
+    sp = ground(mavlink.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, HOME[0], HOME[1], -0.8,
+        0, 0, 0, 0, 0, 0, 0, 0))
+    assert _housekeeping(hover, 60.0, ground=[sp], frame_seen=True) == []  # one: no stream
+    assert _housekeeping(hover, 62.0, frame_seen=True) == []
+    assert hover.ap.mode == MODES["GUIDED"]
+    for w in (63.0, 63.25):
+        _housekeeping(hover, w, ground=[sp], frame_seen=True)
+    assert hover.ap.guidance.stream_started
+    rtl = command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                  MODES["RTL"])
+    assert _housekeeping(hover, 63.3, ground=[rtl], frame_seen=True) == ["mode RTL (command)"]
+    assert _housekeeping(hover, 65.0, frame_seen=True) == []  # the stream ended with GUIDED
+    assert hover.ap.mode == MODES["RTL"]
