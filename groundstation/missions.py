@@ -15,7 +15,9 @@ Frames read from a file from another tool:
   a NAV_ item is refused with an error naming the line, because the Qball flies in the
   OptiTrack room frame and has no geodetic origin to convert latitude/longitude against.
 
-This module holds data and text only; the MAVLink encoding lives in :mod:`groundstation.client`.
+This module holds data and text only; the MAVLink encoding of an item is
+:mod:`qball_common.mission_items` (shared with the autopilot), used by
+:mod:`groundstation.mission_protocol`.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+
+from qball_common.mission_items import LOCAL_FRAMES, is_local_frame
 
 __all__ = [
     "CMD_DO_GRIPPER",
@@ -36,6 +40,7 @@ __all__ = [
     "MissionFileError",
     "MissionItem",
     "dumps_qgc_wpl",
+    "LOCAL_FRAMES",
     "is_local_frame",
     "load_qgc_wpl",
     "loads_qgc_wpl",
@@ -63,7 +68,6 @@ GLOBAL_FRAMES = frozenset(
         FRAME_GLOBAL_TERRAIN_ALT_INT,
     }
 )
-LOCAL_FRAMES = frozenset({FRAME_LOCAL_NED, FRAME_LOCAL_ENU, FRAME_LOCAL_OFFSET_NED})
 ACCEPTED_FRAMES = frozenset({FRAME_LOCAL_NED, FRAME_MISSION, FRAME_LOCAL_ENU})
 
 # MAV_CMD numbers (common.xml)
@@ -84,11 +88,6 @@ WPL_HEADER = "QGC WPL 110"
 
 class MissionFileError(ValueError):
     """A mission file that cannot be read; the message names the file and line."""
-
-
-def is_local_frame(frame: int) -> bool:
-    """True for frames whose x/y are metres (MISSION_ITEM_INT scales them by 1e4)."""
-    return frame in LOCAL_FRAMES or frame in (8, 9, 12, 20, 21, 22, 23, 24, 25)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from qball_common.link import mavlink
+from qball_common.mission_items import LOCAL_XY_SCALE, WireItem, decode_item, encode_item
 
 SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_TAKEOFF,
@@ -22,7 +23,7 @@ SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_DELAY,
 }
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
-XY_SCALE = 1e4  # MISSION_ITEM_INT local frames: x/y = metres * 1e4
+XY_SCALE = LOCAL_XY_SCALE
 REQUEST_TIMEOUT_S = 0.25
 MAX_RETRIES = 8
 MAX_ITEMS = 500
@@ -57,16 +58,10 @@ class Item:
 
 def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
-    frame = int(msg.frame)
-    command = int(msg.command)
-    params = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
-    if msg.get_type() == "MISSION_ITEM_INT":
-        x = float(msg.x) / XY_SCALE
-        y = float(msg.y) / XY_SCALE
-    else:
-        x = float(msg.x)
-        y = float(msg.y)
-    z = float(msg.z)
+    wire = decode_item(msg)
+    frame, command = wire.frame, wire.command
+    params = [wire.param1, wire.param2, wire.param3, wire.param4]
+    x, y, z = wire.x, wire.y, wire.z
     if command not in SUPPORTED_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
     if command in (
@@ -98,42 +93,17 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
             return None, mavlink.MAV_MISSION_INVALID_PARAM1
     if command == mavlink.MAV_CMD_DO_GRIPPER and params[1] not in (0.0, 1.0):
         return None, mavlink.MAV_MISSION_INVALID_PARAM2
-    seq = int(msg.seq)
-    item = Item(
-        seq,
-        command,
-        frame,
-        params[0],
-        params[1],
-        params[2],
-        params[3],
-        north_m=x,
-        east_m=y,
-        down_m=z,
-        autocontinue=int(msg.autocontinue),
-    )
+    item = Item(wire.seq, command, frame, wire.param1, wire.param2, wire.param3, wire.param4,
+                north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue)
     return item, mavlink.MAV_MISSION_ACCEPTED
 
 
 def item_to_msg(item: Item, target_sysid: int, target_compid: int) -> object:
-    return mavlink.MAVLink_mission_item_int_message(
-        # current = 1 on item 0, as other autopilots answer a download (ground tools expect it)
-        target_sysid,
-        target_compid,
-        item.seq,
-        item.frame,
-        item.command,
-        int(item.seq == 0),
-        item.autocontinue,
-        item.param1,
-        item.param2,
-        item.param3,
-        item.param4,
-        int(round(item.north_m * XY_SCALE)),
-        int(round(item.east_m * XY_SCALE)),
-        item.down_m,
-        mavlink.MAV_MISSION_TYPE_MISSION,
-    )
+    # current = 1 on item 0, as other autopilots answer a download (ground tools expect it)
+    return encode_item(WireItem(item.seq, item.frame, item.command, int(item.seq == 0),
+                                item.autocontinue, item.param1, item.param2, item.param3,
+                                item.param4, item.north_m, item.east_m, item.down_m,
+                                mavlink.MAV_MISSION_TYPE_MISSION), target_sysid, target_compid)
 
 
 class MissionProtocol:
