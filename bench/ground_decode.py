@@ -33,6 +33,7 @@ from groundstation.metrics import flight_from_messages, load_flight
 from groundstation.recorder import McapRecorder, wire_json
 from groundstation.schemas import SchemaError, encode_frame, json_to_message, message_to_json
 from qball_common.link import mavlink
+from qball_common.mavlink_internals import wire_values
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +97,7 @@ def main() -> None:
     assert len(old_msgs) == len(new_msgs) == n, (len(old_msgs), len(new_msgs), n)
     fast_json = 0
     for o, m in zip(old_msgs, new_msgs, strict=True):
-        w = wire_json(m.get_msgId(), m._gs_wire)
+        w = wire_json(m.get_msgId(), wire_values(m))
         fast_json += w is not None
         assert (w or message_to_json(m)) == message_to_json(o), o.get_type()
 
@@ -106,7 +107,7 @@ def main() -> None:
 
     def new_json() -> None:
         for m in new_msgs:
-            w = wire_json(m.get_msgId(), m._gs_wire)
+            w = wire_json(m.get_msgId(), wire_values(m))
             if w is None:
                 message_to_json(m)
 

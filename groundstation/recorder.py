@@ -32,9 +32,7 @@ import atexit
 import collections
 import json
 import math
-import operator
 import signal
-import struct
 import sys
 import threading
 import time
@@ -42,162 +40,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
+from groundstation.fast_json import wire_json
+from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
-from qball_common.link import mavlink
+from qball_common.mavlink_internals import wire_values
 
-__all__ = ["McapRecorder", "RecorderError", "install_signal_handlers", "wire_json"]
+__all__ = ["FastWriter", "McapRecorder", "RecorderError", "install_signal_handlers", "wire_json"]
 
 _NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
 _HORIZON_NAMES = ("HZN_N", "HZN_E", "HZN_A")
 # MAV_SEVERITY 0..7 -> foxglove.LogLevel (1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL)
 _LOG_LEVEL = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
 _STOP = object()
-
-
-_FLOAT_TYPES = ("float", "double")
-_ascii_json = json.encoder.encode_basestring_ascii  # what json.dumps uses for str (C)
-
-# (format, values getter, floats getter, char slots) per message id; None = no fast path
-_JsonPlan = tuple[str, Callable[[Any], Any], Callable[[Any], Any] | None, tuple[int, ...]]
-_json_plans: dict[int, _JsonPlan | None] = {}
-
-
-def _getter(idx: list[int]) -> Callable[[Any], Any] | None:
-    if not idx:
-        return None
-    if len(idx) == 1:
-        k = idx[0]
-        return lambda t: (t[k],)
-    return operator.itemgetter(*idx)
-
-
-def _json_plan(msgid: int) -> _JsonPlan | None:
-    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
-    cls = mavlink.mavlink_map.get(msgid)
-    if cls is None:
-        _json_plans[msgid] = None
-        return None
-    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-    wire: dict[str, tuple[int, int]] = {}  # field -> (position in the unpacked tuple, n)
-    k = 0
-    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
-        wire[name] = (k, n)
-        k += n if n and types[name] != "char" else 1
-    parts: list[str] = []
-    perm: list[int] = []
-    floats: list[int] = []
-    chars: list[int] = []
-    for name in cls.fieldnames:  # message_to_dict's key order
-        pos, n = wire[name]
-        ftype = types[name]
-        if ftype == "char":
-            chars.append(len(perm))
-            perm.append(pos)
-            parts.append(f'"{name}":%s')
-            continue
-        spec = "%r" if ftype in _FLOAT_TYPES else "%d"
-        idx = list(range(pos, pos + n)) if n else [pos]
-        perm.extend(idx)
-        if ftype in _FLOAT_TYPES:
-            floats.extend(idx)
-        parts.append(f'"{name}":' + ("[" + ",".join([spec] * n) + "]" if n else spec))
-    values = _getter(perm)
-    assert values is not None  # every common-dialect message has a field
-    plan = ("{" + ",".join(parts) + "}", values, _getter(floats), tuple(chars))
-    _json_plans[msgid] = plan
-    return plan
-
-
-def wire_json(msgid: int, wire: tuple[Any, ...]) -> bytes | None:
-    """The bytes :func:`~groundstation.schemas.message_to_json` gives, from wire values.
-
-    ``wire`` is the payload unpacked with the class's struct (``FrameDecoder``'s ``_gs_wire``).
-    None when the message needs the general encoder: a non-finite float (``null`` plus
-    ``_raw``), a ``char`` field that is not UTF-8, or an unknown id.
-    """
-    plan = _json_plans[msgid] if msgid in _json_plans else _json_plan(msgid)
-    if plan is None:
-        return None
-    fmt, values, floats, chars = plan
-    if floats is not None:
-        total = sum(floats(wire))
-        if total - total != 0.0:  # NaN or Inf somewhere (or an overflowing sum): general path
-            return None
-    vals = values(wire)
-    if chars:
-        vals = list(vals)
-        for i in chars:
-            try:
-                vals[i] = _ascii_json(vals[i].rstrip(b"\x00").decode("utf-8"))
-            except UnicodeDecodeError:
-                return None
-    return (fmt % tuple(vals)).encode()
-
-
-_MSG_RECORD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish time
-
-
-class _FastWriter(Writer):
-    """mcap's Writer with a leaner ``add_message`` that writes the same bytes.
-
-    The library builds a ``Message`` object and writes it field by field through a
-    ``BytesIO`` with seeks; here the record is one ``struct.pack`` into the current chunk and
-    the statistics / chunk index are kept exactly as ``Writer.add_message`` keeps them. It
-    needs the Writer's private state (checked at start); without it, or without chunking, the
-    library's own method runs.
-    """
-
-    def __init__(self, *args: Any, **kw: Any) -> None:
-        super().__init__(*args, **kw)
-        # the Writer's private state, the same objects for the writer's whole life
-        self._st = getattr(self, "_Writer__statistics", None)
-        self._cb = getattr(self, "_Writer__chunk_builder", None)
-        self._chunk_size = getattr(self, "_Writer__chunk_size", None)
-        self._finalize = getattr(self, "_Writer__finalize_chunk", None)
-        self._fast = (
-            None not in (self._st, self._cb, self._chunk_size, self._finalize)
-            and all(hasattr(self._cb, a) for a in (
-                "record_writer", "message_indices", "num_messages", "message_start_time",
-                "message_end_time"))
-            and all(hasattr(self._st, a) for a in (
-                "message_count", "message_start_time", "message_end_time",
-                "channel_message_counts"))
-        )
-
-    def add_message(
-        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
-    ) -> None:
-        if not self._fast:
-            super().add_message(channel_id, log_time, data, publish_time, sequence)
-            return
-        st: Any = self._st
-        if st.message_count == 0 or log_time < st.message_start_time:
-            st.message_start_time = log_time
-        if log_time > st.message_end_time:
-            st.message_end_time = log_time
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        cb: Any = self._cb
-        if cb.num_messages == 0 or log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
-        index = cb.message_indices.get(channel_id)
-        if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
-                                                                  records=[])
-        buf = cb.record_writer._buffer  # replaced at each chunk end: fetched every time
-        index.records.append((log_time, buf.tell()))
-        cb.num_messages += 1
-        buf.write(_MSG_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence,
-                                   log_time, publish_time))
-        buf.write(data)
-        if buf.tell() > self._chunk_size:
-            self._finalize()  # type: ignore[misc]
 
 
 class RecorderError(RuntimeError):
@@ -321,7 +177,7 @@ class McapRecorder:
             self._own_file = True
         else:
             self._file = self._out
-        self._writer = (_FastWriter if self.fast else Writer)(self._file,
+        self._writer = (FastWriter if self.fast else Writer)(self._file,
                                                               compression=self._compression)
         self._writer.start(profile="", library="qball-mpc groundstation")
         self._writer.add_metadata(
@@ -454,7 +310,7 @@ class McapRecorder:
         try:
             name = msg.get_type()
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-            wire = getattr(msg, "_gs_wire", None) if self.fast else None
+            wire = wire_values(msg) if self.fast else None
             data = None if wire is None else wire_json(msg.get_msgId(), wire)
             if data is None:
                 data = message_to_json(msg)

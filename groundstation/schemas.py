@@ -26,6 +26,7 @@ import threading
 from typing import Any
 
 from qball_common.link import mavlink
+from qball_common.mavlink_internals import MESSAGE_CLASSES, char_bytes, layout
 
 __all__ = [
     "FOXGLOVE_SCHEMAS",
@@ -62,7 +63,7 @@ class SchemaError(ValueError):
 
 @functools.cache
 def _classes_by_name() -> dict[str, type[Any]]:
-    return {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
+    return {cls.msgname: cls for cls in MESSAGE_CLASSES.values()}
 
 
 def message_class(name: str) -> type[Any]:
@@ -76,11 +77,8 @@ def message_class(name: str) -> type[Any]:
 @functools.cache
 def _field_layout(name: str) -> tuple[tuple[str, str, int], ...]:
     """(field, type, array_length) in ``fieldnames`` order (array_lengths is wire order)."""
-    cls = message_class(name)
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
-    return tuple(
-        (f, t, lengths[f]) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)
-    )
+    lay = layout(message_class(name))
+    return tuple((f, t, lay.length(f)) for f, t in zip(lay.fields, lay.types, strict=True))
 
 
 def _field_schema(cls: type[Any], field: str, ftype: str, n: int) -> dict[str, Any]:
@@ -158,15 +156,6 @@ def schema_bytes_for(msg_type_name: str) -> bytes:
     return _schema_cached(msg_type_name).encode()
 
 
-def _char_bytes(msg: Any, field: str) -> bytes:
-    raw = getattr(msg, f"_{field}_raw", None)
-    if raw is None:
-        raw = getattr(msg, field)
-    if isinstance(raw, str):
-        raw = raw.encode("utf-8")
-    return bytes(raw).rstrip(b"\x00")
-
-
 def _float_json(v: float, fmt: str, key: str, raw: dict[str, str]) -> float | None:
     v = float(v)
     if math.isfinite(v):
@@ -188,7 +177,7 @@ def message_to_dict(msg: Any) -> dict[str, Any]:
     raw: dict[str, str] = {}
     for field, ftype, n in _field_layout(name):
         if ftype == "char":
-            b = _char_bytes(msg, field)
+            b = char_bytes(msg, field)
             try:
                 out[field] = b.decode("utf-8")
             except UnicodeDecodeError:

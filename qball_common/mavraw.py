@@ -1,7 +1,11 @@
-"""MAVLink 2 frames as bytes: split a datagram, check a CRC, unpack a payload.
+"""The stack's one MAVLink 2 frame codec: split a datagram, check a CRC, unpack a payload,
+pack a message (:class:`FastEncoder`), build message objects (:class:`FrameDecoder`).
 
 The fast path of the lockstep stack: a router that only passes a frame on needs neither
-pymavlink's byte-by-byte parser nor a message object. Layout of an unsigned MAVLink 2 frame:
+pymavlink's byte-by-byte parser nor a message object. Every fast path (the autopilot's router,
+the emulator's actuator reader, the ground station's decoder, every unsigned ``UdpLink.send``)
+goes through this module; what it needs of pymavlink's internals it takes from
+:mod:`qball_common.mavlink_internals`. Layout of an unsigned MAVLink 2 frame:
 ``0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes LE), payload[len], crc (2)``;
 a signed one (``incompat & 1``) carries 13 more bytes of signature. The CRC covers bytes 1 ..
 9 + len and the message's CRC_EXTRA byte.
@@ -11,22 +15,23 @@ from __future__ import annotations
 
 import operator
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
-from qball_common.link import mavlink
+from qball_common.mavlink_internals import MESSAGE_CLASSES, Layout, adopt_frame, char_attr, layout
 
-__all__ = ["HEADER_LEN", "FastEncoder", "RawFrame", "crc_ok", "field_index", "mcrf4xx",
-           "payload_fields", "split_frames"]
+__all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "RawFrame", "crc_ok", "field_index",
+           "mcrf4xx", "one_payload", "payload_fields", "split_frames"]
 
 HEADER_LEN = 10
 STX = 0xFD
 _CRC = struct.Struct("<H")
 _HEADER = struct.Struct("<BBBBBBBHB")
-_MAP: dict[int, Any] = mavlink.mavlink_map
-_CRC_EXTRA = {msgid: bytes((cls.crc_extra,)) for msgid, cls in _MAP.items()}
+_MAP = MESSAGE_CLASSES
+_CRC_EXTRA = {msgid: bytes((layout(cls).crc_extra,)) for msgid, cls in _MAP.items()}
+_SIZE = {msgid: layout(cls).unpacker.size for msgid, cls in _MAP.items()}
 
 
 def mcrf4xx(data: bytes | bytearray | memoryview, initial: int = 0xFFFF) -> int:
@@ -77,22 +82,28 @@ def crc_ok(data: bytes, frame: RawFrame) -> bool:
 
 def payload_fields(data: bytes, frame: RawFrame) -> tuple[Any, ...]:
     """The payload's values in wire order (arrays flattened; trailing zeros restored)."""
-    cls = _MAP[frame.msgid]
-    unpacker = cls.unpacker
+    unpacker = layout(_MAP[frame.msgid]).unpacker
     payload = data[frame.start + HEADER_LEN:frame.end - 2]
     if len(payload) < unpacker.size:
         payload = payload + bytes(unpacker.size - len(payload))
     return tuple(unpacker.unpack(payload[:unpacker.size]))
 
 
+def one_payload(data: bytes, msgid: int) -> tuple[Any, ...] | None:
+    """The payload values of a datagram that is exactly one good unsigned frame of ``msgid``
+    no longer than the class knows; None for anything else (the full parser's job)."""
+    frames = split_frames(data)
+    if frames is None or len(frames) != 1:
+        return None
+    fr = frames[0]
+    if fr.msgid != msgid or data[1] > _SIZE[msgid] or not crc_ok(data, fr):
+        return None
+    return payload_fields(data, fr)
+
+
 def field_index(cls: Any, names: Sequence[str]) -> list[int]:
     """Positions in :func:`payload_fields` of the first value of each named field."""
-    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-    pos: dict[str, int] = {}
-    k = 0
-    for name, length in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
-        pos[name] = k
-        k += length if length and types[name] != "char" else 1  # char[n] is one "ns" item
+    pos = layout(cls).wire_pos
     return [pos[n] for n in names]
 
 
@@ -115,18 +126,19 @@ class FastEncoder:
                                        bytes]:
         spec = self._specs.get(cls)
         if spec is None:
-            names = list(cls.fieldnames)
-            order = [names.index(n) for n in cls.ordered_fieldnames]
-            types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+            lay = layout(cls)
+            names = list(lay.fields)
+            order = [names.index(n) for n in lay.wire_fields]
+            types = dict(zip(lay.fields, lay.types, strict=True))
             # wire positions of numeric arrays (flattened); char[n] packs as one bytes item
-            arrays = [i for i, (n, ln) in enumerate(zip(cls.ordered_fieldnames,
-                                                        cls.array_lengths, strict=True))
+            arrays = [i for i, (n, ln) in enumerate(zip(lay.wire_fields, lay.wire_lengths,
+                                                        strict=True))
                       if ln and types[n] != "char"]
-            chars = tuple(i for i, n in enumerate(cls.ordered_fieldnames) if types[n] == "char")
+            chars = tuple(i for i, n in enumerate(lay.wire_fields) if types[n] == "char")
             getter = operator.itemgetter(*order) if len(order) > 1 else (
                 lambda a, _i=order[0]: (a[_i],))
-            spec = (cls.unpacker, getter, arrays or None, chars, cls.id >> 16,
-                    cls.id & 0xFFFF, bytes((cls.crc_extra,)))
+            spec = (lay.unpacker, getter, arrays or None, chars, lay.msgid >> 16,
+                    lay.msgid & 0xFFFF, bytes((lay.crc_extra,)))
             self._specs[cls] = spec
         return spec
 
@@ -160,15 +172,117 @@ class FastEncoder:
     def encode_msg(self, msg: Any) -> bytes:
         """``msg.pack(mav)`` for an unsigned link, from the message object's fields.
 
-        A char field is packed from its raw bytes (pymavlink keeps ``_<name>_raw`` beside the
-        decoded text, and packs that), so the bytes are pymavlink's for any content.
+        A char field is packed from its raw bytes (:func:`~qball_common.mavlink_internals.
+        char_attr`, what pymavlink packs), so the bytes are pymavlink's for any content.
         """
         cls = type(msg)
         get = self._getters.get(cls)
         if get is None:
-            attrs = [f"_{n}_raw" if t == "char" else n
-                     for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
+            lay = layout(cls)
+            attrs = [char_attr(n) if t == "char" else n
+                     for n, t in zip(lay.fields, lay.types, strict=True)]
             one = operator.attrgetter(*attrs)
             get = one if len(attrs) > 1 else (lambda m, _g=one: (_g(m),))
             self._getters[cls] = get
         return self.encode(cls, get(msg))
+
+
+# --- decoding into message objects -----------------------------------------------------------
+
+_Plan = tuple[Any, Any, int, Callable[[tuple[Any, ...]], Any]]
+
+
+def _arg_builder(lay: Layout) -> Callable[[tuple[Any, ...]], Any]:
+    """Wire-order unpacked values -> constructor arguments, as pymavlink's decode builds them.
+
+    ``ctor_orders[i]`` is the wire position of constructor field ``i``; ``wire_items`` are the
+    wire-order item counts (a ``char[n]`` is one bytes item, NULs stripped at the end).
+    """
+    lengths = list(lay.wire_items)
+    start = [sum(lengths[:k]) for k in range(len(lengths))]
+    steps: list[tuple[int, int]] = [(start[o], lengths[o]) for o in lay.ctor_orders]
+    chars = [i for i, t in enumerate(lay.types) if t == "char"]
+    if len(steps) > 1 and all(n == 1 for _, n in steps):  # no arrays (a char[n] counts 1)
+        pick = operator.itemgetter(*[tip for tip, _ in steps])
+        if not chars:
+            return pick  # scalars only: one C call
+
+        def build_chars(t: tuple[Any, ...]) -> list[Any]:
+            out = list(pick(t))
+            for i in chars:
+                out[i] = out[i].rstrip(b"\x00")
+            return out
+
+        return build_chars
+
+    def build(t: tuple[Any, ...]) -> list[Any]:
+        out: list[Any] = []
+        for tip, n in steps:
+            v = t[tip]
+            if isinstance(v, bytes):
+                out.append(v.rstrip(b"\x00"))
+            elif n == 1:
+                out.append(v)
+            else:
+                out.append(list(t[tip:tip + n]))
+        return out
+
+    return build
+
+
+class FrameDecoder:
+    """Datagram -> pymavlink message objects without pymavlink's byte-by-byte parser.
+
+    Handles a datagram made only of unsigned MAVLink 2 frames of known ids with good CRCs
+    (what the stack sends); :meth:`decode` returns None for anything else (MAVLink 1, signed,
+    unknown id, bad CRC, truncated, stray bytes), and the caller hands that datagram to the
+    full parser, which counts what is bad. A message is built as pymavlink's ``decode`` builds
+    it (same constructor arguments and private state, :func:`~qball_common.mavlink_internals.
+    adopt_frame`) and also carries its payload unpacked in wire order (``wire_values``), which
+    the recorder turns into JSON without reading the attributes back.
+    """
+
+    def __init__(self) -> None:
+        self._plans: dict[int, _Plan | None] = {}
+        self.decoded = 0
+        self.refused = 0
+
+    def _plan(self, msgid: int) -> _Plan | None:
+        cls = _MAP.get(msgid)
+        plan = None
+        if cls is not None:
+            lay = layout(cls)
+            plan = (cls, lay.unpacker, lay.unpacker.size, _arg_builder(lay))
+        self._plans[msgid] = plan
+        return plan
+
+    def decode(self, data: bytes) -> list[Any] | None:
+        """The messages of ``data``, or None when it needs the full parser."""
+        frames = split_frames(data)
+        if not frames:
+            self.refused += 1
+            return None
+        out: list[Any] = []
+        plans = self._plans
+        try:
+            for fr in frames:
+                plan = plans[fr.msgid] if fr.msgid in plans else self._plan(fr.msgid)
+                if plan is None or not crc_ok(data, fr):
+                    self.refused += 1
+                    return None
+                cls, unpacker, size, build = plan
+                i = fr.start
+                mlen = data[i + 1]
+                if mlen >= size:
+                    t = unpacker.unpack_from(data, i + HEADER_LEN)
+                else:  # MAVLink 2 trailing-zero truncation
+                    t = unpacker.unpack(data[i + HEADER_LEN:i + HEADER_LEN + mlen]
+                                        + bytes(size - mlen))
+                m = cls(*build(t))
+                adopt_frame(m, data, i, fr.end, t)
+                out.append(m)
+        except Exception:  # a value a constructor refuses: let the full parser judge it
+            self.refused += 1
+            return None
+        self.decoded += len(out)
+        return out

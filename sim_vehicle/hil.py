@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import struct
 import time
 from collections.abc import Callable
 from typing import Any
 
-from fastcrc.crc16 import mcrf4xx as _fast_mcrf4xx
-
 from qball_common.constants import DUTY_MAX
 from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID, param_id
 from qball_common.link import UdpLink, mavlink
-from qball_common.mavraw import FastEncoder
+from qball_common.mavraw import FastEncoder, field_index, mcrf4xx, one_payload
 from sim_vehicle.params import VehicleParams
 from sim_vehicle.sim_params import PARAM_INDEX, PARAMS, ParamError, set_param
 from sim_vehicle.simulator import Simulator
@@ -172,21 +169,14 @@ def frame_fields(sim: Simulator, frame: SensorFrame,
 
 
 _NO_COVARIANCE = [math.nan] + [0.0] * 20
-_CRC = struct.Struct("<H")
-
-
-def mcrf4xx(data: bytes) -> int:
-    """MAVLink's CRC-16/MCRF4XX at C speed (fastcrc, as pymavlink uses)."""
-    return _fast_mcrf4xx(data)
-
 
 __all__ = ["FastEncoder", "HilServer", "fast_actuator", "frame_fields", "frame_messages",
            "mcrf4xx", "sanitize_controls"]
 
 
-_ACT = mavlink.MAVLink_hil_actuator_controls_message
-_ACT_SIZE = _ACT.unpacker.size
-_ACT_CRC_EXTRA = bytes((_ACT.crc_extra,))
+_ACT_ID = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_ACT_T, _ACT_C, _ACT_MODE = field_index(mavlink.MAVLink_hil_actuator_controls_message,
+                                        ["time_usec", "controls", "mode"])
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -201,15 +191,10 @@ class ActuatorFrame:
 def fast_actuator(data: bytes) -> ActuatorFrame | None:
     """Decode a datagram that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS with a
     good CRC; None for anything else (the caller falls back to the full pymavlink parser)."""
-    if len(data) < 13 or data[0] != 0xFD or data[2] != 0:
+    fields = one_payload(data, _ACT_ID)
+    if fields is None:
         return None
-    plen = data[1]
-    if len(data) != 12 + plen or plen > _ACT_SIZE or (data[7] | data[8] << 8 | data[9] << 16) != 93:
-        return None
-    if mcrf4xx(data[1:10 + plen] + _ACT_CRC_EXTRA) != _CRC.unpack_from(data, 10 + plen)[0]:
-        return None
-    fields = _ACT.unpacker.unpack(data[10:10 + plen] + bytes(_ACT_SIZE - plen))
-    return ActuatorFrame(fields[0], fields[2:18], fields[18])
+    return ActuatorFrame(fields[_ACT_T], fields[_ACT_C:_ACT_C + 16], fields[_ACT_MODE])
 
 
 class HilServer:
@@ -247,12 +232,6 @@ class HilServer:
         self._truth_every = truth_every(config.rate_hz, config.truth_hz)
 
     # -- sending --------------------------------------------------------------------------
-    def _pack(self, msg: Any) -> bytes:
-        mav = self.link.mav
-        buf = bytes(msg.pack(mav))
-        mav.seq = (mav.seq + 1) % 256
-        return buf
-
     def _send(self, msg: Any) -> None:
         self.link.send(msg)
 
@@ -267,7 +246,8 @@ class HilServer:
             self.statustext(f"SIM: {ev.text}", sev)
 
     def _texts_bytes(self) -> bytes:
-        out = b"".join(self._pack(mavlink.MAVLink_statustext_message(sev, t.encode(), 0, 0))
+        enc = self._enc.encode_msg
+        out = b"".join(enc(mavlink.MAVLink_statustext_message(sev, t.encode(), 0, 0))
                        for sev, t in self._pending_text)
         self._pending_text.clear()
         return out

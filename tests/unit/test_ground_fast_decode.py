@@ -23,6 +23,7 @@ from groundstation.client import FrameDecoder, GroundClient
 from groundstation.recorder import McapRecorder, wire_json
 from groundstation.schemas import encode_frame, json_to_message, message_to_json
 from qball_common.link import UdpLink, free_udp_port, mavlink
+from qball_common.mavlink_internals import WIRE_ATTR, wire_values
 
 _INT = {"uint8_t": (0, 255), "uint8_t_mavlink_version": (0, 255), "int8_t": (-128, 127),
         "uint16_t": (0, 65535), "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1),
@@ -97,7 +98,7 @@ def _same(fast: Any, ref: Any) -> None:
     for attr in ("_msgbuf", "_payload", "_crc", "_signed"):
         assert getattr(fast, attr) == getattr(ref, attr), attr
     assert vars(fast.get_header()) == vars(ref.get_header())
-    assert set(vars(fast)) - set(vars(ref)) == {"_gs_wire"}
+    assert set(vars(fast)) - set(vars(ref)) == {WIRE_ATTR}
 
 
 @pytest.mark.parametrize("special", [False, True])
@@ -112,7 +113,7 @@ def test_every_message_id_decodes_like_pymavlink(special: bool) -> None:
         assert got is not None and len(got) == 1
         _same(got[0], ref[0])
         expect = message_to_json(ref[0])
-        fast = wire_json(got[0].get_msgId(), got[0]._gs_wire)
+        fast = wire_json(got[0].get_msgId(), wire_values(got[0]))
         if fast is not None:
             n_fast_json += 1
             assert fast == expect

@@ -11,7 +11,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from groundstation.recorder import McapRecorder, _FastWriter
+from groundstation.mcap_internals import FastWriter
+from groundstation.recorder import McapRecorder
 from qball_common.link import mavlink
 
 
@@ -60,17 +61,17 @@ def test_fast_writer_bytes_equal_library_writer(compression: CompressionType,
                                                 chunk_size: int) -> None:
     ops = _script(chunk_size)
     kw = dict(compression=compression, chunk_size=chunk_size)
-    fast = _FastWriter(io.BytesIO(), **kw)
-    assert fast._fast  # the lean path is the one under test
-    a, b = _run(_FastWriter, ops, **kw), _run(Writer, ops, **kw)
+    fast = FastWriter(io.BytesIO(), **kw)
+    assert fast.fast  # the lean path is the one under test
+    a, b = _run(FastWriter, ops, **kw), _run(Writer, ops, **kw)
     assert len(a) > 100_000 and a == b
 
 
 def test_unchunked_writer_falls_back_to_the_library() -> None:
     ops = _script(3)[:500]
-    w = _FastWriter(io.BytesIO(), use_chunking=False)
-    assert not w._fast
-    assert _run(_FastWriter, ops, use_chunking=False) == _run(Writer, ops, use_chunking=False)
+    w = FastWriter(io.BytesIO(), use_chunking=False)
+    assert not w.fast
+    assert _run(FastWriter, ops, use_chunking=False) == _run(Writer, ops, use_chunking=False)
 
 
 def _content(buf: io.BytesIO) -> list[tuple]:

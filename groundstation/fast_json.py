@@ -1,0 +1,94 @@
+"""The recorder's fast JSON: a message's JSON straight from its wire-order payload values.
+
+:func:`wire_json` gives the bytes :func:`groundstation.schemas.message_to_json` gives (tested
+for every common-dialect message), with one %-format per message id instead of a dict and
+``json.dumps``; it declines (None) whatever needs the general encoder.
+"""
+
+from __future__ import annotations
+
+import json
+import operator
+from collections.abc import Callable
+from typing import Any
+
+from qball_common.mavlink_internals import layout, message_class
+
+__all__ = ["wire_json"]
+
+_FLOAT_TYPES = ("float", "double")
+_ascii_json = json.encoder.encode_basestring_ascii  # what json.dumps uses for str (C)
+
+# (format, values getter, floats getter, char slots) per message id; None = no fast path
+_JsonPlan = tuple[str, Callable[[Any], Any], Callable[[Any], Any] | None, tuple[int, ...]]
+_json_plans: dict[int, _JsonPlan | None] = {}
+
+
+def _getter(idx: list[int]) -> Callable[[Any], Any] | None:
+    if not idx:
+        return None
+    if len(idx) == 1:
+        k = idx[0]
+        return lambda t: (t[k],)
+    return operator.itemgetter(*idx)
+
+
+def _json_plan(msgid: int) -> _JsonPlan | None:
+    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
+    cls = message_class(msgid)
+    if cls is None:
+        _json_plans[msgid] = None
+        return None
+    lay = layout(cls)
+    types = dict(zip(lay.fields, lay.types, strict=True))
+    lengths = dict(zip(lay.wire_fields, lay.wire_lengths, strict=True))
+    parts: list[str] = []
+    perm: list[int] = []
+    floats: list[int] = []
+    chars: list[int] = []
+    for name in lay.fields:  # message_to_dict's key order
+        pos, n = lay.wire_pos[name], lengths[name]
+        ftype = types[name]
+        if ftype == "char":
+            chars.append(len(perm))
+            perm.append(pos)
+            parts.append(f'"{name}":%s')
+            continue
+        spec = "%r" if ftype in _FLOAT_TYPES else "%d"
+        idx = list(range(pos, pos + n)) if n else [pos]
+        perm.extend(idx)
+        if ftype in _FLOAT_TYPES:
+            floats.extend(idx)
+        parts.append(f'"{name}":' + ("[" + ",".join([spec] * n) + "]" if n else spec))
+    values = _getter(perm)
+    assert values is not None  # every common-dialect message has a field
+    plan = ("{" + ",".join(parts) + "}", values, _getter(floats), tuple(chars))
+    _json_plans[msgid] = plan
+    return plan
+
+
+def wire_json(msgid: int, wire: tuple[Any, ...] | None) -> bytes | None:
+    """The bytes :func:`~groundstation.schemas.message_to_json` gives, from wire values.
+
+    ``wire`` is the payload unpacked with the class's struct
+    (:func:`~qball_common.mavlink_internals.wire_values` of a message the frame decoder built).
+    None when the message needs the general encoder: no wire values, a non-finite float
+    (``null`` plus ``_raw``), a ``char`` field that is not UTF-8, or an unknown id.
+    """
+    plan = _json_plans[msgid] if msgid in _json_plans else _json_plan(msgid)
+    if plan is None or wire is None:
+        return None
+    fmt, values, floats, chars = plan
+    if floats is not None:
+        total = sum(floats(wire))
+        if total - total != 0.0:  # NaN or Inf somewhere (or an overflowing sum): general path
+            return None
+    vals = values(wire)
+    if chars:
+        vals = list(vals)
+        for i in chars:
+            try:
+                vals[i] = _ascii_json(vals[i].rstrip(b"\x00").decode("utf-8"))
+            except UnicodeDecodeError:
+                return None
+    return (fmt % tuple(vals)).encode()
