@@ -20,34 +20,52 @@ before anything starts, onboard gets ``--signing-key FILE`` and the runner's gro
 with the same key (MAVLink 2 signing, :mod:`qball_common.signing`); the emulator link between
 sim-vehicle and onboard stays unsigned, as ``onboard`` has it. The MCAP's ``scenario`` metadata
 says ``signing: true``; the key itself is never written anywhere by the runner.
+
+The files are read by :mod:`groundstation.scenario_config`, the children are started and ended
+by :mod:`groundstation.launch`; this module is the run (and offers those modules' names too).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from groundstation.client import ClientError, GroundClient
-from groundstation.missions import MissionItem, save_qgc_wpl
-from groundstation.validation import Expectations, ExpectError, check_flight
+from groundstation.launch import Children, Terminated, cpu_plan, raise_on_sigterm
+from groundstation.launch import restore_thread_affinity as _restore_thread_affinity
+from groundstation.launch import set_thread_affinity as _set_thread_affinity
+from groundstation.missions import save_qgc_wpl
+from groundstation.scenario_config import (
+    REMOVED_KEYS,
+    SIM_PARAM_PREFIX,
+    Scenario,
+    ScenarioError,
+    list_scenarios,
+    load_scenario,
+    scenario_dir,
+)
+from groundstation.validation import check_flight
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
 from qball_common.constants import enum_index
 from qball_common.ids import SIM_COMPID
-from qball_common.link import UdpLink, free_udp_port, mavlink
+from qball_common.link import UdpLink, free_udp_port
 from qball_common.signing import SigningConfig, SigningKeyError
+
+__all__ = ["CONTROLLERS", "METRIC_KEYS", "REMOVED_KEYS", "SIM_PARAM_PREFIX", "SOLVERS",
+           "FlightFailed", "FlightInvalid", "RunOptions", "Scenario", "ScenarioError",
+           "SigningSetupError", "Terminated", "cpu_plan", "list_scenarios", "load_scenario",
+           "run_scenario", "scenario_dir", "selection_params", "write_metrics_json"]
+
+_Children = Children  # the name the benches and tests patch
 
 METRIC_KEYS = (
     "scenario",
@@ -86,17 +104,7 @@ CRASH_TILT_RAD = 1.2
 # The runner records the control outputs at the tick rate (every tick's duties and TICK_US:
 # hover thrust std, in-flight tick time); a scenario's [onboard] table may set it otherwise.
 RUNNER_ONBOARD_DEFAULTS = {"TELEM_CTL_HZ": 100.0}
-REMOVED_KEYS = {
-    "tracking_window_s": "tracking error is over every sample from the take-off command to the "
-    "end; declare hover holds as hold_windows_s",
-    "steady_window_s": "use hold_windows_s = [[start, end], ...]",
-}
 CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
-SIM_PARAM_PREFIX = "SIM_"
-
-
-class ScenarioError(RuntimeError):
-    """A scenario that could not be loaded, or a flight that failed (the message says why)."""
 
 
 class SigningSetupError(ScenarioError):
@@ -115,171 +123,6 @@ class FlightInvalid(FlightFailed):
     """The flight ran to its end but did not do what its scenario says (``invalid_reasons``)."""
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class Scenario:
-    name: str
-    description: str
-    figures: str
-    duration_s: float
-    hold_windows_s: tuple[tuple[float, float], ...]
-    expect: Expectations
-    tilt_limit_rad: float
-    payload_kg: float
-    sim_params: dict[str, float]
-    onboard_params: dict[str, float]
-    mission: tuple[MissionItem, ...]
-    fault_notice_eff: float | None
-    takeoff_alt_m: float | None
-    source: str
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ScenarioError(f"{self.source}: duration_s must be > 0, got {self.duration_s}")
-        for a, b in self.hold_windows_s:
-            if not 0 <= a < b <= self.duration_s:
-                raise ScenarioError(
-                    f"{self.source}: hold_windows_s: [{a}, {b}] must have 0 <= start < end <= "
-                    f"duration_s ({self.duration_s})"
-                )
-        if not self.mission:
-            raise ScenarioError(f"{self.source}: no mission items")
-
-
-def scenario_dir() -> Path:
-    return Path(str(resources.files("groundstation") / "scenarios"))
-
-
-def list_scenarios() -> list[Scenario]:
-    return [load_scenario(p.stem) for p in sorted(scenario_dir().glob("*.toml"))]
-
-
-def _mission_item(seq: int, entry: dict[str, Any], where: str) -> tuple[MissionItem, float | None]:
-    m = mavlink
-    cmd = entry.get("cmd")
-    local = m.MAV_FRAME_LOCAL_NED
-
-    def num(key: str, default: float | None = None) -> float:
-        v = entry.get(key, default)
-        if (
-            v is None
-            or isinstance(v, bool)
-            or not isinstance(v, int | float)
-            or not math.isfinite(v)
-        ):
-            raise ScenarioError(
-                f"{where}: mission item {seq} ({cmd}): {key} must be a finite number"
-            )
-        return float(v)
-
-    if cmd == "delay_until":
-        t = num("t_s")
-        h, rem = divmod(t, 3600.0)
-        mi, s = divmod(rem, 60.0)
-        return MissionItem(
-            seq, local, m.MAV_CMD_NAV_DELAY, param1=-1, param2=h, param3=mi, param4=s
-        ), None
-    if cmd == "delay":
-        return MissionItem(seq, local, m.MAV_CMD_NAV_DELAY, param1=num("s")), None
-    if cmd == "takeoff":
-        alt = num("alt_m")
-        return MissionItem(seq, local, m.MAV_CMD_NAV_TAKEOFF, z=-alt), alt
-    if cmd == "waypoint":
-        return MissionItem(
-            seq,
-            local,
-            m.MAV_CMD_NAV_WAYPOINT,
-            param1=num("hold_s", 0.0),
-            param2=num("radius_m", 0.0),
-            x=num("n"),
-            y=num("e"),
-            z=-num("alt_m"),
-        ), None
-    if cmd == "land":
-        return MissionItem(seq, local, m.MAV_CMD_NAV_LAND, x=num("n", 0.0), y=num("e", 0.0)), None
-    if cmd == "gripper":
-        release = entry.get("release", True)
-        if not isinstance(release, bool):
-            raise ScenarioError(f"{where}: mission item {seq}: release must be true or false")
-        return MissionItem(
-            seq, local, m.MAV_CMD_DO_GRIPPER, param1=1, param2=0.0 if release else 1.0
-        ), None
-    raise ScenarioError(
-        f"{where}: mission item {seq}: unknown cmd {cmd!r} "
-        "(delay_until, delay, takeoff, waypoint, land, gripper)"
-    )
-
-
-def load_scenario(name_or_path: str) -> Scenario:
-    """A scenario by name (shipped) or by path to a TOML file of the same form."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = scenario_dir() / f"{name_or_path}.toml"
-    if not path.is_file():
-        names = ", ".join(p.stem for p in sorted(scenario_dir().glob("*.toml")))
-        raise ScenarioError(f"no scenario {name_or_path!r} (known: {names})")
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
-    where = str(path)
-    items, takeoff = [], None
-    for seq, entry in enumerate(doc.get("mission", [])):
-        item, alt = _mission_item(seq, entry, where)
-        items.append(item)
-        takeoff = takeoff if alt is None else alt
-    sim = dict(doc.get("sim", {}))
-    payload = float(sim.pop("payload_kg", 0.0))
-    for table, name in ((sim, "sim"), (doc.get("onboard", {}), "onboard")):
-        for k, v in table.items():
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ScenarioError(f"{where}: [{name}] {k} must be a number")
-    for k in sim:
-        if not k.startswith(SIM_PARAM_PREFIX):
-            raise ScenarioError(
-                f"{where}: [sim] {k}: emulator parameters start with {SIM_PARAM_PREFIX}"
-            )
-    for key, why in REMOVED_KEYS.items():
-        if key in doc:
-            raise ScenarioError(f"{where}: {key} is no longer read: {why}")
-    holds = doc.get("hold_windows_s", [])
-    if not isinstance(holds, list) or not all(
-        isinstance(w, list) and len(w) == 2 and all(isinstance(x, int | float) for x in w)
-        for w in holds
-    ):
-        raise ScenarioError(f"{where}: hold_windows_s must be a list of [start, end] pairs (s)")
-    if not doc.get("expect"):
-        raise ScenarioError(
-            f"{where}: no [expect] table: a scenario declares what must happen (take-off, "
-            "waypoints, events, mission_completed; see groundstation/validation.py)"
-        )
-    try:
-        expect = Expectations.from_toml(doc["expect"])
-    except ExpectError as exc:
-        raise ScenarioError(f"{where}: {exc}") from None
-    try:
-        return Scenario(
-            name=str(doc.get("name", path.stem)),
-            description=str(doc.get("description", "")),
-            figures=str(doc.get("figures", "")),
-            duration_s=float(doc.get("duration_s", 60.0)),
-            hold_windows_s=tuple((float(a), float(b)) for a, b in holds),
-            expect=expect,
-            tilt_limit_rad=float(doc.get("tilt_limit_rad", 0.2618)),
-            payload_kg=payload,
-            sim_params={k: float(v) for k, v in sim.items()},
-            onboard_params={k: float(v) for k, v in doc.get("onboard", {}).items()},
-            mission=tuple(items),
-            fault_notice_eff=None
-            if "fault_notice_eff" not in doc
-            else float(doc["fault_notice_eff"]),
-            takeoff_alt_m=takeoff,
-            source=where,
-        )
-    except (TypeError, ValueError, IndexError) as exc:
-        raise ScenarioError(f"{where}: {exc}") from exc
-
-
 @dataclasses.dataclass(slots=True)
 class RunOptions:
     controller: str = "mpc"
@@ -292,94 +135,6 @@ class RunOptions:
     progress: Callable[[str], None] | None = None
     signing_key: str | Path | None = None  # MAVLink 2 key file (mode 0600) for onboard + runner
     pin_cpus: bool = True  # lockstep: sim-vehicle + onboard on one core, the ground on the rest
-
-
-def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | None:
-    """(cores for sim-vehicle and onboard, cores for the ground) of a lockstep run, or None.
-
-    Lockstep is a serial chain (the emulator waits for the autopilot and back), so one core
-    carries both; a hand-off between two processes on one core is a context switch, while one
-    across cores must wake the other core (measured on this project's 2-core VMs: ~60 us per
-    hand-off, 100 hand-offs per simulated second). The ground (client + recorder) runs
-    alongside on the other cores. None with fewer than two cores or no affinity support.
-    """
-    if available is None:
-        if not hasattr(os, "sched_getaffinity"):
-            return None
-        available = set(os.sched_getaffinity(0))
-    if len(available) < 2:
-        return None
-    chain = max(available)
-    return {chain}, set(available) - {chain}
-
-
-def _set_thread_affinity(cpus: set[int]) -> dict[int, set[int]]:
-    """Put every thread of this process on ``cpus``; returns what each had (to restore)."""
-    before: dict[int, set[int]] = {}
-    for tid in (int(t) for t in os.listdir("/proc/self/task")):
-        try:
-            before[tid] = set(os.sched_getaffinity(tid))
-            os.sched_setaffinity(tid, cpus)
-        except OSError:  # a thread that ended meanwhile, or a kernel that refuses
-            continue
-    return before
-
-
-def _restore_thread_affinity(before: dict[int, set[int]]) -> None:
-    for tid, cpus in before.items():
-        try:
-            os.sched_setaffinity(tid, cpus)
-        except OSError:
-            continue
-
-
-class _Children:
-    """The two child processes; ended in ``close()`` whatever happened."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.logs: dict[str, Path] = {}
-        self.log_dir = log_dir
-
-    def pin(self, cpus: set[int]) -> None:
-        """Put every child on ``cpus`` (a child that already died is left to dead())."""
-        for p in self.procs.values():
-            try:
-                os.sched_setaffinity(p.pid, cpus)
-            except OSError:
-                pass
-
-    def start(self, name: str, argv: list[str]) -> None:
-        log = self.log_dir / f"{name}.log"
-        self.logs[name] = log
-        with open(log, "wb") as f:
-            self.procs[name] = subprocess.Popen(
-                argv,
-                stdout=f,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-
-    def dead(self) -> str | None:
-        for name, p in self.procs.items():
-            code = p.poll()
-            if code is not None:
-                tail = self.logs[name].read_text(errors="replace").strip().splitlines()[-3:]
-                return f"{name} exited with code {code}" + (f": {' | '.join(tail)}" if tail else "")
-        return None
-
-    def close(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 3.0
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=2.0)
 
 
 def _vehicle_time_s(client: GroundClient) -> float:
@@ -471,7 +226,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
     }
-    children = _Children(work)
+    children = Children(work)
     plan = cpu_plan() if opts.pin_cpus and not opts.realtime else None
     affinity_before: dict[int, set[int]] = {}
     if plan is not None:
@@ -486,7 +241,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     wall_timeout = opts.wall_timeout_s or (
         sc.duration_s * 1.5 + 30.0 if opts.realtime else max(60.0, sc.duration_s * 3.0)
     )
-    term_before = _raise_on_sigterm()
+    term_before = raise_on_sigterm()
     try:
         link.open()
         recorder.start()
@@ -623,25 +378,6 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             result,
         )
     return result
-
-
-class Terminated(ScenarioError):
-    """The runner got SIGTERM mid-flight (its children were ended first)."""
-
-
-def _raise_on_sigterm() -> Any:
-    """SIGTERM raises :class:`Terminated` while a flight runs, so the ``finally`` that ends the
-    children runs (Python's default handler would leave them flying). Returns the previous
-    handler, or None off the main thread (where no handler can be set)."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return None
-
-    def _handler(signum: int, frame: Any) -> None:
-        raise Terminated("terminated (SIGTERM): children ended, the recording kept")
-
-    return signal.signal(signal.SIGTERM, _handler)
 
 
 def _signing_config(key_file: str | Path | None) -> SigningConfig | None:

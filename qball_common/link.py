@@ -18,7 +18,7 @@ import hashlib
 import select
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -31,8 +31,8 @@ from qball_common.signing import (
     write_timestamp,
 )
 
-__all__ = ["Endpoint", "EndpointError", "LinkStats", "SigningConfig", "UdpLink", "free_udp_port",
-           "mavlink", "parse_endpoint"]
+__all__ = ["Endpoint", "EndpointError", "LinkStats", "SigningConfig", "UdpLink", "endpoint_arg",
+           "free_udp_port", "mavlink", "parse_endpoint"]
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
@@ -89,6 +89,20 @@ def parse_endpoint(text: str) -> Endpoint:
     except socket.gaierror as exc:
         raise EndpointError(f"endpoint {text!r}: host {host!r} does not resolve ({exc})") from exc
     return Endpoint(scheme, host, port)
+
+
+def endpoint_arg(error: Callable[[str], Exception]) -> Callable[[str], str]:
+    """A command-line check of an endpoint argument: the text when :func:`parse_endpoint`
+    takes it, else ``error(reason)`` (the argument parser's own error type)."""
+
+    def check(text: str) -> str:
+        try:
+            parse_endpoint(text)
+        except EndpointError as exc:
+            raise error(str(exc)) from None
+        return text
+
+    return check
 
 
 @dataclasses.dataclass(slots=True)

@@ -7,7 +7,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from qball_common.link import EndpointError, parse_endpoint
+from qball_common.link import endpoint_arg
 
 
 def _positive(text: str) -> float:
@@ -30,12 +30,7 @@ def _payload(text: str) -> float:
     return v
 
 
-def _endpoint(text: str) -> str:
-    try:
-        parse_endpoint(text)
-    except EndpointError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
-    return text
+_endpoint = endpoint_arg(argparse.ArgumentTypeError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,97 @@
+"""``gcs fault motor|clear``: the emulator's fault parameters (compid 25, via the router)."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import typer
+
+from groundstation.cli_base import guard, say, session
+from groundstation.client import GroundClient, format_param_value
+from qball_common.ids import SIM_COMPID
+from qball_common.link import mavlink
+
+fault_app = typer.Typer(help="Fault injection in the emulator (SIM_* parameters, compid 25).",
+                        no_args_is_help=True)
+
+
+# --- faults --------------------------------------------------------------------------------
+
+
+def _instances(value: str) -> str:
+    v = value.strip().lower()
+    if v != "all" and v not in ("1", "2", "3", "4"):
+        raise typer.BadParameter(f"{value!r}: use 1, 2, 3, 4 or all", param_hint="--instance")
+    return v
+
+
+def _effectiveness(value: float) -> float:
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise typer.BadParameter(f"{value}: must be in [0, 1]", param_hint="--effectiveness")
+    return value
+
+
+def _set(client: GroundClient, name: str, value: float, component: int = SIM_COMPID) -> None:
+    echoed = client.param_set(name, value, component=component)
+    typer.echo(f"{name} = {format_param_value(echoed)}")
+
+
+@fault_app.command("motor")
+@guard("fault motor")
+def fault_motor(
+    ctx: typer.Context,
+    instance: Annotated[str, typer.Option(callback=_instances, help="Motor 1..4 or all.")],
+    effectiveness: Annotated[float, typer.Option(callback=_effectiveness,
+                                                 help="Remaining thrust fraction 0..1.")],
+    at_s: Annotated[float | None, typer.Option("--at-s", min=0.0,
+                                               help="Schedule at this simulation time, s.")] = None,
+    inject: Annotated[bool, typer.Option(
+        help="With --effectiveness 0 and no --at-s: use INJECT_FAILURE MOTOR OFF instead.")
+    ] = False,
+) -> None:
+    """Reduce motor effectiveness now (SIM_MOTn_EFF) or at --at-s (SIM_FLT_*)."""
+    motors = [1, 2, 3, 4] if instance == "all" else [int(instance)]
+    if inject and (effectiveness != 0.0 or at_s is not None):
+        raise typer.BadParameter("--inject needs --effectiveness 0 and no --at-s")
+    with session(ctx) as client:
+        if inject:
+            result = client.command_ok(
+                mavlink.MAV_CMD_INJECT_FAILURE,
+                [mavlink.FAILURE_UNIT_SYSTEM_MOTOR, mavlink.FAILURE_TYPE_OFF,
+                 0 if instance == "all" else motors[0]],
+                target_compid=SIM_COMPID,
+            )
+            say(f"fault motor {instance} OFF (INJECT_FAILURE)", result)
+            return
+        if at_s is None:
+            for n in motors:
+                _set(client, f"SIM_MOT{n}_EFF", effectiveness)
+            typer.echo(f"fault motor {instance}: effectiveness {effectiveness:g} now")
+        else:
+            mask = sum(1 << (n - 1) for n in motors)
+            _set(client, "SIM_FLT_EFF", effectiveness)
+            _set(client, "SIM_FLT_MASK", float(mask))
+            _set(client, "SIM_FLT_T_S", at_s)  # last: arms the schedule with the plan above
+            typer.echo(f"fault motor {instance}: effectiveness {effectiveness:g} at t = {at_s:g} s")
+
+
+@fault_app.command("clear")
+@guard("fault clear")
+def fault_clear(
+    ctx: typer.Context,
+    inject: Annotated[bool, typer.Option(help="Also send INJECT_FAILURE MOTOR OK (all).")] = False,
+) -> None:
+    """All motors back to full effectiveness; cancel a scheduled fault."""
+    with session(ctx) as client:
+        for n in (1, 2, 3, 4):
+            _set(client, f"SIM_MOT{n}_EFF", 1.0)
+        _set(client, "SIM_FLT_T_S", -1.0)
+        if inject:
+            result = client.command_ok(
+                mavlink.MAV_CMD_INJECT_FAILURE,
+                [mavlink.FAILURE_UNIT_SYSTEM_MOTOR, mavlink.FAILURE_TYPE_OK, 0],
+                target_compid=SIM_COMPID,
+            )
+            say("INJECT_FAILURE MOTOR OK", result)
+        typer.echo("fault clear: done")

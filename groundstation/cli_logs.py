@@ -1,0 +1,244 @@
+"""``gcs record``, ``replay``, ``report`` and ``log info|recover``: recordings (registered on
+the app by :mod:`groundstation.cli`)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from groundstation.cli_base import JsonOpt, echo_json, endpoint, guard, options, rate, session
+from groundstation.client import ClientError
+from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID
+
+log_app = typer.Typer(help="MCAP recordings: summary and recovery.", no_args_is_help=True)
+
+
+# --- recording, replay, report, logs ---------------------------------------------------------
+
+
+class _Stop:
+    """SIGTERM/SIGINT set a flag so the loop ends and ``finish()`` runs in ``finally``."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._prev: dict[int, Any] = {}
+
+    def __enter__(self) -> _Stop:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._prev[s] = signal.signal(s, self._handler)
+            except ValueError:  # not the main thread (tests)
+                pass
+        return self
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.stop = True
+
+    def __exit__(self, *exc: object) -> None:
+        for s, prev in self._prev.items():
+            signal.signal(s, prev)
+
+
+LINK_LOST_S = 2.5  # record: no autopilot HEARTBEAT (1 Hz) for this long -> "link lost"
+
+
+def _default_log_path(prefix: str) -> Path:
+    return Path("logs") / f"{prefix}-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+@guard("record")
+def record(
+    ctx: typer.Context,
+    out: Annotated[Path | None, typer.Option(dir_okay=False,
+                                             help="MCAP file (default logs/gcs-TIME.mcap).")
+                   ] = None,
+    duration: Annotated[float, typer.Option(min=0.0, help="Seconds; 0 = until Ctrl-C.")] = 0.0,
+    params: Annotated[bool, typer.Option(help="Store the parameters as metadata.")] = True,
+) -> None:
+    """Record every MAVLink message seen on the link to MCAP."""
+    from groundstation.recorder import McapRecorder
+
+    path = out if out is not None else _default_log_path("gcs")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    opts = options(ctx)
+    meta = {"vehicle": {"sysid": opts.target_sysid, "link": opts.link, "recorder": "gcs record"}}
+    with session(ctx, wait=False) as client, _Stop() as stopper:
+        rec = McapRecorder(path, metadata=meta)
+        rec.start()
+        try:
+            client.add_listener(lambda msg, t_ns: rec.record(msg, log_time_ns=t_ns))
+            client.wait_heartbeat(opts.timeout_s)
+            typer.echo(f"record: recording to {path} (Ctrl-C to stop)")
+            if params and hasattr(rec, "set_metadata"):
+                for comp in (AUTOPILOT_COMPID, SIM_COMPID):
+                    try:
+                        values = client.param_list(comp)
+                    except ClientError as exc:
+                        typer.echo(f"record: no parameters of component {comp}: {exc}", err=True)
+                        continue
+                    rec.set_metadata(f"parameters_{comp}", values)
+            end = time.monotonic() + duration if duration > 0 else math.inf
+            lost = False
+            while not stopper.stop and time.monotonic() < end:
+                client.pump(0.1)
+                age = client.state.age_s(opts.target_sysid, AUTOPILOT_COMPID, "HEARTBEAT",
+                                         time.monotonic())
+                if not lost and age is not None and age > LINK_LOST_S:
+                    lost = True
+                    typer.echo(f"record: vehicle link lost (no HEARTBEAT for {age:.1f} s)",
+                               err=True)
+                elif lost and age is not None and age <= LINK_LOST_S:
+                    lost = False
+                    typer.echo("record: vehicle link back", err=True)
+        finally:
+            rec.finish()
+    stats = getattr(rec, "stats", {}) or {}
+    typer.echo(f"record: {stats.get('recorded', client.state.messages)} messages to {path}")
+
+
+@guard("replay")
+def replay(
+    ctx: typer.Context,
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="MCAP recording.")],
+    rate: Annotated[float, typer.Option(callback=rate, help="Speed factor; 0 = flat out.")] = 1.0,
+    loop: Annotated[bool, typer.Option("--loop", help="Start again at the end.")] = False,
+    topics: Annotated[list[str] | None, typer.Option(
+        "--topics", help="Topic glob, repeatable or comma-separated (/mavlink/1/1/*).")] = None,
+    start_offset: Annotated[float, typer.Option("--start-offset", min=0.0,
+                                                help="Skip the first S seconds.")] = 0.0,
+    out: Annotated[str, typer.Option(callback=endpoint, help="Where to send.")] = (
+        "udpout:127.0.0.1:14550"
+    ),
+) -> None:
+    """Re-send a recording's MAVLink onto a link at the recorded pace (signed with the global
+    --signing-key, if given)."""
+    import threading
+
+    from groundstation import replay as replay_mod
+
+    key_file = options(ctx).signing_key
+    if key_file is not None:
+        from qball_common.signing import SigningConfig
+
+        kwargs_sign: dict[str, Any] = {"signing": SigningConfig.from_key_file(key_file)}
+    else:
+        kwargs_sign = {}
+
+    patterns = [p for t in topics or [] for p in t.split(",") if p] or None
+    last = [0.0]
+
+    def progress(sent: int, log_time_ns: int, *rest: Any) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 1.0:
+            last[0] = now
+            typer.echo(f"replay: {sent} messages sent")
+
+    stop_event = threading.Event()
+    with _Stop() as stopper:
+        kwargs: dict[str, Any] = dict(kwargs_sign)
+        watcher_done = threading.Event()
+
+        def watch() -> None:
+            while not watcher_done.is_set():
+                if stopper.stop:
+                    stop_event.set()
+                    return
+                time.sleep(0.05)
+
+        thread = threading.Thread(target=watch, daemon=True)
+        thread.start()
+        kwargs["stop"] = stop_event
+        try:
+            result = replay_mod.replay(
+                file, out, rate=rate, loop=loop, topics=patterns, start_offset_s=start_offset,
+                progress=progress, **kwargs,
+            )
+        finally:
+            watcher_done.set()
+    summary = result if isinstance(result, dict) else {}
+    typer.echo(f"replay: {summary.get('sent', '?')} messages sent to {out}"
+               + (f", {summary['skipped']} skipped" if summary.get("skipped") else ""))
+
+
+def _flatten(prefix: str, obj: Any, out: list[tuple[str, Any]]) -> None:
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
+    else:
+        out.append((prefix, obj))
+
+
+@guard("report")
+def report(
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="MCAP recording.")],
+    out: Annotated[Path | None, typer.Option(file_okay=False,
+                                             help="Directory (default FILE-report/).")] = None,
+    json_path: Annotated[str | None, typer.Option("--json",
+                                                  help="Write metrics JSON ('-' = stdout).")
+                         ] = None,
+) -> None:
+    """Plots and the metrics table of a recording."""
+    from groundstation.metrics import compute_metrics
+    from groundstation.report import write_report
+
+    out_dir = out if out is not None else file.with_name(file.stem + "-report")
+    metrics = compute_metrics(file)
+    paths = write_report(file, out_dir, metrics=metrics)
+    if json_path == "-":
+        echo_json(metrics)
+    else:
+        rows: list[tuple[str, Any]] = []
+        _flatten("", metrics, rows)
+        for key, value in rows:
+            text = f"{value:.4g}" if isinstance(value, float) else str(value)
+            typer.echo(f"{key:<40} {text}")
+        if json_path is not None:
+            Path(json_path).write_text(json.dumps(metrics, indent=2, default=str), encoding="utf-8")
+    typer.echo(f"report: {len(paths)} files in {out_dir}", err=json_path == "-")
+
+
+@log_app.command("info")
+@guard("log info")
+def log_info(
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="MCAP recording.")],
+    json_out: JsonOpt = False,
+) -> None:
+    """Summary of a recording (works on unfinished files)."""
+    from groundstation import logio
+
+    info = logio.log_info(file)
+    if json_out:
+        echo_json(info)
+        return
+    topics = info.get("topics", {}) or {}
+    for key in ("path", "finished", "reason", "bytes", "duration_s", "message_count"):
+        if key in info:
+            typer.echo(f"{key:<14} {info[key]}")
+    if info.get("metadata"):
+        typer.echo(f"{'metadata':<14} {', '.join(map(str, info['metadata']))}")
+    typer.echo(f"{'topics':<14} {len(topics)}")
+    for topic, n in sorted(topics.items()):
+        typer.echo(f"  {topic:<48} {n}")
+
+
+@log_app.command("recover")
+@guard("log recover")
+def log_recover(
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="MCAP recording.")],
+    out: Annotated[Path | None, typer.Option(dir_okay=False,
+                                             help="Output (default FILE.recovered.mcap).")] = None,
+) -> None:
+    """Rebuild a finished MCAP from an unfinished or truncated one."""
+    from groundstation import logio
+
+    out_path = out if out is not None else file.with_name(file.stem + ".recovered.mcap")
+    rep = logio.recover(file, out_path)
+    kept = rep.get("messages", rep.get("message_count", "?")) if isinstance(rep, dict) else "?"
+    typer.echo(f"log recover: {kept} messages kept in {out_path}")

@@ -1,0 +1,67 @@
+"""``gcs mission upload|download|start|clear`` (QGC WPL 110 files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from groundstation.cli_base import JsonOpt, echo_json, guard, say, session
+from groundstation.missions import load_qgc_wpl, save_qgc_wpl
+
+mission_app = typer.Typer(help="Missions: upload/download QGC WPL 110 files, start, clear.",
+                          no_args_is_help=True)
+
+
+# --- missions --------------------------------------------------------------------------------
+
+
+@mission_app.command("upload")
+@guard("mission upload")
+def mission_upload(
+    ctx: typer.Context,
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="QGC WPL 110 file.")],
+) -> None:
+    """Upload a QGC WPL 110 mission (MISSION_COUNT / REQUEST_INT / ITEM_INT / ACK)."""
+    items = load_qgc_wpl(file)
+    with session(ctx) as client:
+        n = client.mission_upload(items)
+    typer.echo(f"mission upload: {n} items ACCEPTED")
+
+
+@mission_app.command("download")
+@guard("mission download")
+def mission_download(
+    ctx: typer.Context,
+    file: Annotated[Path | None, typer.Argument(dir_okay=False, help="Write QGC WPL 110.")] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Download the vehicle's mission to FILE (and/or print it with --json)."""
+    if file is None and not json_out:
+        raise typer.BadParameter("give a FILE or --json", param_hint="FILE")
+    with session(ctx) as client:
+        items = client.mission_download()
+    if file is not None:
+        save_qgc_wpl(file, items)
+    if json_out:
+        echo_json([it.to_dict() for it in items])
+    else:
+        typer.echo(f"mission download: {len(items)} items to {file}")
+
+
+@mission_app.command("start")
+@guard("mission start")
+def mission_start(ctx: typer.Context) -> None:
+    """Start the uploaded mission (switch to AUTO)."""
+    with session(ctx) as client:
+        say("mission start (mode AUTO)", client.set_mode("AUTO"))
+
+
+@mission_app.command("clear")
+@guard("mission clear")
+def mission_clear(ctx: typer.Context) -> None:
+    """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
+    with session(ctx) as client:
+        client.mission_clear()
+    typer.echo("mission clear: ACCEPTED")

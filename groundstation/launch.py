@@ -1,0 +1,128 @@
+"""The scenario runner's child processes: start, pin to cores, watch, end; SIGTERM handling.
+
+Lockstep runs are a serial chain (the emulator waits for the autopilot and back), so the runner
+puts both children on one core (:func:`cpu_plan`) and its own threads on the others.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from groundstation.scenario_config import ScenarioError
+from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
+from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
+
+__all__ = ["Children", "Terminated", "cpu_plan", "raise_on_sigterm", "restore_thread_affinity",
+           "set_thread_affinity"]
+
+
+def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | None:
+    """(cores for sim-vehicle and onboard, cores for the ground) of a lockstep run, or None.
+
+    Lockstep is a serial chain (the emulator waits for the autopilot and back), so one core
+    carries both; a hand-off between two processes on one core is a context switch, while one
+    across cores must wake the other core (measured on this project's 2-core VMs: ~60 us per
+    hand-off, 100 hand-offs per simulated second). The ground (client + recorder) runs
+    alongside on the other cores. None with fewer than two cores or no affinity support.
+    """
+    if available is None:
+        if not hasattr(os, "sched_getaffinity"):
+            return None
+        available = set(os.sched_getaffinity(0))
+    if len(available) < 2:
+        return None
+    chain = max(available)
+    return {chain}, set(available) - {chain}
+
+
+def set_thread_affinity(cpus: set[int]) -> dict[int, set[int]]:
+    """Put every thread of this process on ``cpus``; returns what each had (to restore)."""
+    before: dict[int, set[int]] = {}
+    for tid in (int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            before[tid] = set(os.sched_getaffinity(tid))
+            os.sched_setaffinity(tid, cpus)
+        except OSError:  # a thread that ended meanwhile, or a kernel that refuses
+            continue
+    return before
+
+
+def restore_thread_affinity(before: dict[int, set[int]]) -> None:
+    for tid, cpus in before.items():
+        try:
+            os.sched_setaffinity(tid, cpus)
+        except OSError:
+            continue
+
+
+class Children:
+    """The two child processes; ended in ``close()`` whatever happened."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+        self.log_dir = log_dir
+
+    def pin(self, cpus: set[int]) -> None:
+        """Put every child on ``cpus`` (a child that already died is left to dead())."""
+        for p in self.procs.values():
+            try:
+                os.sched_setaffinity(p.pid, cpus)
+            except OSError:
+                pass
+
+    def start(self, name: str, argv: list[str]) -> None:
+        log = self.log_dir / f"{name}.log"
+        self.logs[name] = log
+        with open(log, "wb") as f:
+            self.procs[name] = subprocess.Popen(
+                argv,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+
+    def dead(self) -> str | None:
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None:
+                tail = self.logs[name].read_text(errors="replace").strip().splitlines()[-3:]
+                return f"{name} exited with code {code}" + (f": {' | '.join(tail)}" if tail else "")
+        return None
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 3.0
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=2.0)
+
+
+class Terminated(ScenarioError):
+    """The runner got SIGTERM mid-flight (its children were ended first)."""
+
+
+def raise_on_sigterm() -> Any:
+    """SIGTERM raises :class:`Terminated` while a flight runs, so the ``finally`` that ends the
+    children runs (Python's default handler would leave them flying). Returns the previous
+    handler, or None off the main thread (where no handler can be set)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def _handler(signum: int, frame: Any) -> None:
+        raise Terminated("terminated (SIGTERM): children ended, the recording kept")
+
+    return signal.signal(signal.SIGTERM, _handler)
