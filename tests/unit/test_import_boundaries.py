@@ -58,3 +58,85 @@ def test_common_imports_none_of_the_programs():
     for f in sorted((ROOT / "qball_common").glob("*.py")):
         bad = _imports(f) & {"sim_vehicle", "onboard", "groundstation"}
         assert not bad, f"{f.name} imports {bad}"
+
+
+# --- ground station, common and emulator seams (issue 11) ------------------------------------
+# pymavlink and mcap private state is reached only through the one adapter per library.
+ADAPTERS = {"qball_common/mavlink_internals.py", "groundstation/mcap_internals.py"}
+# a parsed message's private state, pymavlink's char-field raw bytes, our wire-values attribute,
+# mcap's RecordBuilder buffer
+_PRIVATE_ATTRS = {"_msgbuf", "_payload", "_crc", "_header", "_qb_wire", "_buffer"}
+
+
+def _private_uses(path: Path) -> list[str]:
+    """Private attributes of other objects (not ``self``) and name-mangled names ``path`` uses."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute) and not (
+                isinstance(node.value, ast.Name) and node.value.id == "self"):
+            a = node.attr
+            if a in _PRIVATE_ATTRS or a.startswith("_Writer__") or (
+                    a.startswith("_") and a.endswith("_raw") and a != "_forward_raw"):
+                found.append(f"{path.name}:{node.lineno} .{a}")
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and (
+                node.value.startswith("_Writer__") or node.value in _PRIVATE_ATTRS):
+            found.append(f"{path.name}:{node.lineno} {node.value!r}")
+        elif isinstance(node, ast.JoinedStr):  # f"_{field}_raw": pymavlink's char bytes
+            parts = [v.value for v in node.values if isinstance(v, ast.Constant)]
+            if parts and str(parts[0]).startswith("_") and str(parts[-1]).endswith("_raw"):
+                found.append(f"{path.name}:{node.lineno} f-string _..._raw")
+    return found
+
+
+def _package_files(*packages: str) -> list[Path]:
+    return sorted(f for p in packages for f in (ROOT / p).rglob("*.py"))
+
+
+def test_library_private_state_only_in_the_adapters():
+    files = _package_files("groundstation", "qball_common", "sim_vehicle")
+    assert {str(f.relative_to(ROOT)) for f in files} >= ADAPTERS
+    for f in files:
+        if str(f.relative_to(ROOT)) not in ADAPTERS:
+            assert not _private_uses(f), _private_uses(f)
+    # the check sees what it is for: the adapters do use such state
+    assert all(_private_uses(ROOT / a) for a in ADAPTERS)
+
+
+def test_one_frame_codec_computes_the_crc():
+    users = {str(f.relative_to(ROOT)) for f in _package_files(
+        "groundstation", "qball_common", "sim_vehicle") if "fastcrc" in _imports(f)}
+    assert users == {"qball_common/mavraw.py"}
+
+
+def test_common_needs_no_recorder_and_no_cli():
+    for f in sorted((ROOT / "qball_common").glob("*.py")):
+        bad = _imports(f) & {"mcap", "typer"}
+        assert not bad, f"{f.name} imports {bad}"
+    for name in ("mavraw", "mavlink_internals", "mission_items"):
+        f = ROOT / "qball_common" / f"{name}.py"
+        bad = _imports(f) & {"socket", "select", "subprocess"}
+        assert not bad, f"{f.name} imports {bad}"
+
+
+def test_ground_protocols_and_data_need_no_socket_recorder_or_cli():
+    pure = ("protocol", "command_protocol", "param_protocol", "mission_protocol", "missions",
+            "flight", "fast_json", "scenario_config")
+    for name in pure:
+        f = ROOT / "groundstation" / f"{name}.py"
+        bad = _imports(f) & {"socket", "select", "subprocess", "mcap", "typer"}
+        assert not bad, f"{f.name} imports {bad}"
+    assert _imports(ROOT / "groundstation" / "flight.py") <= {"__future__", "dataclasses",
+                                                              "typing", "numpy"}
+
+
+def test_only_the_command_line_modules_import_typer():
+    users = {f.name for f in sorted((ROOT / "groundstation").glob("*.py"))
+             if "typer" in _imports(f)}
+    assert users == {"cli.py", "cli_base.py", "cli_fault.py", "cli_key.py", "cli_logs.py",
+                     "cli_mission.py", "cli_param.py", "cli_vehicle.py", "scenario_cli.py"}
+
+
+def test_the_emulator_needs_no_recorder_cli_or_ground_station():
+    for f in _package_files("sim_vehicle"):
+        bad = _imports(f) & {"mcap", "typer", "groundstation"}
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
