@@ -19,31 +19,21 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from onboard.control.attitude import AttitudeController
-from onboard.control.mixer import (
+from onboard.control.mixer import (  # _as_vec4: the argument check is not timed
     Allocation,
+    _as_vec4,
     allocate,
     thrust_from_duty,
     torques_from_thrusts,
     u_from_thrust_torque,
     unmix,
 )
-from onboard.estimator import Estimator
+from onboard.estimator import Estimator, position_filter
 from qball_common.frames import euler_from_quat, quat_from_euler
 
 # ----------------------------------------------------------------------------- reference (old)
-
-
-def _old_as_vec4(x: object, name: str) -> np.ndarray:
-    raw = np.asarray(x, dtype=float)
-    a = raw.reshape(-1)
-    if a.shape != (4,):
-        raise ValueError(f"{name} must have 4 elements, got shape {raw.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
-    return a
 
 
 def _old_max_scale(base: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
@@ -64,7 +54,7 @@ def old_allocate(thrust_n, torque_frd_n_m, arm_m=0.2, c=1.0, k_motor_n=120.0, de
     tau = np.asarray(torque_frd_n_m, dtype=float).reshape(-1)
     if tau.shape != (3,) or not np.all(np.isfinite(tau)):
         raise ValueError(f"torque_frd_n_m must be 3 finite values, got {torque_frd_n_m}")
-    eff = np.ones(4) if effectiveness is None else _old_as_vec4(effectiveness, "effectiveness")
+    eff = np.ones(4) if effectiveness is None else _as_vec4(effectiveness, "effectiveness")
     if np.any(eff < 0.0) or np.any(eff > 1.0):
         raise ValueError(f"effectiveness must be in [0, 1], got {eff.tolist()}")
     f_hi = eff * k_motor_n * (duty_max - deadband)
@@ -151,14 +141,7 @@ class OldEstimator:
                  accel_noise_m_s2: float = 2.0) -> None:
         self.dt_s = dt_s
         self.att_gain = att_gain
-        A = np.array([[1.0, dt_s], [0.0, 1.0]])
-        C = np.array([[1.0, 0.0]])
-        G = np.array([[0.5 * dt_s**2], [dt_s]])
-        Q = G @ G.T * accel_noise_m_s2**2
-        R = np.array([[pos_noise_m**2]])
-        P = solve_discrete_are(A.T, C.T, Q, R)
-        self._K = (P @ C.T / (C @ P @ C.T + R)).ravel()
-        self._A = A
+        self._A, self._K = position_filter(dt_s, pos_noise_m, accel_noise_m_s2)
         self._x = np.zeros((3, 2))
         self._euler = np.zeros(3)
         self._rates = np.zeros(3)

@@ -70,6 +70,23 @@ def _finite4(x: Any) -> tuple[float, float, float, float] | None:
     return None
 
 
+
+def position_filter(dt_s: float, pos_noise_m: float,
+                    accel_noise_m_s2: float) -> tuple[FloatArray, FloatArray]:
+    """The per-axis constant-velocity model A and its steady-state Kalman gain K (pos, vel).
+
+    Process noise: a white acceleration of ``accel_noise_m_s2`` entering through
+    G = [dt^2/2, dt]; measurement: the position with noise ``pos_noise_m``.
+    """
+    A = np.array([[1.0, dt_s], [0.0, 1.0]])
+    C = np.array([[1.0, 0.0]])
+    G = np.array([[0.5 * dt_s**2], [dt_s]])
+    Q = G @ G.T * accel_noise_m_s2**2
+    R = np.array([[pos_noise_m**2]])
+    P = solve_discrete_are(A.T, C.T, Q, R)
+    return A, (P @ C.T / (C @ P @ C.T + R)).ravel()
+
+
 class Estimator:
     """Complementary attitude filter + per-axis position/velocity Kalman filter.
 
@@ -99,14 +116,7 @@ class Estimator:
                 raise ValueError(f"{name} must be > 0 and finite, got {v}")
         self.dt_s = dt_s
         self.att_gain = att_gain
-        A = np.array([[1.0, dt_s], [0.0, 1.0]])
-        C = np.array([[1.0, 0.0]])
-        G = np.array([[0.5 * dt_s**2], [dt_s]])
-        Q = G @ G.T * accel_noise_m_s2**2
-        R = np.array([[pos_noise_m**2]])
-        P = solve_discrete_are(A.T, C.T, Q, R)
-        self._K = (P @ C.T / (C @ P @ C.T + R)).ravel()  # steady-state filter gain
-        self._A = A
+        self._A, self._K = position_filter(dt_s, pos_noise_m, accel_noise_m_s2)
         self._k_pos, self._k_vel = (float(k) for k in self._K)
         self.rejected_gyro = 0
         self.rejected_mocap = 0
