@@ -31,7 +31,7 @@ _CRC = struct.Struct("<H")
 _HEADER = struct.Struct("<BBBBBBBHB")
 _MAP = MESSAGE_CLASSES
 _CRC_EXTRA = {msgid: bytes((layout(cls).crc_extra,)) for msgid, cls in _MAP.items()}
-_SIZE = {msgid: layout(cls).unpacker.size for msgid, cls in _MAP.items()}
+_UNPACKER = {msgid: layout(cls).unpacker for msgid, cls in _MAP.items()}
 
 
 def mcrf4xx(data: bytes | bytearray | memoryview, initial: int = 0xFFFF) -> int:
@@ -91,14 +91,23 @@ def payload_fields(data: bytes, frame: RawFrame) -> tuple[Any, ...]:
 
 def one_payload(data: bytes, msgid: int) -> tuple[Any, ...] | None:
     """The payload values of a datagram that is exactly one good unsigned frame of ``msgid``
-    no longer than the class knows; None for anything else (the full parser's job)."""
-    frames = split_frames(data)
-    if frames is None or len(frames) != 1:
+    no longer than the class knows; None for anything else (the full parser's job).
+
+    :func:`split_frames` + :func:`crc_ok` + :func:`payload_fields` for one frame, without the
+    list (the emulator runs it on every actuator frame).
+    """
+    n = len(data)
+    if n < HEADER_LEN + 2 or data[0] != STX or data[2] != 0:
         return None
-    fr = frames[0]
-    if fr.msgid != msgid or data[1] > _SIZE[msgid] or not crc_ok(data, fr):
+    plen = data[1]
+    if n != HEADER_LEN + plen + 2 or (data[7] | data[8] << 8 | data[9] << 16) != msgid:
         return None
-    return payload_fields(data, fr)
+    unpacker = _UNPACKER.get(msgid)
+    if unpacker is None or plen > unpacker.size:
+        return None
+    if _mcrf4xx(data[1:HEADER_LEN + plen] + _CRC_EXTRA[msgid]) != _CRC.unpack_from(data, n - 2)[0]:
+        return None
+    return unpacker.unpack(data[HEADER_LEN:n - 2] + bytes(unpacker.size - plen))
 
 
 def field_index(cls: Any, names: Sequence[str]) -> list[int]:

@@ -79,3 +79,20 @@ def test_mcrf4xx_matches_pymavlink() -> None:
 
     data = bytes(range(200))
     assert mavraw.mcrf4xx(data) == x25crc_slow(data).crc
+
+
+def test_one_payload_is_split_check_and_unpack_of_one_frame() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgid = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+    for controls in ([0.5] * 16, [0.0] * 16):  # the second ends in zeros: truncated on the wire
+        data = bytes(mavlink.MAVLink_hil_actuator_controls_message(
+            7, controls, 0, 0).pack(mav))
+        frames = mavraw.split_frames(data)
+        assert frames is not None and len(frames) == 1
+        assert mavraw.one_payload(data, msgid) == mavraw.payload_fields(data, frames[0])
+    assert mavraw.one_payload(data, mavlink.MAVLINK_MSG_ID_HEARTBEAT) is None  # another id
+    bad = bytearray(data)
+    bad[-1] ^= 1
+    assert mavraw.one_payload(bytes(bad), msgid) is None  # CRC
+    assert mavraw.one_payload(data + data, msgid) is None  # two frames
+    assert mavraw.one_payload(data[:-1], msgid) is None  # truncated
