@@ -82,7 +82,11 @@ class ControlStack:
         self._params_version = params.version
         self._outer_values = self._outer_params()
         self.next_outer_s = 0.0
-        self.effectiveness = 1.0
+        self.effectiveness = 1.0  # the ground's fault notice (FTC_EFF)
+        # what the IMU found in flight (onboard.health): a mass change of the model (kg) and
+        # the motors' collective effectiveness (their mean, in the outer loops and the lift)
+        self.mass_change_kg = 0.0
+        self.est_effectiveness = 1.0
         self.qp_us = 0.0
         self.qp_it = 0
         self.ctl_ticks = 0  # flying ticks (attitude loop + allocation ran)
@@ -101,7 +105,7 @@ class ControlStack:
             return m + (p["MDL_PAYLOAD_KG"] if self.state.payload_attached else 0.0)
         if self.state.payload_attached or not p.get_int("MDL_PLD_UPD"):
             m += p["MDL_PAYLOAD_KG"]
-        return m
+        return m + self.mass_change_kg
 
     def lift_base_mass(self) -> float:
         """The mass that Lift = 4T - m g is referenced to (kg): the hover thrust feed-forward."""
@@ -112,6 +116,9 @@ class ControlStack:
     # -------------------------------------------------------------- lifecycle
     def start(self, est: Estimate, vehicle_s: float) -> None:
         """Take-off: fresh controllers from the hover thrust, the first outer step now."""
+        self.mass_change_kg = 0.0
+        self.est_effectiveness = 1.0
+        self.attitude.set_effectiveness((1.0, 1.0, 1.0, 1.0))
         self.build(est, fresh=True)
         self.next_outer_s = vehicle_s
 
@@ -137,8 +144,9 @@ class ControlStack:
             ctrl.reset(y[axis], u0)
             if not fresh and old is not None:
                 ctrl.carry_observer(old)
-            if self.effectiveness < 1.0:
-                ctrl.set_effectiveness(self.effectiveness, bool(self.params.get_int("FTC_RELAX")))
+            eff = self.effectiveness * self.est_effectiveness
+            if eff < 1.0:
+                ctrl.set_effectiveness(eff, bool(self.params.get_int("FTC_RELAX")))
             ctrl.predict_horizon = False  # computed on demand, only when HZN_* is sent
             self.controllers[axis] = ctrl
         self._bound_sp = {}
@@ -147,6 +155,20 @@ class ControlStack:
         """Rebuild in flight from the current estimate, state carried (no-op on the ground)."""
         if self.state.flying:
             self.build(self.estimator.estimate(), fresh=False)
+
+    def adapt(self, mass_change_kg: float, est_effectiveness: float,
+              motor_eff: tuple[float, float, float, float]) -> None:
+        """What the IMU found (``onboard.health``): rebuild for it, the altitude loop told the
+        lift its motors still make (the old hover thrust, in the new model's units)."""
+        old = self.lift_base_mass() * G_M_S2 / self.est_effectiveness
+        self.mass_change_kg = mass_change_kg
+        self.est_effectiveness = est_effectiveness
+        self.attitude.set_effectiveness(motor_eff)
+        if not self.state.flying:
+            return
+        self.rebuild()
+        self.controllers["alt"].note_input_offset(
+            old - self.lift_base_mass() * G_M_S2 / est_effectiveness)
 
     def payload_released(self) -> None:
         """The gripper let go: reschedule a payload-scheduled stack, or rebuild if configured."""
@@ -242,9 +264,10 @@ class ControlStack:
             roll_c = max(-env, min(env, roll_c))
         roll, pitch = float(est.euler_rad[0]), float(est.euler_rad[1])
         tilt_comp = max(0.5, math.cos(roll) * math.cos(pitch))
-        # No 1/effectiveness here: the outer controllers carry a fault notice in their model
-        # gain (set_effectiveness in build), so their Lift already makes up for it.
-        thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
+        # No 1/effectiveness for a ground notice: the outer controllers carry it in their model
+        # gain (set_effectiveness in build), so their Lift makes up for it (the thesis's way).
+        # A loss the IMU measured is fed forward too: the hover thrust is known at once.
+        thrust_n = (mass * G_M_S2 / self.est_effectiveness + self.u["alt"]) / tilt_comp
         # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
         # [-pi, pi), so the vehicle turns the short way.
         mc = self.attitude.update(

@@ -8,6 +8,7 @@ and passes both clocks in. The core composes the rooms, each a module of its own
 * ``guidance``: the target, ramps, references and GUIDED set-points;
 * ``mission_exec``: mission execution (``mission``: the protocol);
 * ``control_stack``: the outer loops' lifecycle and step, the attitude loop and mixer;
+* ``health``: what the IMU says of the mass and the motors, and its accommodation;
 * ``telemetry``: everything the ground sees (the edge).
 
 Two clocks (DESIGN section 2): ``now.vehicle_s`` (the emulator's simulation time in lockstep)
@@ -38,6 +39,7 @@ from onboard.failsafes import (
 )
 from onboard.ground import GroundInput
 from onboard.guidance import Guidance
+from onboard.health import ActuatorHealth
 from onboard.mission import MissionProtocol
 from onboard.mission_exec import MissionExec
 from onboard.modes import Modes
@@ -133,6 +135,7 @@ class Autopilot:
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
         self.stack = ControlStack(s, params, self.estimator, ev, rate_hz, vehicle)
+        self.health = ActuatorHealth(s, params, ev, self.stack, self.dt_s)
         self.guidance = Guidance(s, params, self.estimator, ev, self.counters)
         self.mission = MissionExec(s, params, ev, self.missions, actions=self)
         self.modes = Modes(s, params, ev, self.estimator, self.guidance, self.stack, self.mission)
@@ -213,6 +216,9 @@ class Autopilot:
             for t_s, pos, quat in inputs.mocap:
                 self.estimator.correct_mocap(t_s, pos, quat)
             est = self.estimator.estimate()
+            accel = None if inputs.accel_m_s2 is None else inputs.accel_m_s2.tolist()
+            self.health.update(now.vehicle_s, inputs.gyro_rad_s.tolist(), accel,
+                               self._duty.tolist(), est.alt_m)
             self.stack.apply_param_changes(est)
             self._vehicle_failsafes(est)
             self.mission.run(est)

@@ -70,7 +70,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_NP_ALT", 40, 2, 200, "prediction horizon altitude", True),
     ParamSpec("MPC_NC_ALT", 4, 1, 20, "control horizon altitude", True),
     ParamSpec("MPC_RW_XY", 500.0, 0.0, 1e6, "move weight r_w north/east"),
-    ParamSpec("MPC_RW_ALT", 0.01, 0.0, 1e6, "move weight r_w altitude"),
+    ParamSpec("MPC_RW_ALT", 0.02, 0.0, 1e6, "move weight r_w altitude"),
     ParamSpec("MPC_U_XY_MAX", 0.03, 0.001, 0.5, "bound on sin(tilt) north/east (section 4.2.2)"),
     ParamSpec("MPC_DU_XY_MAX", 0.06, 0.0005, 1.0, "bound on d sin(tilt) per MPC step"),
     ParamSpec("MPC_LIFT_MIN", -12.0, -40.0, 0.0, "Lift = 4T - mg lower bound N"),
@@ -97,7 +97,7 @@ SPECS: tuple[ParamSpec, ...] = (
         0.999,
         "north/east observer poles inside this radius (Eq. 2.49-2.51)",
     ),
-    ParamSpec("MPC_OBS_A_ALT", 0.8, 0.05, 0.999, "altitude observer poles inside this radius"),
+    ParamSpec("MPC_OBS_A_ALT", 0.9, 0.05, 0.999, "altitude observer poles inside this radius"),
     ParamSpec(
         "EMPC_TREF_S", 5.0, 0.01, 50.0,
         "efficient MPC altitude reference time constant s (Table 4.1)",
@@ -112,6 +112,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MDL_MASS_KG", 1.4, 0.1, 20.0, "model mass kg (Table 3.1)"),
     ParamSpec("MDL_PAYLOAD_KG", 0.3, 0.0, 5.0, "payload mass kg carried at start"),
     ParamSpec("MDL_PLD_UPD", 0, 0, 1, "1: the model mass follows the payload state", True),
+    ParamSpec(
+        "MDL_MASS_EST", 1, 0, 1,
+        "1: the model mass follows a thrust/weight step the IMU measures (onboard.health)", True,
+    ),
     # trajectory
     ParamSpec("TKOFF_RATE_MS", 0.16, 0.01, 2.0, "take-off climb rate m/s (thesis: 0.8 m in 5 s)"),
     ParamSpec("LAND_RATE_MS", 0.3, 0.05, 2.0, "landing descent rate m/s"),
@@ -123,6 +127,10 @@ SPECS: tuple[ParamSpec, ...] = (
     # fault tolerance
     ParamSpec("FTC_EFF", 1.0, 0.05, 1.0, "fault notice: actuator effectiveness now (section 4.4)"),
     ParamSpec("FTC_RELAX", 1, 0, 1, "relax du bounds on a fault notice", True),
+    ParamSpec(
+        "FTC_EST_EN", 0, 0, 1,
+        "1: motor faults found, isolated and accommodated onboard from the IMU", True,
+    ),
     ParamSpec("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (as PX4)", True),
     # failsafes
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),

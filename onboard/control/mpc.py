@@ -346,6 +346,22 @@ class IntegralMpc(LiveBounds):
         self.solver_name = resolved
         self._twin_solver: QpSolver = make_solver(resolved)  # own set-up for the soft twin
 
+    def note_input_offset(self, offset: float) -> None:
+        """The achieved input is ``offset`` above the model's (see ``AxisController``).
+
+        In the velocity form the observer holds the state increments dx_m(k) = x_m(k) - x_m(k-1);
+        an achieved input (the lag state, last in x_m) ``offset`` above what the model believes,
+        decaying with no new move, adds (A_m - I) [0, .., offset] to them. Without a lag state
+        (``MPC_LAG_*_S`` 0) the input acts at once and there is nothing to add.
+        """
+        Am = np.asarray(self._model.A, dtype=float)
+        n = Am.shape[0]
+        if n < 3 or not math.isfinite(offset):
+            return
+        x = np.zeros(n)
+        x[-1] = offset
+        self.x_hat[:n] = self.x_hat[:n] + (Am - np.eye(n)) @ x
+
     # ------------------------------------------------------------------ step
     def reset(self, y_meas: float, u_prev: float) -> None:
         """Observer at rest at ``y_meas`` (dx_m = 0), last input ``u_prev``."""

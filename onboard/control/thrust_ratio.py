@@ -88,6 +88,7 @@ class ThrustRatioMonitor:
         self.hold_s = hold_s
         self.warmup_s = warmup_s
         self._thrust_n = [0.0, 0.0, 0.0, 0.0]
+        self._eff = (1.0, 1.0, 1.0, 1.0)
         self.reset()
 
     def reset(self) -> None:
@@ -103,12 +104,25 @@ class ThrustRatioMonitor:
         """The total thrust the model says the motors make now (N)."""
         return sum(self._thrust_n)
 
+    @property
+    def motor_thrusts_n(self) -> tuple[float, float, float, float]:
+        """The thrust the model says each motor (1..4) makes now (N)."""
+        t = self._thrust_n
+        return (t[0], t[1], t[2], t[3])
+
+    def set_effectiveness(self, eff4: Sequence[float]) -> None:
+        """Per-motor effectiveness the model now assumes (a fault found and accommodated)."""
+        e = tuple(float(v) for v in eff4)
+        if len(e) != 4 or not all(0.0 < v <= 1.0 for v in e):
+            raise ValueError(f"eff4 must be 4 values in (0, 1], got {eff4}")
+        self._eff = (e[0], e[1], e[2], e[3])
+
     def propagate(self, duty: Sequence[float]) -> None:
         """Advance the modelled motor thrusts by one tick with ``duty`` held."""
         k, d0, a = self.k_motor_n, self.deadband, self._lag
         self._thrust_n = [
-            a * t + (1.0 - a) * k * max(0.0, d - d0)
-            for t, d in zip(self._thrust_n, duty, strict=True)
+            a * t + (1.0 - a) * e * k * max(0.0, d - d0)
+            for t, d, e in zip(self._thrust_n, duty, self._eff, strict=True)
         ]
 
     def update(self, t_s: float, f_z_m_s2: float, active: bool) -> RatioChange | None:

@@ -147,6 +147,12 @@ class AxisController(Protocol):
         kind of controller keeps its estimated increments: no bump)."""
         ...
 
+    def note_input_offset(self, offset: float) -> None:
+        """The actuators now deliver ``offset`` (input units) more than this controller's last
+        input: a rebuild for a new mass or thrust moved the input's base while the motors still
+        lag at the old thrust. A model with an actuator-lag state takes it into its observer."""
+        ...
+
 
 class AxisControllerBase:
     """The no-op defaults of the optional ``AxisController`` members; a controller that has
@@ -167,6 +173,9 @@ class AxisControllerBase:
 
     def carry_observer(self, old: AxisController) -> None:
         """Nothing to carry: :meth:`reset` starts the estimate at the measurement."""
+
+    def note_input_offset(self, offset: float) -> None:
+        """No actuator state in the model: the feedback absorbs the offset."""
 
 
 class QpSolver(Protocol):

@@ -86,6 +86,7 @@ class Loop:
             cell_mv = round(b.voltage_v / b.cells * 1000)
             inputs = TickInputs(
                 gyro_rad_s=np.array(frame.imu.gyro_frd_rad_s),
+                accel_m_s2=np.array(frame.imu.accel_frd_m_s2),
                 mocap=mocap,
                 battery=Battery(b.cells * cell_mv / 1000.0, b.current_a, b.consumed_mah,
                                 round(b.soc * 100), (cell_mv,) * b.cells),

@@ -1,0 +1,105 @@
+"""Actuator health: what the IMU says about the mass and the motors, and what the stack does.
+
+Two monitors watch every control tick while the vehicle is airborne (``MIN_ALT_M`` above the
+floor, whose contact forces are not thrust), both on the thrust the commanded duties make
+through the motor model (Eq. 3.7's lag, with the motor effectiveness accommodated so far):
+
+* ``ThrustRatioMonitor`` (``onboard.control.thrust_ratio``): the specific force over that
+  thrust, a step of it found on its first sample (5 %, no hold). With ``MDL_MASS_EST`` 1 a
+  step makes the outer loops' model mass ``m / ratio``: a released payload (lighter, never
+  below ``MDL_MASS_KG``) or, with ``FTC_EST_EN`` 0, a collective thrust loss (the altitude loop
+  cannot tell it from a heavier vehicle, and needs the same: more hover thrust at once).
+* ``MotorFaultEstimator`` (``onboard.control.fault_estimator``): each motor's thrust measured
+  from the gyro and the specific force. With ``FTC_EST_EN`` 1 a loss (5 points for 0.1 s) is
+  accommodated: the motor's effectiveness in the attitude loop and the allocation, the mean in
+  the outer loops' model gain and du bounds (``FTC_RELAX``, section 4.4.2) and in the hover
+  thrust; announced once ("motor 3 at 90.1 %, found 0.19 s after onset t=35.20").
+
+Each change rebuilds the outer loops from the current estimate, and the altitude loop is told
+the lift the motors still make (``AxisController.note_input_offset``). GS-PID schedules on the
+payload it commands and is left alone by the mass policy. Pure: numbers in, events out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from onboard.control.fault_estimator import MotorChange, MotorFaultEstimator
+from onboard.control.thrust_ratio import RatioChange, ThrustRatioMonitor
+from onboard.control_stack import ControlStack
+from onboard.params import ParamStore
+from onboard.state import Events, FlightState, Severity
+from qball_common.constants import DUTY_DEADBAND
+
+MIN_ALT_M = 0.1  # below it the floor may carry the vehicle: the monitors rest
+THRESHOLD = 0.05  # a 5 % step of the ratio, 5 points of a motor's effectiveness
+
+
+class ActuatorHealth:
+    """The two monitors and the policy of the module docstring."""
+
+    def __init__(self, state: FlightState, params: ParamStore, events: Events,
+                 stack: ControlStack, dt_s: float) -> None:
+        self.state, self.params, self.events, self.stack = state, params, events, stack
+        v = stack.vehicle
+        self.ratio = ThrustRatioMonitor(v["k_motor_n"], v["w_motor_rad_s"], DUTY_DEADBAND, dt_s,
+                                        threshold=THRESHOLD, hold_s=0.0)
+        self.faults = MotorFaultEstimator((v["ixx"], v["iyy"], v["izz"]), v["arm_m"], v["c"],
+                                          dt_s, threshold=THRESHOLD)
+        self.motor_eff = (1.0, 1.0, 1.0, 1.0)
+        self.detections = 0  # changes acted on (mass or fault), for telemetry and tests
+
+    def update(self, t_s: float, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float] | None,
+               duty_applied: Sequence[float], alt_m: float) -> None:
+        """One control tick: ``duty_applied`` the duties the motors held since the last one."""
+        s = self.state
+        if not s.flying and self.motor_eff != (1.0, 1.0, 1.0, 1.0):
+            self._set_motor_eff((1.0, 1.0, 1.0, 1.0))  # a new flight starts healthy
+        self.ratio.propagate(duty_applied)
+        active = s.armed and s.flying and accel_m_s2 is not None and alt_m > MIN_ALT_M
+        f_z = float(accel_m_s2[2]) if accel_m_s2 is not None else float("nan")
+        rc = self.ratio.update(t_s, f_z, active)
+        mc = self.faults.update(t_s, gyro_rad_s, f_z, self.stack.model_mass(),
+                                self.ratio.motor_thrusts_n, active)
+        if rc is not None:
+            self._ratio_change(t_s, rc)
+        elif mc is not None:
+            self._motor_change(t_s, mc)
+
+    def _ratio_change(self, t_s: float, rc: RatioChange) -> None:
+        p = self.params
+        if not p.get_int("MDL_MASS_EST") or p.enum("CTRL_TYPE") == "gs-pid":
+            return
+        if rc.ratio < 1.0 and p.get_int("FTC_EST_EN"):
+            return  # a loss of thrust: the motor fault estimator isolates and measures it
+        stack = self.stack
+        m_old = stack.model_mass()
+        m_new = max(p["MDL_MASS_KG"], m_old / rc.ratio)
+        if abs(m_new - m_old) < 1e-3:
+            return  # lighter than the empty vehicle cannot be: a fault that went away
+        self.detections += 1
+        self.events.note(Severity.INFO, f"mass change: model {m_old:.2f} -> {m_new:.2f} kg "
+                         f"(thrust/weight x{rc.ratio:.3f}) t={t_s:.2f}")
+        stack.adapt(stack.mass_change_kg + m_new - m_old, stack.est_effectiveness, self.motor_eff)
+        self.faults.reset()  # its collective row is on the model mass: learn it again
+
+    def _motor_change(self, t_s: float, mc: MotorChange) -> None:
+        if not self.params.get_int("FTC_EST_EN") or mc.effectiveness >= 1.0:
+            return  # a gain of thrust is a lighter vehicle: the mass policy's
+        e = list(self.motor_eff)
+        if mc.kind == "single":
+            e[mc.motor - 1] *= mc.effectiveness
+            what = f"motor {mc.motor} at {100.0 * e[mc.motor - 1]:.1f} %"
+        else:
+            e = [v * mc.effectiveness for v in e]
+            what = f"all motors at {100.0 * sum(e) / 4.0:.1f} %"
+        self.detections += 1
+        self.events.note(Severity.WARNING,
+                         f"{what}, found {t_s - mc.onset_s:.2f} s after onset t={t_s:.2f}")
+        self._set_motor_eff((e[0], e[1], e[2], e[3]))
+
+    def _set_motor_eff(self, e: tuple[float, float, float, float]) -> None:
+        self.motor_eff = e
+        self.ratio.set_effectiveness(e)
+        self.stack.adapt(self.stack.mass_change_kg, sum(e) / 4.0, e)
+        self.faults.reset()
