@@ -5,8 +5,10 @@ the scenario runner gives them).
 - ``fault-collective-constrained``: the soft 1 cm band binds (its slack is active after the
   fault) and changes the flight (a smaller loss than the same flight without the band), but
   cannot keep the loss inside the band (the fault is not in the model).
-- ``payload-drop-constrained``: the hard 2 cm band is infeasible at the release, so the MPC
-  flies its soft fallback there (status ``infeasible``), and the band is exceeded.
+- ``payload-drop-constrained``: in the thesis's setting (``MDL_MASS_EST`` 0) the hard 2 cm band
+  is infeasible at the release, so the MPC flies its soft fallback there (status
+  ``infeasible``), and the band is exceeded; with the model mass following the drop (the
+  default) it is infeasible for a few steps and holds.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ class Flight:
     steps: list[tuple[float, str, float]]  # per altitude MPC step: (t, status, slack)
 
 
-def fly(name: str, without: tuple[str, ...] = ()) -> Flight:
-    """Fly scenario ``name`` with the MPC in process, leaving out the onboard params ``without``."""
+def fly(name: str, without: tuple[str, ...] = (), extra: dict[str, float] | None = None) -> Flight:
+    """Fly scenario ``name`` with the MPC in process, leaving out the onboard params ``without``
+    and adding ``extra``."""
     sc = load_scenario(name)
     params = {k: v for k, v in sc.onboard_params.items() if k not in without}
+    params.update(extra or {})
     loop = Loop(params={"CTRL_TYPE": CONTROLLERS.index("mpc"), **params},
                 payload_kg=sc.payload_kg, seed=1)
     for k, v in sc.sim_params.items():
@@ -88,12 +92,14 @@ def test_fault_collective_soft_band_binds_and_changes_the_loss():
 
 
 def test_payload_drop_hard_band_is_infeasible_at_the_release_and_falls_back_to_soft():
+    """The thesis's setting (the model mass does not follow the drop, MDL_MASS_EST 0)."""
     sc = load_scenario("payload-drop-constrained")
     assert sc.onboard_params["MPC_ALT_YCON"] == 2  # hard
     band = sc.onboard_params["MPC_ALT_YBAND"]
     t_rel, sp = 30.0, 0.7
-    con = fly("payload-drop-constrained")
-    free = fly("payload-drop-constrained", without=("MPC_ALT_YCON", "MPC_ALT_YBAND"))
+    thesis = {"MDL_MASS_EST": 0}
+    con = fly("payload-drop-constrained", extra=thesis)
+    free = fly("payload-drop-constrained", without=("MPC_ALT_YCON", "MPC_ALT_YBAND"), extra=thesis)
     after = [st for t, st, _ in con.steps if t_rel <= t <= t_rel + 3]
     assert after.count("infeasible") >= 5  # the release: hard QP infeasible, soft fallback
     assert all(st == "optimal" for _, st, _ in free.steps)
@@ -101,3 +107,18 @@ def test_payload_drop_hard_band_is_infeasible_at_the_release_and_falls_back_to_s
             (("con", con), ("free", free))}
     assert peak["con"] > band  # the hard band does not hold
     assert peak["con"] < peak["free"]  # its soft fallback still trims the jump
+
+
+def test_payload_drop_hard_band_holds_when_the_model_mass_follows_the_drop():
+    """The default (MDL_MASS_EST 1): the IMU finds the release on its first sample and the
+    model mass follows; the hard 2 cm band is infeasible for a few steps only, and holds."""
+    sc = load_scenario("payload-drop-constrained")
+    band = sc.onboard_params["MPC_ALT_YBAND"]
+    t_rel, sp = 30.0, 0.7
+    con = fly("payload-drop-constrained")
+    thesis = fly("payload-drop-constrained", extra={"MDL_MASS_EST": 0})
+    n_inf = {k: sum(st == "infeasible" for _, st, _ in f.steps) for k, f in
+             (("con", con), ("thesis", thesis))}
+    assert 0 < n_inf["con"] < n_inf["thesis"] / 10
+    peak = float((con.alt_m[_window(con, t_rel, t_rel + 10)] - sp).max())
+    assert peak <= band

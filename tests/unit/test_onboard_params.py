@@ -76,10 +76,9 @@ def _code_strings(root: Path) -> set[str]:
 
 def test_every_served_parameter_is_read_by_the_autopilot_code():
     """No stub parameters: each name in the table appears as a literal in the code that uses
-    it (FTC_EST_EN was served with nothing behind it)."""
+    it (FTC_EST_EN was once served with nothing behind it)."""
     strings = _code_strings(Path(onboard.__file__).parent)
     unread = [s.name for s in SPECS if s.name not in strings]
     assert unread == []
-    assert "FTC_EST_EN" not in {s.name for s in SPECS}
-    with pytest.raises(ParamError, match="no parameter 'FTC_EST_EN'"):
-        ParamStore().set("FTC_EST_EN", 1.0)
+    with pytest.raises(ParamError, match="no parameter 'FTC_NOTHING'"):
+        ParamStore().set("FTC_NOTHING", 1.0)
