@@ -8,12 +8,14 @@ through the motor model (Eq. 3.7's lag, with the motor effectiveness accommodate
   thrust, a step of it found on its first sample (5 %, no hold). With ``MDL_MASS_EST`` 1 a
   step makes the outer loops' model mass ``m / ratio``: a released payload (lighter, never
   below ``MDL_MASS_KG``) or, with ``FTC_EST_EN`` 0, a collective thrust loss (the altitude loop
-  cannot tell it from a heavier vehicle, and needs the same: more hover thrust at once).
+  cannot tell it from a heavier vehicle, and needs the same: more hover thrust at once);
+  announced as "mass change 1.70 -> 1.40 kg t=30.10".
 * ``MotorFaultEstimator`` (``onboard.control.fault_estimator``): each motor's thrust measured
   from the gyro and the specific force. With ``FTC_EST_EN`` 1 a loss (5 points for 0.1 s) is
   accommodated: the motor's effectiveness in the attitude loop and the allocation, the mean in
   the outer loops' model gain and du bounds (``FTC_RELAX``, section 4.4.2) and in the hover
-  thrust; announced once ("motor 3 at 90.1 %, found 0.19 s after onset t=35.20").
+  thrust; announced once ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the
+  change began, by the estimator's reckoning, to its detection).
 
 Each change rebuilds the outer loops from the current estimate, and the altitude loop is told
 the lift the motors still make (``AxisController.note_input_offset``). GS-PID schedules on the
@@ -78,8 +80,8 @@ class ActuatorHealth:
         if abs(m_new - m_old) < 1e-3:
             return  # lighter than the empty vehicle cannot be: a fault that went away
         self.detections += 1
-        self.events.note(Severity.INFO, f"mass change: model {m_old:.2f} -> {m_new:.2f} kg "
-                         f"(thrust/weight x{rc.ratio:.3f}) t={t_s:.2f}")
+        # one STATUSTEXT is 50 characters: the text and its time must fit
+        self.events.note(Severity.INFO, f"mass change {m_old:.2f} -> {m_new:.2f} kg t={t_s:.2f}")
         stack.adapt(stack.mass_change_kg + m_new - m_old, stack.est_effectiveness, self.motor_eff)
         self.faults.reset()  # its collective row is on the model mass: learn it again
 
@@ -94,8 +96,7 @@ class ActuatorHealth:
             e = [v * mc.effectiveness for v in e]
             what = f"all motors at {100.0 * sum(e) / 4.0:.1f} %"
         self.detections += 1
-        self.events.note(Severity.WARNING,
-                         f"{what}, found {t_s - mc.onset_s:.2f} s after onset t={t_s:.2f}")
+        self.events.note(Severity.WARNING, f"{what}, found in {t_s - mc.onset_s:.2f} s t={t_s:.2f}")
         self._set_motor_eff((e[0], e[1], e[2], e[3]))
 
     def _set_motor_eff(self, e: tuple[float, float, float, float]) -> None:
