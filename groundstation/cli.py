@@ -68,6 +68,9 @@ app.add_typer(log_app, name="log")
 from groundstation.scenario_cli import scenario_app  # noqa: E402
 
 app.add_typer(scenario_app, name="scenario")
+from groundstation.campaign.cli import campaign_app  # noqa: E402
+
+app.add_typer(campaign_app, name="campaign")
 # ------------------------------------------------------------------------------------------
 
 

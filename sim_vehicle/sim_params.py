@@ -94,6 +94,11 @@ PARAMS: tuple[ParamSpec, ...] = (
               lambda s: -1.0 if s.hold_at_s is None else s.hold_at_s, _set_hold_at,
               "lockstep: hold time once it reaches this many s (-1 = never): a flight ends "
               "there however far behind the ground is"),
+    # Campaigns disperse the motors around Table 3.1 (Eq. 3.7): gain and bandwidth of the plant.
+    ParamSpec("SIM_KMOT_N", 10.0, 1000.0, False, lambda s: s.params.k_motor_n,
+              _replace("k_motor_n"), "motor gain K_motor, N per unit duty (Eq. 3.7)"),
+    ParamSpec("SIM_WMOT_RAD_S", 1.0, 1000.0, False, lambda s: s.params.w_motor_rad_s,
+              _replace("w_motor_rad_s"), "motor bandwidth w_motor, rad/s (Eq. 3.7)"),
 )
 PARAM_INDEX: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}
 

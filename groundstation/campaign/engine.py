@@ -1,0 +1,266 @@
+"""Fly a campaign on Dask: a ``distributed.LocalCluster`` (processes, one thread each, one per
+core) by default, or any running cluster given by its scheduler address.
+
+Each run is one task (:func:`groundstation.campaign.worker.fly`); results come back in the
+order they finish (``distributed.as_completed``) and each is appended to ``DIR/results.jsonl``
+at once (flushed and synced), so a killed campaign loses only the runs in flight. A failed run
+is submitted once more (it may land on another worker); the line written is the last attempt's,
+with ``attempts`` and the first attempt's ``retry_reason``. ``resume`` skips the run ids
+already in the file. Only the final outcome of a run is written, so every run id is there once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
+from groundstation.campaign.worker import FlightTask, fly
+
+RESULTS = "results.jsonl"
+MAX_ATTEMPTS = 2  # a failed run is tried once more, never dropped
+
+
+class CampaignError(RuntimeError):
+    """The campaign could not start (bad directory, no cluster); the message says why."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CampaignOutcome:
+    planned: int
+    skipped: int  # already in results.jsonl (resume)
+    flown: int
+    counts: dict[str, int]  # status -> runs flown now
+    wall_time_s: float
+    workers: int
+    dashboard: str | None
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """The records of ``results.jsonl``, the last line of a run id winning; a torn last line
+    (a campaign killed mid-write) is skipped."""
+    if not path.is_file():
+        return []
+    by_id: dict[str, dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("run_id"), str):
+            by_id[rec["run_id"]] = rec
+    return list(by_id.values())
+
+
+def campaign_meta(spec: CampaignSpec, runs: list[RunSpec]) -> dict[str, Any]:
+    """What the report needs besides the results: names in spec order and the dispersions."""
+    return {
+        "name": spec.name,
+        "description": spec.description,
+        "source": spec.source,
+        "scenarios": list(dict.fromkeys(r.scenario for r in runs)),
+        "arms": spec.arms(),
+        "solvers": list(spec.solvers),
+        "seeds": list(spec.seeds),
+        "samples": spec.samples,
+        "sampling_seed": spec.sampling_seed,
+        "dispersions": {d.name: d.describe() for d in spec.dispersions},
+        "planned_runs": len(runs),
+        "run_ids": [r.run_id for r in runs],
+    }
+
+
+def _fmt_s(s: float) -> str:
+    s = max(0, int(round(s)))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    """A ``distributed.Client`` on a new LocalCluster (``workers`` processes, one thread each)
+    or on the running scheduler at ``scheduler``; closed on the way out."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+            raise CampaignError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT")
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise CampaignError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        try:
+            client.wait_for_workers(1, timeout=30)
+            yield client
+        except TimeoutError:
+            raise CampaignError(f"--scheduler {scheduler}: no worker joined in 30 s") from None
+        finally:
+            client.close()
+        return
+    n = workers or usable_cores()
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=":0", silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (the default number of workers)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def _dashboard(client: Any) -> str | None:
+    """The dashboard address, when the scheduler serves one (it needs bokeh)."""
+    try:
+        link = client.dashboard_link
+    except (KeyError, AttributeError, OSError):
+        return None
+    if not link:
+        return None
+    try:
+        import bokeh  # noqa: F401 - without it a local scheduler serves no dashboard pages
+    except ImportError:
+        return None
+    return str(link)
+
+
+def _flights_per_host(client: Any) -> tuple[tuple[str, int], ...]:
+    per: Counter[str] = Counter()
+    for addr, w in client.scheduler_info()["workers"].items():
+        host = addr.split("://")[-1].rsplit(":", 1)[0]
+        per[host] += int(w.get("nthreads", 1))
+    return tuple(sorted(per.items()))
+
+
+class _KillChildren(WorkerPlugin):
+    """Dask worker plugin: a worker closed mid-flight ends that flight's children (the runner's
+    ``finally`` runs in a thread the closing worker does not wait for)."""
+
+    name = "qball-campaign-kill-children"
+
+    def teardown(self, worker: Any) -> None:
+        import psutil
+
+        for child in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                child.terminate()
+
+
+def failed_record(run: RunSpec, task: FlightTask, reason: str) -> dict[str, Any]:
+    return {
+        "run_id": run.run_id, "scenario": run.scenario, "controller": run.controller,
+        "solver": run.solver, "seed": run.seed, "sample": run.sample,
+        "params": run.params_dict, "status": "failed", "reason": reason, "worker": None,
+        "attempt": task.attempt, "cpus": None, "wall_time_s": None, "metrics": None,
+        "mcap": None,
+    }
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    keep_logs: bool = False,
+    resume: bool = False,
+    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> CampaignOutcome:
+    """Fly every run of ``spec`` not yet in ``out_dir/results.jsonl``; append each result."""
+    out_dir = Path(out_dir).resolve()
+    results = out_dir / RESULTS
+    runs = spec.runs()
+    done_ids = {r["run_id"] for r in read_results(results)} if resume else set()
+    if not resume and results.is_file() and results.stat().st_size > 0:
+        raise CampaignError(f"{results} exists: --resume to go on with it, or another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = campaign_meta(spec, runs)
+    meta["command"] = sys.argv
+    (out_dir / "campaign.json").write_text(json.dumps(meta, indent=2) + "\n")
+    todo = [r for r in runs if r.run_id not in done_ids]
+    skipped = len(runs) - len(todo)
+    say(f"campaign {spec.name}: {len(runs)} runs, {skipped} already in {results}, "
+        f"{len(todo)} to fly")
+    t0 = time.monotonic()
+    counts: Counter[str] = Counter()
+    if not todo:
+        return CampaignOutcome(len(runs), skipped, 0, dict(counts), 0.0, 0, None)
+    with dask_client(workers, scheduler) as client:
+        from distributed import as_completed
+
+        dashboard = _dashboard(client)
+        n_workers = len(client.scheduler_info()["workers"])
+        where = scheduler or "a LocalCluster"
+        say(f"engine: {n_workers} Dask workers on {where}"
+            + (f"; dashboard {dashboard}" if dashboard else ""))
+        with contextlib.suppress(Exception):  # a cluster that refuses plugins still flies
+            client.register_plugin(_KillChildren())
+        per_host = _flights_per_host(client)
+        base = dict(out_dir=str(out_dir), keep_logs=keep_logs, timeout_s=spec.timeout_s,
+                    flights_per_host=per_host)
+        by_key: dict[str, tuple[RunSpec, FlightTask]] = {}
+        first_reason: dict[str, str] = {}
+
+        def submit(run: RunSpec, attempt: int) -> Any:
+            task = FlightTask(run.run_id, run.scenario, run.scenario_ref, run.controller,
+                              run.solver, run.seed, run.sample, run.params, attempt=attempt,
+                              **base)  # type: ignore[arg-type]
+            key = f"flight-{run.run_id}-{attempt}"
+            by_key[key] = (run, task)
+            return client.submit(fly, task, key=key, pure=False, retries=0)
+
+        pending = as_completed([submit(r, 1) for r in todo])
+        n_done = 0
+        with open(results, "a") as out:
+            for fut in pending:
+                run, task = by_key.pop(fut.key)
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - the worker died or the task erred
+                    rec = failed_record(run, task, f"worker: {type(exc).__name__}: {exc}")
+                fut.release()
+                if rec["status"] == "failed" and task.attempt < MAX_ATTEMPTS:
+                    first_reason[run.run_id] = str(rec["reason"])
+                    say(f"  retry {run.scenario} {arm_label(run.controller, run.solver, spec.solvers)} "
+                        f"seed {run.seed} ({run.run_id}): {rec['reason']}")
+                    pending.add(submit(run, task.attempt + 1))
+                    continue
+                rec["attempts"] = task.attempt
+                rec["retry_reason"] = first_reason.pop(run.run_id, None)
+                out.write(json.dumps(rec) + "\n")
+                out.flush()
+                os.fsync(out.fileno())
+                n_done += 1
+                counts[rec["status"]] += 1
+                elapsed = time.monotonic() - t0
+                eta = elapsed / n_done * (len(todo) - n_done)
+                wall = rec.get("wall_time_s")
+                say(f"[{n_done + skipped}/{len(runs)}] {rec['status']:<7} {run.scenario} "
+                    f"{arm_label(run.controller, run.solver, spec.solvers)} seed {run.seed} "
+                    f"({run.run_id}) "
+                    + (f"{wall:.1f} s " if isinstance(wall, int | float) else "")
+                    + f"| ok {counts['ok']} invalid {counts['invalid']} "
+                    f"failed {counts['failed']} | {_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)}")
+    return CampaignOutcome(len(runs), skipped, n_done, dict(counts), time.monotonic() - t0,
+                           n_workers, dashboard)

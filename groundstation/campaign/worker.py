@@ -1,0 +1,221 @@
+"""One campaign run on a Dask worker: a lockstep scenario flight of the real processes.
+
+:func:`fly` writes the scenario with the sampled parameters into a scenario file of its own
+(the runner loads a path as it loads a name), calls :func:`groundstation.scenario.run_scenario`
+(free ports, ``sim-vehicle`` + ``onboard`` started, configured, flown, recorded, metrics from
+the MCAP, children always ended) and returns the result record; it never raises.
+
+CPU placement: the runner puts a lockstep flight's chain (emulator + autopilot) on one core and
+its ground on the others. With several flights at once on one machine each flight gets its own
+share of the cores first (:func:`claim_cpus`, a lock file per share, so two campaigns on one
+machine share out too), and the runner plans within that share: one core each on a 2-core
+machine with 2 workers, where the runner's own plan would put both chains on the same core.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import math
+import os
+import shutil
+import socket
+import tempfile
+import time
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from groundstation.campaign.params import is_sim_param
+from groundstation.campaign.tomlw import dumps
+from groundstation.scenario import (
+    METRIC_KEYS,
+    FlightFailed,
+    FlightInvalid,
+    RunOptions,
+    ScenarioError,
+    run_scenario,
+    scenario_dir,
+)
+
+LOCK_DIR = Path(tempfile.gettempdir()) / "qball-campaign-cpus"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FlightTask:
+    """What a worker needs for one attempt of one run (plain data: Dask pickles it)."""
+
+    run_id: str
+    scenario: str
+    scenario_ref: str
+    controller: str
+    solver: str
+    seed: int
+    sample: int
+    params: tuple[tuple[str, float], ...]
+    out_dir: str  # the campaign directory (absolute; shared by the workers for --keep-logs)
+    keep_logs: bool = False
+    timeout_s: float | None = None
+    attempt: int = 1
+    flights_per_host: tuple[tuple[str, int], ...] = ()  # host -> flights at once there
+
+
+def scenario_source(ref: str) -> Path:
+    """The TOML file of a scenario reference (a shipped name or a path)."""
+    path = Path(ref)
+    return path if path.suffix else scenario_dir() / f"{ref}.toml"
+
+
+def write_dispersed_scenario(ref: str, params: dict[str, float], path: Path) -> Path:
+    """The scenario ``ref`` with ``params`` set in its ``[sim]`` (SIM_*) / ``[onboard]`` tables."""
+    doc: dict[str, Any] = tomllib.loads(scenario_source(ref).read_text())
+    doc.setdefault("name", Path(ref).stem)  # the runner names a nameless file after it
+    for name, value in params.items():
+        doc.setdefault("sim" if is_sim_param(name) else "onboard", {})[name] = float(value)
+    path.write_text(dumps(doc))
+    return path
+
+
+def cpu_shares(cpus: list[int], flights: int) -> list[list[int]]:
+    """``cpus`` cut into ``flights`` contiguous shares; [] when there are fewer cores."""
+    cpus = sorted(cpus)
+    if flights < 2 or len(cpus) < flights:
+        return []
+    size, extra = divmod(len(cpus), flights)
+    out, i = [], 0
+    for k in range(flights):
+        n = size + (1 if k < extra else 0)
+        out.append(cpus[i:i + n])
+        i += n
+    return out
+
+
+@contextlib.contextmanager
+def claim_cpus(flights: int) -> Iterator[tuple[set[int] | None, bool]]:
+    """(cores this flight may use or None for all, whether the runner should pin) for one
+    flight while ``flights`` fly at once on this machine; the calling thread is held to the
+    share (its children inherit it) and given back its cores afterwards."""
+    if not hasattr(os, "sched_getaffinity"):
+        yield None, False
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    if flights < 2:
+        yield None, True  # alone: the runner's own plan (chain on one core, ground the rest)
+        return
+    shares = cpu_shares(cpus, flights)
+    if not shares:
+        yield None, False  # more flights than cores: the runner would stack the chains
+        return
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    for share in shares:
+        f = open(LOCK_DIR / ("cpus-" + "-".join(map(str, share)) + ".lock"), "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        before = set(os.sched_getaffinity(0))
+        try:
+            os.sched_setaffinity(0, set(share))
+            yield set(share), True
+        finally:
+            os.sched_setaffinity(0, before)
+            f.close()  # releases the lock
+        return
+    yield None, False  # every share taken (another campaign here): leave it to the kernel
+
+
+def _json_safe(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None  # JSON has no NaN; a metric that is not a number is no value
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    if hasattr(v, "item"):  # numpy scalar
+        return _json_safe(v.item())
+    return v
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        w = get_worker()
+        return f"{w.name}@{w.address}"
+    except (ImportError, ValueError):  # not on a Dask worker (tests, bench)
+        return f"pid {os.getpid()}@{socket.gethostname()}"
+
+
+def _host() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address.split("://")[-1].rsplit(":", 1)[0])
+    except (ImportError, ValueError):
+        return "127.0.0.1"
+
+
+def fly(task: FlightTask) -> dict[str, Any]:
+    """Fly one attempt of one run; the result record (status ok, invalid or failed)."""
+    t0 = time.monotonic()
+    record: dict[str, Any] = {
+        "run_id": task.run_id,
+        "scenario": task.scenario,
+        "controller": task.controller,
+        "solver": task.solver,
+        "seed": task.seed,
+        "sample": task.sample,
+        "params": dict(task.params),
+        "status": "failed",
+        "reason": "",
+        "worker": _worker_name(),
+        "attempt": task.attempt,
+        "cpus": None,
+        "wall_time_s": None,
+        "metrics": None,
+        "mcap": None,
+    }
+    campaign = Path(task.out_dir)
+    run_dir = campaign / "runs" / task.run_id
+    scratch = Path(tempfile.mkdtemp(prefix=f"campaign-{task.run_id}-"))
+    out_dir = run_dir if task.keep_logs else scratch / "out"
+    result: dict[str, Any] | None = None
+    try:
+        path = write_dispersed_scenario(task.scenario_ref, dict(task.params),
+                                        scratch / f"{task.scenario}.toml")
+        flights = dict(task.flights_per_host).get(_host(), 1)
+        with claim_cpus(flights) as (share, pin):
+            record["cpus"] = None if share is None else sorted(share)
+            opts = RunOptions(controller=task.controller, solver=task.solver, seed=task.seed,
+                              out_dir=out_dir, report=False, progress=None, pin_cpus=pin,
+                              wall_timeout_s=task.timeout_s)
+            try:
+                result = run_scenario(str(path), opts)
+                record["status"] = "ok"
+            except FlightInvalid as exc:  # flew to its end, did not do what it must
+                result = exc.result
+                record["status"] = "invalid"
+                record["reason"] = "; ".join(str(r) for r in result.get("invalid_reasons") or [])
+            except FlightFailed as exc:  # crash, timeout, a child died: the metrics so far
+                result = exc.result
+                record["reason"] = str(exc)
+            except ScenarioError as exc:  # e.g. a parameter refused: nothing flew
+                record["reason"] = str(exc)
+    except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
+        record["reason"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    if result is not None:
+        metrics = {k: result.get(k) for k in METRIC_KEYS}
+        if task.keep_logs and metrics.get("mcap_path"):
+            mcap = Path(str(metrics["mcap_path"]))
+            record["mcap"] = str(mcap.relative_to(campaign)) if mcap.is_relative_to(
+                campaign) else str(mcap)
+        else:
+            metrics["mcap_path"] = None  # removed with the scratch directory
+        record["metrics"] = metrics
+    record["wall_time_s"] = time.monotonic() - t0
+    return _json_safe(record)  # type: ignore[no-any-return]
