@@ -232,6 +232,13 @@ def run_campaign(
 
         pending = as_completed([submit(r, 1) for r in todo])
         n_done = 0
+        if results.is_file() and results.stat().st_size > 0:
+            with open(results, "rb") as f:
+                f.seek(-1, os.SEEK_END)
+                torn = f.read(1) != b"\n"
+            if torn:  # a campaign killed mid-write: start a new line, the torn one is skipped
+                with open(results, "a") as f:
+                    f.write("\n")
         with open(results, "a") as out:
             for fut in pending:
                 run, task = by_key.pop(fut.key)
