@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 from pathlib import Path
 from typing import Annotated
 
@@ -27,7 +28,7 @@ def campaign_list(
     json_out: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
 ) -> None:
     """List the shipped campaign specs (use a name or a TOML path with `campaign run`)."""
-    rows = []
+    rows: list[dict[str, str | int]] = []
     for path in sorted(spec_dir().glob("*.toml")):
         try:
             spec = load_spec(path)
@@ -38,7 +39,7 @@ def campaign_list(
     if json_out:
         typer.echo(json.dumps(rows, indent=2))
         return
-    width = max((len(r["name"]) for r in rows), default=4)
+    width = max((len(str(r["name"])) for r in rows), default=4)
     for r in rows:
         typer.echo(f"{r['name']:<{width}}  {r['runs']:5d} runs  {r['description']}")
 
@@ -71,6 +72,11 @@ def campaign_run(
     except SpecError as exc:
         raise _fail("run", str(exc), 2) from None
     out_dir = out if out is not None else Path("logs") / f"campaign-{spec.name}"
+
+    def _term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt  # SIGTERM as Ctrl-C: the cluster closes, the flights end
+
+    term_before = signal.signal(signal.SIGTERM, _term)
     try:
         outcome = run_campaign(spec, out_dir, workers=workers, scheduler=scheduler,
                                keep_logs=keep_logs, resume=resume,
@@ -82,6 +88,8 @@ def campaign_run(
     except KeyboardInterrupt:
         raise _fail("run", f"interrupted: the finished runs are in {out_dir / 'results.jsonl'}; "
                     "--resume goes on", 130) from None
+    finally:
+        signal.signal(signal.SIGTERM, term_before)
     summary = write_report(out_dir, plots=not no_plots)
     r = summary["runs"]
     typer.echo(f"campaign {spec.name}: flew {outcome.flown} runs in {outcome.wall_time_s:.1f} s "

@@ -44,6 +44,7 @@ class CampaignOutcome:
     wall_time_s: float
     workers: int
     dashboard: str | None
+    flight_wall_s: float = 0.0  # from the first submission to the last result (no start-up)
 
 
 def read_results(path: Path) -> list[dict[str, Any]]:
@@ -185,9 +186,16 @@ def run_campaign(
     scheduler: str | None = None,
     keep_logs: bool = False,
     resume: bool = False,
+    placement: str = "shares",
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
 ) -> CampaignOutcome:
-    """Fly every run of ``spec`` not yet in ``out_dir/results.jsonl``; append each result."""
+    """Fly every run of ``spec`` not yet in ``out_dir/results.jsonl``; append each result.
+
+    ``placement`` "shares" gives each of the flights at once on a machine its own cores
+    (:func:`groundstation.campaign.worker.claim_cpus`); "kernel" leaves them to the scheduler
+    of the operating system (``bench/campaign.py --placement`` compares the two)."""
+    if placement not in ("shares", "kernel"):
+        raise ValueError(f"placement: {placement!r} is not 'shares' or 'kernel'")
     out_dir = Path(out_dir).resolve()
     results = out_dir / RESULTS
     runs = spec.runs()
@@ -218,7 +226,7 @@ def run_campaign(
             client.register_plugin(_KillChildren())
         per_host = _flights_per_host(client)
         base = dict(out_dir=str(out_dir), keep_logs=keep_logs, timeout_s=spec.timeout_s,
-                    flights_per_host=per_host)
+                    flights_per_host=per_host, placement=placement)
         by_key: dict[str, tuple[RunSpec, FlightTask]] = {}
         first_reason: dict[str, str] = {}
 
@@ -230,15 +238,16 @@ def run_campaign(
             by_key[key] = (run, task)
             return client.submit(fly, task, key=key, pure=False, retries=0)
 
+        t_submit = time.monotonic()
         pending = as_completed([submit(r, 1) for r in todo])
         n_done = 0
         if results.is_file() and results.stat().st_size > 0:
-            with open(results, "rb") as f:
-                f.seek(-1, os.SEEK_END)
-                torn = f.read(1) != b"\n"
+            with open(results, "rb") as fb:
+                fb.seek(-1, os.SEEK_END)
+                torn = fb.read(1) != b"\n"
             if torn:  # a campaign killed mid-write: start a new line, the torn one is skipped
-                with open(results, "a") as f:
-                    f.write("\n")
+                with open(results, "a") as ft:
+                    ft.write("\n")
         with open(results, "a") as out:
             for fut in pending:
                 run, task = by_key.pop(fut.key)
@@ -249,8 +258,9 @@ def run_campaign(
                 fut.release()
                 if rec["status"] == "failed" and task.attempt < MAX_ATTEMPTS:
                     first_reason[run.run_id] = str(rec["reason"])
-                    say(f"  retry {run.scenario} {arm_label(run.controller, run.solver, spec.solvers)} "
-                        f"seed {run.seed} ({run.run_id}): {rec['reason']}")
+                    arm = arm_label(run.controller, run.solver, spec.solvers)
+                    say(f"  retry {run.scenario} {arm} seed {run.seed} ({run.run_id}): "
+                        f"{rec['reason']}")
                     pending.add(submit(run, task.attempt + 1))
                     continue
                 rec["attempts"] = task.attempt
@@ -269,5 +279,6 @@ def run_campaign(
                     + (f"{wall:.1f} s " if isinstance(wall, int | float) else "")
                     + f"| ok {counts['ok']} invalid {counts['invalid']} "
                     f"failed {counts['failed']} | {_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)}")
+        flight_wall = time.monotonic() - t_submit
     return CampaignOutcome(len(runs), skipped, n_done, dict(counts), time.monotonic() - t0,
-                           n_workers, dashboard)
+                           n_workers, dashboard, flight_wall)

@@ -163,7 +163,8 @@ def summary_markdown(s: dict[str, Any], plots: list[str]) -> str:
               f"{g['failed']} |" for g in s["groups"]]
     if s["reasons"]:
         lines += ["", "## Invalid and failed runs", "",
-                  "| scenario | arm | status | reason | count | example |", "|---|---|---|---|---|---|"]
+                  "| scenario | arm | status | reason | count | example |",
+                  "|---|---|---|---|---|---|"]
         lines += [f"| {r['scenario']} | {r['arm']} | {r['status']} | {r['reason']} | {r['count']} "
                   f"| {r['example'][:200].replace('|', '/')} |" for r in s["reasons"]]
     lines += ["", "## Metrics over the valid runs", "",

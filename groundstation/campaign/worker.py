@@ -60,6 +60,7 @@ class FlightTask:
     timeout_s: float | None = None
     attempt: int = 1
     flights_per_host: tuple[tuple[str, int], ...] = ()  # host -> flights at once there
+    placement: str = "shares"  # or "kernel": no core shares, no pinning
 
 
 def scenario_source(ref: str) -> Path:
@@ -127,6 +128,11 @@ def claim_cpus(flights: int) -> Iterator[tuple[set[int] | None, bool]]:
     yield None, False  # every share taken (another campaign here): leave it to the kernel
 
 
+@contextlib.contextmanager
+def _unplaced() -> Iterator[tuple[set[int] | None, bool]]:
+    yield None, False
+
+
 def _json_safe(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None  # JSON has no NaN; a metric that is not a number is no value
@@ -187,7 +193,8 @@ def fly(task: FlightTask) -> dict[str, Any]:
         path = write_dispersed_scenario(task.scenario_ref, dict(task.params),
                                         scratch / f"{task.scenario}.toml")
         flights = dict(task.flights_per_host).get(_host(), 1)
-        with claim_cpus(flights) as (share, pin):
+        placement = claim_cpus(flights) if task.placement == "shares" else _unplaced()
+        with placement as (share, pin):
             record["cpus"] = None if share is None else sorted(share)
             opts = RunOptions(controller=task.controller, solver=task.solver, seed=task.seed,
                               out_dir=out_dir, report=False, progress=None, pin_cpus=pin,
@@ -218,4 +225,5 @@ def fly(task: FlightTask) -> dict[str, Any]:
             metrics["mcap_path"] = None  # removed with the scratch directory
         record["metrics"] = metrics
     record["wall_time_s"] = time.monotonic() - t0
-    return _json_safe(record)  # type: ignore[no-any-return]
+    safe: dict[str, Any] = _json_safe(record)
+    return safe

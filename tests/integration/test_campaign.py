@@ -53,7 +53,8 @@ def _records(out: Path) -> dict[str, dict[str, Any]]:
 
 
 @pytest.fixture(scope="module")
-def local_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+def local_run(
+        tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
     out = tmp_path_factory.mktemp("campaign") / "small"
     r = _gcs("run", str(SMALL), "--out", str(out), "--workers", "2", "--keep-logs")
     return out, r

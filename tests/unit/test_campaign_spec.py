@@ -83,7 +83,8 @@ def test_a_valid_spec() -> None:
         ({"sampling_seed": -1}, "sampling_seed:"),
         ({"timeout_s": 0}, "timeout_s:"),
         ({"dispersions": [1]}, "dispersions: must be a table"),
-        ({"dispersions": {"SIM_MAS_KG": {"scale_sd": 0.1}}}, "SIM_MAS_KG.*did you mean SIM_MASS_KG"),
+        ({"dispersions": {"SIM_MAS_KG": {"scale_sd": 0.1}}},
+         "SIM_MAS_KG.*did you mean SIM_MASS_KG"),
         ({"dispersions": {"CTRL_TYPE": {"values": [0, 2]}}}, "dispersions.CTRL_TYPE"),
         ({"dispersions": {"SIM_HOLD": {"values": [0]}}}, "dispersions.SIM_HOLD"),
         ({"dispersions": {"SIM_MASS_KG": 1.5}}, "SIM_MASS_KG: must be a table"),
@@ -98,7 +99,8 @@ def test_a_valid_spec() -> None:
         ({"dispersions": {"SIM_MASS_KG": {"dist": "normal", "mean": 1.4}}}, "missing \\['sd'\\]"),
         ({"dispersions": {"SIM_MASS_KG": {"dist": "normal", "mean": 1.4, "sd": 0.1, "low": 1}}},
          "unknown \\['low'\\]"),
-        ({"dispersions": {"SIM_MASS_KG": {"dist": "normal", "mean": 1.4, "sd": 0}}}, "sd: must be > 0"),
+        ({"dispersions": {"SIM_MASS_KG": {"dist": "normal", "mean": 1.4, "sd": 0}}},
+         "sd: must be > 0"),
         ({"dispersions": {"SIM_MASS_KG": {"dist": "normal", "mean": float("nan"), "sd": 1}}},
          "mean: must be a finite"),
         ({"dispersions": {"SIM_MASS_KG": {"dist": "uniform", "low": 2, "high": 2}}},
@@ -316,3 +318,14 @@ def test_results_reader_skips_a_torn_line(tmp_path: Path) -> None:
                  + json.dumps({"run_id": "a", "status": "ok"}) + "\n" + '{"run_id": "c", "st')
     recs = read_results(p)
     assert [(r["run_id"], r["status"]) for r in recs] == [("a", "ok"), ("b", "ok")]
+
+
+def test_campaign_list_names_the_shipped_specs() -> None:
+    from typer.testing import CliRunner
+
+    from groundstation.cli import app
+
+    r = CliRunner().invoke(app, ["campaign", "list", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = {x["name"]: x["runs"] for x in json.loads(r.output)}
+    assert rows == {"smoke": 8, "thesis": len(list_scenarios()) * 5 * 20}

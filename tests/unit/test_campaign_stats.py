@@ -71,8 +71,8 @@ def test_bootstrap_refusals() -> None:
 
 
 def test_paired_differences() -> None:
-    a = {(1, 0): 5.0, (2, 0): 7.0, (3, 0): None, (4, 0): 1.0}
-    b = {(1, 0): 4.0, (2, 0): 9.0, (3, 0): 2.0, (5, 0): 0.0}
+    a: dict[Any, float | None] = {(1, 0): 5.0, (2, 0): 7.0, (3, 0): None, (4, 0): 1.0}
+    b: dict[Any, float | None] = {(1, 0): 4.0, (2, 0): 9.0, (3, 0): 2.0, (5, 0): 0.0}
     assert paired_differences(a, b) == [1.0, -2.0]  # keys both hold a number, in key order
 
 
@@ -93,9 +93,9 @@ def _rec(sc: str, ctl: str, seed: int, status: str = "ok", **metrics: Any) -> di
 
 def test_summary_counts_stats_and_pairs() -> None:
     mpc = [0.30, 0.32, 0.35, 0.31, 0.40]
-    pid = [0.36, 0.33, 0.41, 0.37, None]  # seed 5: pid invalid
+    pid = [0.36, 0.33, 0.41, 0.37]  # seed 5: pid invalid
     recs = [_rec("square", "mpc", s + 1, rms_tracking_error_m=v) for s, v in enumerate(mpc)]
-    recs += [_rec("square", "pid", s + 1, rms_tracking_error_m=v) for s, v in enumerate(pid[:4])]
+    recs += [_rec("square", "pid", s + 1, rms_tracking_error_m=v) for s, v in enumerate(pid)]
     recs += [_rec("square", "pid", 5, "invalid", rms_tracking_error_m=0.9)]
     recs += [_rec("square", "pid", 6, "failed"), _rec("square", "mpc", 6, "failed")]
     meta = {"name": "t", "scenarios": ["square"], "arms": ["mpc", "pid"], "solvers": ["auto"],
@@ -109,9 +109,9 @@ def test_summary_counts_stats_and_pairs() -> None:
     assert rms["mpc"]["n"] == 5 and rms["mpc"]["mean"] == pytest.approx(np.mean(mpc))
     assert rms["mpc"]["std"] == pytest.approx(np.std(mpc, ddof=1))
     assert rms["pid"]["n"] == 4  # the invalid run's 0.9 is not a result
-    assert rms["pid"]["mean"] == pytest.approx(np.mean(pid[:4]))
+    assert rms["pid"]["mean"] == pytest.approx(np.mean(pid))
     (pair,) = [p for p in s["paired"] if p["metric"] == "rms_tracking_error_m"]
-    d = np.array(mpc[:4]) - np.array(pid[:4])  # seeds 1-4: both valid
+    d = np.array(mpc[:4]) - np.array(pid)  # seeds 1-4: both valid
     assert (pair["a"], pair["b"], pair["n"]) == ("mpc", "pid", 4)
     assert pair["mean"] == pytest.approx(d.mean())
     assert pair["ci95"] == pytest.approx(list(_bootstrap_by_hand(d, 10_000, 0)), abs=1e-12)

@@ -1,0 +1,81 @@
+"""Campaign throughput: runs per minute with 1 and with 2 Dask workers, side by side.
+
+    python bench/campaign.py [--scenario square] [--runs 8] [--repeat 1] [--placement shares]
+
+The same runs (``--scenario`` with mpc and pid, ``--runs / 2`` seeds, the plant's mass
+dispersed as in ``smoke.toml``) fly as a campaign on a LocalCluster of 1 worker and of 2
+workers, alternating when ``--repeat`` > 1 so machine load hits both alike. Runs per minute
+count from the first submission to the last result (the cluster's start-up is shown apart);
+the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machine).
+``--placement kernel`` leaves the flights' processes to the operating system instead of giving
+each flight its own core (the campaign's default, ``shares``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from groundstation.campaign.engine import read_results, run_campaign  # noqa: E402
+from groundstation.campaign.spec import parse_spec  # noqa: E402
+
+TARGET = 1.7
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="square")
+    ap.add_argument("--runs", type=int, default=8, help="flights per campaign (even)")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--placement", choices=("shares", "kernel"), default="shares")
+    args = ap.parse_args()
+    seeds = max(1, args.runs // 2)
+    spec = parse_spec({"name": "bench", "scenarios": [args.scenario],
+                       "controllers": ["mpc", "pid"], "seeds": seeds,
+                       "dispersions": {"SIM_MASS_KG": {"scale_sd": 0.03}}},
+                      "bench/campaign.py", Path.cwd())
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"campaign throughput: {args.scenario} x (mpc, pid) x {seeds} seeds = "
+          f"{2 * seeds} flights per campaign, {cores} cores, placement {args.placement}, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    rows: dict[int, list[dict[str, float]]] = {1: [], 2: []}
+    with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+        for rep in range(args.repeat):
+            for workers in (1, 2):
+                out = Path(tmp) / f"w{workers}-{rep}"
+                o = run_campaign(spec, out, workers=workers, placement=args.placement,
+                                 say=lambda s: None)
+                recs = read_results(out / "results.jsonl")
+                ok = sum(r["status"] == "ok" for r in recs)
+                rows[workers].append({
+                    "flights": o.flown, "ok": ok, "wall": o.wall_time_s,
+                    "startup": o.wall_time_s - o.flight_wall_s, "flight_wall": o.flight_wall_s,
+                    "rpm": 60.0 * o.flown / o.flight_wall_s,
+                    "run_s": statistics.mean(r["wall_time_s"] for r in recs),
+                })
+    print()
+    print("| workers | flights | ok | campaign wall s | cluster start-up s | flying wall s "
+          "| runs/min | mean run wall s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for workers, rs in rows.items():
+        for r in rs:
+            print(f"| {workers} | {r['flights']:.0f} | {r['ok']:.0f} | {r['wall']:.1f} | "
+                  f"{r['startup']:.1f} | {r['flight_wall']:.1f} | {r['rpm']:.1f} | "
+                  f"{r['run_s']:.2f} |")
+    rpm1 = statistics.median(r["rpm"] for r in rows[1])
+    rpm2 = statistics.median(r["rpm"] for r in rows[2])
+    ratio = rpm2 / rpm1
+    print()
+    print(f"runs/min: 1 worker {rpm1:.1f}, 2 workers {rpm2:.1f}: {ratio:.2f}x "
+          f"(target >= {TARGET}x: {'PASS' if ratio >= TARGET else 'FAIL'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
