@@ -53,6 +53,10 @@ def main() -> int:
                                  say=lambda s: None)
                 recs = read_results(out / "results.jsonl")
                 ok = sum(r["status"] == "ok" for r in recs)
+                for r in recs:
+                    if r["status"] != "ok":  # say why: under load a flight can fail
+                        print(f"  {workers} worker(s): {r['status']} {r['controller']} seed "
+                              f"{r['seed']}: {r['reason'][:300]}")
                 rows[workers].append({
                     "flights": o.flown, "ok": ok, "wall": o.wall_time_s,
                     "startup": o.wall_time_s - o.flight_wall_s, "flight_wall": o.flight_wall_s,
