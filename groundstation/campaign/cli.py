@@ -62,11 +62,13 @@ def campaign_run(
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Report without PNGs.")] = False,
 ) -> None:
     """Fly every run of SPEC, append each result to DIR/results.jsonl, then write the report."""
-    from groundstation.campaign.engine import CampaignError, run_campaign
+    from groundstation.campaign.engine import SCHEDULER_SCHEMES, CampaignError, run_campaign
     from groundstation.campaign.report import write_report
 
     if workers is not None and scheduler is not None:
         raise _fail("run", "--workers is for the LocalCluster; a --scheduler has its own", 2)
+    if scheduler is not None and not scheduler.startswith(SCHEDULER_SCHEMES):
+        raise _fail("run", f"--scheduler {scheduler!r}: expected tcp://HOST:PORT", 2)
     try:
         spec = load_spec(spec_file)
     except SpecError as exc:

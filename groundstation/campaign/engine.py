@@ -28,6 +28,7 @@ from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
 from groundstation.campaign.worker import FlightTask, fly
 
 RESULTS = "results.jsonl"
+SCHEDULER_SCHEMES = ("tcp://", "tls://", "ws://", "wss://")
 MAX_ATTEMPTS = 2  # a failed run is tried once more, never dropped
 
 
@@ -97,7 +98,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+        if not scheduler.startswith(SCHEDULER_SCHEMES):
             raise CampaignError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT")
         try:
             client = Client(scheduler, timeout=10)
@@ -202,20 +203,26 @@ def run_campaign(
     done_ids = {r["run_id"] for r in read_results(results)} if resume else set()
     if not resume and results.is_file() and results.stat().st_size > 0:
         raise CampaignError(f"{results} exists: --resume to go on with it, or another --out")
-    out_dir.mkdir(parents=True, exist_ok=True)
     meta = campaign_meta(spec, runs)
     meta["command"] = sys.argv
-    (out_dir / "campaign.json").write_text(json.dumps(meta, indent=2) + "\n")
     todo = [r for r in runs if r.run_id not in done_ids]
     skipped = len(runs) - len(todo)
-    say(f"campaign {spec.name}: {len(runs)} runs, {skipped} already in {results}, "
-        f"{len(todo)} to fly")
+
+    def start() -> None:  # the directory only once the engine is there (or nothing to fly)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "campaign.json").write_text(json.dumps(meta, indent=2) + "\n")
+        say(f"campaign {spec.name}: {len(runs)} runs, {skipped} already in {results}, "
+            f"{len(todo)} to fly")
+
     t0 = time.monotonic()
     counts: Counter[str] = Counter()
     if not todo:
+        start()
         return CampaignOutcome(len(runs), skipped, 0, dict(counts), 0.0, 0, None)
     with dask_client(workers, scheduler) as client:
         from distributed import as_completed
+
+        start()
 
         dashboard = _dashboard(client)
         n_workers = len(client.scheduler_info()["workers"])

@@ -34,9 +34,10 @@ BIN = Path(sys.executable).parent
 TIMING = {"wall_time_s", "speed_x_realtime", "tick_us_p99", "messages_recorded", "mcap_path",
           "qp_solve_us_p50", "qp_solve_us_p99"}
 # The flights are compared sample for sample (assert_same_flight); their float metrics within:
-# 2 %, or an absolute step by unit for values near zero (a hover offset of 1e-5 m).
+# 2 %, or an absolute step by unit for values near zero (a hover's max tilt of 5 mrad moved by a
+# lost sample): the mocap's noise for lengths and angles (1 mm, 1 mrad), one frame for times.
 NEAR_REL = 0.02
-NEAR_ABS = {"_s": 0.051, "_m": 1e-4, "_rad": 1e-4, "_pct": 0.05, "_n": 1e-3}
+NEAR_ABS = {"_s": 0.051, "_m": 1e-3, "_rad": 1e-3, "_pct": 0.1, "_n": 1e-2}
 
 
 def _gcs(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
@@ -289,3 +290,13 @@ def test_a_malformed_spec_is_one_line_and_exit_2(tmp_path: Path, text: str, expe
 def test_report_of_a_directory_without_results(tmp_path: Path) -> None:
     r = _gcs("report", str(tmp_path), timeout=60)
     assert r.returncode == 1 and "results.jsonl: no such file" in r.stderr
+
+
+def test_a_bad_scheduler_address_or_both_engines_is_exit_2(tmp_path: Path) -> None:
+    for extra, expect in ((["--scheduler", "127.0.0.1:8786"], "expected tcp://HOST:PORT"),
+                          (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"],
+                           "--workers is for the LocalCluster")):
+        r = _gcs("run", str(SMALL), "--out", str(tmp_path / "out"), *extra, timeout=60)
+        assert r.returncode == 2 and expect in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists()

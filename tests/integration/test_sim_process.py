@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from qball_common.link import UdpLink, free_udp_port, mavlink
+from sim_vehicle.sim_params import PARAMS
 
 PY = sys.executable
 STOP = [0.6] * 4  # duty 0.06 / 0.1
@@ -157,9 +158,10 @@ def test_param_set_mot1_eff_takes_effect(sim: Any) -> None:
         t = c.frame(t, [1.0] * 4 + [1.0]).time_usec
     assert _roll_rate(c) == 0.0  # symmetric thrust, truth has no noise
     c.link.send(mavlink.MAVLink_param_request_list_message(1, 25))
-    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(15)]
-    assert {v.param_count for v in values} == {15}
-    assert sorted(v.param_index for v in values) == list(range(15))
+    n = len(PARAMS)  # the emulator's table (17 with SIM_KMOT_N and SIM_WMOT_RAD_S)
+    values = [c.until(lambda m: m.get_type() == "PARAM_VALUE") for _ in range(n)]
+    assert {v.param_count for v in values} == {n}
+    assert sorted(v.param_index for v in values) == list(range(n))
     c.link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_MOT1_EFF", 0.5,
                                                   mavlink.MAV_PARAM_TYPE_REAL32))
     pv = c.until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_MOT1_EFF")
