@@ -198,6 +198,18 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
+def _varies(recs: list[dict[str, Any]], m: str) -> bool:
+    vals = {_num((r.get("metrics") or {}).get(m)) for r in recs} - {None}
+    return len(vals) > 1
+
+
+def _layout(fig: Any) -> None:
+    """Fixed spacing (tight_layout takes seconds per figure of many panels)."""
+    h_in = fig.get_figheight()  # 0.6 in for the title above, 0.5 in for the labels below
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.5 / h_in, top=1 - 0.6 / h_in,
+                        hspace=0.6, wspace=0.3)
+
+
 def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Path) -> list[str]:
     """Box + strip plots per scenario, scatter per scenario x dispersed parameter; the paths
     written, relative to ``out_dir``."""
@@ -222,8 +234,7 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
         recs = [r for r in ok if r["scenario"] == sc]
         by_arm = {a: [r for r in recs if arm_label(r["controller"], r["solver"], solvers) == a]
                   for a in arms}
-        metrics = [m for m in METRICS
-                   if any(_num((r.get("metrics") or {}).get(m)) is not None for r in recs)]
+        metrics = [m for m in FLIGHT_METRICS if _varies(recs, m)]  # a flat line says nothing
         if not metrics:
             continue
         cols = min(4, len(metrics))
@@ -247,7 +258,7 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
         for ax in list(axes.flat)[len(metrics):]:
             ax.axis("off")
         fig.suptitle(f"{sc}: valid runs by controller")
-        fig.tight_layout(rect=(0, 0, 1, 0.96))  # room for the title
+        _layout(fig)
         name = f"plots/box-{_safe(sc)}.png"
         fig.savefig(out_dir / name, dpi=80)
         plt.close(fig)
@@ -272,7 +283,7 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
             if handles:
                 fig.legend(handles, labels, loc="upper right", fontsize=8)
             fig.suptitle(f"{sc}: metrics against {p} (valid runs)")
-            fig.tight_layout(rect=(0, 0, 1, 0.96))  # room for the title
+            _layout(fig)
             name = f"plots/scatter-{_safe(sc)}-{_safe(p)}.png"
             fig.savefig(out_dir / name, dpi=80)
             plt.close(fig)
