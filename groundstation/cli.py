@@ -870,14 +870,17 @@ def report(
     json_path: Annotated[str | None, typer.Option("--json",
                                                   help="Write metrics JSON ('-' = stdout).")
                          ] = None,
+    html: Annotated[bool, typer.Option("--html/--no-html",
+                                       help="Also write report.html (offline, interactive).")
+                    ] = True,
 ) -> None:
-    """Plots and the metrics table of a recording."""
+    """Plots, the metrics table and an HTML page of a recording (exit 1 if it holds no flight)."""
     from groundstation.metrics import compute_metrics
     from groundstation.report import write_report
 
     out_dir = out if out is not None else file.with_name(file.stem + "-report")
     metrics = compute_metrics(file)
-    paths = write_report(file, out_dir, metrics=metrics)
+    paths = write_report(file, out_dir, metrics=metrics, html=html, allow_empty=False)
     if json_path == "-":
         _echo_json(metrics)
     else:
@@ -888,7 +891,9 @@ def report(
             typer.echo(f"{key:<40} {text}")
         if json_path is not None:
             Path(json_path).write_text(json.dumps(metrics, indent=2, default=str), encoding="utf-8")
-    typer.echo(f"report: {len(paths)} files in {out_dir}", err=json_path == "-")
+    typer.echo(f"report: {len(paths)} files in {out_dir}"
+               + (f" (open {paths[-1]})" if paths[-1].suffix == ".html" else ""),
+               err=json_path == "-")
 
 
 @log_app.command("info")

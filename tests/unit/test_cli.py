@@ -307,7 +307,7 @@ def test_replay_report_recover_wiring(monkeypatch, tmp_path: Path) -> None:
 
     monkeypatch.setattr(metrics, "compute_metrics", lambda p: {"rms_3d_m": 0.0421, "n": 3})
     monkeypatch.setattr(report, "write_report",
-                        lambda p, d, metrics=None: [Path(d) / "a.png", Path(d) / "b.png"])
+                        lambda p, d, metrics=None, **kw: [Path(d) / "a.png", Path(d) / "b.png"])
     jpath = tmp_path / "m.json"
     result = runner.invoke(app, ["report", str(log), "--out", str(tmp_path / "r"),
                                  "--json", str(jpath)])

@@ -18,7 +18,7 @@ def test_report_files(tmp_path: Path) -> None:
     make_flight(p)
     files = write_report(p, tmp_path / "rep")
     names = [f.name for f in files]
-    assert names == [*PNGS, "metrics.md", "metrics.json"]
+    assert names == [*PNGS, "metrics.md", "metrics.json", "report.html"]
     for f in files[:6]:
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 5000
     js = json.loads((tmp_path / "rep" / "metrics.json").read_text())
