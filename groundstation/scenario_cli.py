@@ -148,6 +148,9 @@ def scenario_run(
     )
     for k in SUMMARY_KEYS:
         typer.echo(f"  {k:<26} {_fmt(result.get(k))}")
+    if not no_report and result.get("mcap_path"):  # where the plots went, not only the log
+        report_dir = Path(str(result["mcap_path"])).with_suffix("")
+        typer.echo(f"  {'report':<26} {report_dir / 'report.html'} (PNGs, metrics.md beside)")
     if failed is not None:
         typer.echo(f"gcs scenario run: error: {failed}", err=True)
         raise typer.Exit(1)
