@@ -58,7 +58,8 @@ param_app = typer.Typer(help="Parameters of the autopilot (--component 1) or emu
 fault_app = typer.Typer(help="Fault injection in the emulator (SIM_* parameters, compid 25).",
                         no_args_is_help=True)
 payload_app = typer.Typer(help="Payload gripper (MAV_CMD_DO_GRIPPER).", no_args_is_help=True)
-log_app = typer.Typer(help="MCAP recordings: summary and recovery.", no_args_is_help=True)
+log_app = typer.Typer(help="MCAP recordings: summary, recovery, tlog conversion.",
+                      no_args_is_help=True)
 app.add_typer(mission_app, name="mission")
 app.add_typer(param_app, name="param")
 app.add_typer(fault_app, name="fault")
@@ -934,6 +935,21 @@ def log_recover(
     rep = logio.recover(file, out_path)
     kept = rep.get("messages", rep.get("message_count", "?")) if isinstance(rep, dict) else "?"
     typer.echo(f"log recover: {kept} messages kept in {out_path}")
+
+
+@log_app.command("convert")
+@_guard("log convert")
+def log_convert(
+    src: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help=".mcap or .tlog")],
+    dst: Annotated[Path, typer.Argument(dir_okay=False, help=".tlog or .mcap")],
+) -> None:
+    """Convert between MCAP and tlog, by extension (MAVLink frames with receive times)."""
+    from groundstation.tlog import convert
+
+    rep = convert(src, dst)
+    extra = ", ".join(f"{v} {k}" for k, v in rep.items() if k not in ("frames", "recorded") and v)
+    typer.echo(f"log convert: {rep['frames']} MAVLink frames to {dst}"
+               + (f" ({extra} left out)" if extra else ""))
 
 
 key_app = typer.Typer(help="MAVLink 2 signing keys.", no_args_is_help=True)
