@@ -109,6 +109,14 @@ def _num(value: Any, digits: int = 3) -> float | None:
     return None if math.isnan(value) else round(value, digits)
 
 
+def wrap_deg(angle_rad: Any) -> float | None:
+    """An angle in degrees wrapped to [-180, 180) (the estimate's yaw is continuous: it keeps
+    counting turns, so 46 turns read +16560 deg unwrapped)."""
+    if angle_rad is None or not math.isfinite(float(angle_rad)):
+        return None
+    return (math.degrees(float(angle_rad)) + 180.0) % 360.0 - 180.0
+
+
 def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> dict[str, Any]:
     """A JSON-ready dict: mode, armed, position, attitude, battery, link (None where unknown).
 
@@ -142,7 +150,7 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
         out["attitude"] = {
             "roll_deg": _num(math.degrees(att.roll), 2),
             "pitch_deg": _num(math.degrees(att.pitch), 2),
-            "yaw_deg": _num(math.degrees(att.yaw), 2),
+            "yaw_deg": _num(wrap_deg(att.yaw), 2),
         }
     else:
         out["attitude"] = None
@@ -179,7 +187,7 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
                 "alt_m": None if tpos is None else _num(-tpos.z),
                 "roll_deg": None if tatt is None else _num(math.degrees(tatt.roll), 2),
                 "pitch_deg": None if tatt is None else _num(math.degrees(tatt.pitch), 2),
-                "yaw_deg": None if tatt is None else _num(math.degrees(tatt.yaw), 2),
+                "yaw_deg": None if tatt is None else _num(wrap_deg(tatt.yaw), 2),
             }
     lq = state.links.get((sysid, compid))
     hb_age = state.age_s(sysid, compid, "HEARTBEAT", now_s)
