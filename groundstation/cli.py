@@ -235,8 +235,11 @@ def status(
     count: Annotated[int, typer.Option(help="With --watch: stop after N refreshes (0 = never).",
                                        min=0)] = 0,
 ) -> None:
-    """Mode, armed, position, attitude, battery and link quality on one screen."""
-    with _session(ctx) as client:
+    """Mode, armed, position, attitude, battery and link quality on one screen (--watch waits
+    for the vehicle, saying so)."""
+    with _session(ctx, wait=not watch) as client:
+        if watch:
+            _wait_for_vehicle(client, _opts(ctx), "status")
         end = time.monotonic() + min(1.0, _opts(ctx).timeout_s)
         while time.monotonic() < end and (
             client.position_ned() is None
@@ -261,6 +264,17 @@ def status(
                 client.spin(interval)
         except KeyboardInterrupt:
             return
+
+
+def _wait_for_vehicle(client: GroundClient, opts: Options, cmd: str) -> None:
+    """Wait for the heartbeat without giving up, one "waiting" line per --timeout on stderr."""
+    while True:
+        try:
+            client.wait_heartbeat(opts.timeout_s)
+            return
+        except ClientError:
+            typer.echo(f"{cmd}: waiting for vehicle {opts.target_sysid} on {opts.link} "
+                       "(Ctrl-C to stop)", err=True)
 
 
 # --- simple commands -----------------------------------------------------------------------
