@@ -435,15 +435,18 @@ def mission_download(
     file: Annotated[Path | None, typer.Argument(dir_okay=False, help="Write QGC WPL 110.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
-    """Download the vehicle's mission to FILE (and/or print it with --json)."""
-    if file is None and not json_out:
-        raise typer.BadParameter("give a FILE or --json", param_hint="FILE")
+    """Download the vehicle's mission to FILE (QGC WPL 110; without FILE: to stdout), and/or
+    print it with --json."""
     with _session(ctx) as client:
         items = client.mission_download()
     if file is not None:
         save_qgc_wpl(file, items)
     if json_out:
         _echo_json([it.to_dict() for it in items])
+    elif file is None:
+        from groundstation.missions import dumps_qgc_wpl
+
+        typer.echo(dumps_qgc_wpl(items), nl=False)
     else:
         typer.echo(f"mission download: {len(items)} items to {file}")
 

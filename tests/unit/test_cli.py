@@ -58,7 +58,6 @@ def test_help_on_every_command(path: list[str]) -> None:
         (["param", "get", "A_VERY_LONG_PARAMETER_NAME"], "1..16"),
         (["param", "set", "X", "abc"], "unable to parse"),
         (["mission", "upload", "/nonexistent/m.waypoints"], "does not exist"),
-        (["mission", "download"], "FILE or --json"),
         (["replay", "/nonexistent.mcap"], "does not exist"),
         (["log", "info"], "Missing argument"),
         (["nosuchcommand"], "No such command"),
