@@ -763,7 +763,15 @@ def record(
         rec.start()
         try:
             client.add_listener(lambda msg, t_ns: rec.record(msg, log_time_ns=t_ns))
-            client.wait_heartbeat(opts.timeout_s)
+            try:
+                client.wait_heartbeat(opts.timeout_s)
+            except ClientError:
+                rec.finish()
+                if rec.recorded == 0:  # nothing came: leave no empty file behind
+                    path.unlink(missing_ok=True)
+                    raise ClientError(f"no vehicle on {opts.link}: nothing recorded, no file "
+                                      f"written") from None
+                raise
             typer.echo(f"record: recording to {path} (Ctrl-C to stop)")
             if params and hasattr(rec, "set_metadata"):
                 for comp in (AUTOPILOT_COMPID, SIM_COMPID):
