@@ -875,8 +875,10 @@ def replay(
         finally:
             watcher_done.set()
     summary = result if isinstance(result, dict) else {}
+    left_out = replay_mod.describe_skipped(summary) if "skipped_derived" in summary else (
+        f"{summary['skipped']} skipped" if summary.get("skipped") else "")
     typer.echo(f"replay: {summary.get('sent', '?')} messages sent to {out}"
-               + (f", {summary['skipped']} skipped" if summary.get("skipped") else ""))
+               + (f", {left_out}" if left_out else ""))
 
 
 def _flatten(prefix: str, obj: Any, out: list[tuple[str, Any]]) -> None:

@@ -25,7 +25,7 @@ from groundstation.schemas import SchemaError, encode_frame, json_to_message
 from qball_common.ids import GCS_COMPID, GCS_SYSID
 from qball_common.link import SigningConfig, UdpLink
 
-__all__ = ["ReplayError", "parse_topic", "replay"]
+__all__ = ["ReplayError", "describe_skipped", "parse_topic", "replay"]
 
 
 class ReplayError(ValueError):
@@ -84,7 +84,10 @@ def replay(
     -------
     dict
         ``sent``, ``skipped`` (topics filtered out or not MAVLink), ``bad`` (stored fields
-        that no longer encode), ``send_failed``, ``loops``, ``wall_s``, ``max_late_s``.
+        that no longer encode), ``send_failed``, ``loops``, ``wall_s``, ``max_late_s``, and
+        ``skipped`` by category: ``skipped_derived`` (the Foxglove channels the recorder
+        derives: not MAVLink, never sent), ``skipped_topics`` (outside ``topics``) and
+        ``skipped_offset`` (before ``start_offset_s``; not in ``skipped``).
     """
     if not rate >= 0:
         raise ReplayError(f"rate must be >= 0, got {rate}")
@@ -97,7 +100,8 @@ def replay(
         raise ReplayError("signing applies to an endpoint string; an open link has its own")
     link = (UdpLink(out, GCS_SYSID, GCS_COMPID, signing=signing).open() if isinstance(out, str)
             else out)
-    counts = {"sent": 0, "skipped": 0, "bad": 0, "send_failed": 0, "loops": 0}
+    counts = {"sent": 0, "skipped": 0, "bad": 0, "send_failed": 0, "loops": 0,
+              "skipped_derived": 0, "skipped_topics": 0, "skipped_offset": 0}
     max_late = 0.0
     t_wall0 = clock()
     try:
@@ -109,12 +113,14 @@ def replay(
                 if first_ns is None:
                     first_ns = log_ns
                 if log_ns - first_ns < start_offset_s * 1e9:
+                    counts["skipped_offset"] += 1
                     continue
                 ids = parse_topic(topic)
                 if ids is None or (
                     topics is not None and not any(fnmatch.fnmatchcase(topic, p) for p in topics)
                 ):
                     counts["skipped"] += 1
+                    counts["skipped_derived" if ids is None else "skipped_topics"] += 1
                     continue
                 try:
                     msg = json_to_message(ids[2], fields)
@@ -161,3 +167,19 @@ def replay(
 
 def _done(counts: dict[str, int], wall_s: float, max_late_s: float) -> dict[str, Any]:
     return {**counts, "wall_s": wall_s, "max_late_s": max_late_s}
+
+
+def describe_skipped(summary: dict[str, Any]) -> str:
+    """What the replay left out, by category, e.g. ``"8690 skipped: 8690 derived Foxglove
+    messages (not MAVLink)"``; empty when nothing was."""
+    parts = []
+    for key, what in (("skipped_derived", "derived Foxglove messages (not MAVLink)"),
+                      ("skipped_topics", "outside --topics"),
+                      ("skipped_offset", "before --start-offset")):
+        if summary.get(key):
+            parts.append(f"{summary[key]} {what}")
+    if summary.get("bad"):
+        parts.append(f"{summary['bad']} whose stored fields no longer encode")
+    total = sum(int(summary.get(k) or 0) for k in ("skipped_derived", "skipped_topics",
+                                                   "skipped_offset", "bad"))
+    return f"{total} not sent: " + "; ".join(parts) if parts else ""
