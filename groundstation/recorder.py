@@ -38,7 +38,7 @@ import struct
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -252,6 +252,14 @@ class McapRecorder:
         Lean paths that write the same file: JSON from the wire values of messages the
         client's ``FrameDecoder`` built, and a leaner MCAP ``add_message``. False runs the
         general encoder and the library's writer for everything (the benchmark's baseline).
+    derivers : sequence, optional
+        More derived channels: objects with ``feed(msg, t_ns) -> [(topic, schema name,
+        schema JSON, message JSON)]`` (e.g. :class:`groundstation.scene.SceneDeriver`), called
+        on the writer thread after each MAVLink message.
+    taps : sequence, optional
+        ``tap(topic, schema name, schema JSON, message JSON, log_time_ns)`` for every message
+        written, MAVLink and derived (e.g. :class:`groundstation.live.LiveView`); a tap that
+        raises is counted in ``tap_errors`` and the recording goes on.
     """
 
     def __init__(
@@ -264,6 +272,8 @@ class McapRecorder:
         derived: bool = True,
         compression: str = "zstd",
         fast: bool = True,
+        derivers: Sequence[Any] = (),
+        taps: Sequence[Callable[[str, str, bytes, bytes, int], None]] = (),
     ) -> None:
         if not flush_interval_s > 0:
             raise RecorderError(f"flush_interval_s must be > 0, got {flush_interval_s}")
@@ -285,6 +295,10 @@ class McapRecorder:
         self.derived = derived
         self.fast = fast
         self._compression = comp[compression]
+        self._derivers = list(derivers)
+        self._taps = list(taps)
+        self._schema_data: dict[str, bytes] = {}
+        self.tap_errors = 0
         self._queue: collections.deque[Any] = collections.deque()
         self._thread: threading.Thread | None = None
         self._writer: Writer | None = None
@@ -475,8 +489,20 @@ class McapRecorder:
         self._writer.add_message(cid, t_ns, data, t_ns, msg.get_seq())
         self.recorded += 1
         self.counts[topic] += 1
+        if self._taps:
+            self._tap(topic, f"mavlink.{name}", schema_bytes_for(name), data, t_ns)
         if self.derived:
             self._derive(name, sysid, compid, msg, t_ns)
+            for deriver in self._derivers:
+                for d_topic, d_schema, d_schema_data, d_data in deriver.feed(msg, t_ns):
+                    self._emit_bytes(d_topic, d_schema, d_data, t_ns, d_schema_data)
+
+    def _tap(self, topic: str, schema: str, schema_data: bytes, data: bytes, t_ns: int) -> None:
+        for tap in self._taps:
+            try:
+                tap(topic, schema, schema_data, data, t_ns)
+            except Exception:  # noqa: BLE001 - a viewer's failure must not end the recording
+                self.tap_errors += 1
 
     # -- derived Foxglove channels ---------------------------------------------------------
     def _emit(self, topic: str, schema: str, obj: dict[str, Any], t_ns: int) -> None:
@@ -558,14 +584,20 @@ class McapRecorder:
                          pose.encode(), t_ns)
         self._emit_bytes("/tf", "foxglove.FrameTransform", tf.encode(), t_ns)
 
-    def _emit_bytes(self, topic: str, schema: str, data: bytes, t_ns: int) -> None:
+    def _emit_bytes(self, topic: str, schema: str, data: bytes, t_ns: int,
+                    schema_data: bytes | None = None) -> None:
         key = ("derived", topic)
         cid = self._channels.get(key)
         if cid is None:
-            cid = self._channel(key, topic, schema, json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
+            if schema_data is None:
+                schema_data = json.dumps(FOXGLOVE_SCHEMAS[schema]).encode()
+            self._schema_data[topic] = schema_data
+            cid = self._channel(key, topic, schema, schema_data)
         assert self._writer is not None
         self._writer.add_message(cid, t_ns, data, t_ns, 0)
         self.derived_written += 1
+        if self._taps:
+            self._tap(topic, schema, self._schema_data[topic], data, t_ns)
 
     def _emit_horizon(self, t_ns: int) -> None:
         axes = []
