@@ -119,7 +119,9 @@ def tlog_to_mcap(tlog_path: str | Path, mcap_path: str | Path) -> dict[str, int]
 
     counts = {"frames": 0, "unknown": 0, "bad": 0, "skipped_bytes": 0}
     meta = {"source": {"tlog": str(tlog_path), "converter": "gcs log convert"}}
-    rec = McapRecorder(mcap_path, metadata=meta)
+    from groundstation.scene import SceneDeriver
+
+    rec = McapRecorder(mcap_path, metadata=meta, derivers=[SceneDeriver()])  # as `gcs record`
     rec.start()
     queue = getattr(rec, "_queue", None)  # back-pressure: the recorder's queue drops when full
     try:

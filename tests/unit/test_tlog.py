@@ -87,8 +87,12 @@ def test_round_trip_keeps_every_mavlink_frame(tmp_path: Path) -> None:
     assert len(before) == exported["frames"] == imported["frames"] > 1000
     assert after == before  # topic, receive time (us) and the frame: ids, seq, payload
     a, b = log_info(log), log_info(back)
-    assert a["schemas"] == b["schemas"]  # the same channels, schemas and derived channels
-    assert a["topics"] == b["topics"]
+    mav_a = {t: n for t, n in a["schemas"].items() if t.startswith("/mavlink/")}
+    mav_b = {t: n for t, n in b["schemas"].items() if t.startswith("/mavlink/")}
+    assert mav_a == mav_b  # the same MAVLink channels and schemas
+    # the recorder's derived channels, plus the scene channels `gcs record` also writes
+    assert set(a["schemas"].items()) <= set(b["schemas"].items())
+    assert {"/scene/trail", "/scene/fence", "/reference/pose"} <= set(b["schemas"])
 
 
 def test_report_and_replay_take_a_converted_tlog(tmp_path: Path) -> None:
