@@ -750,16 +750,22 @@ def record(
                    ] = None,
     duration: Annotated[float, typer.Option(min=0.0, help="Seconds; 0 = until Ctrl-C.")] = 0.0,
     params: Annotated[bool, typer.Option(help="Store the parameters as metadata.")] = True,
+    live: Annotated[bool, typer.Option("--live/--no-live", help="Also serve the channels to "
+                                       "Foxglove over WebSocket while recording.")] = False,
+    live_port: Annotated[int, typer.Option("--live-port", min=0, max=65535,
+                                           help="Port of --live (0 = any free one).")] = 8765,
 ) -> None:
-    """Record every MAVLink message seen on the link to MCAP."""
+    """Record every MAVLink message seen on the link to MCAP (plus the Foxglove scene)."""
+    from groundstation.live import recorder_extras
     from groundstation.recorder import McapRecorder
 
     path = out if out is not None else _default_log_path("gcs")
     path.parent.mkdir(parents=True, exist_ok=True)
     opts = _opts(ctx)
     meta = {"vehicle": {"sysid": opts.target_sysid, "link": opts.link, "recorder": "gcs record"}}
-    with _session(ctx, wait=False) as client, _Stop() as stopper:
-        rec = McapRecorder(path, metadata=meta)
+    extras = recorder_extras(None, live_port if live else None, typer.echo)
+    with _session(ctx, wait=False) as client, _Stop() as stopper, contextlib.closing(extras):
+        rec = McapRecorder(path, metadata=meta, derivers=extras.derivers, taps=extras.taps)
         rec.start()
         try:
             client.add_listener(lambda msg, t_ns: rec.record(msg, log_time_ns=t_ns))

@@ -292,6 +292,7 @@ class RunOptions:
     progress: Callable[[str], None] | None = None
     signing_key: str | Path | None = None  # MAVLink 2 key file (mode 0600) for onboard + runner
     pin_cpus: bool = True  # lockstep: sim-vehicle + onboard on one core, the ground on the rest
+    live_port: int | None = None  # serve the recording to Foxglove on this port (0 = any free)
 
 
 def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | None:
@@ -476,7 +477,11 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     affinity_before: dict[int, set[int]] = {}
     if plan is not None:
         metadata["scenario"]["cpus"] = {"chain": sorted(plan[0]), "ground": sorted(plan[1])}
-    recorder = McapRecorder(mcap_path, metadata=metadata)
+    from groundstation.live import recorder_extras  # scene channels; live view if asked
+
+    extras = recorder_extras(metadata["mission"]["qgc_wpl"], opts.live_port, opts.progress)
+    recorder = McapRecorder(mcap_path, metadata=metadata, derivers=extras.derivers,
+                            taps=extras.taps)
     link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190, signing=signing)
     wall0 = time.monotonic()
     failure: str | None = None
@@ -569,6 +574,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         children.close()
         link.close()
         recorder.finish()
+        extras.close()
         _restore_thread_affinity(affinity_before)
         if term_before is not None:
             signal.signal(signal.SIGTERM, term_before)

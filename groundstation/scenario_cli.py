@@ -90,6 +90,10 @@ def scenario_run(
         Path | None, typer.Option("--metrics-json", help="Write the metrics here.")
     ] = None,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the PNG report.")] = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve the recording to Foxglove over "
+                                       "WebSocket while flying.")] = False,
+    live_port: Annotated[int, typer.Option("--live-port", min=0, max=65535,
+                                           help="Port of --live (0 = any free one).")] = 8765,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines.")] = False,
     signing_key: Annotated[
         Path | None,
@@ -128,6 +132,7 @@ def scenario_run(
         progress=None if quiet else (lambda s: typer.echo(s, err=True)),
         signing_key=signing_key,
         pin_cpus=pin_cpus,
+        live_port=live_port if live else None,
     )
     failed: str | None = None
     try:
@@ -137,7 +142,7 @@ def scenario_run(
     except SigningSetupError as exc:  # a usage error: nothing was started
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(2) from None
-    except ScenarioError as exc:
+    except (ScenarioError, OSError) as exc:  # OSError: e.g. the --live port is taken
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(1) from None
     if metrics_json is not None:

@@ -1,0 +1,118 @@
+"""A live Foxglove view: the recorder's channels served over the Foxglove WebSocket protocol.
+
+:class:`LiveView` is a recorder tap (``McapRecorder(taps=[view])``): every message the recorder
+writes to the MCAP, MAVLink and derived alike, is also logged on a ``foxglove-sdk`` channel of
+the same topic, schema name, schema and JSON, at the same log time. Foxglove connects to
+``ws://HOST:PORT`` (Open connection > Foxglove WebSocket). The server has its own
+``foxglove.Context``, so nothing else in the process logs to it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["DEFAULT_PORT", "LiveView", "RecorderExtras", "recorder_extras"]
+
+DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
+
+
+class LiveView:
+    """The WebSocket server and one channel per recorded topic.
+
+    Parameters
+    ----------
+    port : int
+        TCP port to listen on (0 = any free one; :attr:`port` tells which).
+    host : str
+        Address to bind; loopback by default (the link is not authenticated).
+    """
+
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> None:
+        self.host, self.requested_port = host, port
+        self._server: Any = None
+        self._context: Any = None
+        self._channels: dict[str, Any] = {}
+        self.logged = 0
+
+    def start(self) -> LiveView:
+        """Start serving; OSError if the port cannot be had (e.g. taken)."""
+        import foxglove
+
+        self._context = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(name="qball-mpc gcs", host=self.host,
+                                                 port=self.requested_port,
+                                                 context=self._context)
+        except Exception as exc:  # the SDK's own error type: one clear line instead
+            raise OSError(f"live view: cannot serve on {self.host}:{self.requested_port}: "
+                          f"{exc}") from exc
+        return self
+
+    @property
+    def port(self) -> int:
+        """The port served on (after :meth:`start`)."""
+        if self._server is None:
+            raise RuntimeError("LiveView not started")
+        return int(self._server.port)
+
+    def __call__(self, topic: str, schema_name: str, schema: bytes, data: bytes,
+                 log_time_ns: int) -> None:
+        """Recorder tap: log ``data`` on ``topic`` (the channel is made on first use)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            import foxglove
+
+            ch = foxglove.Channel(topic, message_encoding="json", context=self._context,
+                                  schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
+                                                         data=schema))
+            self._channels[topic] = ch
+        ch.log(data, log_time=int(log_time_ns))
+        self.logged += 1
+
+    def stop(self) -> None:
+        """Close the channels and stop the server. Idempotent."""
+        for ch in self._channels.values():
+            ch.close()
+        self._channels.clear()
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    def __enter__(self) -> LiveView:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+@dataclasses.dataclass
+class RecorderExtras:
+    """What a recording adds to :class:`~groundstation.recorder.McapRecorder`: the scene
+    deriver and, with ``--live``, the started :class:`LiveView` as a tap."""
+
+    derivers: list[Any]
+    taps: list[Any]
+    view: LiveView | None = None
+
+    def close(self) -> None:
+        """Stop the live view (after the recorder's ``finish``). Idempotent."""
+        if self.view is not None:
+            self.view.stop()
+
+
+def recorder_extras(mission_wpl: str | None = None, live_port: int | None = None,
+                    say: Callable[[str], None] | None = None) -> RecorderExtras:
+    """The scene channels always (mission from ``mission_wpl`` when given) and a live view on
+    ``live_port`` when it is not None (0 = any free port); ``say`` gets the address line."""
+    from groundstation.scene import SceneDeriver, mission_from_wpl
+
+    derivers: list[Any] = [SceneDeriver(mission_from_wpl(mission_wpl) if mission_wpl else None)]
+    if live_port is None:
+        return RecorderExtras(derivers, [])
+    view = LiveView(live_port).start()
+    if say is not None:
+        say(f"live: Foxglove WebSocket on ws://{view.host}:{view.port} "
+            "(Foxglove: Open connection, Foxglove WebSocket)")
+    return RecorderExtras(derivers, [view], view)
