@@ -5,6 +5,10 @@ writes to the MCAP, MAVLink and derived alike, is also logged on a ``foxglove-sd
 the same topic, schema name, schema and JSON, at the same log time. Foxglove connects to
 ``ws://HOST:PORT`` (Open connection > Foxglove WebSocket). The server has its own
 ``foxglove.Context``, so nothing else in the process logs to it.
+
+The scene channels (``/scene/...``) change seldom (the mission and fence are re-sent every 2 s
+of receive time), so their last message is latched: it is sent again when a client subscribes,
+and a viewer that joins mid-flight draws the mission at once.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from typing import Any
 __all__ = ["DEFAULT_PORT", "LiveView", "RecorderExtras", "recorder_extras"]
 
 DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
+LATCHED_PREFIXES = ("/scene/",)  # topics whose last message a new subscriber gets at once
 
 
 class LiveView:
@@ -34,17 +39,26 @@ class LiveView:
         self._server: Any = None
         self._context: Any = None
         self._channels: dict[str, Any] = {}
+        self._latched: dict[str, tuple[bytes, int]] = {}
         self.logged = 0
+        self.resent = 0
 
     def start(self) -> LiveView:
         """Start serving; OSError if the port cannot be had (e.g. taken)."""
         import foxglove
+        from foxglove.websocket import ServerListener
+
+        view = self
+
+        class _Latch(ServerListener):  # the SDK's listener protocol, other callbacks default
+            def on_subscribe(self, client: Any, channel: Any) -> None:
+                view.on_subscribe(client, channel)
 
         self._context = foxglove.Context()
         try:
             self._server = foxglove.start_server(name="qball-mpc gcs", host=self.host,
                                                  port=self.requested_port,
-                                                 context=self._context)
+                                                 context=self._context, server_listener=_Latch())
         except Exception as exc:  # the SDK's own error type: one clear line instead
             raise OSError(f"live view: cannot serve on {self.host}:{self.requested_port}: "
                           f"{exc}") from exc
@@ -70,6 +84,16 @@ class LiveView:
             self._channels[topic] = ch
         ch.log(data, log_time=int(log_time_ns))
         self.logged += 1
+        if topic.startswith(LATCHED_PREFIXES):
+            self._latched[topic] = (data, int(log_time_ns))
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        """Server listener: a new subscriber of a latched topic gets its last message."""
+        last = self._latched.get(channel.topic)
+        ch = self._channels.get(channel.topic)
+        if last is not None and ch is not None:
+            ch.log(last[0], log_time=last[1])
+            self.resent += 1
 
     def stop(self) -> None:
         """Close the channels and stop the server. Idempotent."""

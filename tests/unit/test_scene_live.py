@@ -120,10 +120,10 @@ def _client_messages(port: int, want: set[str], seconds: float) -> dict[str, lis
     """Subscribe to ``want`` as a Foxglove client would and decode what arrives."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     got: dict[str, list[dict]] = {}
     deadline = time.monotonic() + seconds
-    from websockets.typing import Subprotocol
 
     with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
                  open_timeout=5) as ws:
@@ -138,8 +138,11 @@ def _client_messages(port: int, want: set[str], seconds: float) -> dict[str, lis
                 break
             if isinstance(m, str):
                 op = json.loads(m)
-                if op["op"] == "advertise":
-                    new = [c for c in op["channels"] if c["topic"] in want]
+                if op["op"] == "status":  # the server's complaints, shown if a check fails
+                    got.setdefault("_status", []).append(op)
+                elif op["op"] == "advertise":
+                    # a channel advertised twice (on connect and as it is made) is subscribed once
+                    new = [c for c in op["channels"] if c["topic"] in want and c["id"] not in subs]
                     for c in new:
                         subs[c["id"]] = c["topic"]
                         assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
@@ -147,7 +150,7 @@ def _client_messages(port: int, want: set[str], seconds: float) -> dict[str, lis
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                             {"id": c["id"], "channelId": c["id"]} for c in new]}))
             else:
-                opcode, sub, _log_ns = struct.unpack_from("<BIQ", m)
+                opcode, sub, _log_ns = struct.unpack_from("<BIQ", m)  # MessageData header
                 if opcode == 1 and sub in subs:  # MessageData
                     got.setdefault(subs[sub], []).append(json.loads(m[13:]))
     return got
@@ -198,3 +201,17 @@ def test_layout_names_only_channels_and_fields_the_recorder_writes() -> None:
             name = parts[4]
             assert field in json.loads(schema_bytes_for(name))["properties"], (key, path)
     assert "{" not in json.dumps(sorted(derived))  # the names themselves are plain topics
+
+
+def test_live_view_latches_the_scene_for_a_late_subscriber() -> None:
+    view = LiveView(0).start()
+    try:
+        scene = scene_schema_bytes()
+        view("/scene/mission", "foxglove.SceneUpdate", scene, b'{"entities":[],"deletions":[]}', T0)
+        view("/mavlink/1/1/HEARTBEAT", "mavlink.HEARTBEAT", schema_bytes_for("HEARTBEAT"),
+             b'{"type":2}', T0)  # not latched: sent once, before anyone listened
+        got = _client_messages(view.port, {"/scene/mission", "/mavlink/1/1/HEARTBEAT"}, 3.0)
+    finally:
+        view.stop()
+    assert got["/scene/mission"] == [{"entities": [], "deletions": []}] and view.resent == 1
+    assert "/mavlink/1/1/HEARTBEAT" not in got
