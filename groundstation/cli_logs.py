@@ -17,7 +17,8 @@ from groundstation.cli_base import JsonOpt, echo_json, endpoint, guard, options,
 from groundstation.client import ClientError
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID
 
-log_app = typer.Typer(help="MCAP recordings: summary and recovery.", no_args_is_help=True)
+log_app = typer.Typer(help="MCAP recordings: summary, recovery, tlog conversion.",
+                      no_args_is_help=True)
 
 
 # --- recording, replay, report, logs ---------------------------------------------------------
@@ -61,20 +62,36 @@ def record(
                    ] = None,
     duration: Annotated[float, typer.Option(min=0.0, help="Seconds; 0 = until Ctrl-C.")] = 0.0,
     params: Annotated[bool, typer.Option(help="Store the parameters as metadata.")] = True,
+    live: Annotated[bool, typer.Option("--live/--no-live", help="Also serve the channels to "
+                                       "Foxglove over WebSocket while recording.")] = False,
+    live_port: Annotated[int, typer.Option("--live-port", min=0, max=65535,
+                                           help="Port of --live (0 = any free one).")] = 8765,
 ) -> None:
-    """Record every MAVLink message seen on the link to MCAP."""
+    """Record every MAVLink message seen on the link to MCAP (plus the Foxglove scene)."""
+    import contextlib
+
+    from groundstation.live import recorder_extras
     from groundstation.recorder import McapRecorder
 
     path = out if out is not None else _default_log_path("gcs")
     path.parent.mkdir(parents=True, exist_ok=True)
     opts = options(ctx)
     meta = {"vehicle": {"sysid": opts.target_sysid, "link": opts.link, "recorder": "gcs record"}}
-    with session(ctx, wait=False) as client, _Stop() as stopper:
-        rec = McapRecorder(path, metadata=meta)
+    extras = recorder_extras(None, live_port if live else None, typer.echo)
+    with session(ctx, wait=False) as client, _Stop() as stopper, contextlib.closing(extras):
+        rec = McapRecorder(path, metadata=meta, derivers=extras.derivers, taps=extras.taps)
         rec.start()
         try:
             client.add_listener(lambda msg, t_ns: rec.record(msg, log_time_ns=t_ns))
-            client.wait_heartbeat(opts.timeout_s)
+            try:
+                client.wait_heartbeat(opts.timeout_s)
+            except ClientError:
+                rec.finish()
+                if rec.recorded == 0:  # nothing came: leave no empty file behind
+                    path.unlink(missing_ok=True)
+                    raise ClientError(f"no vehicle on {opts.link}: nothing recorded, no file "
+                                      f"written") from None
+                raise
             typer.echo(f"record: recording to {path} (Ctrl-C to stop)")
             if params and hasattr(rec, "set_metadata"):
                 for comp in (AUTOPILOT_COMPID, SIM_COMPID):
@@ -163,8 +180,10 @@ def replay(
         finally:
             watcher_done.set()
     summary = result if isinstance(result, dict) else {}
+    left_out = replay_mod.describe_skipped(summary) if "skipped_derived" in summary else (
+        f"{summary['skipped']} skipped" if summary.get("skipped") else "")
     typer.echo(f"replay: {summary.get('sent', '?')} messages sent to {out}"
-               + (f", {summary['skipped']} skipped" if summary.get("skipped") else ""))
+               + (f", {left_out}" if left_out else ""))
 
 
 def _flatten(prefix: str, obj: Any, out: list[tuple[str, Any]]) -> None:
@@ -183,14 +202,17 @@ def report(
     json_path: Annotated[str | None, typer.Option("--json",
                                                   help="Write metrics JSON ('-' = stdout).")
                          ] = None,
+    html: Annotated[bool, typer.Option("--html/--no-html",
+                                       help="Also write report.html (offline, interactive).")
+                    ] = True,
 ) -> None:
-    """Plots and the metrics table of a recording."""
+    """Plots, the metrics table and an HTML page of a recording (exit 1 if it holds no flight)."""
     from groundstation.metrics import compute_metrics
     from groundstation.report import write_report
 
     out_dir = out if out is not None else file.with_name(file.stem + "-report")
     metrics = compute_metrics(file)
-    paths = write_report(file, out_dir, metrics=metrics)
+    paths = write_report(file, out_dir, metrics=metrics, html=html, allow_empty=False)
     if json_path == "-":
         echo_json(metrics)
     else:
@@ -201,7 +223,9 @@ def report(
             typer.echo(f"{key:<40} {text}")
         if json_path is not None:
             Path(json_path).write_text(json.dumps(metrics, indent=2, default=str), encoding="utf-8")
-    typer.echo(f"report: {len(paths)} files in {out_dir}", err=json_path == "-")
+    typer.echo(f"report: {len(paths)} files in {out_dir}"
+               + (f" (open {paths[-1]})" if paths[-1].suffix == ".html" else ""),
+               err=json_path == "-")
 
 
 @log_app.command("info")
@@ -242,3 +266,18 @@ def log_recover(
     rep = logio.recover(file, out_path)
     kept = rep.get("messages", rep.get("message_count", "?")) if isinstance(rep, dict) else "?"
     typer.echo(f"log recover: {kept} messages kept in {out_path}")
+
+
+@log_app.command("convert")
+@guard("log convert")
+def log_convert(
+    src: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help=".mcap or .tlog")],
+    dst: Annotated[Path, typer.Argument(dir_okay=False, help=".tlog or .mcap")],
+) -> None:
+    """Convert between MCAP and tlog, by extension (MAVLink frames with receive times)."""
+    from groundstation.tlog import convert
+
+    rep = convert(src, dst)
+    extra = ", ".join(f"{v} {k}" for k, v in rep.items() if k not in ("frames", "recorded") and v)
+    typer.echo(f"log convert: {rep['frames']} MAVLink frames to {dst}"
+               + (f" ({extra} left out)" if extra else ""))

@@ -11,8 +11,8 @@ from typing import Annotated
 
 import typer
 
-from groundstation.cli_base import JsonOpt, guard, options, say, session
-from groundstation.client import ClientError
+from groundstation.cli_base import JsonOpt, Options, guard, options, say, session
+from groundstation.client import ClientError, GroundClient
 from groundstation.status import format_status, snapshot
 from qball_common.ids import MODES
 
@@ -31,8 +31,11 @@ def status(
     count: Annotated[int, typer.Option(help="With --watch: stop after N refreshes (0 = never).",
                                        min=0)] = 0,
 ) -> None:
-    """Mode, armed, position, attitude, battery and link quality on one screen."""
-    with session(ctx) as client:
+    """Mode, armed, position, attitude, battery and link quality on one screen (--watch waits
+    for the vehicle, saying so)."""
+    with session(ctx, wait=not watch) as client:
+        if watch:
+            _wait_for_vehicle(client, options(ctx), "status")
         end = time.monotonic() + min(1.0, options(ctx).timeout_s)
         while time.monotonic() < end and (
             client.position_ned() is None
@@ -57,6 +60,17 @@ def status(
                 client.spin(interval)
         except KeyboardInterrupt:
             return
+
+
+def _wait_for_vehicle(client: GroundClient, opts: Options, cmd: str) -> None:
+    """Wait for the heartbeat without giving up, one "waiting" line per --timeout on stderr."""
+    while True:
+        try:
+            client.wait_heartbeat(opts.timeout_s)
+            return
+        except ClientError:
+            typer.echo(f"{cmd}: waiting for vehicle {opts.target_sysid} on {opts.link} "
+                       "(Ctrl-C to stop)", err=True)
 
 
 # --- simple commands -----------------------------------------------------------------------

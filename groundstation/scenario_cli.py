@@ -90,6 +90,10 @@ def scenario_run(
         Path | None, typer.Option("--metrics-json", help="Write the metrics here.")
     ] = None,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the PNG report.")] = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve the recording to Foxglove over "
+                                       "WebSocket while flying.")] = False,
+    live_port: Annotated[int, typer.Option("--live-port", min=0, max=65535,
+                                           help="Port of --live (0 = any free one).")] = 8765,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines.")] = False,
     signing_key: Annotated[
         Path | None,
@@ -128,6 +132,7 @@ def scenario_run(
         progress=None if quiet else (lambda s: typer.echo(s, err=True)),
         signing_key=signing_key,
         pin_cpus=pin_cpus,
+        live_port=live_port if live else None,
     )
     failed: str | None = None
     try:
@@ -137,7 +142,7 @@ def scenario_run(
     except SigningSetupError as exc:  # a usage error: nothing was started
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(2) from None
-    except ScenarioError as exc:
+    except (ScenarioError, OSError) as exc:  # OSError: e.g. the --live port is taken
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(1) from None
     if metrics_json is not None:
@@ -148,6 +153,9 @@ def scenario_run(
     )
     for k in SUMMARY_KEYS:
         typer.echo(f"  {k:<26} {_fmt(result.get(k))}")
+    if not no_report and result.get("mcap_path"):  # where the plots went, not only the log
+        report_dir = Path(str(result["mcap_path"])).with_suffix("")
+        typer.echo(f"  {'report':<26} {report_dir / 'report.html'} (PNGs, metrics.md beside)")
     if failed is not None:
         typer.echo(f"gcs scenario run: error: {failed}", err=True)
         raise typer.Exit(1)

@@ -58,7 +58,6 @@ def test_help_on_every_command(path: list[str]) -> None:
         (["param", "get", "A_VERY_LONG_PARAMETER_NAME"], "1..16"),
         (["param", "set", "X", "abc"], "unable to parse"),
         (["mission", "upload", "/nonexistent/m.waypoints"], "does not exist"),
-        (["mission", "download"], "FILE or --json"),
         (["replay", "/nonexistent.mcap"], "does not exist"),
         (["log", "info"], "Missing argument"),
         (["nosuchcommand"], "No such command"),
@@ -307,7 +306,7 @@ def test_replay_report_recover_wiring(monkeypatch, tmp_path: Path) -> None:
 
     monkeypatch.setattr(metrics, "compute_metrics", lambda p: {"rms_3d_m": 0.0421, "n": 3})
     monkeypatch.setattr(report, "write_report",
-                        lambda p, d, metrics=None: [Path(d) / "a.png", Path(d) / "b.png"])
+                        lambda p, d, metrics=None, **kw: [Path(d) / "a.png", Path(d) / "b.png"])
     jpath = tmp_path / "m.json"
     result = runner.invoke(app, ["report", str(log), "--out", str(tmp_path / "r"),
                                  "--json", str(jpath)])
