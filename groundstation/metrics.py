@@ -25,6 +25,11 @@ time of the last one is that same instant, counted once.
   ``sp`` = altitude set-point in effect at release.
 - fault altitude loss: largest ``sp_alt - alt`` in ``[t_fault, t_fault + fault_window_s]``
   (0 if it never drops below the set-point).
+- fault findings (``FTC_EST_EN``): the autopilot's "motor N at P %, found in ..." and "all motors
+  at P %, ..." STATUSTEXTs. ``fault_detections`` counts them (in a scenario without a fault each
+  is a false alarm); the first gives ``fault_detected_delay_s`` (its ``t=`` minus the emulator's
+  first ``SIM: fault applied``), ``fault_motor_isolated`` (N, 0 for all four) and
+  ``fault_effectiveness_est`` (P / 100).
 - fault recovery: time from the fault to the first instant after which ``|sp_alt - alt| <=
   recovery_band_m`` (5 cm) holds for ``recovery_hold_s`` (2 s) without a break; None if the
   band was never left after the fault (nothing to recover from) or it never holds again.
@@ -53,7 +58,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +75,7 @@ __all__ = [
     "compute_metrics",
     "counter_share_pct",
     "fault_alt_loss_m",
+    "fault_findings",
     "fault_recovery_s",
     "flight_from_messages",
     "hover_thrust_std_n",
@@ -88,6 +94,8 @@ __all__ = [
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
+# the autopilot's onboard fault finding (onboard.health): motor N (or all four) and its percent
+FOUND_RE = re.compile(r"^(?:motor (\d)|all motors) at ([0-9.]+) %, found in ")
 TRUTH = (VEHICLE_SYSID, SIM_COMPID)  # the emulator's truth, forwarded by the autopilot
 AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
 
@@ -103,6 +111,11 @@ DEFINITIONS: dict[str, str] = {
     "payload_overshoot_pct": "100 (peak alt within 15 s of release - set-point) / set-point",
     "fault_max_alt_loss_m": "largest drop below the altitude set-point within 15 s of the fault",
     "fault_recovery_s": "fault to back inside 5 cm for 2 s; None if the band was never left",
+    "fault_detections": "the autopilot's onboard fault findings (FTC_EST_EN; 'motor N at' / "
+    "'all motors at' STATUSTEXTs): with no fault in the scenario, each is a false alarm",
+    "fault_detected_delay_s": "the emulator's fault to the autopilot's first finding (vehicle s)",
+    "fault_motor_isolated": "the motor the first finding names, 0 for all four",
+    "fault_effectiveness_est": "the effectiveness the first finding gives (0..1)",
     "steady_state_offset_m": "|mean altitude error| over every sample of the hold windows",
     "max_tilt_rad": "largest truth tilt (thrust axis from vertical), take-off command to end",
     "hover_max_tilt_rad": "largest truth tilt in the hold windows",
@@ -451,6 +464,23 @@ def counter_share_pct(
     return 100.0 * (float(sat_n[i1]) - s0) / dc
 
 
+def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
+    """The fault metrics of the autopilot's findings: count, and of the first one the delay
+    after the emulator's first ``SIM: fault applied``, the motor (0 = all) and the estimate."""
+    found = [(t, FOUND_RE.match(text)) for t, src, text in events if src == "1/1"]
+    hits = [(t, m) for t, m in found if m is not None]
+    out: dict[str, Any] = {"fault_detections": len(hits), "fault_detected_delay_s": None,
+                           "fault_motor_isolated": None, "fault_effectiveness_est": None}
+    if hits:
+        t, m = hits[0]
+        out["fault_motor_isolated"] = int(m.group(1)) if m.group(1) else 0
+        out["fault_effectiveness_est"] = float(m.group(2)) / 100.0
+        applied = [te for te, _, text in events if text.startswith("SIM: fault applied")]
+        if applied:
+            out["fault_detected_delay_s"] = t - applied[0]
+    return out
+
+
 def compute_metrics(
     path: str | Path,
     *,
@@ -487,7 +517,8 @@ def compute_metrics(
          "fault_max_alt_loss_m", "fault_recovery_s", "steady_state_offset_m", "max_tilt_rad",
          "hover_max_tilt_rad", "pwm_min", "pwm_max", "duty_saturation_pct",
          "hover_thrust_std_n", "soft_fallback_pct", "constraint_violations",
-         "floor_contacts_in_flight",
+         "floor_contacts_in_flight", "fault_detections", "fault_detected_delay_s",
+         "fault_motor_isolated", "fault_effectiveness_est",
          "qp_solve_us_p50", "qp_solve_us_p99", "tick_us_p99", "messages_recorded",
          "sim_time_s", "takeoff_command_s"]
     )
@@ -550,6 +581,7 @@ def compute_metrics(
     n_out = len(fa.out_n)
     out["soft_fallback_pct"] = counter_share_pct(fa.counters_t_s[:n_out], fa.out_n, fa.soft_n,
                                                  flight)
+    out.update(fault_findings(fa.events))
     out["floor_contacts_in_flight"] = sum(
         1 for e in fa.events if e[2].startswith("SIM: floor contact"))
     out["qp_solve_us_p50"] = _pct(fa.qp_us, 50)

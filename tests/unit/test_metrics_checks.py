@@ -166,3 +166,26 @@ def test_a_re_sent_instant_counts_once() -> None:
     np.testing.assert_array_equal(fa.truth_t_s, [0.01, 0.02, 0.03])  # the held copies dropped
     np.testing.assert_array_equal(fa.truth_ned_m[:, 2], [-0.5, -0.6, -0.7])
     np.testing.assert_allclose(fa.roll_rad, [0.0, 0.1, 0.2])
+
+
+def test_fault_findings_count_only_the_autopilots_texts_and_read_the_first() -> None:
+    from groundstation.metrics import fault_findings
+
+    none = fault_findings([(5.0, "1/1", "takeoff to 0.80 m t=5.00")])
+    assert none == {"fault_detections": 0, "fault_detected_delay_s": None,
+                    "fault_motor_isolated": None, "fault_effectiveness_est": None}
+    events = [
+        (35.0, "1/25", "SIM: fault applied t=35.000 motors 1 eff=0.900"),
+        (35.2, "1/1", "motor 1 at 91.3 %, found in 0.17 s t=35.20"),
+        (36.0, "1/25", "motor 2 at 50.0 %, found in 0.10 s t=36.00"),  # not the autopilot's
+        (37.0, "1/1", "motor 3 at 80 % found"),  # not the finding's form
+        (40.0, "1/1", "all motors at 95.0 %, found in 0.20 s t=40.00"),
+    ]
+    got = fault_findings(events)
+    assert got["fault_detections"] == 2
+    assert got["fault_motor_isolated"] == 1
+    assert abs(got["fault_effectiveness_est"] - 0.913) < 1e-12
+    assert abs(got["fault_detected_delay_s"] - 0.2) < 1e-9
+    # a collective finding names motor 0; without a fault event there is no delay
+    coll = fault_findings([(25.2, "1/1", "all motors at 91.4 %, found in 0.17 s t=25.20")])
+    assert coll["fault_motor_isolated"] == 0 and coll["fault_detected_delay_s"] is None
