@@ -328,4 +328,5 @@ def test_campaign_list_names_the_shipped_specs() -> None:
     r = CliRunner().invoke(app, ["campaign", "list", "--json"])
     assert r.exit_code == 0, r.output
     rows = {x["name"]: x["runs"] for x in json.loads(r.output)}
-    assert rows == {"smoke": 8, "thesis": len(list_scenarios()) * 5 * 20, "false-alarms": 9 * 5 * 20}
+    assert rows == {"smoke": 8, "thesis": len(list_scenarios()) * 5 * 20,
+                    "false-alarms": 9 * 5 * 20}
