@@ -141,7 +141,7 @@ def _package_files(*packages: str) -> list[Path]:
 
 
 def test_library_private_state_only_in_the_adapters():
-    files = _package_files("groundstation", "qball_common", "sim_vehicle")
+    files = _package_files("groundstation", "qball_common", "sim_vehicle", "onboard")
     assert {str(f.relative_to(ROOT)) for f in files} >= ADAPTERS
     for f in files:
         if str(f.relative_to(ROOT)) not in ADAPTERS:
