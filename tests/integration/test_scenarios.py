@@ -135,17 +135,35 @@ def test_payload_drop_mpc_overshoots_less_than_pid(tmp_path_factory):
     assert mpc["payload_overshoot_pct"] < 17.0  # the thesis's MPC figure (Fig. 4.21)
 
 
-def test_payload_drop_constrained_says_it_fell_back_and_that_it_did_not_hold(tmp_path_factory):
-    """The hard 2 cm band is infeasible after the release: the steps solved soft are counted,
-    and the altitude that oscillates around the set-point to the end makes the flight invalid."""
-    with pytest.raises(FlightFailed) as exc:
-        fly(tmp_path_factory, "payload-drop-constrained", "mpc")
-    con = exc.value.result
+def test_payload_drop_constrained_holds_its_band_after_a_short_fallback(tmp_path_factory):
+    """The default (MDL_MASS_EST 1): the hard 2 cm band is infeasible for a few steps at the
+    release (solved soft, counted), then holds: a valid flight."""
+    con = fly(tmp_path_factory, "payload-drop-constrained", "mpc")
+    assert con["valid"] is True
+    assert 0.0 < con["soft_fallback_pct"] < 5.0
+    free = fly(tmp_path_factory, "payload-drop", "mpc")
+    assert free["soft_fallback_pct"] == 0.0  # no hard band, nothing to fall back from
+
+
+def test_payload_drop_constrained_thesis_setting_says_it_fell_back_and_did_not_hold(tmp_path):
+    """MDL_MASS_EST 0 (the release not in the model): the band is infeasible after the release,
+    the steps solved soft are counted, and the altitude that oscillates around the set-point
+    to the end makes the flight invalid."""
+    body = open(load_scenario("payload-drop-constrained").source).read()
+    body = body.replace("MDL_PAYLOAD_KG = 0.3", "MDL_PAYLOAD_KG = 0.3\nMDL_MASS_EST = 0")
+    assert "MDL_MASS_EST = 0" in body
+    path = tmp_path / "pdc-thesis.toml"
+    path.write_text(body.replace('name = "payload-drop-constrained"', 'name = "pdc-thesis"'))
+    out = tmp_path / "m.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation", "scenario", "run", str(path), "--no-report",
+         "--quiet", "--out", str(tmp_path), "--metrics-json", str(out)],
+        capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 1, proc.stderr
+    con = json.loads(out.read_text())
     assert con["completed"] is True and con["valid"] is False
     assert any(r.startswith("ended ") for r in con["invalid_reasons"]), con["invalid_reasons"]
     assert con["soft_fallback_pct"] is not None and con["soft_fallback_pct"] > 5.0
-    free = fly(tmp_path_factory, "payload-drop", "mpc")
-    assert free["soft_fallback_pct"] == 0.0  # no hard band, nothing to fall back from
 
 
 def test_payload_drop_scheduled_mpc_meets_the_5_pct_aim(tmp_path_factory):
