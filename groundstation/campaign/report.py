@@ -62,7 +62,9 @@ def _reason_parts(rec: dict[str, Any]) -> list[str]:
 
 def _head(reason: str) -> str:
     """A reason's kind: its words before the first colon, numbers dropped (to group by)."""
-    head = reason.split(":", 1)[0]
+    parts = reason.split(":", 2)
+    # the autopilot's own words come as "autopilot: <its text>": group by its first clause
+    head = ":".join(parts[:2]) if parts[0] == "autopilot" and len(parts) > 1 else parts[0]
     return re.sub(r"\s+", " ", re.sub(r"-?\d+(\.\d+)?", "N", head)).strip()
 
 

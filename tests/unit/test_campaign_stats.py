@@ -81,7 +81,8 @@ def _rec(sc: str, ctl: str, seed: int, status: str = "ok", **metrics: Any) -> di
     reason = ""
     if status == "invalid":
         m["invalid_reasons"] = ["take-off not reached: 0.06 of 0.80 m by 12.0 s",
-                                "mission not completed: last item reached 1 of 3"]
+                                "mission not completed: last item reached 1 of 3",
+                                "autopilot: failsafe: ground link lost -> LAND"]
         reason = "; ".join(m["invalid_reasons"])
     if status == "failed":
         reason = f"{sc} with {ctl}: crash: truth tilt 1.30 rad at t=3.0 s (log: /tmp/x.mcap)"
@@ -118,6 +119,7 @@ def test_summary_counts_stats_and_pairs() -> None:
     reasons = {(r["arm"], r["status"], r["reason"]): r["count"] for r in s["reasons"]}
     assert reasons == {("pid", "invalid", "take-off not reached"): 1,
                        ("pid", "invalid", "mission not completed"): 1,
+                       ("pid", "invalid", "autopilot: failsafe"): 1,
                        ("pid", "failed", "crash"): 1, ("mpc", "failed", "crash"): 1}
     md = summary_markdown(s, ["plots/box-square.png"])
     assert "12 of 14 planned runs recorded (2 missing): 9 ok, 1 invalid, 2 failed" in md
