@@ -49,6 +49,7 @@ class ActuatorHealth:
         self.faults = MotorFaultEstimator((v["ixx"], v["iyy"], v["izz"]), v["arm_m"], v["c"],
                                           dt_s, threshold=THRESHOLD)
         self.motor_eff = (1.0, 1.0, 1.0, 1.0)
+        self._mass_seen = stack.model_mass()
         self.detections = 0  # changes acted on (mass or fault), for telemetry and tests
 
     def update(self, t_s: float, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float] | None,
@@ -61,6 +62,10 @@ class ActuatorHealth:
         active = s.armed and s.flying and accel_m_s2 is not None and alt_m > MIN_ALT_M
         f_z = float(accel_m_s2[2]) if accel_m_s2 is not None else float("nan")
         rc = self.ratio.update(t_s, f_z, active)
+        m = self.stack.model_mass()
+        if m != self._mass_seen:  # a payload schedule or a parameter moved it: a new baseline
+            self._mass_seen = m
+            self.faults.reset()  # its collective row is on the model mass
         mc = self.faults.update(t_s, gyro_rad_s, f_z, self.stack.model_mass(),
                                 self.ratio.motor_thrusts_n, active)
         if rc is not None:
@@ -84,6 +89,7 @@ class ActuatorHealth:
         self.events.note(Severity.INFO, f"mass change {m_old:.2f} -> {m_new:.2f} kg t={t_s:.2f}")
         stack.adapt(stack.mass_change_kg + m_new - m_old, stack.est_effectiveness, self.motor_eff)
         self.faults.reset()  # its collective row is on the model mass: learn it again
+        self._mass_seen = stack.model_mass()
 
     def _motor_change(self, t_s: float, mc: MotorChange) -> None:
         if not self.params.get_int("FTC_EST_EN") or mc.effectiveness >= 1.0:

@@ -109,3 +109,14 @@ def test_no_false_alarm_flying_a_square(ctrl: int, seed: int) -> None:
     assert loop.ap.health.detections == 0, loop.events
     _, pos, _, _ = loop.arrays()
     assert float(np.max(pos[:, 0])) > 0.9  # it flew the square
+
+
+@pytest.mark.parametrize("params", [{"MDL_PLD_UPD": 1}, {"CTRL_TYPE": 3}])
+def test_a_payload_schedule_is_no_fault(params: dict[str, float]) -> None:
+    """The model mass follows the release command (MDL_PLD_UPD 1, or GS-PID's schedule) 0.1 s
+    before the payload falls: the thrust per model kilogram drops, which is not a motor fault
+    (the false alarm the false-alarms campaign found)."""
+    loop = _fly({"FTC_EST_EN": 1, **params}, seconds=34.0, payload_kg=0.3, release_s=30.0,
+                alt_m=0.7)
+    assert not [e for e in loop.events if FOUND.match(e)], loop.events
+    assert loop.ap.health.motor_eff == (1.0, 1.0, 1.0, 1.0)
