@@ -66,7 +66,7 @@ class ActuatorHealth:
         if m != self._mass_seen:  # a payload schedule or a parameter moved it: a new baseline
             self._mass_seen = m
             self.faults.reset()  # its collective row is on the model mass
-        mc = self.faults.update(t_s, gyro_rad_s, f_z, self.stack.model_mass(),
+        mc = self.faults.update(t_s, gyro_rad_s, f_z, m,
                                 self.ratio.motor_thrusts_n, active)
         if rc is not None:
             self._ratio_change(t_s, rc)
