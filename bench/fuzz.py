@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.launch import end_processes
 from qball_common.ids import GCS_COMPID, GCS_SYSID, SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
 
@@ -110,15 +111,7 @@ class Stack:
     def close(self) -> None:
         """SIGTERM (the programs end cleanly: onboard writes its --lateness-log), then SIGKILL
         whatever is still running after 3 s."""
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs.values():
-            try:
-                p.wait(3)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+        end_processes(self.procs.values())
         self.link.close()
 
     def kill(self, name: str) -> None:

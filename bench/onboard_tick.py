@@ -32,7 +32,6 @@ import dataclasses
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -43,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.client import GroundClient
+from groundstation.launch import end_processes
 from onboard.core import Autopilot, Now, TickInputs
 from onboard.params import ParamStore
 from qball_common.constants import CONTROLLERS, SOLVERS, enum_index
@@ -202,15 +202,7 @@ def realtime(rate_hz: float, seconds: float, rt_priority: int | None = None) -> 
         res["alt_m"] = pos[2] if pos else math.nan
         return res
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(3.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(3.0)
+        end_processes(procs)
         link.close()
 
 

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +18,24 @@ from groundstation.scenario_config import ScenarioError
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
 
-__all__ = ["Children", "Terminated", "cpu_plan", "raise_on_sigterm", "restore_thread_affinity",
-           "set_thread_affinity"]
+__all__ = ["Children", "Terminated", "cpu_plan", "end_processes", "raise_on_sigterm",
+           "restore_thread_affinity", "set_thread_affinity"]
+
+
+def end_processes(procs: Iterable[subprocess.Popen[bytes]], grace_s: float = 3.0) -> None:
+    """SIGTERM every process still running (so each ends cleanly: onboard writes its logs),
+    then SIGKILL whatever has not ended ``grace_s`` after the signals (one shared deadline)."""
+    procs = list(procs)
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.05, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=3.0)
 
 
 def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | None:
@@ -97,16 +114,7 @@ class Children:
         return None
 
     def close(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 3.0
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=2.0)
+        end_processes(self.procs.values())
 
 
 class Terminated(ScenarioError):

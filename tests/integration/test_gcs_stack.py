@@ -9,7 +9,6 @@ from a ``finally``.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.client import GroundClient
+from groundstation.launch import end_processes
 from qball_common.link import UdpLink, free_udp_port
 
 PY = sys.executable
@@ -56,15 +56,7 @@ class Stack:
                          for p in sorted(self.log_dir.glob("*.log")))
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=3.0)
+        end_processes(self.procs)
 
     def endpoint(self, name: str) -> str:
         return f"udpin:127.0.0.1:{self.gcs_ports[name]}"

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.client import GroundClient
+from groundstation.launch import end_processes
 from qball_common.ids import MODE_NAMES, MODES, SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
 
@@ -123,16 +123,7 @@ class Stack:
             log.close()
 
     def close(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 3.0
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=3.0)
+        end_processes(self.procs.values())
         self.link.close()
 
     def alive(self) -> dict[str, bool]:
