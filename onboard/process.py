@@ -38,6 +38,7 @@ from onboard.routing import GROUND_DATAGRAM_BYTES as GROUND_DATAGRAM_BYTES  # re
 from onboard.routing import GroundLink, route_ground
 from onboard.state import Severity
 from qball_common import mavraw
+from qball_common.cli_args import add_clock_mode
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
 from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
@@ -86,11 +87,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
                     help="link to a ground station (repeatable), e.g. udpout:127.0.0.1:14550")
     ap.add_argument("--rate-hz", type=float, default=100.0,
                     help="control loop rate Hz (default 100)")
-    mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="tick once per emulator frame (default)")
-    mode.add_argument("--realtime", dest="lockstep", action="store_false",
-                      help="tick on wall-clock deadlines with the latest sensors")
+    add_clock_mode(ap, lockstep_help="tick once per emulator frame (default)",
+                   realtime_help="tick on wall-clock deadlines with the latest sensors")
     ap.add_argument("--params", default=None, help="TOML file of parameter values")
     ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--signing-key", default=None, metavar="FILE",

@@ -7,6 +7,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from qball_common.cli_args import add_clock_mode
 from qball_common.link import endpoint_arg
 
 
@@ -41,11 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--link", type=_endpoint, default="udpin:127.0.0.1:14560",
                     help="HIL endpoint (default udpin:127.0.0.1:14560)")
-    mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="advance one frame per matching HIL_ACTUATOR_CONTROLS (default)")
-    mode.add_argument("--realtime", dest="lockstep", action="store_false",
-                      help="pace by the wall clock times --speed")
+    add_clock_mode(ap,
+                   lockstep_help="advance one frame per matching HIL_ACTUATOR_CONTROLS (default)",
+                   realtime_help="pace by the wall clock times --speed")
     ap.add_argument("--rate-hz", type=_positive, default=100.0, help="frame rate (default 100)")
     ap.add_argument("--truth-hz", type=_positive, default=50.0,
                     help="rate of the truth messages HIL_STATE_QUATERNION, LOCAL_POSITION_NED "
