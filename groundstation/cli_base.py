@@ -18,7 +18,7 @@ import typer
 from groundstation.client import ClientError, GroundClient, result_name
 from groundstation.missions import MissionFileError
 from qball_common.ids import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, SIM_COMPID
-from qball_common.link import UdpLink, endpoint_arg
+from qball_common.link import PortInUseError, UdpLink, endpoint_arg
 
 F = TypeVar("F", bound=Callable[..., Any])
 # Commands with numeric arguments take "-1" as a number, not as an unknown option.
@@ -76,6 +76,8 @@ def guard(cmd: str) -> Callable[[F], F]:
                 with contextlib.suppress(OSError):
                     sys.stdout = open(os.devnull, "w")  # no flush error at exit
                 raise typer.Exit(0) from None
+            except PortInUseError as exc:  # a setup error like a bad flag: exit 2
+                raise fail(cmd, str(exc), 2) from None
             except ClientError as exc:
                 raise fail(cmd, str(exc)) from None
             except (MissionFileError, ValueError, OSError) as exc:

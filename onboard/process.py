@@ -39,7 +39,7 @@ from onboard.routing import GroundLink, route_ground
 from onboard.state import Severity
 from qball_common import mavraw
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
-from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
+from qball_common.link import EndpointError, PortInUseError, UdpLink, mavlink, parse_endpoint
 from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
 
 # Emulator messages the controller consumes and does not forward (sensors).
@@ -565,6 +565,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         return proc.run()
+    except PortInUseError as exc:
+        print(f"onboard: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"onboard: {exc}", file=sys.stderr)
         return 1

@@ -31,8 +31,8 @@ from qball_common.signing import (
     write_timestamp,
 )
 
-__all__ = ["Endpoint", "EndpointError", "LinkStats", "SigningConfig", "UdpLink", "endpoint_arg",
-           "free_udp_port", "mavlink", "parse_endpoint"]
+__all__ = ["Endpoint", "EndpointError", "LinkStats", "PortInUseError", "SigningConfig", "UdpLink",
+           "endpoint_arg", "free_udp_port", "mavlink", "parse_endpoint"]
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
@@ -43,6 +43,10 @@ PEER_STALE_S = 0.5
 
 class EndpointError(ValueError):
     """An endpoint string that is not ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``."""
+
+
+class PortInUseError(EndpointError):
+    """A ``udpin`` port that another socket already holds (the CLIs exit 2 with its text)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -254,8 +258,18 @@ class UdpLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
         if self.endpoint.scheme == "udpin":
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind((self.endpoint.host, self.endpoint.port))
+            # No SO_REUSEADDR: on Linux it lets a second UDP socket bind the same port and take
+            # its unicast datagrams (a gcs port typo stole the autopilot's motor frames).
+            try:
+                sock.bind((self.endpoint.host, self.endpoint.port))
+            except OSError as exc:
+                sock.close()
+                if exc.errno == errno.EADDRINUSE:
+                    raise PortInUseError(
+                        f"port {self.endpoint.port} in use by another program (udpin:"
+                        f"{self.endpoint.host}:{self.endpoint.port}; is the emulator, onboard "
+                        "or another gcs on it?)") from None
+                raise
         else:
             sock.bind(("0.0.0.0" if self.endpoint.host != "127.0.0.1" else "127.0.0.1", 0))
             self.peer = (self.endpoint.host, self.endpoint.port)

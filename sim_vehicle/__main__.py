@@ -7,7 +7,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from qball_common.link import endpoint_arg
+from qball_common.link import PortInUseError, endpoint_arg
 
 
 def _positive(text: str) -> float:
@@ -86,6 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         server.link.open()
+    except PortInUseError as exc:
+        print(f"sim-vehicle: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"sim-vehicle: error: cannot open {args.link}: {exc}", file=sys.stderr)
         return 1
