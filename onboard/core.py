@@ -34,13 +34,15 @@ from onboard.failsafes import (
     Phase,
     Transition,
     VehicleLinkWatch,
+    fence_margin_m,
+    fence_violation,
     link_signals,
     vehicle_signals,
 )
 from onboard.ground import GroundInput
 from onboard.guidance import Guidance
 from onboard.health import ActuatorHealth
-from onboard.mission import MissionProtocol
+from onboard.mission import Item, MissionProtocol
 from onboard.mission_exec import MissionExec
 from onboard.modes import Modes
 from onboard.params import ParamStore
@@ -58,7 +60,9 @@ from onboard.state import (
 from onboard.telemetry import Telemetry as TelemetryOut
 from onboard.telemetry import actuator_message
 from qball_common.constants import DUTY_DEADBAND, DUTY_IDLE
-from qball_common.ids import GCS_COMPID, MODES
+from qball_common.ids import GCS_COMPID, MODE_NAMES, MODES
+
+MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 16, 21, 22  # no pymavlink here
 
 
 @dataclasses.dataclass(slots=True)
@@ -134,6 +138,8 @@ class Autopilot:
         s, ev = self.state, self.events
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
+        self.missions.check_item = self._mission_item_refusal
+        self.missions.note = lambda text: self.events.note(Severity.WARNING, text)
         self.stack = ControlStack(s, params, self.estimator, ev, rate_hz, vehicle)
         self.health = ActuatorHealth(s, params, ev, self.stack, self.dt_s)
         self.guidance = Guidance(s, params, self.estimator, ev, self.counters)
@@ -274,6 +280,7 @@ class Autopilot:
         self.failsafes.check(
             Phase.VEHICLE, signals, self.params, self._mode, lambda t: self._apply(t, est)
         )
+        self._keep_target_inside()
 
     def _mode(self) -> int:
         return self.state.mode
@@ -281,6 +288,12 @@ class Autopilot:
     def _apply(self, t: Transition, est: Estimate | None = None) -> None:
         """A failsafe fired or cleared: say so, then act (``est``: a vehicle-phase rule's)."""
         rule = t.rule
+        if (rule.action is Action.LOITER_AT_FENCE and not t.cleared
+                and self.state.mode in (MODES["LAND"], MODES["RTL"])):
+            # LAND and RTL already bring it down or home: a breach never overrides them
+            keep = MODE_NAMES[self.state.mode]
+            self.events.note(rule.severity, f"failsafe: geofence, keeping {keep}")
+            return
         self.events.note(Severity.INFO if t.cleared else rule.severity, t.text)
         if rule.action is Action.LEVEL:
             if t.cleared:
@@ -289,19 +302,51 @@ class Autopilot:
             self.modes.set_mode(MODES["LAND"], rule.why)
         elif rule.action is Action.LOITER:
             self.modes.set_mode(MODES["LOITER"], rule.why)
-        else:
+        elif not t.cleared:
             assert rule.action is Action.LOITER_AT_FENCE and est is not None
             self.modes.set_mode(MODES["LOITER"], rule.why)
-            self._hold_at_fence(est)
+            self._hold_at_fence(est.pos_ned_m[0], est.pos_ned_m[1])
 
-    def _hold_at_fence(self, est: Estimate) -> None:
-        """The target at the fence edge nearest the breach, measured from home."""
+    def _hold_at_fence(self, north_m: float, east_m: float) -> None:
+        """The target nearest (north, east) inside the fence by 1.5 margins, from home; the
+        altitude as low as the reference and the inset ceiling."""
         s, fence = self.state, self.params["FENCE_XY_M"]
-        n, e = est.pos_ned_m[0] - s.home[0], est.pos_ned_m[1] - s.home[1]
-        clip = lambda v: max(-fence, min(fence, v))  # noqa: E731
+        inset = 1.5 * fence_margin_m(self.params)
+        lim = max(0.0, fence - inset)
+        n, e = north_m - s.home[0], east_m - s.home[1]
+        clip = lambda v: max(-lim, min(lim, v))  # noqa: E731
         s.target = Target(
-            s.home[0] + clip(n), s.home[1] + clip(e), min(s.ref_alt_m, self.params["FENCE_ALT_M"])
+            s.home[0] + clip(n), s.home[1] + clip(e),
+            min(s.target.alt_m, s.ref_alt_m, self.params["FENCE_ALT_M"] - inset),
         )
+
+    def fence_home(self) -> tuple[float, float]:
+        """Home as the fence sees it: set at arming; before, where arming would set it."""
+        if self.state.armed:
+            return self.state.home
+        est = self.estimator.estimate()
+        return (float(est.pos_ned_m[0]), float(est.pos_ned_m[1])) if est.valid else self.state.home
+
+    def _mission_item_refusal(self, item: Item) -> str | None:
+        """An uploaded item whose position or altitude the fence would not let it reach."""
+        if item.command == MAV_CMD_NAV_TAKEOFF:
+            return fence_violation(self.fence_home()[0], self.fence_home()[1], item.alt_m,
+                                   self.fence_home(), self.params)
+        if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND):
+            alt = 0.0 if item.command == MAV_CMD_NAV_LAND else item.alt_m
+            return fence_violation(item.north_m, item.east_m, alt, self.fence_home(), self.params)
+        return None
+
+    def _keep_target_inside(self) -> None:
+        """During a breach (outside LAND/RTL) a target outside the fence is pulled inside: a
+        mode change's "hold here" must not hold the vehicle outside."""
+        s = self.state
+        if (not self.failsafes.active("geofence") or s.mode in (MODES["LAND"], MODES["RTL"])
+                or not self.params.get_int("FENCE_ENABLE")):
+            return
+        t = s.target
+        if fence_violation(t.north_m, t.east_m, t.alt_m, s.home, self.params) is not None:
+            self._hold_at_fence(t.north_m, t.east_m)
 
     # ------------------------------------------------------------------ actions of the rooms
     def start_flight(self) -> None:

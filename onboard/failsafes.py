@@ -46,6 +46,29 @@ class Rearm(enum.Enum):
     HYSTERESIS = "hysteresis"  # fires once; clears (and says so) below clear_factor * clear_param
 
 
+def fence_margin_m(params: ParamStore) -> float:
+    """The fence's hysteresis (m): a breach re-arms only this far back inside; the recovery
+    target is 1.5 margins inside. FENCE_MARGIN_M, at most a third of the fence's size."""
+    return min(params["FENCE_MARGIN_M"], params["FENCE_XY_M"] / 3.0, params["FENCE_ALT_M"] / 3.0)
+
+
+def fence_violation(north_m: float, east_m: float, alt_m: float, home: tuple[float, float],
+                    params: ParamStore, always: bool = False) -> str | None:
+    """Why a target (NED m, altitude m) is outside the fence box around ``home``, or None
+    (also None with FENCE_ENABLE 0 unless ``always``)."""
+    fence, ceiling = params["FENCE_XY_M"], params["FENCE_ALT_M"]
+    if not (always or params.get_int("FENCE_ENABLE")):
+        return None
+    d = max(abs(north_m - home[0]), abs(east_m - home[1]))
+    if d > fence:
+        return f"{d:.1f} m from home > FENCE_XY_M {fence:g}"
+    if alt_m > ceiling:
+        return f"alt {alt_m:.1f} m > FENCE_ALT_M {ceiling:g}"
+    if alt_m < 0.0:
+        return f"alt {alt_m:.1f} m below the floor"
+    return None
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Rule:
     """One failsafe. Trips when ``signal`` > ``threshold`` (``above``) or < it; a parameter
@@ -67,6 +90,7 @@ class Rule:
     clear_param: str | None = None
     clear_factor: float = 1.0
     clear_text: str = ""
+    clear_at: Callable[[ParamStore], float] | None = None  # HYSTERESIS: the clear level itself
 
 
 FAILSAFES: tuple[Rule, ...] = (
@@ -77,8 +101,9 @@ FAILSAFES: tuple[Rule, ...] = (
     Rule("tilt", Phase.VEHICLE, "tilt_rad", "FS_TILT_RAD", Action.LEVEL, Rearm.HYSTERESIS,
          "failsafe: tilt {value:.2f} rad -> attitude recovery",
          clear_param="ENV_TILT_RAD", clear_factor=0.5, clear_text="attitude recovered"),
-    Rule("geofence", Phase.VEHICLE, "fence_excess_m", None, Action.LOITER_AT_FENCE, Rearm.CLEAR,
-         "failsafe: geofence -> LOITER", why="fence", enable="FENCE_ENABLE"),
+    Rule("geofence", Phase.VEHICLE, "fence_excess_m", None, Action.LOITER_AT_FENCE,
+         Rearm.HYSTERESIS, "failsafe: geofence -> LOITER", why="fence", enable="FENCE_ENABLE",
+         clear_text="geofence: back inside", clear_at=lambda p: -fence_margin_m(p)),
     Rule("battery", Phase.VEHICLE, "battery_v", "FS_BATT_V", Action.LAND, Rearm.NEVER,
          "failsafe: battery {value:.2f} V -> LAND", why="battery", above=False,
          off_at_zero=True),
@@ -158,8 +183,12 @@ class FailsafeMonitor:
             return None  # switched off: its latch is left as it was
         latched = self._latched[rule.name]
         if rule.rearm is Rearm.HYSTERESIS and latched:
-            assert rule.clear_param is not None
-            if value is None or not value < rule.clear_factor * params[rule.clear_param]:
+            if rule.clear_at is not None:
+                clear = rule.clear_at(params)
+            else:
+                assert rule.clear_param is not None
+                clear = rule.clear_factor * params[rule.clear_param]
+            if value is None or not value < clear:
                 return None
             self._latched[rule.name] = False
             return Transition(rule, value, cleared=True)

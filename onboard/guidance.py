@@ -15,6 +15,7 @@ import numpy as np
 
 from onboard.control.types import AxisReference, FloatArray
 from onboard.estimator import Estimate, Estimator
+from onboard.failsafes import fence_violation
 from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Severity, Target
 from qball_common.ids import MODES
@@ -102,13 +103,9 @@ class Guidance:
             self._refuse("not finite")
             return
         if pos is not None:
-            fence = self.params["FENCE_XY_M"]
-            if (
-                abs(pos[0] - s.home[0]) > fence
-                or abs(pos[1] - s.home[1]) > fence
-                or not 0.0 <= -pos[2] <= self.params["FENCE_ALT_M"]
-            ):
-                self._refuse("outside fence")
+            why = fence_violation(pos[0], pos[1], -pos[2], s.home, self.params, always=True)
+            if why is not None:
+                self._refuse(f"outside fence ({why})")
                 return
         if pos is None:
             assert vel is not None

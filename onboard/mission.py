@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 from qball_common.link import mavlink
@@ -110,6 +111,10 @@ class MissionProtocol:
     """Vehicle side of the mission protocol: fed messages and the wall clock, it returns replies."""
 
     def __init__(self) -> None:
+        # The core's checks of an item against the vehicle (the fence): a reason refuses it
+        # with MISSION_ACK DENIED, and the reason goes to ``note`` (a STATUSTEXT).
+        self.check_item: Callable[[Item], str | None] | None = None
+        self.note: Callable[[str], None] | None = None
         self.items: list[Item] = []
         self.version = 0  # bumps on every completed upload or clear
         self._upload: dict[int, Item] | None = None
@@ -149,6 +154,11 @@ class MissionProtocol:
             if seq != self._next_seq:
                 return [self._request(wall_s)] if seq > self._next_seq else []
             item, result = item_from_msg(msg)
+            why = None if item is None or self.check_item is None else self.check_item(item)
+            if why is not None:
+                item, result = None, mavlink.MAV_MISSION_DENIED
+                if self.note is not None:
+                    self.note(f"mission refused: item {seq} {why}")
             if item is None:
                 self._upload = None
                 return [self._ack(src, result)]

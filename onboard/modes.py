@@ -90,6 +90,7 @@ class Modes:
                 self.events.note(Severity.WARNING, "AUTO refused: no mission")
                 return Result.DENIED
             if not s.armed:
+                self.events.note(Severity.WARNING, "AUTO refused: arm first")
                 return Result.TEMPORARILY_REJECTED
             self.mission.begin()
         elif mode == MODES["STABILIZE"]:
@@ -120,8 +121,11 @@ class Modes:
         """NAV_TAKEOFF to ``alt_m`` (m) at TKOFF_RATE_MS; a retry of the same one is accepted."""
         s = self.state
         if not math.isfinite(alt_m) or not 0.1 <= alt_m <= self.params["FENCE_ALT_M"]:
+            self.events.note(Severity.WARNING, f"takeoff {alt_m:g} m refused: outside 0.1.."
+                             f"FENCE_ALT_M {self.params['FENCE_ALT_M']:g}")
             return Result.DENIED
         if not s.armed:
+            self.events.note(Severity.WARNING, "takeoff refused: arm first")
             return Result.TEMPORARILY_REJECTED
         if s.flying:
             if s.ramp is not None and abs(s.ramp[0] - alt_m) < 1e-6:

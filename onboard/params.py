@@ -150,6 +150,9 @@ SPECS: tuple[ParamSpec, ...] = (
         "TELEM_CTL_HZ", 20, 1, 500, "SERVO_OUTPUT_RAW and TICK_US rate (vehicle time) Hz", True
     ),
     ParamSpec("ENV_TILT_RAD", 0.2618, 0.01, 1.5, "flight envelope |roll|,|pitch| rad (15 deg)"),
+    # -- issue 12: ground stations and ground-side safety --
+    ParamSpec("FENCE_MARGIN_M", 0.5, 0.05, 100.0,
+              "fence hysteresis: re-arm this far inside, hold 1.5x inside m"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 

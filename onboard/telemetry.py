@@ -54,6 +54,19 @@ def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_us
     )
 
 
+def statustext_chunks(severity: int, data: bytes, text_id: int) -> list[Any]:
+    """A text of up to 50 bytes in one STATUSTEXT (id 0); a longer one in 50-byte chunks with
+    ``id`` and ``chunk_seq``, ending in a chunk shorter than 50 (MAVLink's rule) so the
+    receiver knows it is complete."""
+    if len(data) <= 50:
+        return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
+    parts = [data[i:i + 50] for i in range(0, len(data), 50)]
+    if len(parts[-1]) == 50:
+        parts.append(b"")
+    return [mavlink.MAVLink_statustext_message(severity, part, text_id, k)
+            for k, part in enumerate(parts[:256])]
+
+
 def _floats(a: Any) -> list[float]:
     """A small vector as plain floats (one call, not one float() per element)."""
     return a.tolist() if isinstance(a, np.ndarray) else [float(x) for x in a]
@@ -90,6 +103,7 @@ class Telemetry:
         self._next_slow_s = 0.0
         self._next_batt_s = 0.0
         self._reached_sent = -1
+        self._text_id = 0  # the last STATUSTEXT id of a chunked text (1..65535)
 
     def finish(self, now: Now, est: Estimate | None, duty: np.ndarray, to_ground: list[Any],
                to_sim: list[Any]) -> None:
@@ -109,7 +123,10 @@ class Telemetry:
         if est is not None:
             self.send(now, est, duty, to_ground)
         for severity, text in self.events.pending:
-            to_ground.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
+            data = text.encode()
+            if len(data) > 50:
+                self._text_id = self._text_id % 65535 + 1
+            to_ground.extend(statustext_chunks(severity, data, self._text_id))
         self.events.pending.clear()
 
     def heartbeat(self) -> Any:
@@ -141,8 +158,17 @@ class Telemetry:
         volt = min(UINT16_MAX - 1, max(0, int(v * 1000))) if math.isfinite(v) else UINT16_MAX
         _, current_ca, _, remaining = self.battery_fields()
         load = int(min(1000, self.tick_us / 10))
+        enabled = sensors
+        # The fence: present always, enabled by FENCE_ENABLE, healthy unless breached
+        # (MAVProxy reads a missing health bit as "fence breach").
+        fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+        present = sensors | fence
+        if self.params.get_int("FENCE_ENABLE"):
+            enabled |= fence
+        if not self.failsafes.active("geofence"):
+            healthy |= fence
         return mavlink.MAVLink_sys_status_message(
-            sensors, sensors, healthy, load, volt, current_ca, remaining, *([0] * 9)
+            present, enabled, healthy, load, volt, current_ca, remaining, *([0] * 9)
         )
 
     def battery_fields(self) -> tuple[list[int], int, int, int]:

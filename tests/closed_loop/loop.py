@@ -99,7 +99,11 @@ class Loop:
                 if m.get_type() == "COMMAND_ACK":
                     self.acks.append(m)
                 if m.get_type() == "STATUSTEXT":
-                    self.events.append(m.text if isinstance(m.text, str) else m.text.decode())
+                    text = m.text if isinstance(m.text, str) else m.text.decode()
+                    if m.id and m.chunk_seq > 0:  # a chunk of a long text: join it
+                        self.events[-1] += text
+                    else:
+                        self.events.append(text)
             duty = duties(out)
             self.sim.step(ActuatorCommand(duty, out.servo, out.armed))
             tr = self.sim.truth

@@ -91,13 +91,20 @@ def test_fence_edges_are_inside_and_a_breach_is_held_at_the_fence_around_home(ho
         ap._vehicle_failsafes(out)
     assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"]
     assert ap.mode == MODES["LOITER"]
-    # held at the fence, on the side of the breach, measured from home
-    assert (ap.target.north_m, ap.target.east_m) == (HOME[0] + fence, HOME[1] - fence)
+    # held 1.5 margins inside the fence, on the side of the breach, measured from home
+    inset = 1.5 * ap.params["FENCE_MARGIN_M"]
+    assert (ap.target.north_m, ap.target.east_m) == (HOME[0] + fence - inset,
+                                                     HOME[1] - fence + inset)
     assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)
-    ap._vehicle_failsafes(_est(hover))  # back inside: the fence re-arms
+    margin = ap.params["FENCE_MARGIN_M"]
+    ap._vehicle_failsafes(_est(hover, fence - 0.9 * margin))  # inside, but not by the margin
+    ap._vehicle_failsafes(_est(hover, fence + 0.01))  # out again: the same breach, no new one
+    assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"]
+    ap._vehicle_failsafes(_est(hover))  # back inside by more than the margin: the fence re-arms
     ap._vehicle_failsafes(_est(hover, 0.0, 0.0, ceiling + 0.5))
-    assert [t for t in _texts(hover) if "geofence" in t] == ["failsafe: geofence -> LOITER"] * 2
-    assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)  # min(reference, ceiling)
+    assert [t for t in _texts(hover) if "geofence" in t] == [
+        "failsafe: geofence -> LOITER", "geofence: back inside", "failsafe: geofence -> LOITER"]
+    assert ap.target.alt_m == pytest.approx(0.8, abs=0.05)  # min(reference, inset ceiling)
     assert (ap.target.north_m, ap.target.east_m) == HOME  # inside north/east: held there
 
 

@@ -33,10 +33,12 @@ def test_geofence_breach_loiters_at_the_fence():
     assert any("geofence" in e for e in L.events)
     assert L.ap.mode == MODES["LOITER"]
     home_n = L.ap.home[0]
-    assert abs(L.ap.target.north_m - (home_n + 0.5)) < 1e-9  # held at the fence, not the breach
+    # held inside the fence by 1.5 margins (a third of the 0.5 m fence: 0.25 m), not at the breach
+    assert abs(L.ap.target.north_m - (home_n + 0.25)) < 1e-9
     L.run(8.0)
     n = L.sim.truth.pos_ned_m[0]
-    assert abs(n - 0.5) < 0.05 and abs(L.sim.truth.alt_m - 0.8) < 0.03
+    assert abs(n - 0.25) < 0.05 and abs(L.sim.truth.alt_m - 0.8) < 0.03
+    assert any(e.startswith("geofence: back inside") for e in L.events)
 
 
 def test_low_battery_lands_and_disarms():

@@ -40,7 +40,7 @@ def test_the_table_names_trigger_threshold_and_action_of_each_failsafe() -> None
         "ground link": (Phase.LINK, "gcs_age_s", "FS_GCS_TMO_S", True, Action.LAND, Rearm.MODE),
         "tilt": (Phase.VEHICLE, "tilt_rad", "FS_TILT_RAD", True, Action.LEVEL, Rearm.HYSTERESIS),
         "geofence": (Phase.VEHICLE, "fence_excess_m", None, True, Action.LOITER_AT_FENCE,
-                     Rearm.CLEAR),
+                     Rearm.HYSTERESIS),
         "battery": (Phase.VEHICLE, "battery_v", "FS_BATT_V", False, Action.LAND, Rearm.NEVER),
     }
     # the order is the order of evaluation (an earlier action may change the mode)

@@ -50,10 +50,11 @@ def test_refusals_are_counted_and_said() -> None:
         (_sp(vel=(0.0, math.inf, 0.0)), "not finite"),
         (_sp(yaw=math.nan), "not finite"),
         (Setpoint(True, None, None, 0.0), "not finite"),  # neither position nor velocity
-        (_sp(1.0 + fence + 1e-6), "outside fence"),  # measured from home (1, 2)
-        (_sp(e=2.0 - fence - 1e-6), "outside fence"),
-        (_sp(alt=ceiling + 1e-6), "outside fence"),
-        (_sp(alt=-0.01), "outside fence"),
+        # measured from home (1, 2); the reason names the distance and the parameter
+        (_sp(1.0 + fence + 0.01), f"outside fence (5.0 m from home > FENCE_XY_M {fence:g})"),
+        (_sp(e=2.0 - fence - 1.0), f"outside fence (6.0 m from home > FENCE_XY_M {fence:g})"),
+        (_sp(alt=ceiling + 0.1), f"outside fence (alt 3.1 m > FENCE_ALT_M {ceiling:g})"),
+        (_sp(alt=-0.1), "outside fence (alt -0.1 m below the floor)"),
     ):
         r.guidance.setpoint(sp, 1.0)
         assert r.texts() == [f"setpoint refused: {why}"], sp
