@@ -30,6 +30,7 @@ from onboard.control_stack import ControlStack
 from onboard.estimator import Estimate, Estimator
 from onboard.failsafes import (
     Action,
+    CrashWatch,
     FailsafeMonitor,
     Phase,
     Transition,
@@ -151,6 +152,7 @@ class Autopilot:
         )
         self.failsafes = FailsafeMonitor()
         self.link = VehicleLinkWatch()
+        self.crash = CrashWatch()
         self.telemetry = TelemetryOut(
             s, params, ev, self.stack, self.failsafes, self.link, self.missions, self.mission
         )
@@ -274,8 +276,18 @@ class Autopilot:
 
     def _vehicle_failsafes(self, est: Estimate) -> None:
         if not (self.state.armed and self.state.flying):
+            self.crash.reset()
             return
         s = self.state
+        tilt = max(abs(float(est.euler_rad[0])), abs(float(est.euler_rad[1])))
+        crash = self.crash.update(s.vehicle_s, tilt, est.alt_m, s.ref_alt_m, self.params)
+        if crash is not None:
+            # Disarmed and on the ground: a fault cleared later finds nothing to fly back to;
+            # only a new arm and take-off fly again.
+            self.events.note(Severity.CRITICAL, f"crash detected: {crash}, disarmed")
+            self.modes.do_disarm("crash")
+            self.modes.set_mode(MODES["STABILIZE"], "crash")
+            return
         signals = vehicle_signals(est, s.home, s.battery_v, self.params)
         self.failsafes.check(
             Phase.VEHICLE, signals, self.params, self._mode, lambda t: self._apply(t, est)

@@ -209,6 +209,40 @@ class FailsafeMonitor:
         return Transition(rule, value)
 
 
+CRASH_FLOOR_M = 0.15  # "on the floor": below this altitude (a fallen vehicle bounces a little)
+
+
+@dataclasses.dataclass(slots=True)
+class CrashWatch:
+    """A crash: flying, on the floor, with the tilt beyond FS_TILT_RAD or (once airborne) the
+    altitude error beyond CRASH_ALT_ERR_M, for CRASH_TMO_S of vehicle time. ``update``
+    returns the reason once it has lasted that long (the core then disarms), else None.
+    A take-off too heavy to leave the floor is not one: its take-off time-out handles it."""
+
+    since_s: float | None = None
+    airborne: bool = False  # has been above twice the floor height since the take-off
+
+    def reset(self) -> None:
+        self.since_s, self.airborne = None, False
+
+    def update(self, t_s: float, tilt_rad: float, alt_m: float, ref_alt_m: float,
+               params: ParamStore) -> str | None:
+        self.airborne = self.airborne or alt_m > 2.0 * CRASH_FLOOR_M
+        alt_err = ref_alt_m - alt_m
+        tilted = tilt_rad > params["FS_TILT_RAD"]
+        low = self.airborne and alt_err > params["CRASH_ALT_ERR_M"]
+        if not (alt_m < CRASH_FLOOR_M and (tilted or low)):
+            self.since_s = None
+            return None
+        if self.since_s is None:
+            self.since_s = t_s
+        if t_s - self.since_s < params["CRASH_TMO_S"]:
+            return None
+        self.since_s = None
+        return (f"tilt {tilt_rad:.2f} rad" if tilted else f"alt error {alt_err:.2f} m") + \
+            f" on the floor t={t_s:.2f}"
+
+
 @dataclasses.dataclass(slots=True)
 class VehicleLinkWatch:
     """No emulator frame for ``FS_SIM_TMO_S`` of wall time: the vehicle link is lost until the

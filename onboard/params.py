@@ -153,6 +153,10 @@ SPECS: tuple[ParamSpec, ...] = (
     # -- issue 12: ground stations and ground-side safety --
     ParamSpec("FENCE_MARGIN_M", 0.5, 0.05, 100.0,
               "fence hysteresis: re-arm this far inside, hold 1.5x inside m"),
+    ParamSpec("CRASH_TMO_S", 0.5, 0.05, 10.0,
+              "crash: on the floor, errors out of bounds this long -> disarm s"),
+    ParamSpec("CRASH_ALT_ERR_M", 0.3, 0.05, 10.0,
+              "crash: altitude error (reference - estimate) bound on the floor m"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 

@@ -55,6 +55,9 @@ def test_low_battery_lands_and_disarms():
 
 def test_tilt_beyond_the_envelope_triggers_attitude_recovery_and_levels():
     L = _hover()
+    # The recovery brushes the floor for ~0.5 s before it climbs again: crash detection
+    # (tests/closed_loop/test_crash.py) would disarm it; this test is about the levelling.
+    L.ap.params.set("CRASH_TMO_S", 10.0)
     # Right and front motors dead: roll right and pitch down, their yaw torques cancel.
     L.sim.set_motor_effectiveness(1, 0.0)
     L.sim.set_motor_effectiveness(2, 0.0)
