@@ -155,6 +155,9 @@ def goto(
                                           min=0.0)] = 0.0,
     yaw_deg: Annotated[float, typer.Option("--yaw", help="Yaw set-point, deg.")] = 0.0,
     set_mode: Annotated[bool, typer.Option(help="Switch to GUIDED once the stream runs.")] = True,
+    max_speed: Annotated[float, typer.Option("--max-speed",
+                                             help="Reached only below this speed, m/s.",
+                                             min=0.0)] = 0.1,
 ) -> None:
     """Fly to N E ALT in GUIDED, streaming SET_POSITION_TARGET_LOCAL_NED until reached.
 
@@ -166,6 +169,7 @@ def goto(
             raise typer.BadParameter(f"{name} = {v}: must be finite")
     with session(ctx) as client:
         yaw_rad = math.radians(yaw_deg)
+        mark = len(client.texts)
         client.add_periodic(
             "setpoint", 1.0 / rate_hz,
             lambda: client.send_position_target(north_m, east_m, alt_m, yaw_rad),
@@ -179,10 +183,16 @@ def goto(
         dist = math.inf
         while True:
             now = time.monotonic()
+            refused = [t for t in client.texts_since(mark) if t.startswith("setpoint refused")]
+            if refused:  # the vehicle's reason, at once, rather than a timeout later
+                raise ClientError(refused[0])
             pos = client.position_ned()
             if pos is not None:
                 dist = math.dist(pos, (north_m, east_m, alt_m))
-                if dist <= tolerance_m:
+                lp = client.state.get(client.target_sysid, client.target_compid,
+                                      "LOCAL_POSITION_NED")
+                speed = math.hypot(lp.vx, lp.vy, lp.vz) if lp is not None else math.inf
+                if dist <= tolerance_m and speed <= max_speed:  # there, and not passing by
                     break
                 if now >= next_print:
                     next_print = now + 1.0

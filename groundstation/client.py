@@ -47,6 +47,7 @@ from groundstation.status import TelemetryState
 from qball_common.ids import MODES
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import FrameDecoder
+from qball_common.statustext import TextJoiner
 
 __all__ = [
     "ClientError",
@@ -129,6 +130,10 @@ class GroundClient:
         self.on_message: list[Listener] = []
         self._periodic: dict[str, _Periodic] = {}
         self._active: Transaction | None = None
+        # The target system's STATUSTEXTs, chunks joined: (compid, text); a failed exchange
+        # quotes those that arrived during it (the vehicle's reason, not just "DENIED").
+        self.texts: list[tuple[int, str]] = []
+        self._joiners: dict[int, TextJoiner] = {}
         self._t0 = clock()
         if heartbeat_period_s > 0:
             self.add_periodic("heartbeat", heartbeat_period_s, self.send_heartbeat)
@@ -171,6 +176,14 @@ class GroundClient:
     def dispatch(self, msg: Any, now_s: float, rx_ns: int) -> None:
         """Feed one received message into the state, the listeners and the transaction."""
         self.state.update(msg, now_s)
+        if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == self.target_sysid:
+            comp = msg.get_srcComponent()
+            text = self._joiners.setdefault(comp, TextJoiner()).add(msg)
+            if text is not None:
+                self.texts.append((comp, text))
+                on_text = getattr(self._active, "on_text", None)
+                if on_text is not None:
+                    on_text(comp, text)
         for fn in self.on_message:
             fn(msg, rx_ns)
         if self._active is not None and not self._active.done:
@@ -214,8 +227,25 @@ class GroundClient:
                 out.extend(msgs)
         return out
 
+    def texts_since(self, mark: int) -> list[str]:
+        """The vehicle's texts received after ``len(self.texts)`` was ``mark``, once each."""
+        return list(dict.fromkeys(t for _, t in self.texts[mark:]))
+
+    def with_reason(self, exc: ClientError, mark: int) -> ClientError:
+        """``exc`` with the vehicle's texts since ``mark`` appended (waits 0.1 s for them:
+        a text may trail its ACK)."""
+        if not self.texts_since(mark):
+            self.spin(0.1)
+        texts = [t for t in self.texts_since(mark) if t not in str(exc)]
+        if texts and not getattr(exc, "vehicle_texts", None):
+            exc.vehicle_texts = texts  # type: ignore[attr-defined]
+            exc.args = (f"{exc} (vehicle: {'; '.join(texts)})",)
+        return exc
+
     def run(self, txn: Transaction) -> Any:
-        """Drive ``txn`` to its end; return its result or raise its error."""
+        """Drive ``txn`` to its end; return its result or raise its error (with the vehicle's
+        texts of the exchange)."""
+        mark = len(self.texts)
         self._active = txn
         try:
             for out in txn.start(self.clock()):
@@ -227,7 +257,8 @@ class GroundClient:
         finally:
             self._active = None
         if txn.error is not None:
-            raise txn.error
+            err = txn.error
+            raise self.with_reason(err, mark) if isinstance(err, ClientError) else err
         return txn.result
 
     def spin(self, duration_s: float) -> None:
@@ -283,9 +314,10 @@ class GroundClient:
 
     def command_ok(self, cmd: int, params: Sequence[float] = (), **kw: Any) -> int:
         """:meth:`command_long`, raising :class:`CommandRefused` unless ACCEPTED."""
+        mark = len(self.texts)
         result = self.command_long(cmd, params, **kw)
         if result != mavlink.MAV_RESULT_ACCEPTED:
-            raise CommandRefused(cmd, result)
+            raise self.with_reason(CommandRefused(cmd, result), mark)
         return result
 
     def set_mode(self, name: str) -> int:

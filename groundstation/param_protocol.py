@@ -151,6 +151,14 @@ class ParamSetTransaction(Transaction):
             return self._finish(echoed)
         return []
 
+    def on_text(self, compid: int, text: str) -> None:
+        """A STATUSTEXT of the target's system: a refusal of this name after a different echo
+        ends the exchange at once with the vehicle's reason (no more retries)."""
+        if self.done or compid != self.target_compid or self.echoed is None:
+            return
+        if "refused" in text and self.name in text:
+            self._fail(ParamError(f"{self.name} not set: {text}"))
+
     def on_tick(self, now_s: float) -> list[Any]:
         if not self._due(now_s):
             return []

@@ -123,7 +123,7 @@ class GroundInput:
             try:
                 self.params.set(name, float(msg.param_value))
             except ParamError as exc:
-                self.events.note(Severity.WARNING, f"param refused: {exc}"[:50])
+                self.events.note(Severity.WARNING, f"param refused: {exc}")
                 if name not in PARAM_NAMES:
                     return
             to_ground.append(param_value(name, self.params[name], self.params.index_of(name)))

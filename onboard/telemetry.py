@@ -24,6 +24,7 @@ from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, US_PER_DUTY
 from qball_common.frames import quat_from_euler
 from qball_common.ids import HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODES
 from qball_common.link import mavlink
+from qball_common.statustext import statustext_chunks
 
 BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
 SLOW_PERIOD_S = 0.2  # horizons and MISSION_CURRENT at 5 Hz of vehicle time
@@ -52,19 +53,6 @@ def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_us
     return mavlink.MAVLink_hil_actuator_controls_message(
         time_usec, controls, HIL_MODE_ARMED if armed else 0, HIL_FLAG_LOCKSTEP if lockstep else 0
     )
-
-
-def statustext_chunks(severity: int, data: bytes, text_id: int) -> list[Any]:
-    """A text of up to 50 bytes in one STATUSTEXT (id 0); a longer one in 50-byte chunks with
-    ``id`` and ``chunk_seq``, ending in a chunk shorter than 50 (MAVLink's rule) so the
-    receiver knows it is complete."""
-    if len(data) <= 50:
-        return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
-    parts = [data[i:i + 50] for i in range(0, len(data), 50)]
-    if len(parts[-1]) == 50:
-        parts.append(b"")
-    return [mavlink.MAVLink_statustext_message(severity, part, text_id, k)
-            for k, part in enumerate(parts[:256])]
 
 
 def _floats(a: Any) -> list[float]:

@@ -23,6 +23,7 @@ from qball_common.constants import DUTY_MAX
 from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID, param_id
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import FastEncoder, field_index, mcrf4xx, one_payload
+from qball_common.statustext import statustext_chunks
 from sim_vehicle.params import VehicleParams
 from sim_vehicle.sim_params import PARAM_INDEX, PARAMS, ParamError, set_param
 from sim_vehicle.simulator import Simulator
@@ -227,6 +228,7 @@ class HilServer:
         self._last_actuator_wall: float | None = None
         self._esc_timed_out = False
         self._pending_text: list[tuple[int, str]] = []
+        self._text_id = 0  # the last id of a chunked STATUSTEXT (1..65535)
         self._frame_buf = b""
         self._enc = FastEncoder(self.link.mav)
         self._truth_every = truth_every(config.rate_hz, config.truth_hz)
@@ -237,7 +239,7 @@ class HilServer:
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT (sent with the next frame, or now if idle)."""
-        self._pending_text.append((severity, text[:50]))
+        self._pending_text.append((severity, text))
 
     def _event_texts(self) -> None:
         for ev in self.sim.pop_events():
@@ -247,8 +249,13 @@ class HilServer:
 
     def _texts_bytes(self) -> bytes:
         enc = self._enc.encode_msg
-        out = b"".join(enc(mavlink.MAVLink_statustext_message(sev, t.encode(), 0, 0))
-                       for sev, t in self._pending_text)
+        msgs = []
+        for sev, t in self._pending_text:
+            data = t.encode()
+            if len(data) > 50:  # chunked (id, chunk_seq), not cut: the reason is the end
+                self._text_id = self._text_id % 65535 + 1
+            msgs.extend(statustext_chunks(sev, data, self._text_id))
+        out = b"".join(enc(m) for m in msgs)
         self._pending_text.clear()
         return out
 

@@ -39,6 +39,8 @@ def _eff_setter(i: int) -> Callable[[Simulator, float], None]:
 def _set_fault_t(sim: Simulator, v: float) -> None:
     if v < 0:
         sim.clear_scheduled_fault()
+    elif v < sim.t_s:  # it would fire at once, which no one asking for a time means
+        raise ValueError(f"{v:g} s is in the past (vehicle t={sim.t_s:.2f} s)")
     else:
         eff, mask = sim.fault_plan
         sim.schedule_fault(v, eff, mask)
