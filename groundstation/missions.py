@@ -14,6 +14,8 @@ Frames read from a file from another tool:
 - Global frames (0, 3, 5, 6, 10, 11): a DO_ command (no position) is re-tagged MAV_FRAME_MISSION;
   a NAV_ item is refused with an error naming the line, because the Qball flies in the
   OptiTrack room frame and has no geodetic origin to convert latitude/longitude against.
+  The exception is index 0 as a NAV_WAYPOINT in frame 0 or 5: QGC's and MAVProxy's home line,
+  dropped on load (the vehicle sets home at arming); the items after it are renumbered from 0.
 
 This module holds data and text only; the MAVLink encoding of an item is
 :mod:`qball_common.mission_items` (shared with the autopilot), used by
@@ -229,6 +231,7 @@ def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
             f"{source}:line {first + 1}: header {header[:40]!r} is not {WPL_HEADER!r}"
         )
     items: list[MissionItem] = []
+    skipped = 0  # a home line at index 0 (see below)
     for lineno, line in enumerate(lines[first + 1 :], start=first + 2):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -246,8 +249,15 @@ def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
         p = [_parse_float(f, f"param{i + 1}", where) for i, f in enumerate(fields[4:8])]
         x, y, z = (_parse_float(f, n, where) for f, n in zip(fields[8:11], "xyz", strict=True))
         autocontinue = _parse_int(fields[11], "autocontinue", where)
-        if seq != len(items):
-            raise MissionFileError(f"{where}: index {seq}, expected {len(items)} (no gaps)")
+        if seq != len(items) + skipped:
+            raise MissionFileError(
+                f"{where}: index {seq}, expected {len(items) + skipped} (no gaps)")
+        if seq == 0 and command == 16 and frame in (0, 5):
+            # QGC's and MAVProxy's export: index 0 a global-frame waypoint is the home
+            # position, not a place to fly; the vehicle sets its own home at arming.
+            skipped = 1
+            continue
+        seq -= skipped
         if command not in COMMAND_NAMES:
             known = ", ".join(f"{k} {v}" for k, v in sorted(COMMAND_NAMES.items()))
             raise MissionFileError(f"{where}: command {command} is not supported ({known})")

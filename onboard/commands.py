@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from onboard.modes import Modes
 from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Result, Severity
-from qball_common.ids import MODES, SIM_COMPID
+from qball_common.ids import MODE_NAMES, MODES, SIM_COMPID
 from qball_common.link import mavlink
 
 PAYLOAD_SERVO_CHANNEL = 5  # DO_SET_SERVO instance of the payload servo
@@ -64,6 +65,21 @@ def ack(msg: Any, result: int) -> Any:
     )
 
 
+# What the autopilot speaks, for AUTOPILOT_VERSION: MAVSDK picks the mission INT messages on
+# MISSION_INT.
+CAPABILITIES = (R.MAV_PROTOCOL_CAPABILITY_MISSION_INT | R.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | R.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | R.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | R.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+BRAKE = 17  # ArduCopter's BRAKE custom mode
+
+
+def autopilot_version() -> Any:
+    """AUTOPILOT_VERSION: the capabilities; version 0.1.0 (the package's)."""
+    return mavlink.MAVLink_autopilot_version_message(
+        CAPABILITIES, (0 << 24) | (1 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+
 class Payload(Protocol):
     def gripper(self, grab: bool) -> None: ...
 
@@ -87,6 +103,8 @@ class Commands:
         self.payload = payload
         self.sysid = sysid
         self._last: tuple[tuple[Any, ...], int] | None = None
+        self.replies: list[Any] = []  # messages a command asked for, sent after its ACK
+        self.home_message: Callable[[], Any] | None = None  # the core's HOME_POSITION
 
     def handle(self, msg: Any, to_sim: list[Any]) -> Any:
         """The ACK for ``msg``; a retry of the command just answered gets the same answer."""
@@ -112,7 +130,18 @@ class Commands:
         if cmd == R.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & CUSTOM:
                 return Result.UNSUPPORTED
-            return m.set_mode(int(p[1]), "command")
+            if int(p[1]) == BRAKE:  # MAVSDK's hold/pause for ArduPilot: hold here
+                return m.set_mode(MODES["LOITER"], "command (BRAKE)")
+            result = m.set_mode(int(p[1]), "command")
+            if result == Result.DENIED and int(p[1]) not in MODE_NAMES:
+                self.events.note(Severity.WARNING, f"mode {int(p[1])} refused: unknown mode")
+            return result
+        if cmd == R.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(p[0]))
+        if cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._request_message(R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if cmd == R.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(R.MAVLINK_MSG_ID_HOME_POSITION)
         if cmd == R.MAV_CMD_NAV_TAKEOFF:
             return m.takeoff(p[6])
         if cmd == R.MAV_CMD_NAV_LAND:
@@ -133,7 +162,18 @@ class Commands:
             return Result.ACCEPTED
         if cmd == R.MAV_CMD_INJECT_FAILURE:
             return self._inject_failure(c, to_sim)
-        return Result.UNSUPPORTED  # REQUEST_MESSAGE (AUTOPILOT_VERSION) included
+        return Result.UNSUPPORTED
+
+    def _request_message(self, msg_id: int) -> Result:
+        """REQUEST_MESSAGE of AUTOPILOT_VERSION or HOME_POSITION (what stock clients ask for
+        at connect); any other message: UNSUPPORTED."""
+        if msg_id == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self.replies.append(autopilot_version())
+            return Result.ACCEPTED
+        if msg_id == R.MAVLINK_MSG_ID_HOME_POSITION and self.home_message is not None:
+            self.replies.append(self.home_message())
+            return Result.ACCEPTED
+        return Result.UNSUPPORTED
 
     def _inject_failure(self, c: CommandIntent, to_sim: list[Any]) -> Result:
         """Motor failures only, passed on to the emulator; refused unless enabled and armed."""

@@ -156,6 +156,9 @@ class Autopilot:
         self.telemetry = TelemetryOut(
             s, params, ev, self.stack, self.failsafes, self.link, self.missions, self.mission
         )
+        self.telemetry.prearm_ok = lambda: (self.state.armed
+                                            or self.modes.arm_check()[1] is None)
+        self.commands.home_message = self.telemetry.home_position
         self._duty = np.full(4, DUTY_DEADBAND)
         # (now, estimate or None, control seconds) of a tick whose tick_finish is still due
         self._pending_finish: tuple[Now, Estimate | None, float] | None = None
@@ -341,6 +344,8 @@ class Autopilot:
 
     def _mission_item_refusal(self, item: Item) -> str | None:
         """An uploaded item whose position or altitude the fence would not let it reach."""
+        if item.home_placeholder:
+            return None
         if item.command == MAV_CMD_NAV_TAKEOFF:
             return fence_violation(self.fence_home()[0], self.fence_home()[1], item.alt_m,
                                    self.fence_home(), self.params)

@@ -1,4 +1,5 @@
-"""Ground messages in (an edge module: it reads pymavlink messages): who may command the vehicle,
+"""Ground messages in (an edge module: it reads pymavlink messages): who may command the vehicle
+(GCS_SYSID, and any sender of a GCS heartbeat unless GCS_STRICT),
 and the dispatch of each message to its room. Commands go to ``onboard.commands``, set-points
 are decoded into ``guidance.Setpoint``, the mission protocol is ``onboard.mission``'s; the PARAM
 protocol (PARAM_REQUEST_LIST with true count and index, PARAM_REQUEST_READ, PARAM_SET echoed by
@@ -33,11 +34,16 @@ def decode_setpoint(msg: Any) -> Setpoint:
     )
 
 
+INTEGER_PARAMS = frozenset(s.name for s in SPECS if s.integer)
+
+
 def param_value(name: str, value: float, index: int) -> Any:
-    """PARAM_VALUE of parameter ``index`` of all ``len(SPECS)``."""
-    return mavlink.MAVLink_param_value_message(
-        name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(SPECS), index
-    )
+    """PARAM_VALUE of parameter ``index`` of all ``len(SPECS)``: integers as INT32 with the
+    plain number in the float field (ArduPilot's convention, which MAVSDK applies to an
+    ArduPilot heartbeat; MAVProxy and gcs read the number either way), the rest REAL32."""
+    ptype = (mavlink.MAV_PARAM_TYPE_INT32 if name in INTEGER_PARAMS
+             else mavlink.MAV_PARAM_TYPE_REAL32)
+    return mavlink.MAVLink_param_value_message(name.encode(), value, ptype, len(SPECS), index)
 
 
 class GroundInput:
@@ -66,6 +72,8 @@ class GroundInput:
         # A SETUP_SIGNING accepted: (key, initial timestamp) for the process to apply.
         self.signing_request: tuple[bytes, int] | None = None
         self._next_foreign_note_wall = -float("inf")
+        # sysids whose HEARTBEAT says MAV_TYPE_GCS: admitted unless GCS_STRICT (MAVSDK is 245)
+        self.gcs_sysids: set[int] = set()
 
     def handle(self, msg: Any, wall_s: float, to_ground: list[Any], to_sim: list[Any]) -> None:
         """One message; a field no handler expected is dropped and counted, never raised."""
@@ -81,7 +89,10 @@ class GroundInput:
     def _dispatch(self, msg: Any, wall_s: float, to_ground: list[Any], to_sim: list[Any]) -> None:
         t = msg.get_type()
         src_sys = msg.get_srcSystem()
-        allowed = src_sys == self.params.get_int("GCS_SYSID")
+        if t == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS and src_sys != self.sysid:
+            self.gcs_sysids.add(src_sys)  # a ground station that says it is one
+        allowed = src_sys == self.params.get_int("GCS_SYSID") or (
+            not self.params.get_int("GCS_STRICT") and src_sys in self.gcs_sysids)
         if t == "HEARTBEAT":
             if allowed:
                 self.last_heartbeat_wall = wall_s
@@ -96,11 +107,17 @@ class GroundInput:
                 self.events.note(Severity.WARNING, f"refused {t[:20]} from sysid {src_sys}")
             if t in COMMANDS:
                 to_ground.append(ack(msg, mavlink.MAV_RESULT_DENIED))
+            elif t == "MISSION_COUNT":  # a refused request is answered, never ignored
+                to_ground.append(mavlink.MAVLink_mission_ack_message(
+                    src_sys, msg.get_srcComponent(), mavlink.MAV_MISSION_DENIED,
+                    getattr(msg, "mission_type", 0)))
             return
         if t == "SETUP_SIGNING":
             self._setup_signing(msg)
         elif t in COMMANDS:
             to_ground.append(self.commands.handle(msg, to_sim))
+            to_ground.extend(self.commands.replies)
+            self.commands.replies.clear()
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self.guidance.setpoint(decode_setpoint(msg), wall_s)
         elif t.startswith("MISSION_"):

@@ -24,6 +24,10 @@ SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_DELAY,
 }
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+# ArduPilot's convention, which QGC WPL files and MAVProxy's `wp load` follow: item 0 a
+# NAV_WAYPOINT in an AMSL global frame is the home position, not a place to fly. MAVSDK's
+# first item (GLOBAL_RELATIVE_ALT, frame 3) is a real waypoint and is not matched.
+HOME_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
 XY_SCALE = LOCAL_XY_SCALE
 REQUEST_TIMEOUT_S = 0.25
 MAX_RETRIES = 8
@@ -45,6 +49,7 @@ class Item:
     east_m: float
     down_m: float
     autocontinue: int = 1
+    home_placeholder: bool = False  # seq 0 in a global frame (QGC WPL, MAVProxy): not flown
 
     @property
     def alt_m(self) -> float:
@@ -63,6 +68,10 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     frame, command = wire.frame, wire.command
     params = [wire.param1, wire.param2, wire.param3, wire.param4]
     x, y, z = wire.x, wire.y, wire.z
+    if wire.seq == 0 and command == mavlink.MAV_CMD_NAV_WAYPOINT and frame in HOME_FRAMES:
+        return Item(0, command, frame, wire.param1, wire.param2, wire.param3, wire.param4,
+                    north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue,
+                    home_placeholder=True), mavlink.MAV_MISSION_ACCEPTED
     if command not in SUPPORTED_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
     if command in (

@@ -81,8 +81,9 @@ class MissionExec:
         return bool(self.source.items)
 
     def begin(self) -> None:
-        """AUTO entered: from the first item."""
-        self.seq = 0
+        """AUTO entered: from the first item (after a home placeholder at seq 0)."""
+        items = self.source.items
+        self.seq = 1 if items and getattr(items[0], "home_placeholder", False) else 0
         self._hold_until = None
         self._item_started = False
         self._item_t0 = self.state.vehicle_s

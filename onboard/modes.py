@@ -40,17 +40,26 @@ class Modes:
         self.stack = stack
         self.mission = mission
 
+    def arm_check(self) -> tuple[Result, str | None]:
+        """What arming requires (and SYS_STATUS PREARM_CHECK reports): ACCEPTED, or the result
+        and the reason."""
+        est = self.estimator.estimate()
+        if not est.valid or est.mocap_age_s > 0.5:
+            return Result.TEMPORARILY_REJECTED, "no position estimate"
+        if est.alt_m > 0.1:
+            return Result.DENIED, f"not on the ground (alt {est.alt_m:.2f} m)"
+        return Result.ACCEPTED, None
+
     def arm(self) -> Result:
         """Arm on the ground with a fresh position estimate; home is where it stands."""
         s = self.state
         if s.armed:
             return Result.ACCEPTED
+        result, why = self.arm_check()
+        if why is not None:
+            self.events.note(Severity.WARNING, f"arm refused: {why}")
+            return result
         est = self.estimator.estimate()
-        if not est.valid or est.mocap_age_s > 0.5:
-            self.events.note(Severity.WARNING, "arm refused: no position estimate")
-            return Result.TEMPORARILY_REJECTED
-        if est.alt_m > 0.1:
-            return Result.DENIED
         s.armed = True
         s.flying = False
         s.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))

@@ -153,6 +153,8 @@ SPECS: tuple[ParamSpec, ...] = (
     # -- issue 12: ground stations and ground-side safety --
     ParamSpec("FENCE_MARGIN_M", 0.5, 0.05, 100.0,
               "fence hysteresis: re-arm this far inside, hold 1.5x inside m"),
+    ParamSpec("GCS_STRICT", 0, 0, 1,
+              "1: only GCS_SYSID commands; 0: also any GCS heartbeat (type 6)", True),
     ParamSpec("CRASH_TMO_S", 0.5, 0.05, 10.0,
               "crash: on the floor, errors out of bounds this long -> disarm s"),
     ParamSpec("CRASH_ALT_ERR_M", 0.3, 0.05, 10.0,

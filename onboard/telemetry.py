@@ -8,6 +8,7 @@ and the actuator message to the emulator. It reads the rooms and decides nothing
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -92,6 +93,7 @@ class Telemetry:
         self._next_batt_s = 0.0
         self._reached_sent = -1
         self._text_id = 0  # the last STATUSTEXT id of a chunked text (1..65535)
+        self.prearm_ok: Callable[[], bool] = lambda: False  # the core's arming check
 
     def finish(self, now: Now, est: Estimate | None, duty: np.ndarray, to_ground: list[Any],
                to_sim: list[Any]) -> None:
@@ -127,13 +129,25 @@ class Telemetry:
         else:
             status = mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, s.mode, status, 3
+            # ArduPilot (3) with ArduCopter's mode numbers, which we use: MAVSDK, MAVProxy and
+            # QGC then name the modes right (onboard/README.md, "How it presents itself")
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, s.mode, status, 3
         )
+
+    def home_position(self) -> Any:
+        """HOME_POSITION: home in the local frame (x, y; z 0: the floor). No geodetic origin is
+        configured, so latitude/longitude/altitude are 0 (stock clients need the message to
+        call home known)."""
+        n, e = self.state.home
+        return mavlink.MAVLink_home_position_message(
+            0, 0, 0, float(n), float(e), 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+            int(self.state.vehicle_s * 1e6))
 
     def sys_status(self) -> Any:
         sensors = (
             mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
             | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG  # the HiQ card's (stock clients need it)
             | mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         )
         lost = self.link.lost
@@ -150,11 +164,15 @@ class Telemetry:
         # The fence: present always, enabled by FENCE_ENABLE, healthy unless breached
         # (MAVProxy reads a missing health bit as "fence breach").
         fence = mavlink.MAV_SYS_STATUS_GEOFENCE
-        present = sensors | fence
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        present = sensors | fence | prearm
+        enabled |= prearm
         if self.params.get_int("FENCE_ENABLE"):
             enabled |= fence
         if not self.failsafes.active("geofence"):
             healthy |= fence
+        if self.prearm_ok():  # exactly what arming checks (MAVSDK's is_armable)
+            healthy |= prearm
         return mavlink.MAVLink_sys_status_message(
             present, enabled, healthy, load, volt, current_ca, remaining, *([0] * 9)
         )

@@ -105,9 +105,10 @@ def test_status_json_shows_the_autopilot_estimate(stack: tuple[Stack, GroundClie
 def test_refused_commands_exit_1_with_the_mav_result(stack: tuple[Stack, GroundClient]) -> None:
     st, _ = stack
     line = one_error_line(gcs(st.endpoint("cli"), "takeoff", "0.5"), "takeoff")
-    assert line.endswith("TEMPORARILY_REJECTED")  # disarmed
+    # the MAV_RESULT, then the vehicle's reason
+    assert line.endswith("TEMPORARILY_REJECTED (vehicle: takeoff refused: arm first)")  # disarmed
     line = one_error_line(gcs(st.endpoint("cli"), "takeoff", "50"), "takeoff")
-    assert line.endswith("DENIED")  # above the 3 m fence ceiling
+    assert line.endswith("DENIED (vehicle: takeoff 50 m refused: outside 0.1..FENCE_ALT_M 3)")
     r = gcs(st.endpoint("cli"), "takeoff", "abc")
     assert r.returncode == 2 and "Traceback" not in r.stderr
 
@@ -170,10 +171,10 @@ def test_mission_upload_download_round_trip(stack: tuple[Stack, GroundClient],
         assert g[4:11] == pytest.approx(w[4:11], abs=1e-4)
     # The vehicle holds the mission: AUTO is refused while disarmed, and after a clear with none.
     line = one_error_line(gcs(ep, "mode", "AUTO"), "mode")
-    assert line.endswith("TEMPORARILY_REJECTED")
+    assert line.endswith("TEMPORARILY_REJECTED (vehicle: AUTO refused: arm first)")
     assert gcs(ep, "mission", "clear").returncode == 0
     line = one_error_line(gcs(ep, "mode", "AUTO"), "mode")
-    assert line.endswith("DENIED")
+    assert line.endswith("DENIED (vehicle: AUTO refused: no mission)")
 
 
 # --- flying by hand while `gcs record` runs in a second terminal --------------------------

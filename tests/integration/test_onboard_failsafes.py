@@ -35,10 +35,11 @@ def test_setpoint_loss_loiter_1_s_and_ground_loss_land_5_s_wall(stack: Stack) ->
     assert 1.0 - 0.02 <= fs.wall_s - t_stop <= 1.2, fs.wall_s - t_stop
     assert fs.vt_s - vt_stop > 2.0  # fast lockstep: > 2 vehicle s in that 1 wall s
     assert stack.texts_matching("mode LOITER (failsafe)")
-    # 2. Ground heartbeats stop; a foreign sysid's heartbeats (5 Hz) must not keep the link.
+    # 2. Ground heartbeats stop; a foreign sysid's heartbeats (5 Hz) must not keep the link
+    # (not a ground station's: any GCS heartbeat is an admitted station unless GCS_STRICT).
     client.remove_periodic("heartbeat")
     t_hb, vt_hb = stack.hb_sent_wall[-1], stack.vt_s
-    foreign = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
+    foreign = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR,
                                                 mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
     client.add_periodic("foreign", 0.2, lambda: stack.link.send(foreign, as_sysid=200))
     assert stack.spin_until(lambda: bool(stack.texts_matching("ground link lost")),

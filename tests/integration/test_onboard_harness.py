@@ -269,7 +269,7 @@ def test_stack_starts_both_processes_and_close_ends_them() -> None:
         assert stack.alive() == {"sim": True, "onboard": True}
         hb = stack.heartbeats[-1].msg
         assert hb.type == mavlink.MAV_TYPE_QUADROTOR
-        assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # ArduCopter mode numbers
         assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert not hb.base_mode & ARMED
         assert hb.system_status == mavlink.MAV_STATE_STANDBY

@@ -120,3 +120,20 @@ def test_item_validation_names_the_field() -> None:
         MissionItem(0, 1, 16, param1=math.inf)
     with pytest.raises(ValueError, match="seq 2"):
         M.dumps_qgc_wpl([MissionItem(0, 1, 22), MissionItem(2, 1, 21)])
+
+
+def test_a_qgc_home_line_at_index_0_is_dropped_and_the_rest_renumbered() -> None:
+    from groundstation.missions import loads_qgc_wpl
+
+    text = ("QGC WPL 110\n"
+            "0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1\n"  # QGC's home line
+            "1\t0\t1\t22\t0\t0\t0\t0\t0\t0\t-0.8\t1\n"
+            "2\t0\t1\t16\t1\t0\t0\t0\t1\t0\t-0.8\t1\n")
+    items = loads_qgc_wpl(text)
+    assert [(i.seq, i.command, i.frame) for i in items] == [(0, 22, 1), (1, 16, 1)]
+    # a global waypoint anywhere else is still refused with the line
+    import pytest
+
+    from groundstation.missions import MissionFileError
+    with pytest.raises(MissionFileError, match="line 4: frame 0 is a global"):
+        loads_qgc_wpl(text.replace("2\t0\t1\t16", "2\t0\t0\t16"))

@@ -103,7 +103,11 @@ def test_mode_land_mission_gripper_servo() -> None:
     assert cmds.handle(_long(servo, 5, 2201), []).result == Result.DENIED
     assert cmds.handle(_long(servo, 5, 1750), []).result == Result.ACCEPTED
     assert r.state.servo == 0.5
+    # REQUEST_MESSAGE: AUTOPILOT_VERSION answered (tests/closed_loop/test_stock_client_surface.py),
+    # a message the autopilot never sends is not
     assert cmds.handle(_long(mavlink.MAV_CMD_REQUEST_MESSAGE, 148), []).result == \
+        Result.ACCEPTED
+    assert cmds.handle(_long(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999), []).result == \
         Result.UNSUPPORTED
 
 
