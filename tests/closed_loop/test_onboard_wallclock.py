@@ -18,6 +18,7 @@ from qball_common.link import mavlink
 from sim_vehicle.types import ActuatorCommand
 
 HB = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+STRANGER_HB = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, 8, 0, 0, 4, 3)
 
 
 Texts = list[tuple[float, float, str]]
@@ -88,7 +89,9 @@ def test_ground_loss_5_wall_s_foreign_sysid_does_not_count() -> None:
 
     def beats(ours: bool) -> Callable[[float, float], list[Any]]:
         def f(t: float, w: float) -> list[Any]:
-            out = [ground(HB, sysid=200)]  # every frame: 10 Hz wall from a stranger
+            # every frame: 10 Hz wall from a stranger that is no ground station (a GCS one
+            # is admitted unless GCS_STRICT)
+            out = [ground(STRANGER_HB, sysid=200)]
             if ours and (not sent or w - sent[-1] >= 1.0 - 1e-9):
                 sent.append(w)
                 out.append(ground(HB))

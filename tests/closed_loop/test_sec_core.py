@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from loop import Loop, command, ground  # tests/closed_loop on sys.path (rootdir import)
 
 from onboard.core import Now, TickInputs
@@ -57,16 +58,23 @@ def test_foreign_commands_refused_and_noted_once_per_second() -> None:
     assert lp.acks[-1].result == mavlink.MAV_RESULT_ACCEPTED and lp.ap.armed
 
 
-def test_foreign_heartbeats_do_not_hold_off_the_ground_loss_failsafe() -> None:
-    lp = Loop({"FS_GCS_TMO_S": 1.0})
+@pytest.mark.parametrize("strict, foreign_type", [
+    (1, mavlink.MAV_TYPE_GCS),  # GCS_STRICT: only GCS_SYSID's heartbeats count
+    (0, mavlink.MAV_TYPE_QUADROTOR),  # any station that says it is one; this one does not
+])
+def test_foreign_heartbeats_do_not_hold_off_the_ground_loss_failsafe(strict: int,
+                                                                      foreign_type: int) -> None:
+    lp = Loop({"FS_GCS_TMO_S": 1.0, "GCS_STRICT": strict})
     hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                            0, 0, 4, 3)
+    foreign = mavlink.MAVLink_heartbeat_message(foreign_type, mavlink.MAV_AUTOPILOT_INVALID,
+                                                0, 0, 4, 3)
     lp.send(ground(hb))  # the real ground station, once, on the first tick
     t_last_gcs = lp.sim.t_s
     lp.arm_and_takeoff(0.8)
     fired_at = None
     for _ in range(60):  # 3 s, foreign heartbeats at 10 Hz
-        lp.send(ground(hb, sysid=254))
+        lp.send(ground(foreign, sysid=254))
         lp.run(0.05)
         if fired_at is None and any("ground link lost" in e for e in lp.events):
             fired_at = lp.sim.t_s
