@@ -36,8 +36,8 @@ def test_second_gcs_on_a_ground_port_fails_and_the_first_keeps_its_datagrams(sta
                "--timeout", "1", "status")
     assert res.returncode == 2, res.stderr
     assert f"gcs status: error: port {stack.gcs_port} in use by another program" in res.stderr
-    stack.spin_vt(3.0)
-    assert len(stack.heartbeats) >= before + 2  # 1 Hz heartbeats still arrive at the first
+    # heartbeats are 1 Hz of wall time (lockstep vehicle time runs faster): 2 more within 3 s
+    assert stack.spin_until(lambda: len(stack.heartbeats) >= before + 2, wall_timeout_s=3.5)
 
 
 def test_onboard_and_sim_vehicle_refuse_a_port_in_use(stack: Stack) -> None:

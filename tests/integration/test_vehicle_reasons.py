@@ -24,6 +24,9 @@ def flying() -> Iterator[tuple[Stack, GroundClient]]:
         obs = observer(st, "obs", heartbeat=True)  # keeps the ground-link failsafe quiet
         obs.wait_heartbeat(20.0)
         relax_sim_timeout(obs)
+        # obs pumps (and sends its heartbeat) only inside the tests' calls: between them, on a
+        # loaded machine, the ground-link failsafe would land the vehicle
+        assert obs.param_set("FS_GCS_ENABLE", 0) == 0
         pump_until(obs, lambda: obs.position_ned() is not None, 20.0, "estimate")
         obs.arm(True)
         obs.takeoff(0.8)
