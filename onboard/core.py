@@ -282,7 +282,9 @@ class Autopilot:
             self.crash.reset()
             return
         s = self.state
-        tilt = max(abs(float(est.euler_rad[0])), abs(float(est.euler_rad[1])))
+        signals = vehicle_signals(est, s.home, s.battery_v, self.params)
+        tilt = signals["tilt_rad"]
+        assert tilt is not None
         crash = self.crash.update(s.vehicle_s, tilt, est.alt_m, s.ref_alt_m, self.params)
         if crash is not None:
             # Disarmed and on the ground: a fault cleared later finds nothing to fly back to;
@@ -291,7 +293,6 @@ class Autopilot:
             self.modes.do_disarm("crash")
             self.modes.set_mode(MODES["STABILIZE"], "crash")
             return
-        signals = vehicle_signals(est, s.home, s.battery_v, self.params)
         self.failsafes.check(
             Phase.VEHICLE, signals, self.params, self._mode, lambda t: self._apply(t, est)
         )

@@ -68,6 +68,8 @@ FAILSAFE_TESTS = (
     "tests/closed_loop/test_sec_core.py",
     "tests/closed_loop/test_onboard_vehicle_failsafes.py",
     "tests/closed_loop/test_onboard_wallclock.py",
+    "tests/closed_loop/test_crash.py",
+    "tests/closed_loop/test_fence_trap.py",
 )
 METRICS_TESTS = (
     "tests/unit/test_metrics_new_mutants.py",

@@ -43,3 +43,18 @@ def test_a_normal_take_off_and_landing_is_no_crash() -> None:
     L.run(8.0)
     assert not L.ap.armed and any(e.startswith("landed") for e in L.events)
     assert not any("crash" in e for e in L.events)
+
+
+def test_a_second_take_off_that_cannot_leave_the_floor_is_no_crash() -> None:
+    # The crash watch starts again with every flight: "airborne" from the first flight must not
+    # turn a second take-off that stays on the floor (motors too weak) into a crash.
+    L = _hover()
+    L.set_mode("LAND")
+    L.run(8.0)
+    assert not L.ap.armed
+    for m in range(4):
+        L.sim.set_motor_effectiveness(m + 1, 0.4)  # 40 %: less thrust than the weight
+    L.arm_and_takeoff(0.8)
+    L.run(4.0)
+    assert L.sim.truth.alt_m < 0.05 and L.ap.armed  # still trying, on the floor
+    assert not any("crash" in e for e in L.events), L.events[-5:]

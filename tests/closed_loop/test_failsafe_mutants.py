@@ -108,6 +108,20 @@ def test_fence_edges_are_inside_and_a_breach_is_held_at_the_fence_around_home(ho
     assert (ap.target.north_m, ap.target.east_m) == HOME  # inside north/east: held there
 
 
+# -- crash ---------------------------------------------------------------------------------------
+def test_the_crash_tick_disarms_and_no_other_rule_acts_on_it(hover: Loop) -> None:
+    ap = hover.ap
+    tmo, fence = ap.params["CRASH_TMO_S"], ap.params["FENCE_XY_M"]
+    ap._vehicle_failsafes(_est(hover, alt=0.05))  # fell to the floor, level, at home: timing
+    assert _texts(hover) == [] and ap.armed
+    ap.state.vehicle_s += tmo  # still there CRASH_TMO_S later, and now outside the fence too
+    ap._vehicle_failsafes(_est(hover, fence + 1.0, 0.0, alt=0.05))
+    texts = _texts(hover)
+    assert texts[0].startswith("crash detected: alt error") and texts[0].endswith(", disarmed")
+    assert texts[1:] == ["disarmed (crash)", "mode STABILIZE (crash)"]
+    assert not ap.armed and ap.mode == MODES["STABILIZE"]  # no geofence LOITER on a wreck
+
+
 # -- tilt ----------------------------------------------------------------------------------------
 def test_tilt_trigger_on_roll_or_pitch_and_recovery_below_half_the_envelope(hover: Loop) -> None:
     ap = hover.ap

@@ -82,6 +82,33 @@ def test_after_a_breach_rtl_goes_home_and_guided_holds_inside() -> None:
     assert abs(L.sim.truth.pos_ned_m[0] - L.ap.home[0]) < 0.05
 
 
+def test_a_breach_while_landing_keeps_land_and_says_so() -> None:
+    L = _hover({"FENCE_XY_M": 2.0})
+    L.ap.target.north_m = 0.9
+    L.run(5.0)
+    L.set_mode("LAND")
+    L.run(0.05)
+    L.ap.params.set("FENCE_XY_M", 0.8)  # the fence shrinks under the landing vehicle
+    L.run(0.05)
+    assert "failsafe: geofence, keeping LAND" in L.events
+    assert "failsafe: geofence -> LOITER" not in L.events
+    assert L.ap.mode == MODES["LAND"]
+    L.run(8.0)
+    assert not L.ap.armed and L.sim.truth.alt_m < 0.03
+
+
+def test_a_breach_of_the_ceiling_holds_below_the_inset_ceiling() -> None:
+    L = _hover({"FENCE_ALT_M": 3.0})
+    L.ap.params.set("FENCE_ALT_M", 0.7)  # the ceiling drops under the 0.8 m hover
+    L.run(0.05)
+    assert L.ap.mode == MODES["LOITER"] and "failsafe: geofence -> LOITER" in L.events
+    p = L.ap.params
+    inset = 1.5 * min(p["FENCE_MARGIN_M"], p["FENCE_XY_M"] / 3, 0.7 / 3)
+    assert L.ap.target.alt_m <= 0.7 - inset + 1e-9
+    L.run(5.0)
+    assert L.sim.truth.alt_m < 0.7 - inset + 0.05
+
+
 def test_sys_status_reports_the_fence_healthy_until_a_breach() -> None:
     L = _hover({"FENCE_XY_M": 2.0})
     fence = mavlink.MAV_SYS_STATUS_GEOFENCE

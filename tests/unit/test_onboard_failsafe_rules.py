@@ -27,8 +27,8 @@ RULES = {r.name: r for r in FAILSAFES}
 
 
 def _est(n: float = 0.0, e: float = 0.0, alt: float = 1.0, roll: float = 0.0,
-         pitch: float = 0.0) -> Estimate:
-    return Estimate(np.array([n, e, -alt]), np.zeros(3), np.array([roll, pitch, 0.0]),
+         pitch: float = 0.0, yaw: float = 0.0) -> Estimate:
+    return Estimate(np.array([n, e, -alt]), np.zeros(3), np.array([roll, pitch, yaw]),
                     np.zeros(3), 0.0, True)
 
 
@@ -147,6 +147,14 @@ def test_signals() -> None:
     assert s["fence_excess_m"] == pytest.approx(1.0) and s["battery_v"] is None
     s = vehicle_signals(_est(math.nan, -2.0 + fence + 0.25, 0.0), home, 11.0, p)
     assert s["fence_excess_m"] == pytest.approx(0.25)  # a NaN axis does not hide the others
+
+
+def test_tilt_is_the_larger_of_roll_and_pitch_and_never_yaw() -> None:
+    p, home = ParamStore(), (0.0, 0.0)
+    tilt = lambda **kw: vehicle_signals(_est(**kw), home, 11.0, p)["tilt_rad"]  # noqa: E731
+    assert tilt(roll=-0.3, pitch=0.1) == pytest.approx(0.3)  # roll alone
+    assert tilt(roll=0.1, pitch=-0.3) == pytest.approx(0.3)  # pitch alone (the crash check's)
+    assert tilt(roll=0.05, pitch=0.0, yaw=3.0) == pytest.approx(0.05)  # yaw is no tilt
 
 
 def test_vehicle_link_watch() -> None:
