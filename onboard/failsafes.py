@@ -46,6 +46,29 @@ class Rearm(enum.Enum):
     HYSTERESIS = "hysteresis"  # fires once; clears (and says so) below clear_factor * clear_param
 
 
+def fence_margin_m(params: ParamStore) -> float:
+    """The fence's hysteresis (m): a breach re-arms only this far back inside; the recovery
+    target is 1.5 margins inside. FENCE_MARGIN_M, at most a third of the fence's size."""
+    return min(params["FENCE_MARGIN_M"], params["FENCE_XY_M"] / 3.0, params["FENCE_ALT_M"] / 3.0)
+
+
+def fence_violation(north_m: float, east_m: float, alt_m: float, home: tuple[float, float],
+                    params: ParamStore, always: bool = False) -> str | None:
+    """Why a target (NED m, altitude m) is outside the fence box around ``home``, or None
+    (also None with FENCE_ENABLE 0 unless ``always``)."""
+    fence, ceiling = params["FENCE_XY_M"], params["FENCE_ALT_M"]
+    if not (always or params.get_int("FENCE_ENABLE")):
+        return None
+    d = max(abs(north_m - home[0]), abs(east_m - home[1]))
+    if d > fence:
+        return f"{d:.1f} m from home > FENCE_XY_M {fence:g}"
+    if alt_m > ceiling:
+        return f"alt {alt_m:.1f} m > FENCE_ALT_M {ceiling:g}"
+    if alt_m < 0.0:
+        return f"alt {alt_m:.1f} m below the floor"
+    return None
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Rule:
     """One failsafe. Trips when ``signal`` > ``threshold`` (``above``) or < it; a parameter
@@ -67,6 +90,7 @@ class Rule:
     clear_param: str | None = None
     clear_factor: float = 1.0
     clear_text: str = ""
+    clear_at: Callable[[ParamStore], float] | None = None  # HYSTERESIS: the clear level itself
 
 
 FAILSAFES: tuple[Rule, ...] = (
@@ -77,8 +101,9 @@ FAILSAFES: tuple[Rule, ...] = (
     Rule("tilt", Phase.VEHICLE, "tilt_rad", "FS_TILT_RAD", Action.LEVEL, Rearm.HYSTERESIS,
          "failsafe: tilt {value:.2f} rad -> attitude recovery",
          clear_param="ENV_TILT_RAD", clear_factor=0.5, clear_text="attitude recovered"),
-    Rule("geofence", Phase.VEHICLE, "fence_excess_m", None, Action.LOITER_AT_FENCE, Rearm.CLEAR,
-         "failsafe: geofence -> LOITER", why="fence", enable="FENCE_ENABLE"),
+    Rule("geofence", Phase.VEHICLE, "fence_excess_m", None, Action.LOITER_AT_FENCE,
+         Rearm.HYSTERESIS, "failsafe: geofence -> LOITER", why="fence", enable="FENCE_ENABLE",
+         clear_text="geofence: back inside", clear_at=lambda p: -fence_margin_m(p)),
     Rule("battery", Phase.VEHICLE, "battery_v", "FS_BATT_V", Action.LAND, Rearm.NEVER,
          "failsafe: battery {value:.2f} V -> LAND", why="battery", above=False,
          off_at_zero=True),
@@ -158,8 +183,12 @@ class FailsafeMonitor:
             return None  # switched off: its latch is left as it was
         latched = self._latched[rule.name]
         if rule.rearm is Rearm.HYSTERESIS and latched:
-            assert rule.clear_param is not None
-            if value is None or not value < rule.clear_factor * params[rule.clear_param]:
+            if rule.clear_at is not None:
+                clear = rule.clear_at(params)
+            else:
+                assert rule.clear_param is not None
+                clear = rule.clear_factor * params[rule.clear_param]
+            if value is None or not value < clear:
                 return None
             self._latched[rule.name] = False
             return Transition(rule, value, cleared=True)
@@ -178,6 +207,40 @@ class FailsafeMonitor:
             return None
         self._latched[rule.name] = True
         return Transition(rule, value)
+
+
+CRASH_FLOOR_M = 0.15  # "on the floor": below this altitude (a fallen vehicle bounces a little)
+
+
+@dataclasses.dataclass(slots=True)
+class CrashWatch:
+    """A crash: flying, on the floor, with the tilt beyond FS_TILT_RAD or (once airborne) the
+    altitude error beyond CRASH_ALT_ERR_M, for CRASH_TMO_S of vehicle time. ``update``
+    returns the reason once it has lasted that long (the core then disarms), else None.
+    A take-off too heavy to leave the floor is not one: its take-off time-out handles it."""
+
+    since_s: float | None = None
+    airborne: bool = False  # has been above twice the floor height since the take-off
+
+    def reset(self) -> None:
+        self.since_s, self.airborne = None, False
+
+    def update(self, t_s: float, tilt_rad: float, alt_m: float, ref_alt_m: float,
+               params: ParamStore) -> str | None:
+        self.airborne = self.airborne or alt_m > 2.0 * CRASH_FLOOR_M
+        alt_err = ref_alt_m - alt_m
+        tilted = tilt_rad > params["FS_TILT_RAD"]
+        low = self.airborne and alt_err > params["CRASH_ALT_ERR_M"]
+        if not (alt_m < CRASH_FLOOR_M and (tilted or low)):
+            self.since_s = None
+            return None
+        if self.since_s is None:
+            self.since_s = t_s
+        if t_s - self.since_s < params["CRASH_TMO_S"]:
+            return None
+        self.since_s = None
+        return (f"tilt {tilt_rad:.2f} rad" if tilted else f"alt error {alt_err:.2f} m") + \
+            f" on the floor t={t_s:.2f}"
 
 
 @dataclasses.dataclass(slots=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 from qball_common.link import mavlink
@@ -23,6 +24,10 @@ SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_DELAY,
 }
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+# ArduPilot's convention, which QGC WPL files and MAVProxy's `wp load` follow: item 0 a
+# NAV_WAYPOINT in an AMSL global frame is the home position, not a place to fly. MAVSDK's
+# first item (GLOBAL_RELATIVE_ALT, frame 3) is a real waypoint and is not matched.
+HOME_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
 XY_SCALE = LOCAL_XY_SCALE
 REQUEST_TIMEOUT_S = 0.25
 MAX_RETRIES = 8
@@ -44,6 +49,7 @@ class Item:
     east_m: float
     down_m: float
     autocontinue: int = 1
+    home_placeholder: bool = False  # seq 0 in a global frame (QGC WPL, MAVProxy): not flown
 
     @property
     def alt_m(self) -> float:
@@ -62,6 +68,10 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     frame, command = wire.frame, wire.command
     params = [wire.param1, wire.param2, wire.param3, wire.param4]
     x, y, z = wire.x, wire.y, wire.z
+    if wire.seq == 0 and command == mavlink.MAV_CMD_NAV_WAYPOINT and frame in HOME_FRAMES:
+        return Item(0, command, frame, wire.param1, wire.param2, wire.param3, wire.param4,
+                    north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue,
+                    home_placeholder=True), mavlink.MAV_MISSION_ACCEPTED
     if command not in SUPPORTED_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
     if command in (
@@ -110,6 +120,10 @@ class MissionProtocol:
     """Vehicle side of the mission protocol: fed messages and the wall clock, it returns replies."""
 
     def __init__(self) -> None:
+        # The core's checks of an item against the vehicle (the fence): a reason refuses it
+        # with MISSION_ACK DENIED, and the reason goes to ``note`` (a STATUSTEXT).
+        self.check_item: Callable[[Item], str | None] | None = None
+        self.note: Callable[[str], None] | None = None
         self.items: list[Item] = []
         self.version = 0  # bumps on every completed upload or clear
         self._upload: dict[int, Item] | None = None
@@ -149,6 +163,11 @@ class MissionProtocol:
             if seq != self._next_seq:
                 return [self._request(wall_s)] if seq > self._next_seq else []
             item, result = item_from_msg(msg)
+            why = None if item is None or self.check_item is None else self.check_item(item)
+            if why is not None:
+                item, result = None, mavlink.MAV_MISSION_DENIED
+                if self.note is not None:
+                    self.note(f"mission refused: item {seq} {why}")
             if item is None:
                 self._upload = None
                 return [self._ack(src, result)]

@@ -40,17 +40,26 @@ class Modes:
         self.stack = stack
         self.mission = mission
 
+    def arm_check(self) -> tuple[Result, str | None]:
+        """What arming requires (and SYS_STATUS PREARM_CHECK reports): ACCEPTED, or the result
+        and the reason."""
+        est = self.estimator.estimate()
+        if not est.valid or est.mocap_age_s > 0.5:
+            return Result.TEMPORARILY_REJECTED, "no position estimate"
+        if est.alt_m > 0.1:
+            return Result.DENIED, f"not on the ground (alt {est.alt_m:.2f} m)"
+        return Result.ACCEPTED, None
+
     def arm(self) -> Result:
         """Arm on the ground with a fresh position estimate; home is where it stands."""
         s = self.state
         if s.armed:
             return Result.ACCEPTED
+        result, why = self.arm_check()
+        if why is not None:
+            self.events.note(Severity.WARNING, f"arm refused: {why}")
+            return result
         est = self.estimator.estimate()
-        if not est.valid or est.mocap_age_s > 0.5:
-            self.events.note(Severity.WARNING, "arm refused: no position estimate")
-            return Result.TEMPORARILY_REJECTED
-        if est.alt_m > 0.1:
-            return Result.DENIED
         s.armed = True
         s.flying = False
         s.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
@@ -90,6 +99,7 @@ class Modes:
                 self.events.note(Severity.WARNING, "AUTO refused: no mission")
                 return Result.DENIED
             if not s.armed:
+                self.events.note(Severity.WARNING, "AUTO refused: arm first")
                 return Result.TEMPORARILY_REJECTED
             self.mission.begin()
         elif mode == MODES["STABILIZE"]:
@@ -120,8 +130,11 @@ class Modes:
         """NAV_TAKEOFF to ``alt_m`` (m) at TKOFF_RATE_MS; a retry of the same one is accepted."""
         s = self.state
         if not math.isfinite(alt_m) or not 0.1 <= alt_m <= self.params["FENCE_ALT_M"]:
+            self.events.note(Severity.WARNING, f"takeoff {alt_m:g} m refused: outside 0.1.."
+                             f"FENCE_ALT_M {self.params['FENCE_ALT_M']:g}")
             return Result.DENIED
         if not s.armed:
+            self.events.note(Severity.WARNING, "takeoff refused: arm first")
             return Result.TEMPORARILY_REJECTED
         if s.flying:
             if s.ramp is not None and abs(s.ramp[0] - alt_m) < 1e-6:

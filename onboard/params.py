@@ -150,6 +150,15 @@ SPECS: tuple[ParamSpec, ...] = (
         "TELEM_CTL_HZ", 20, 1, 500, "SERVO_OUTPUT_RAW and TICK_US rate (vehicle time) Hz", True
     ),
     ParamSpec("ENV_TILT_RAD", 0.2618, 0.01, 1.5, "flight envelope |roll|,|pitch| rad (15 deg)"),
+    # -- issue 12: ground stations and ground-side safety --
+    ParamSpec("FENCE_MARGIN_M", 0.5, 0.05, 100.0,
+              "fence hysteresis: re-arm this far inside, hold 1.5x inside m"),
+    ParamSpec("GCS_STRICT", 0, 0, 1,
+              "1: only GCS_SYSID commands; 0: also any GCS heartbeat (type 6)", True),
+    ParamSpec("CRASH_TMO_S", 0.5, 0.05, 10.0,
+              "crash: on the floor, errors out of bounds this long -> disarm s"),
+    ParamSpec("CRASH_ALT_ERR_M", 0.3, 0.05, 10.0,
+              "crash: altitude error (reference - estimate) bound on the floor m"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 

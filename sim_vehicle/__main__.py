@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from qball_common.cli_args import add_clock_mode
-from qball_common.link import endpoint_arg
+from qball_common.link import PortInUseError, endpoint_arg
 
 
 def _positive(text: str) -> float:
@@ -85,6 +85,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         server.link.open()
+    except PortInUseError as exc:
+        print(f"sim-vehicle: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"sim-vehicle: error: cannot open {args.link}: {exc}", file=sys.stderr)
         return 1

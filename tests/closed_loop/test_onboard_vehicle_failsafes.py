@@ -33,10 +33,12 @@ def test_geofence_breach_loiters_at_the_fence():
     assert any("geofence" in e for e in L.events)
     assert L.ap.mode == MODES["LOITER"]
     home_n = L.ap.home[0]
-    assert abs(L.ap.target.north_m - (home_n + 0.5)) < 1e-9  # held at the fence, not the breach
+    # held inside the fence by 1.5 margins (a third of the 0.5 m fence: 0.25 m), not at the breach
+    assert abs(L.ap.target.north_m - (home_n + 0.25)) < 1e-9
     L.run(8.0)
     n = L.sim.truth.pos_ned_m[0]
-    assert abs(n - 0.5) < 0.05 and abs(L.sim.truth.alt_m - 0.8) < 0.03
+    assert abs(n - 0.25) < 0.05 and abs(L.sim.truth.alt_m - 0.8) < 0.03
+    assert any(e.startswith("geofence: back inside") for e in L.events)
 
 
 def test_low_battery_lands_and_disarms():
@@ -53,6 +55,9 @@ def test_low_battery_lands_and_disarms():
 
 def test_tilt_beyond_the_envelope_triggers_attitude_recovery_and_levels():
     L = _hover()
+    # The recovery brushes the floor for ~0.5 s before it climbs again: crash detection
+    # (tests/closed_loop/test_crash.py) would disarm it; this test is about the levelling.
+    L.ap.params.set("CRASH_TMO_S", 10.0)
     # Right and front motors dead: roll right and pitch down, their yaw torques cancel.
     L.sim.set_motor_effectiveness(1, 0.0)
     L.sim.set_motor_effectiveness(2, 0.0)
