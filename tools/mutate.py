@@ -155,6 +155,7 @@ TARGETS = (
             "thrust_from_duty_n",
             "hover_thrust_std_n",
             "counter_share_pct",
+            "fault_findings",
             "compute_metrics",
         ),
         METRICS_TESTS,
