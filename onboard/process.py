@@ -26,18 +26,20 @@ import select
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from onboard.control.mpc import resolve_solver_name
 from onboard.core import Autopilot, Battery, Now, TickInputs
 from onboard.params import ParamError, ParamStore
 from onboard.routing import GROUND_DATAGRAM_BYTES as GROUND_DATAGRAM_BYTES  # re-exported
 from onboard.routing import GroundLink, route_ground
 from onboard.state import Severity
 from qball_common import mavraw
+from qball_common.constants import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import EndpointError, UdpLink, mavlink, parse_endpoint
 from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
@@ -145,6 +147,7 @@ class OnboardProcess:
         self.gcs = [GroundLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))
                     for i, g in enumerate(opts.gcs_links)]
         self.stop = False
+        self.stop_reason = ""  # why run() returned, for the exit line ("SIGTERM", ...)
         self._inputs = TickInputs()
         self._latest_gyro = np.zeros(3)
         self._have_sensor = False
@@ -165,6 +168,7 @@ class OnboardProcess:
         self._next_refuse_note = 0.0
         self._dgram_ns = 50_000  # decaying max of one ground datagram's handling, ns
         self.rt_guard_us = RT_GUARD_S * 1e6  # the spin before each deadline now (real time)
+        self._wall_start: float | None = None  # when the links were open (the exit line)
 
     # ---------------------------------------------------------------- I/O helpers
     def _drain(self) -> bool:
@@ -379,7 +383,8 @@ class OnboardProcess:
             link.set_signing(self._signing(i, key) if any(key) else None, initial_timestamp)
 
     # ---------------------------------------------------------------- loops
-    def run(self) -> int:
+    def run(self, started: Callable[[], None] | None = None) -> int:
+        """The loop until stopped; ``started`` is called once every link is open."""
         # Everything built so far (modules, controllers, parameter tables: ~10^5 objects) is
         # moved out of the collector's reach: a full collection then scans only what the loop
         # allocates, instead of pausing a tick for milliseconds now and then.
@@ -388,6 +393,9 @@ class OnboardProcess:
         with self.sim:
             for link in self.gcs:
                 link.open()
+            self._wall_start = time.monotonic()
+            if started is not None:
+                started()
             try:
                 return self._run_lockstep() if self.opts.lockstep else self._run_realtime()
             finally:
@@ -395,7 +403,42 @@ class OnboardProcess:
                     link.close()
 
     def _deadline_passed(self, t_end: float | None) -> bool:
-        return self.stop or (t_end is not None and time.monotonic() >= t_end)
+        if t_end is not None and not self.stop and time.monotonic() >= t_end:
+            self.stop_reason = self.stop_reason or "--duration-s reached"
+            return True
+        return self.stop
+
+    # ---------------------------------------------------------------- start and exit lines
+    def start_line(self) -> str:
+        """What the process runs: mode, links, controller and solver, loop rates (one line)."""
+        p = self.core.params
+        ctrl = p.choice("CTRL_TYPE", CONTROLLERS)
+        if ctrl.startswith("mpc"):
+            solver = p.choice("MPC_SOLVER", SOLVERS)
+            policy = p.choice("MPC_CON_POL", CONSTRAINT_POLICIES)
+            resolved = resolve_solver_name(solver, policy)
+            qp = f"solver {solver}" + (f" ({resolved})" if resolved != solver else "")
+        else:
+            qp = "no QP"
+        ground = ", ".join(_describe_link(g) for g in self.gcs)
+        mode = "lockstep" if self.opts.lockstep else "real time"
+        return (f"onboard: {mode}, vehicle {_describe_link(self.sim)}, ground {ground}; "
+                f"controller {ctrl}, {qp}; loop {self.opts.rate_hz:g} Hz, "
+                f"outer {1.0 / p['MPC_TS_S']:g} Hz (MPC_TS_S {p['MPC_TS_S']:g} s)")
+
+    def exit_line(self) -> str:
+        """Why the loop stopped and what it did (one line)."""
+        wall_s = time.monotonic() - self._wall_start if self._wall_start is not None else 0.0
+        ticks = self.core.counters["ticks"]
+        if self.opts.lockstep:
+            timing = "lockstep (no deadlines)"
+        else:
+            late = sorted(self.lateness_us)
+            p99 = late[int(0.99 * (len(late) - 1))] if late else math.nan
+            timing = (f"{self.overruns} missed deadlines (late > 1 period), "
+                      f"lateness p99 {p99:.0f} us")
+        return (f"onboard: stopped ({self.stop_reason or 'loop ended'}) after {ticks} control "
+                f"ticks, {wall_s:.1f} s wall, vehicle t={self._vehicle_s:.2f} s; {timing}")
 
     def _flush_ground(self) -> None:
         self._last_flush = time.monotonic()
@@ -560,17 +603,29 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def _stop(signum: int, frame: Any) -> None:
         proc.stop = True
+        proc.stop_reason = proc.stop_reason or signal.Signals(signum).name
+
+    def _started() -> None:
+        print(proc.start_line(), file=sys.stderr, flush=True)
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     try:
-        return proc.run()
+        return proc.run(_started)
     except OSError as exc:
         print(f"onboard: {exc}", file=sys.stderr)
+        proc.stop_reason = f"error: {exc}"
         return 1
     finally:
         if opts.lateness_log is not None:
             write_lateness_log(proc, opts.lateness_log)
+        print(proc.exit_line(), file=sys.stderr, flush=True)
+
+
+def _describe_link(link: UdpLink) -> str:
+    """``udpout:HOST:PORT`` with the local port it sends from, or ``udpin:HOST:PORT``."""
+    ep = link.endpoint
+    return str(ep) if ep.scheme == "udpin" else f"{ep} (from port {link.local_port})"
 
 
 def write_lateness_log(proc: OnboardProcess, path: str) -> None:
