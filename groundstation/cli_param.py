@@ -21,6 +21,7 @@ from groundstation.cli_base import (
     session,
 )
 from groundstation.client import ClientError, format_param_value
+from qball_common.param_table import BY_COMPONENT, ParamSpec
 
 param_app = typer.Typer(help="Parameters of the autopilot (--component 1) or emulator (25).",
                         no_args_is_help=True)
@@ -38,18 +39,57 @@ def _param_name(value: str) -> str:
 NameArg = Annotated[str, typer.Argument(metavar="NAME", callback=_param_name)]
 
 
+UNKNOWN = "(not in this ground station's table: another version of the vehicle?)"
+DescribeOpt = Annotated[bool, typer.Option(
+    "--describe", help="Unit, description and bounds of each parameter (the table the vehicle "
+                       "serves from, qball_common.param_table).")]
+
+
+def describe(component: int, name: str) -> ParamSpec | None:
+    """The table's entry for parameter ``name`` of ``component`` (1 autopilot, 25 emulator)."""
+    return BY_COMPONENT.get(component, {}).get(name)
+
+
+def _bounds(spec: ParamSpec) -> str:
+    return f"[{format_param_value(spec.min)}, {format_param_value(spec.max)}]"
+
+
 @param_app.command("list")
 @guard("param list")
-def param_list(ctx: typer.Context, component: ComponentOpt = 1, json_out: JsonOpt = False) -> None:
+def param_list(ctx: typer.Context, component: ComponentOpt = 1, json_out: JsonOpt = False,
+               describe_: DescribeOpt = False) -> None:
     """Every parameter (PARAM_REQUEST_LIST; lost values re-requested by index)."""
     with session(ctx) as client:
         entries = client.param_list_entries(component)
     if json_out:
-        echo_json({e.name: e.value for e in entries})
+        if not describe_:
+            echo_json({e.name: e.value for e in entries})
+            return
+        out: dict[str, Any] = {}
+        for e in entries:
+            spec = describe(component, e.name)
+            out[e.name] = {"value": e.value} | (
+                {"unit": spec.unit, "description": spec.description, "min": spec.min,
+                 "max": spec.max, "integer": spec.integer}
+                if spec is not None else {"unit": None, "description": None})
+        echo_json(out)
         return
+    unknown = 0
     for e in entries:
-        typer.echo(f"{e.name:<16} {format_param_value(e.value, e.param_type)}")
-    typer.echo(f"param list: {len(entries)} parameters of {options(ctx).target_sysid}/{component}")
+        value = format_param_value(e.value, e.param_type)
+        if not describe_:
+            typer.echo(f"{e.name:<16} {value}")
+            continue
+        spec = describe(component, e.name)
+        if spec is None:
+            unknown += 1
+            typer.echo(f"{e.name:<16} {value:<10} {'':<11} {UNKNOWN}")
+        else:
+            typer.echo(f"{e.name:<16} {value:<10} {spec.unit or '-':<11} {spec.description} "
+                       f"{_bounds(spec)}")
+    tail = f" ({unknown} not described)" if unknown else ""
+    typer.echo(f"param list: {len(entries)} parameters of {options(ctx).target_sysid}/{component}"
+               + tail)
 
 
 @param_app.command("get")

@@ -31,6 +31,7 @@ from typing import Any
 
 from groundstation.schemas import FOXGLOVE_SCHEMAS
 from qball_common.ids import param_id
+from qball_common.param_table import AUTOPILOT
 
 __all__ = ["SCENE_SCHEMA_NAME", "DerivedMessage", "SceneDeriver", "mission_from_wpl",
            "scene_schema_bytes"]
@@ -38,7 +39,8 @@ __all__ = ["SCENE_SCHEMA_NAME", "DerivedMessage", "SceneDeriver", "mission_from_
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
 _SCHEMA_FILE = Path(__file__).parent / "foxglove" / "SceneUpdate.schema.json"
 DerivedMessage = tuple[str, str, bytes, bytes]  # topic, schema name, schema JSON, message JSON
-FENCE_DEFAULTS = {"FENCE_XY_M": 5.0, "FENCE_ALT_M": 3.0}  # onboard/params.py defaults
+# the autopilot's defaults, from the table it serves
+FENCE_DEFAULTS = {s.name: s.default for s in AUTOPILOT if s.name in ("FENCE_XY_M", "FENCE_ALT_M")}
 _NAV_WAYPOINT, _NAV_TAKEOFF = 16, 22
 _TRAIL_MAX = 5000  # points kept (oldest dropped): 100 s at 0.5 m/s per 2 cm
 

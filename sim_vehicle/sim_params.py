@@ -1,6 +1,7 @@
 """The emulator's own parameters (fault and world), as the PARAM protocol names them.
 
-Pure: a table of :class:`ParamSpec` that read and write a :class:`Simulator`. The process
+Pure: a table of :class:`ParamSpec` that read and write a :class:`Simulator`; names, order,
+bounds, units and descriptions are :data:`qball_common.param_table.SIMULATOR`. The process
 serves it over MAVLink (``PARAM_REQUEST_LIST``/``READ``/``SET``); tests drive it directly.
 """
 
@@ -11,6 +12,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from qball_common.param_table import SIMULATOR
 from sim_vehicle.simulator import Simulator
 
 
@@ -26,6 +28,7 @@ class ParamSpec:
     get: Callable[[Simulator], float]
     set: Callable[[Simulator, float], None]
     doc: str
+    unit: str = ""
 
 
 def _eff_getter(i: int) -> Callable[[Simulator], float]:
@@ -65,41 +68,34 @@ def _set_hold_at(sim: Simulator, v: float) -> None:
     sim.hold_at_s = None if v < 0 else float(v)
 
 
-PARAMS: tuple[ParamSpec, ...] = (
-    *(ParamSpec(f"SIM_MOT{i + 1}_EFF", 0.0, 1.0, False, _eff_getter(i), _eff_setter(i),
-                f"motor {i + 1} effectiveness (fault), applied now") for i in range(4)),
-    ParamSpec("SIM_FLT_T_S", -1.0, 1e6, False,
-              lambda s: s.scheduled_fault[0] if s.scheduled_fault is not None else -1.0,
-              _set_fault_t, "scheduled fault time, s of simulation (-1 = none)"),
-    ParamSpec("SIM_FLT_EFF", 0.0, 1.0, False, lambda s: s.fault_plan[0],
-              _set_fault_eff, "effectiveness applied at SIM_FLT_T_S"),
-    ParamSpec("SIM_FLT_MASK", 1.0, 15.0, True, lambda s: float(s.fault_plan[1]),
-              _set_fault_mask, "motors of the scheduled fault, bit 0 = motor 1"),
-    ParamSpec("SIM_PAYLOAD_KG", 0.0, 1.0, False, lambda s: s.params.payload_kg,
-              _replace("payload_kg"), "payload mass while attached, kg"),
-    ParamSpec("SIM_BATT_EN", 0.0, 1.0, True, lambda s: float(s.params.batt_enabled),
-              _replace("batt_enabled", lambda v: bool(round(v))),
-              "1 = motor effectiveness follows battery voltage"),
-    ParamSpec("SIM_NOISE_EN", 0.0, 1.0, True, lambda s: float(s.params.noise_enabled),
-              _replace("noise_enabled", lambda v: bool(round(v))), "1 = sensor noise and bias"),
-    ParamSpec("SIM_MASS_KG", 0.5, 5.0, False, lambda s: s.params.mass_kg,
-              _replace("mass_kg"), "body mass without payload, kg (model-error scenario)"),
-    ParamSpec("SIM_MOCAP_LAT_MS", 0.0, 500.0, False, lambda s: s.params.mocap_latency_ms,
-              _replace("mocap_latency_ms"), "mocap latency, ms (rounded to frames)"),
-    ParamSpec("SIM_MOCAP_DROP", 0.0, 1.0, False, lambda s: s.params.mocap_drop_prob,
-              _replace("mocap_drop_prob"), "mocap dropout probability per sample"),
-    ParamSpec("SIM_HOLD", 0.0, 1.0, True, lambda s: float(s.hold), _set_hold,
-              "lockstep: 1 = time held at the current frame (start with --hold), 0 = run"),
-    ParamSpec("SIM_HOLD_AT_S", -1.0, 1e6, False,
-              lambda s: -1.0 if s.hold_at_s is None else s.hold_at_s, _set_hold_at,
-              "lockstep: hold time once it reaches this many s (-1 = never): a flight ends "
-              "there however far behind the ground is"),
-    # Campaigns disperse the motors around Table 3.1 (Eq. 3.7): gain and bandwidth of the plant.
-    ParamSpec("SIM_KMOT_N", 10.0, 1000.0, False, lambda s: s.params.k_motor_n,
-              _replace("k_motor_n"), "motor gain K_motor, N per unit duty (Eq. 3.7)"),
-    ParamSpec("SIM_WMOT_RAD_S", 1.0, 1000.0, False, lambda s: s.params.w_motor_rad_s,
-              _replace("w_motor_rad_s"), "motor bandwidth w_motor, rad/s (Eq. 3.7)"),
+_ACCESSORS: dict[str, tuple[Callable[[Simulator], float], Callable[[Simulator, float], None]]] = {
+    **{f"SIM_MOT{i + 1}_EFF": (_eff_getter(i), _eff_setter(i)) for i in range(4)},
+    "SIM_FLT_T_S": (lambda s: s.scheduled_fault[0] if s.scheduled_fault is not None else -1.0,
+                    _set_fault_t),
+    "SIM_FLT_EFF": (lambda s: s.fault_plan[0], _set_fault_eff),
+    "SIM_FLT_MASK": (lambda s: float(s.fault_plan[1]), _set_fault_mask),
+    "SIM_PAYLOAD_KG": (lambda s: s.params.payload_kg, _replace("payload_kg")),
+    "SIM_BATT_EN": (lambda s: float(s.params.batt_enabled),
+                    _replace("batt_enabled", lambda v: bool(round(v)))),
+    "SIM_NOISE_EN": (lambda s: float(s.params.noise_enabled),
+                     _replace("noise_enabled", lambda v: bool(round(v)))),
+    "SIM_MASS_KG": (lambda s: s.params.mass_kg, _replace("mass_kg")),
+    "SIM_MOCAP_LAT_MS": (lambda s: s.params.mocap_latency_ms, _replace("mocap_latency_ms")),
+    "SIM_MOCAP_DROP": (lambda s: s.params.mocap_drop_prob, _replace("mocap_drop_prob")),
+    "SIM_HOLD": (lambda s: float(s.hold), _set_hold),
+    "SIM_HOLD_AT_S": (lambda s: -1.0 if s.hold_at_s is None else s.hold_at_s, _set_hold_at),
+    "SIM_KMOT_N": (lambda s: s.params.k_motor_n, _replace("k_motor_n")),
+    "SIM_WMOT_RAD_S": (lambda s: s.params.w_motor_rad_s, _replace("w_motor_rad_s")),
+}
+# Names, order, bounds, units and descriptions: qball_common's table (the ground describes the
+# parameters from it); what each one does to the simulator: _ACCESSORS.
+PARAMS: tuple[ParamSpec, ...] = tuple(
+    ParamSpec(t.name, t.min, t.max, t.integer, *_ACCESSORS[t.name], t.description, t.unit)
+    for t in SIMULATOR
 )
+if set(_ACCESSORS) != {p.name for p in PARAMS}:
+    raise RuntimeError(f"emulator parameters without a table entry: "
+                       f"{sorted(set(_ACCESSORS) - {p.name for p in PARAMS})}")
 PARAM_INDEX: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}
 
 

@@ -197,6 +197,35 @@ def test_param_commands(fake, tmp_path: Path) -> None:
     assert vehicle.params[1]["P05"] == 3.5 and vehicle.params[1]["P07"] == 1.75
 
 
+def test_param_list_describe_from_the_shared_table(fake) -> None:
+    vehicle, base = fake
+    vehicle.params[1] = {"MPC_TS_S": 0.05, "ATT_KI": 1.0, "CTRL_TYPE": 2.0, "P_FROM_ELSEWHERE": 7.0}
+    result = runner.invoke(app, [*base, "param", "list", "--describe"])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert lines[0].split() == ["MPC_TS_S", "0.05", "s", "MPC", "sample", "time", "(Table",
+                                "4.1)", "[0.01,", "0.2]"]
+    assert lines[1].split()[:4] == ["ATT_KI", "1", "N", "m/(rad"]
+    assert lines[2].split()[:3] == ["CTRL_TYPE", "2", "-"] and "2 pid" in lines[2]
+    assert "P_FROM_ELSEWHERE" in lines[3] and "not in this ground station's table" in lines[3]
+    assert lines[4] == "param list: 4 parameters of 1/1 (1 not described)"
+    # without --describe the list is as it was: name and value
+    plain = runner.invoke(app, [*base, "param", "list"]).output.splitlines()
+    assert plain[0].split() == ["MPC_TS_S", "0.05"]
+    got = json.loads(runner.invoke(app, [*base, "param", "list", "--describe", "--json"]).output)
+    assert got["MPC_TS_S"] == {"value": pytest.approx(0.05), "unit": "s", "integer": False,
+                               "description": "MPC sample time (Table 4.1)", "min": 0.01,
+                               "max": 0.2}
+    assert got["P_FROM_ELSEWHERE"] == {"value": 7.0, "unit": None, "description": None}
+    # the emulator's component has its own table
+    sim = runner.invoke(app, [*base, "param", "list", "--describe", "--component", "25"])
+    assert sim.exit_code == 0, sim.output
+    first = sim.output.splitlines()[0]
+    assert first.split()[:3] == ["SIM_MOT1_EFF", "1", "-"] and "effectiveness" in first
+    assert "SIM_FLT_T_S      -1         s " in sim.output
+    assert sim.output.splitlines()[-1] == "param list: 7 parameters of 1/25"
+
+
 def test_mission_upload_download_files(fake, tmp_path: Path) -> None:
     vehicle, base = fake
     items = [MissionItem(0, 1, 22, current=1, z=-0.8),

@@ -184,6 +184,21 @@ def test_only_the_command_line_modules_import_typer():
                      "cli_mission.py", "cli_param.py", "cli_vehicle.py", "scenario_cli.py"}
 
 
+def test_the_parameter_table_is_pure_and_the_ground_describes_from_it():
+    """One table (issue 15): the autopilot and the emulator serve it, the ground station reads
+    the units and descriptions from qball_common, never from the programs it talks to."""
+    table = _modules(ROOT / "qball_common" / "param_table.py")
+    assert table <= {"__future__", "dataclasses", "math", "qball_common.constants",
+                     "qball_common.ids"}, table
+    assert "qball_common.param_table" in _modules(ROOT / "onboard" / "params.py")
+    assert "qball_common.param_table" in _modules(ROOT / "sim_vehicle" / "sim_params.py")
+    cli = _modules(ROOT / "groundstation" / "cli_param.py")
+    assert "qball_common.param_table" in cli
+    for f in sorted((ROOT / "groundstation").glob("*.py")):  # the campaign's defaults aside
+        bad = _imports(f) & {"onboard", "sim_vehicle"}
+        assert not bad, f"groundstation/{f.name} imports {bad}"
+
+
 def test_the_emulator_needs_no_recorder_cli_or_ground_station():
     for f in _package_files("sim_vehicle"):
         bad = _imports(f) & {"mcap", "typer", "groundstation"}
