@@ -298,3 +298,52 @@ def metadata_number(meta: dict[str, dict[str, str]], name: str) -> float | None:
         except (TypeError, ValueError):
             continue
     return None
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TimingModes:
+    """The tick-time histogram's parts, named (issue 15): every tick (TICK_US) and, of them,
+    the ticks that ran the three outer-loop MPC steps (OUT_US, one per MPC_TS_S); their time is
+    the upper mode of TICK_US (about 2.5x an attitude-loop-only tick), where the QP is a small
+    part (QP_US: the three solves of that step)."""
+
+    tick_us: F  # finite TICK_US samples
+    outer_us: F  # finite OUT_US samples, zeros (a period without an outer step) left out
+    qp_us: F  # finite QP_US samples, zeros (no MPC step yet: on the ground) left out
+    shown_max_us: float  # the histograms' x range ends here (the 99.5th percentile of TICK_US)
+
+    @property
+    def outer_label(self) -> str:
+        if not len(self.outer_us):
+            return "no OUT_US in the log"
+        return (f"ticks with the MPC steps (OUT_US, every MPC_TS_S): {len(self.outer_us)}, "
+                f"p50 {np.median(self.outer_us):.0f} us")
+
+    @property
+    def tick_label(self) -> str:
+        if not len(self.tick_us):
+            return "no TICK_US in the log"
+        return f"all ticks (TICK_US): {len(self.tick_us)}, p50 {np.median(self.tick_us):.0f} us"
+
+    @property
+    def qp_label(self) -> str:
+        if not len(self.qp_us):
+            return "no QP_US in the log"
+        return (f"QP time of each MPC step (QP_US, 3 axes): {len(self.qp_us)}, "
+                f"p50 {np.median(self.qp_us):.0f} us")
+
+    def beyond(self, v: F) -> int:
+        """Samples of ``v`` right of the shown range (counted in the legend, not drawn)."""
+        return int(np.sum(v > self.shown_max_us))
+
+
+def timing_modes(series: FlightSeries) -> TimingModes:
+    def finite(name: str) -> F:
+        v = series.scalar(name).v[:, 0]
+        return v[np.isfinite(v)]
+
+    tick, outer, qp = finite("TICK_US"), finite("OUT_US"), finite("QP_US")
+    outer, qp = outer[outer > 0], qp[qp > 0]
+    pool = tick if len(tick) else qp
+    shown = float(np.percentile(pool, 99.5)) if len(pool) else 1.0
+    return TimingModes(tick, outer, qp, max(shown, 1.0))

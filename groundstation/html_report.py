@@ -27,10 +27,12 @@ import numpy as np
 
 from groundstation.flight_series import (
     FlightSeries,
+    TimingModes,
     attitude_setpoint_rad,
     load_series,
     metadata_number,
     read_metadata,
+    timing_modes,
 )
 from groundstation.metrics import DEFINITIONS, zoh
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, SOLVERS
@@ -242,9 +244,15 @@ def _hist(values: Any, title: str, x_label: str, flag: float | None) -> Any:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if len(v):
-        counts, edges = np.histogram(v, bins=60)
+        # the range ends a little past the 99.5th percentile: one stalled sample does not squash
+        # the rest into one bar (those beyond go in the last bin, counted in the legend)
+        hi = max(float(v.min()) + 1.0, 1.2 * float(np.percentile(v, 99.5)))
+        beyond = int(np.sum(v > hi))
+        counts, edges = np.histogram(np.minimum(v, hi), bins=60, range=(float(v.min()), hi))
         fig.quad(left=edges[:-1].tolist(), right=edges[1:].tolist(), bottom=0,
-                 top=counts.tolist(), fill_color=LINE["truth"], line_color="white")
+                 top=counts.tolist(), fill_color=LINE["truth"], line_color="white",
+                 legend_label=f"{len(v)} samples" + (f", {beyond} above {hi:.0f} in the last bin"
+                                                     if beyond else ""))
         for q, dash in ((50, "solid"), (99, "dashed")):
             x = float(np.percentile(v, q))
             fig.line([x, x], [0, int(counts.max())], line_color="black", line_dash=dash,
@@ -252,6 +260,30 @@ def _hist(values: Any, title: str, x_label: str, flag: float | None) -> Any:
         if flag is not None:
             fig.line([flag, flag], [0, int(counts.max())], line_color=LINE["bound"],
                      line_width=2, legend_label=f"cap {flag:g}")
+        fig.legend.location = "top_right"
+    return fig
+
+
+def _tick_hist(tm: TimingModes) -> Any:
+    """Every tick's time (TICK_US) with, over it, the ticks that ran the MPC steps (OUT_US):
+    the upper mode of the histogram, named in the legend (issue 15)."""
+    from bokeh.plotting import figure
+
+    fig = figure(title="Tick time histogram: the upper mode is the ticks that run the MPC steps",
+                 height=320, width=1040, x_axis_label="tick compute time (us)",
+                 y_axis_label="ticks", tools="pan,box_zoom,reset,save")
+    edges = np.linspace(0.0, tm.shown_max_us, 61)
+    for v, label, color in ((tm.tick_us, tm.tick_label, "#999999"),
+                            (tm.outer_us, tm.outer_label, LINE["estimate"])):
+        if not len(v):
+            continue
+        counts, _ = np.histogram(np.minimum(v, tm.shown_max_us), bins=edges)
+        n = tm.beyond(v)
+        fig.quad(left=edges[:-1].tolist(), right=edges[1:].tolist(), bottom=0,
+                 top=counts.tolist(), fill_color=color, fill_alpha=0.8, line_color="white",
+                 legend_label=label + (f" ({n} above {tm.shown_max_us:.0f} us, in the last bin)"
+                                       if n else ""))
+    if fig.legend:
         fig.legend.location = "top_right"
     return fig
 
@@ -443,9 +475,12 @@ def build_layout(path: Path, s: FlightSeries, metrics: dict[str, Any],
     page.lines(f, late.t_s, [(late.v[:, 0], "LATE_US (largest lateness)", LINE["estimate"],
                               "solid")])
     parts.append(f)
-    parts.append(row(_hist(qp.v[:, 0], "QP time histogram", "QP time per tick (us)", None),
+    tm = timing_modes(s)
+    parts.append(row(_hist(tm.qp_us, "QP time histogram (one sample per MPC step)",
+                           "QP time per MPC step, three axes (us)", None),
                      _hist(it.v[:, 0], "QP iterations histogram", "iterations per tick",
                            float(cap) if cap is not None else None)))
+    parts.append(_tick_hist(tm))
 
     parts.append(_div("<h2 class='qb'>Estimate against truth</h2>"))
     parts.extend(_estimate_error(page))

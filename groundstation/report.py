@@ -21,8 +21,10 @@ import numpy as np  # noqa: E402
 
 from groundstation.flight_series import (  # noqa: E402
     FlightSeries,
+    TimingModes,
     attitude_setpoint_rad,
     load_series,
+    timing_modes,
 )
 from groundstation.metrics import (  # noqa: E402
     DEFINITIONS,
@@ -119,7 +121,7 @@ def write_report(
         _altitude(series, out / PNGS[2]),
         _attitude(series, out / PNGS[3], tilt_limit_rad),
         _pwm(series, out / PNGS[4]),
-        _qp_hist(fa, out / PNGS[5]),
+        _qp_hist(series, out / PNGS[5]),
     ]
     md = out / "metrics.md"
     md.write_text(f"# Metrics: {Path(path).name}\n\n" + metrics_markdown(metrics))
@@ -280,13 +282,52 @@ def _pwm(series: FlightSeries, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _qp_hist(fa: FlightArrays, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 4))
-    v = fa.qp_us[np.isfinite(fa.qp_us)]
-    if len(v):
-        ax.hist(v, bins=50)
+def _qp_hist(series: FlightSeries, path: Path) -> Path:
+    """QP time per MPC step (left) and tick time (right) with its upper mode named: the ticks
+    that ran the MPC steps (OUT_US), drawn over every tick (TICK_US). Both on the x range up to
+    TICK_US's 99.5th percentile, so one stalled tick does not squash the rest into a bar."""
+    tm = timing_modes(series)
+    fig, (ax_qp, ax_tick) = plt.subplots(1, 2, figsize=(12, 4.5))
+    if len(tm.qp_us):
+        qp_max = max(1.0, 1.2 * float(np.percentile(tm.qp_us, 99.5)))
+        n_out = int(np.sum(tm.qp_us > qp_max))
+        ax_qp.hist(np.minimum(tm.qp_us, qp_max), bins=np.linspace(0.0, qp_max, 51), color="C0",
+                   label=tm.qp_label + (f" ({n_out} above {qp_max:.0f} us, in the last bin)"
+                                        if n_out else ""))
+        for q, ls in ((50, "-"), (99, "--")):
+            x = float(np.percentile(tm.qp_us, q))
+            ax_qp.axvline(x, color="k", ls=ls, lw=1, label=f"p{q} {x:.0f} us")
+        ax_qp.legend(fontsize=7, loc="upper right")
     else:
-        ax.text(0.5, 0.5, "no QP_US in the log", ha="center", transform=ax.transAxes)
-    ax.set_xlabel("QP solve time per tick (us)")
-    ax.set_ylabel("ticks")
+        ax_qp.text(0.5, 0.5, "no QP_US in the log", ha="center", transform=ax_qp.transAxes)
+    ax_qp.set_xlabel("QP solve time per MPC step, three axes (us)")
+    ax_qp.set_ylabel("MPC steps")
+    ax_qp.set_title("QP time (QP_US)")
+    bins = np.linspace(0.0, tm.shown_max_us, 51)
+    if len(tm.tick_us):
+        ax_tick.hist(np.minimum(tm.tick_us, tm.shown_max_us), bins=bins, color="0.6",
+                     label=tm.tick_label + _beyond(tm, tm.tick_us))
+        if len(tm.outer_us):
+            counts, _e, _p = ax_tick.hist(
+                np.minimum(tm.outer_us, tm.shown_max_us), bins=bins, color="C1", alpha=0.85,
+                label=tm.outer_label + _beyond(tm, tm.outer_us))
+            x = float(np.median(tm.outer_us))
+            k = min(len(counts) - 1, int(np.searchsorted(bins, x)) - 1)
+            ax_tick.annotate(f"{MODE_NAME}\n(p50 {x:.0f} us)", xy=(x, float(counts[k])),
+                             xytext=(0.55, 0.45), textcoords="axes fraction", fontsize=8,
+                             arrowprops={"arrowstyle": "->", "color": "C1"})
+        ax_tick.legend(fontsize=7, loc="upper right")
+    else:
+        ax_tick.text(0.5, 0.5, "no TICK_US in the log", ha="center", transform=ax_tick.transAxes)
+    ax_tick.set_xlabel("tick compute time (us)")
+    ax_tick.set_ylabel("ticks")
+    ax_tick.set_title("Tick time (TICK_US) and its upper mode (OUT_US)")
     return _save(fig, path)
+
+
+MODE_NAME = "ticks that run the three MPC steps\n(every MPC_TS_S: 1 tick in 5)"
+
+
+def _beyond(tm: TimingModes, v: Any) -> str:
+    n = tm.beyond(v)
+    return f" ({n} above {tm.shown_max_us:.0f} us, in the last bin)" if n else ""

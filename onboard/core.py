@@ -241,7 +241,10 @@ class Autopilot:
             # TICK_US: the whole tick (both parts), telemetry included; reported in the next
             # telemetry period
             tm = self.telemetry
-            tm.tick_us = max(tm.tick_us, (control_s + time.perf_counter() - t0) * 1e6)
+            tick_us = (control_s + time.perf_counter() - t0) * 1e6
+            tm.tick_us = max(tm.tick_us, tick_us)
+            if self.stack.outer_ran:  # OUT_US: the same time, of the ticks with the MPC steps
+                tm.outer_tick_us = max(tm.outer_tick_us, tick_us)
 
     def take_signing_request(self) -> tuple[bytes, int] | None:
         """A SETUP_SIGNING accepted since the last call: (key, initial timestamp), once."""

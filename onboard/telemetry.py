@@ -82,6 +82,7 @@ class Telemetry:
         self.missions = missions
         self.mission = mission
         self.tick_us = 0.0  # the slowest tick of the TICK_US period
+        self.outer_tick_us = 0.0  # ... of the ticks that ran the outer step (OUT_US period)
         self.late_us_max = 0.0
         self._next_telem_s = 0.0
         self._next_ctl_telem_s = 0.0
@@ -248,6 +249,7 @@ class Telemetry:
             ("QP_US", st.qp_us),
             ("QP_IT", float(st.qp_it)),
             ("LATE_US", self.late_us_max),
+            ("OUT_US", self.outer_tick_us),
             ("CTL_N", float(st.ctl_ticks)),
             ("SAT_N", float(st.sat_ticks)),
             ("OUT_N", float(st.outer_steps)),
@@ -255,6 +257,7 @@ class Telemetry:
         ):
             out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
         self.late_us_max = 0.0
+        self.outer_tick_us = 0.0  # OUT_US is the slowest outer-step tick of each period
         if s.flying:
             self._axes(t, ms, out)
         if t + 1e-9 >= self._next_batt_s:

@@ -42,8 +42,9 @@ def html_flight(path: Path, *, qp_it_peak: float = 40.0, solver: str = "hildreth
                 ms * 1000, 0, *[1770 + 10 * k for k in range(4)], 1500, 0, 0, 0), 1), log)
             it = qp_it_peak if i == n // 2 else 30.0
             for name, value in (("U_NOR", u_nor), ("U_EAS", 0.0), ("U_ALT", -1.5),
-                                ("QP_US", 40.0 + i % 7), ("QP_IT", it), ("TICK_US", 300.0),
-                                ("LATE_US", 20.0)):
+                                ("QP_US", 40.0 + i % 7), ("QP_IT", it),
+                                ("TICK_US", 520.0 if i % 5 == 0 else 200.0 + i % 3),
+                                ("OUT_US", 500.0 + 10 * (i % 3)), ("LATE_US", 20.0)):
                 rec.record(_from(mavlink.MAVLink_named_value_float_message(
                     ms, name.encode(), value), 1), log)
             if i % 10 == 0:

@@ -108,3 +108,39 @@ def test_no_html_writes_no_page(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert (tmp_path / "f" / "altitude.png").is_file()
     assert not (tmp_path / "f" / "report.html").exists()
+
+
+def test_tick_histogram_names_the_mode_of_the_mpc_step_ticks(tmp_path: Path) -> None:
+    from groundstation.flight_series import timing_modes
+    from groundstation.report import write_report
+
+    log = tmp_path / "f.mcap"
+    html_flight(log)  # 120 samples: OUT_US 500/510/520, TICK_US 520 every 5th, else ~201
+    tm = timing_modes(load_series(log))
+    assert tm.outer_label == "ticks with the MPC steps (OUT_US, every MPC_TS_S): 120, p50 510 us"
+    assert tm.tick_label == "all ticks (TICK_US): 120, p50 201 us"
+    assert tm.qp_label == "QP time of each MPC step (QP_US, 3 axes): 120, p50 43 us"
+    assert tm.shown_max_us == float(np.percentile(tm.tick_us, 99.5))
+    assert tm.beyond(np.array([1.0, tm.shown_max_us + 1.0])) == 1
+    text = write_html_report(log, tmp_path / "r.html", {}).read_text()
+    assert "Tick time histogram: the upper mode is the ticks that run the MPC steps" in text
+    assert tm.outer_label in text and tm.tick_label in text
+    png = [f for f in write_report(log, tmp_path / "rep", html=False)
+           if f.name == "qp_time_hist.png"][0]
+    assert png.stat().st_size > 20_000  # two panels drawn
+
+
+def test_timing_modes_leave_out_the_zeros_of_no_mpc_step(tmp_path: Path) -> None:
+    from groundstation.flight_series import timing_modes
+
+    log = tmp_path / "g.mcap"
+    with McapRecorder(log) as rec:
+        for i, (qp, out) in enumerate(((0.0, 0.0), (0.0, 0.0), (60.0, 480.0), (70.0, 530.0))):
+            for name, v in (("QP_US", qp), ("OUT_US", out), ("TICK_US", 200.0)):
+                m = mavlink.MAVLink_named_value_float_message(i * 50, name.encode(), v)
+                m._header.srcSystem, m._header.srcComponent = 1, 1
+                rec.record(m, 1_700_000_000_000_000_000 + i * 50_000_000)
+    tm = timing_modes(load_series(log))
+    assert tm.qp_us.tolist() == [60.0, 70.0] and tm.outer_us.tolist() == [480.0, 530.0]
+    assert len(tm.tick_us) == 4
+    assert tm.outer_label.endswith(": 2, p50 505 us")
