@@ -616,6 +616,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"onboard: {exc}", file=sys.stderr)
         proc.stop_reason = f"error: {exc}"
         return 1
+    except BaseException as exc:  # a bug: the exit line says so, the traceback follows it
+        proc.stop_reason = f"crashed: {type(exc).__name__}"
+        raise
     finally:
         if opts.lateness_log is not None:
             write_lateness_log(proc, opts.lateness_log)

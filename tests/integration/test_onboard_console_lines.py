@@ -106,3 +106,19 @@ def test_a_port_in_use_is_an_error_line_then_the_exit_line() -> None:
     assert not any(START.match(x) for x in lines), "no start line when a link cannot open"
     m = EXIT.match(lines[-1])
     assert m and m["why"].startswith("error: ") and "Address already in use" in m["why"], lines
+
+
+def test_a_crash_says_so_in_the_exit_line(monkeypatch, capsys) -> None:
+    import pytest
+
+    from onboard import process
+
+    def boom(self: process.OnboardProcess, started: object = None) -> int:
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(process.OnboardProcess, "run", boom)
+    monkeypatch.setattr(process.signal, "signal", lambda *a: None)  # keep pytest's handlers
+    with pytest.raises(RuntimeError, match="a bug"):
+        process.main(["--sim-link", f"udpout:127.0.0.1:{free_udp_port()}"])
+    m = EXIT.match(capsys.readouterr().err.strip().splitlines()[-1])
+    assert m and m["why"] == "crashed: RuntimeError" and m["ticks"] == "0"
