@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.logio import read_messages
-from groundstation.metrics import FlightArrays, flight_from_messages, wanted_topic
+from groundstation.metrics import FlightArrays, flight_from_messages, qp_samples_us, wanted_topic
 from qball_common.ids import MODE_NAMES
 
 __all__ = [
@@ -309,7 +309,7 @@ class TimingModes:
 
     tick_us: F  # finite TICK_US samples
     outer_us: F  # finite OUT_US samples, zeros (a period without an outer step) left out
-    qp_us: F  # finite QP_US samples, zeros (no MPC step yet: on the ground) left out
+    qp_us: F  # finite QP_US samples from the first MPC step on (metrics.qp_samples_us)
     shown_max_us: float  # the histograms' x range ends here (the 99.5th percentile of TICK_US)
 
     @property
@@ -343,7 +343,7 @@ def timing_modes(series: FlightSeries) -> TimingModes:
         return v[np.isfinite(v)]
 
     tick, outer, qp = finite("TICK_US"), finite("OUT_US"), finite("QP_US")
-    outer, qp = outer[outer > 0], qp[qp > 0]
+    outer, qp = outer[outer > 0], qp_samples_us(qp)  # the samples qp_solve_us_* read
     pool = tick if len(tick) else qp
     shown = float(np.percentile(pool, 99.5)) if len(pool) else 1.0
     return TimingModes(tick, outer, qp, max(shown, 1.0))

@@ -83,6 +83,7 @@ __all__ = [
     "load_flight",
     "payload_overshoot_pct",
     "pwm_stats",
+    "qp_samples_us",
     "takeoff_command_s",
     "thrust_from_duty_n",
     "tilt_rad",
@@ -128,7 +129,8 @@ DEFINITIONS: dict[str, str] = {
     "hover_thrust_std_n": "largest per-hold-window std of the total commanded thrust (Eq. 3.7)",
     "constraint_violations": "truth samples with |roll| or |pitch| beyond the envelope",
     "floor_contacts_in_flight": "emulator floor-contact events in flight",
-    "qp_solve_us_p50": "median QP time per tick (all axes), every QP_US sample",
+    "qp_solve_us_p50": "median QP time of an MPC step (all axes), every QP_US sample from the "
+    "first one above 0 (before the first MPC step it is 0: no QP has run); None without a QP",
     "qp_solve_us_p99": "99th percentile of the same",
     "tick_us_p99": "99th percentile of TICK_US (every tick in the scenarios: TELEM_CTL_HZ 100)",
 }
@@ -393,6 +395,14 @@ def pwm_stats(duty: F, armed: NDArray[np.bool_], tol: float = 1e-4) -> tuple[flo
     return float(d.min()), float(d.max()), int(bad.sum())
 
 
+def qp_samples_us(qp_us: F) -> F:
+    """The QP_US samples from the first MPC step on (every one, zeros included): before that
+    step the value is 0 because no QP has run, and a controller without a QP (PID, LQR) sends
+    0 throughout, so it has none."""
+    ran = np.flatnonzero(qp_us > 0)
+    return qp_us[int(ran[0]):] if len(ran) else qp_us[:0]
+
+
 def _pct(v: F, q: float) -> float | None:
     v = v[np.isfinite(v)]
     return float(np.percentile(v, q)) if len(v) else None
@@ -584,7 +594,8 @@ def compute_metrics(
     out.update(fault_findings(fa.events))
     out["floor_contacts_in_flight"] = sum(
         1 for e in fa.events if e[2].startswith("SIM: floor contact"))
-    out["qp_solve_us_p50"] = _pct(fa.qp_us, 50)
-    out["qp_solve_us_p99"] = _pct(fa.qp_us, 99)
+    qp = qp_samples_us(fa.qp_us)
+    out["qp_solve_us_p50"] = _pct(qp, 50)
+    out["qp_solve_us_p99"] = _pct(qp, 99)
     out["tick_us_p99"] = _pct(fa.tick_us, 99)
     return out

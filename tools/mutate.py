@@ -156,6 +156,7 @@ TARGETS = (
             "hover_thrust_std_n",
             "counter_share_pct",
             "fault_findings",
+            "qp_samples_us",
             "compute_metrics",
         ),
         METRICS_TESTS,

@@ -229,3 +229,14 @@ def test_no_attitude_no_violations_and_tick_p99_reported() -> None:
     assert m["constraint_violations"] == 0 and m["max_tilt_rad"] is None
     assert m["tick_us_p99"] == pytest.approx(float(np.percentile(tick, 99)))
     assert m["qp_solve_us_p50"] == 3.0
+
+
+def test_qp_percentiles_start_at_the_first_mpc_step_and_keep_every_later_sample() -> None:
+    # before the first MPC step QP_US is 0 (no QP ran): not a QP time
+    m = _metrics(qp_us=np.array([0.0] * 50 + [2.0, 4.0]))
+    assert m["qp_solve_us_p50"] == 3.0
+    assert m["qp_solve_us_p99"] == pytest.approx(float(np.percentile([2.0, 4.0], 99)))
+    m = _metrics(qp_us=np.array([0.0, 2.0, 0.0, 4.0]))  # a later 0 is a sample of the window
+    assert m["qp_solve_us_p50"] == 2.0
+    m = _metrics(qp_us=np.zeros(40))  # PID / LQR: no QP at all
+    assert m["qp_solve_us_p50"] is None and m["qp_solve_us_p99"] is None
