@@ -7,7 +7,9 @@ datagrams (bounded by ``--max-s``) into the chosen program's port:
 - random garbage, truncated / bit-flipped / spliced recorded frames (bad CRC, bad length);
 - valid-CRC frames of every message id with random or all-0xFF payloads (arrays at their
   maximum counts), from foreign sysids (1..254): a frame from the ground's own sysid with a
-  random payload is a real command (a random float is within 1 m of zero half the time);
+  random payload is a real command (a random float is within 1 m of zero half the time), and
+  so is one from a sender that has sent a GCS heartbeat (any ground station is admitted unless
+  GCS_STRICT 1), so no random HEARTBEAT says MAV_TYPE_GCS;
 - valid frames from the ground's sysid with NaN/Inf/+-3.4e38 (and integer extremes) in every
   field of COMMAND_LONG, SET_POSITION_TARGET_LOCAL_NED, PARAM_SET, MISSION_ITEM_INT,
   HIL_ACTUATOR_CONTROLS, built on templates that would leave a hover alone.
@@ -41,6 +43,7 @@ from qball_common.link import UdpLink, free_udp_port, mavlink
 PY = sys.executable
 _HEADER = struct.Struct("<BBBBBBBHB")
 FLOAT_EXTREMES = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38)
+HEARTBEAT_ID = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 TRUSTED_SHARE = 0.2  # share of the frames that are NaN/extreme templates from the ground's sysid
 
 
@@ -333,6 +336,11 @@ class Fuzzer:
         sysid = int(self.rng.integers(1, 255))
         if self.target == "onboard" and sysid == GCS_SYSID:
             sysid = 254
+        if self.target == "onboard" and cls.id == HEARTBEAT_ID and len(payload) > 4 \
+                and payload[4] == mavlink.MAV_TYPE_GCS:
+            # A GCS heartbeat makes its sender a ground station (GCS_STRICT 0, issue 12), whose
+            # random commands the autopilot then obeys by design: strangers stay strangers.
+            payload = payload[:4] + bytes([mavlink.MAV_TYPE_GCS + 1]) + payload[5:]
         self.seq += 1
         return _frame(
             cls.id, payload, cls.crc_extra, sysid, int(self.rng.integers(0, 256)), self.seq
@@ -467,8 +475,11 @@ def run_fuzz(
     late: dict[str, list[float]] = {"quiet": [], "fuzz": []}
     pos: dict[str, list[tuple[float, float, float]]] = {"quiet": [], "fuzz": []}
     phase = ["quiet"]
+    texts: list[str] = []  # the vehicle's STATUSTEXTs from the quiet phase on (what it did)
 
     def listen(m: Any) -> None:
+        if m.get_type() == "STATUSTEXT":
+            texts.append(f"{phase[0]}: {m.get_srcComponent()}: {m.text}")
         if (
             m.get_type() == "NAMED_VALUE_FLOAT"
             and m.name == "LATE_US"
@@ -568,6 +579,7 @@ def run_fuzz(
             "hover_alt_m": hover_alt_m,
             "excursion_quiet_m": excursion["quiet"],
             "excursion_fuzz_m": excursion["fuzz"],
+            "texts": texts[-20:],
             "param_answered_onboard": answered_ap,
             "param_answered_sim": answered_sim,
             "armed_after": bool(
