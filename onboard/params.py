@@ -17,6 +17,7 @@ from qball_common.constants import (  # the one table of names; the ground conve
     ENUMS,
     SOLVERS,
 )
+from qball_common.geo import GeoOrigin
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -159,11 +160,23 @@ SPECS: tuple[ParamSpec, ...] = (
               "crash: on the floor, errors out of bounds this long -> disarm s"),
     ParamSpec("CRASH_ALT_ERR_M", 0.3, 0.05, 10.0,
               "crash: altitude error (reference - estimate) bound on the floor m"),
+    # the global frame: where the mocap origin (local NED 0, 0, 0, the floor) is on WGS84;
+    # defaults: the emulator's lab origin (sim_vehicle/qball_x4.toml)
+    ParamSpec("ORIGIN_LAT_DEG", 45.4973, -89.0, 89.0, "latitude of the local origin deg"),
+    ParamSpec("ORIGIN_LON_DEG", -73.579, -180.0, 180.0, "longitude of the local origin deg"),
+    ParamSpec("ORIGIN_ALT_M", 50.0, -500.0, 9000.0, "altitude AMSL of the local origin m"),
+    ParamSpec("MIS_SPEED_MAX_MS", 2.0, 0.05, 10.0,
+              "fastest DO_CHANGE_SPEED / DO_REPOSITION speed accepted m/s"),
 )
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 
 
 _Choice = TypeVar("_Choice", bound=str)
+
+
+def geo_origin(params: ParamStore) -> GeoOrigin:
+    """The global frame's origin from ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M."""
+    return GeoOrigin(params["ORIGIN_LAT_DEG"], params["ORIGIN_LON_DEG"], params["ORIGIN_ALT_M"])
 
 
 class ParamError(ValueError):

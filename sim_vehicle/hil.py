@@ -20,6 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from qball_common.constants import DUTY_MAX
+from qball_common.geo import GeoOrigin, geodetic_from_ned
 from qball_common.ids import AUTOPILOT_COMPID, HIL_MODE_ARMED, SIM_COMPID, VEHICLE_SYSID, param_id
 from qball_common.link import UdpLink, mavlink
 from qball_common.mavraw import FastEncoder, field_index, mcrf4xx, one_payload
@@ -29,7 +30,6 @@ from sim_vehicle.sim_params import PARAM_INDEX, PARAMS, ParamError, set_param
 from sim_vehicle.simulator import Simulator
 from sim_vehicle.types import ActuatorCommand, SensorFrame
 
-EARTH_RADIUS_M = 6_378_137.0
 FAILURE_UNIT_SYSTEM_MOTOR = 101
 FAILURE_TYPE_OK = 0
 FAILURE_TYPE_OFF = 1
@@ -136,9 +136,9 @@ def frame_fields(sim: Simulator, frame: SensorFrame,
     n, e, d = tr.pos_ned_m
     vn, ve, vd = tr.vel_ned_m_s
     roll, pitch, yaw = tr.euler_rad
-    lat = p.origin_lat_deg + math.degrees(n / EARTH_RADIUS_M)
-    lon = p.origin_lon_deg + math.degrees(
-        e / (EARTH_RADIUS_M * math.cos(math.radians(p.origin_lat_deg))))
+    # the same local tangent plane as the autopilot's global frame (qball_common.geo)
+    lat, lon, _ = geodetic_from_ned(GeoOrigin(p.origin_lat_deg, p.origin_lon_deg,
+                                              p.origin_alt_m), n, e, d)
     ax, ay, az = tr.accel_ned_m_s2
     mg = 1000.0 / p.g_m_s2
     out: list[tuple[Any, tuple[Any, ...]]] = [

@@ -125,8 +125,8 @@ class VehicleParams:
                 f"servo_release_deg: {self.servo_release_deg!r} must lie strictly inside "
                 f"+-servo_range_deg"
             )
-        if not -90 <= self.origin_lat_deg <= 90:
-            raise ValueError(f"origin_lat_deg: {self.origin_lat_deg!r} outside -90..90")
+        if not -89 <= self.origin_lat_deg <= 89:  # a tangent plane at a pole has no east
+            raise ValueError(f"origin_lat_deg: {self.origin_lat_deg!r} outside -89..89")
         if not -180 <= self.origin_lon_deg <= 180:
             raise ValueError(f"origin_lon_deg: {self.origin_lon_deg!r} outside -180..180")
 
