@@ -46,7 +46,7 @@ from onboard.health import ActuatorHealth
 from onboard.mission import Item, MissionProtocol
 from onboard.mission_exec import MissionExec
 from onboard.modes import Modes
-from onboard.params import ParamStore
+from onboard.params import ParamStore, geo_origin
 from onboard.state import (
     SERVO_HOLD,
     SERVO_RELEASE,
@@ -64,6 +64,7 @@ from qball_common.constants import DUTY_DEADBAND, DUTY_IDLE
 from qball_common.ids import GCS_COMPID, MODE_NAMES, MODES
 
 MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 16, 21, 22  # no pymavlink here
+MAV_CMD_DO_CHANGE_SPEED = 178
 
 
 @dataclasses.dataclass(slots=True)
@@ -141,6 +142,7 @@ class Autopilot:
         self.missions = MissionProtocol()
         self.missions.check_item = self._mission_item_refusal
         self.missions.note = lambda text: self.events.note(Severity.WARNING, text)
+        self.missions.origin = lambda: geo_origin(self.params)
         self.stack = ControlStack(s, params, self.estimator, ev, rate_hz, vehicle)
         self.health = ActuatorHealth(s, params, ev, self.stack, self.dt_s)
         self.guidance = Guidance(s, params, self.estimator, ev, self.counters)
@@ -159,6 +161,11 @@ class Autopilot:
         self.telemetry.prearm_ok = lambda: (self.state.armed
                                             or self.modes.arm_check()[1] is None)
         self.commands.home_message = self.telemetry.home_position
+        self.commands.request_message = self.telemetry.requested
+        self.commands.set_interval = self.telemetry.rates.set_interval
+        self.commands.get_interval = self.telemetry.rates.interval_us
+        self.telemetry.mocap_fresh = lambda: (
+            (e := self.estimator.estimate()).valid and e.mocap_age_s <= 0.5)
         self._duty = np.full(4, DUTY_DEADBAND)
         # (now, estimate or None, control seconds) of a tick whose tick_finish is still due
         self._pending_finish: tuple[Now, Estimate | None, float] | None = None
@@ -232,6 +239,7 @@ class Autopilot:
                                self._duty.tolist(), est.alt_m)
             self.stack.apply_param_changes(est)
             self._vehicle_failsafes(est)
+            self.modes.rtl_step(est)
             self.mission.run(est)
             self.stack.outer_ran = False
             duty = self._control(now.vehicle_s, est)
@@ -346,6 +354,11 @@ class Autopilot:
         """An uploaded item whose position or altitude the fence would not let it reach."""
         if item.home_placeholder:
             return None
+        if item.command == MAV_CMD_DO_CHANGE_SPEED:
+            top = self.params["MIS_SPEED_MAX_MS"]
+            if item.param2 <= top:
+                return None
+            return f"speed {item.param2:g} m/s > MIS_SPEED_MAX_MS {top:g}"
         if item.command == MAV_CMD_NAV_TAKEOFF:
             return fence_violation(self.fence_home()[0], self.fence_home()[1], item.alt_m,
                                    self.fence_home(), self.params)

@@ -11,10 +11,12 @@ from __future__ import annotations
 from typing import Any
 
 from onboard.commands import Commands, ack
+from onboard.globalframe import GLOBAL_FRAMES, local_from_global
 from onboard.guidance import Guidance, Setpoint
 from onboard.mission import MissionProtocol
-from onboard.params import SPECS, ParamError, ParamStore
+from onboard.params import SPECS, ParamError, ParamStore, geo_origin
 from onboard.state import Events, FlightState, Severity
+from qball_common.geo import GeoOrigin
 from qball_common.ids import param_id
 from qball_common.link import mavlink
 
@@ -29,6 +31,25 @@ def decode_setpoint(msg: Any) -> Setpoint:
     return Setpoint(
         msg.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED,
         None if mask & 0b111 == 0b111 else (msg.x, msg.y, msg.z),
+        None if mask & 0b111000 == 0b111000 else (msg.vx, msg.vy, msg.vz),
+        None if mask & YAW_IGNORE else float(msg.yaw),
+    )
+
+
+def decode_global_setpoint(msg: Any, origin: GeoOrigin) -> Setpoint:
+    """SET_POSITION_TARGET_GLOBAL_INT (lat/lon degrees * 1e7; alt AMSL in GLOBAL_INT, above
+    home in GLOBAL_RELATIVE_ALT_INT) converted through the origin; another frame (terrain) is
+    not converted (refused as a frame)."""
+    mask = msg.type_mask
+    pos = None
+    ok = msg.coordinate_frame in GLOBAL_FRAMES
+    if ok and mask & 0b111 != 0b111:
+        local = local_from_global(origin, msg.coordinate_frame, msg.lat_int / 1e7,
+                                  msg.lon_int / 1e7, float(msg.alt))
+        ok = local is not None
+        pos = local
+    return Setpoint(
+        ok, pos,
         None if mask & 0b111000 == 0b111000 else (msg.vx, msg.vy, msg.vz),
         None if mask & YAW_IGNORE else float(msg.yaw),
     )
@@ -120,6 +141,8 @@ class GroundInput:
             self.commands.replies.clear()
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self.guidance.setpoint(decode_setpoint(msg), wall_s)
+        elif t == "SET_POSITION_TARGET_GLOBAL_INT":
+            self.guidance.setpoint(decode_global_setpoint(msg, geo_origin(self.params)), wall_s)
         elif t.startswith("MISSION_"):
             to_ground.extend(self.missions.handle(msg, wall_s))
         elif t == "PARAM_REQUEST_LIST":

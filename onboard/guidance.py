@@ -151,6 +151,13 @@ class Guidance:
                     east_m=tg.east_m + ve * ts_s,
                     alt_m=tg.alt_m - vd * ts_s,
                 )
+                stop = tg.stop_at
+                if stop is not None:
+                    # a travel at a set speed: it ends on the goal, never past it
+                    left = ((stop[0] - s.target.north_m) * vn + (stop[1] - s.target.east_m) * ve
+                            - (stop[2] - s.target.alt_m) * vd)
+                    if left <= 0.0:
+                        s.target = Target(*stop, yaw_rad=tg.yaw_rad)
                 s.ref_alt_m = s.target.alt_m
 
     def references(self, ts_s: float) -> dict[str, AxisReference]:

@@ -3,7 +3,11 @@
 Upload (ground -> vehicle): MISSION_COUNT, then we request each item with MISSION_REQUEST_INT,
 re-requesting on a timeout (wall clock), and close with MISSION_ACK. Download: MISSION_REQUEST_LIST
 -> MISSION_COUNT, then answer each MISSION_REQUEST_INT / MISSION_REQUEST with MISSION_ITEM_INT.
-Local-frame items only (MAV_FRAME_LOCAL_NED: x north, y east, z down; x/y as int32 m * 1e4).
+Frames: MAV_FRAME_LOCAL_NED (x north, y east, z down; x/y as int32 m * 1e4) and the global
+frames GLOBAL / GLOBAL_INT (z AMSL) and GLOBAL_RELATIVE_ALT / _INT (z above home), converted
+to local NED through the origin parameters at upload (``onboard.globalframe``); an item keeps
+what was sent, so a download returns it as uploaded. Non-positional items (DO_*, NAV_DELAY)
+in any frame (MAVSDK sends them in MAV_FRAME_MISSION).
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from onboard.globalframe import GLOBAL_FRAMES, local_from_global
+from qball_common.geo import GeoOrigin
 from qball_common.link import mavlink
 from qball_common.mission_items import LOCAL_XY_SCALE, WireItem, decode_item, encode_item
 
@@ -22,6 +28,7 @@ SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_LAND,
     mavlink.MAV_CMD_DO_GRIPPER,
     mavlink.MAV_CMD_NAV_DELAY,
+    mavlink.MAV_CMD_DO_CHANGE_SPEED,
 }
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
 # ArduPilot's convention, which QGC WPL files and MAVProxy's `wp load` follow: item 0 a
@@ -50,6 +57,7 @@ class Item:
     down_m: float
     autocontinue: int = 1
     home_placeholder: bool = False  # seq 0 in a global frame (QGC WPL, MAVProxy): not flown
+    wire: WireItem | None = None  # as uploaded (a global item: its latitude, longitude)
 
     @property
     def alt_m(self) -> float:
@@ -62,8 +70,11 @@ class Item:
         return started_s + self.param1
 
 
-def item_from_msg(msg: Any) -> tuple[Item | None, int]:
-    """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT)."""
+def item_from_msg(msg: Any, origin: GeoOrigin | None = None) -> tuple[Item | None, int]:
+    """Validate a MISSION_ITEM_INT / MISSION_ITEM; return (item, MAV_MISSION_RESULT).
+
+    ``origin``: where local NED 0 is, for global-frame items (None: global frames refused).
+    """
     wire = decode_item(msg)
     frame, command = wire.frame, wire.command
     params = [wire.param1, wire.param2, wire.param3, wire.param4]
@@ -71,7 +82,7 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     if wire.seq == 0 and command == mavlink.MAV_CMD_NAV_WAYPOINT and frame in HOME_FRAMES:
         return Item(0, command, frame, wire.param1, wire.param2, wire.param3, wire.param4,
                     north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue,
-                    home_placeholder=True), mavlink.MAV_MISSION_ACCEPTED
+                    home_placeholder=True, wire=wire), mavlink.MAV_MISSION_ACCEPTED
     if command not in SUPPORTED_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
     if command in (
@@ -79,12 +90,23 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
         mavlink.MAV_CMD_NAV_WAYPOINT,
         mavlink.MAV_CMD_NAV_LAND,
     ):
-        if frame not in LOCAL_FRAMES:
+        if frame in GLOBAL_FRAMES and origin is not None:
+            if not all(math.isfinite(v) for v in (x, y, z)) or abs(x) > 90 or abs(y) > 180:
+                return None, mavlink.MAV_MISSION_INVALID
+            local = local_from_global(origin, frame, x, y, z)
+            if local is None:
+                return None, mavlink.MAV_MISSION_INVALID
+            x, y, z = local
+        elif frame not in LOCAL_FRAMES:
             return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
         if not all(math.isfinite(v) for v in (x, y, z)):
             return None, mavlink.MAV_MISSION_INVALID
         if abs(x) > 1e4 or abs(y) > 1e4 or abs(z) > 1e4:
             return None, mavlink.MAV_MISSION_INVALID
+    if command == mavlink.MAV_CMD_DO_CHANGE_SPEED and not (
+        params[1] == -1 or (math.isfinite(params[1]) and params[1] > 0)
+    ):
+        return None, mavlink.MAV_MISSION_INVALID_PARAM2  # a speed m/s, or -1: no change
     if command == mavlink.MAV_CMD_NAV_WAYPOINT and (
         not math.isfinite(params[0]) or not 0 <= params[0] <= 3600
     ):
@@ -104,12 +126,18 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     if command == mavlink.MAV_CMD_DO_GRIPPER and params[1] not in (0.0, 1.0):
         return None, mavlink.MAV_MISSION_INVALID_PARAM2
     item = Item(wire.seq, command, frame, wire.param1, wire.param2, wire.param3, wire.param4,
-                north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue)
+                north_m=x, east_m=y, down_m=z, autocontinue=wire.autocontinue,
+                wire=wire if frame in GLOBAL_FRAMES else None)
     return item, mavlink.MAV_MISSION_ACCEPTED
 
 
 def item_to_msg(item: Item, target_sysid: int, target_compid: int) -> object:
     # current = 1 on item 0, as other autopilots answer a download (ground tools expect it)
+    if item.wire is not None:  # a global item: as it was uploaded
+        w = item.wire
+        return encode_item(dataclasses.replace(w, seq=item.seq, current=int(item.seq == 0),
+                                               mission_type=mavlink.MAV_MISSION_TYPE_MISSION),
+                           target_sysid, target_compid)
     return encode_item(WireItem(item.seq, item.frame, item.command, int(item.seq == 0),
                                 item.autocontinue, item.param1, item.param2, item.param3,
                                 item.param4, item.north_m, item.east_m, item.down_m,
@@ -124,6 +152,7 @@ class MissionProtocol:
         # with MISSION_ACK DENIED, and the reason goes to ``note`` (a STATUSTEXT).
         self.check_item: Callable[[Item], str | None] | None = None
         self.note: Callable[[str], None] | None = None
+        self.origin: Callable[[], GeoOrigin] | None = None  # the global frame's, at upload
         self.items: list[Item] = []
         self.version = 0  # bumps on every completed upload or clear
         self._upload: dict[int, Item] | None = None
@@ -162,7 +191,9 @@ class MissionProtocol:
             seq = int(msg.seq)
             if seq != self._next_seq:
                 return [self._request(wall_s)] if seq > self._next_seq else []
-            item, result = item_from_msg(msg)
+            item, result = item_from_msg(msg, None if self.origin is None else self.origin())
+            if result == mavlink.MAV_MISSION_UNSUPPORTED_FRAME and self.note is not None:
+                self.note(f"mission refused: item {seq} frame {int(msg.frame)} not supported")
             why = None if item is None or self.check_item is None else self.check_item(item)
             if why is not None:
                 item, result = None, mavlink.MAV_MISSION_DENIED

@@ -9,6 +9,10 @@ Item semantics (the protocol and validation are ``onboard.mission``'s):
 * NAV_LAND: land at its north/east; done on touch-down.
 * NAV_DELAY: wait p1 s, or until the vehicle clock reads p2 h p3 min p4 s (p1 = -1).
 * DO_GRIPPER: p2 = 1 grab, 0 release; done at once.
+* DO_CHANGE_SPEED: p2 = speed m/s (-1: no change) for the waypoints after it; done at once.
+  With a speed, a waypoint's target travels from the last target to it at that speed (a
+  velocity feed-forward the outer loops track) and stops on it; without one (the default,
+  reset when a mission starts) the target jumps to the waypoint and the MPCs choose the pace.
 
 After the last item the vehicle holds the target in effect in LOITER. Pure: no MAVLink (the
 item numbers are MAV_CMD's, pinned to the dialect by a unit test).
@@ -22,7 +26,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from onboard.estimator import Estimate
 from onboard.params import ParamStore
-from onboard.state import Events, FlightState, Result, Severity, Target
+from onboard.state import Events, FlightState, Result, Severity, Target, travel
 from qball_common.ids import MODES
 
 if TYPE_CHECKING:
@@ -36,6 +40,7 @@ class ItemCommand(enum.IntEnum):
     NAV_LAND = 21
     NAV_TAKEOFF = 22
     NAV_DELAY = 93
+    DO_CHANGE_SPEED = 178
     DO_GRIPPER = 211
 
 
@@ -87,6 +92,12 @@ class MissionExec:
         self._hold_until = None
         self._item_started = False
         self._item_t0 = self.state.vehicle_s
+        self.state.speed_m_s = None  # each mission starts at the controllers' own pace
+
+    @property
+    def complete(self) -> bool:
+        """The last item is done (or the mission aborted): MISSION_CURRENT's COMPLETE."""
+        return bool(self.source.items) and self.seq >= len(self.source.items)
 
     def run(self, est: Estimate) -> None:
         """One control tick of the mission (AUTO and armed only)."""
@@ -110,7 +121,9 @@ class MissionExec:
                     Severity.INFO, f"takeoff to {item.alt_m:.2f} m (mission) t={t:.2f}"
                 )
             elif item.command == ItemCommand.NAV_WAYPOINT:
-                s.target = Target(item.north_m, item.east_m, item.alt_m)
+                tg = s.target
+                s.target = travel((tg.north_m, tg.east_m, tg.alt_m),
+                                  (item.north_m, item.east_m, item.alt_m), s.speed_m_s)
                 s.ramp = None
             elif item.command == ItemCommand.NAV_LAND:
                 s.target = Target(item.north_m, item.east_m, s.ref_alt_m)
@@ -119,6 +132,12 @@ class MissionExec:
                 self._hold_until = item.delay_until_s(t)
             elif item.command == ItemCommand.DO_GRIPPER:
                 self.actions.gripper(item.param2 == 1.0)
+                self.advance()
+                return
+            elif item.command == ItemCommand.DO_CHANGE_SPEED:
+                if item.param2 > 0.0:  # -1: no change (validated at upload)
+                    s.speed_m_s = item.param2
+                    self.events.note(Severity.INFO, f"speed {item.param2:.2f} m/s (mission)")
                 self.advance()
                 return
         if item.command == ItemCommand.NAV_TAKEOFF:

@@ -12,10 +12,11 @@ import math
 
 from onboard.control_stack import ControlStack
 from onboard.estimator import Estimate, Estimator
+from onboard.failsafes import fence_violation
 from onboard.guidance import Guidance
 from onboard.mission_exec import MissionExec
 from onboard.params import ParamStore
-from onboard.state import Events, FlightState, Result, Severity, Target
+from onboard.state import Events, FlightState, Result, Severity, Target, travel
 from qball_common.ids import MODE_NAMES, MODES
 
 
@@ -147,6 +148,82 @@ class Modes:
         s.ramp = (alt_m, self.params["TKOFF_RATE_MS"])
         self.events.note(Severity.INFO, f"takeoff to {alt_m:.2f} m t={s.vehicle_s:.2f}")
         return Result.ACCEPTED
+
+    def reposition(self, goal: tuple[float, float, float], yaw_rad: float | None,
+                   speed_m_s: float | None, change_mode: bool) -> Result:
+        """DO_REPOSITION (MAVSDK's goto_location): fly to ``goal`` (north, east, alt m) in
+        GUIDED and hold there; ``change_mode`` (p2 bit 0) switches to GUIDED first. A single
+        command, not a stream: no stream rule, no set-point-loss failsafe."""
+        s = self.state
+        if not (s.armed and s.flying):
+            self.events.note(Severity.WARNING, "reposition refused: take off first")
+            return Result.TEMPORARILY_REJECTED
+        if s.mode != MODES["GUIDED"] and not change_mode:
+            self.events.note(Severity.WARNING, f"reposition refused: {MODE_NAMES[s.mode]}, "
+                             "needs GUIDED (or p2 bit 0)")
+            return Result.DENIED
+        why = fence_violation(goal[0], goal[1], goal[2], s.home, self.params, always=True)
+        if why is None and goal[2] < 0.1:
+            why = f"alt {goal[2]:.2f} m below 0.1"
+        if why is not None:
+            self.events.note(Severity.WARNING, f"reposition refused: outside fence ({why})")
+            return Result.DENIED
+        if speed_m_s is not None and speed_m_s > self.params["MIS_SPEED_MAX_MS"]:
+            self.events.note(Severity.WARNING, f"reposition refused: {speed_m_s:g} m/s > "
+                             f"MIS_SPEED_MAX_MS {self.params['MIS_SPEED_MAX_MS']:g}")
+            return Result.DENIED
+        if s.mode != MODES["GUIDED"]:
+            self.set_mode(MODES["GUIDED"], "reposition")
+        self.guidance.reset_stream()
+        tg = s.target
+        speed = speed_m_s if speed_m_s is not None else s.speed_m_s
+        s.target = travel((tg.north_m, tg.east_m, s.ref_alt_m), goal, speed, yaw_rad)
+        s.ramp = None
+        self.events.note(Severity.INFO, f"reposition to {goal[0]:.2f} {goal[1]:.2f} "
+                         f"{goal[2]:.2f} m")
+        return Result.ACCEPTED
+
+    def change_speed(self, speed_m_s: float) -> Result:
+        """DO_CHANGE_SPEED (command): the speed of repositions and of the waypoints after it
+        (a mission start resets it); -1 keeps it, a speed beyond MIS_SPEED_MAX_MS is refused."""
+        if speed_m_s == -1:
+            return Result.ACCEPTED
+        top = self.params["MIS_SPEED_MAX_MS"]
+        if not (math.isfinite(speed_m_s) and 0.0 < speed_m_s <= top):
+            self.events.note(Severity.WARNING, f"speed {speed_m_s:g} m/s refused: outside "
+                             f"(0, MIS_SPEED_MAX_MS {top:g}]")
+            return Result.DENIED
+        self.state.speed_m_s = speed_m_s
+        self.events.note(Severity.INFO, f"speed {speed_m_s:.2f} m/s")
+        return Result.ACCEPTED
+
+    def set_home(self, north_m: float, east_m: float) -> Result:
+        """DO_SET_HOME: home (RTL's goal and the fence's centre) moves to (north, east) on the
+        floor; refused when the vehicle would then be outside the fence."""
+        s = self.state
+        est = self.estimator.estimate()
+        if s.armed and est.valid:
+            why = fence_violation(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]),
+                                  max(0.0, est.alt_m), (north_m, east_m), self.params)
+            if why is not None:
+                self.events.note(Severity.WARNING, f"home refused: vehicle outside its fence "
+                                 f"({why})")
+                return Result.DENIED
+        s.home = (north_m, east_m)
+        self.events.note(Severity.INFO, f"home set to {north_m:.2f} {east_m:.2f} m")
+        return Result.ACCEPTED
+
+    def rtl_step(self, est: Estimate) -> None:
+        """RTL: once over home (within max(WP_RADIUS_M, 0.1 m)), land there."""
+        s = self.state
+        if s.mode != MODES["RTL"] or not s.flying or s.ramp is not None:
+            return
+        radius = max(self.params["WP_RADIUS_M"], 0.1)
+        if math.hypot(float(est.pos_ned_m[0]) - s.home[0],
+                      float(est.pos_ned_m[1]) - s.home[1]) < radius:
+            s.target = Target(s.home[0], s.home[1], s.ref_alt_m)
+            s.ramp = (0.0, self.params["LAND_RATE_MS"])
+            self.events.note(Severity.INFO, "RTL: over home, landing")
 
     def start_flight(self) -> None:
         """Lift-off from where the vehicle is: reference at its altitude, controllers fresh."""

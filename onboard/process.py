@@ -45,6 +45,12 @@ from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_pa
 # Emulator messages the controller consumes and does not forward (sensors).
 SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain / _from_sim
 HOUSEKEEPING_S = 0.02
+# What of the emulator's (compid 25) reaches a stock ground link: replies and texts, no truth
+# (HIL_STATE_QUATERNION, LOCAL_POSITION_NED, ATTITUDE, SIM_MASS) and no heartbeat: a
+# third-party station (MAVSDK takes telemetry from any component) sees the autopilot only.
+STOCK_LINK_SIM_IDS = frozenset({mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+                                mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+                                mavlink.MAVLINK_MSG_ID_STATUSTEXT})
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
 LATENESS_KEEP = 500_000  # real-time ticks whose lateness is kept
@@ -76,6 +82,7 @@ class Options:
     rt_priority: int | None = None  # real time: SCHED_FIFO priority of the loop (1..99)
     rt_guard_us: float | None = None  # real time: spin before a deadline (None: measured)
     lateness_log: str | None = None  # real time: write "tick_ns late_us" lines here at exit
+    stock_gcs_links: tuple[str, ...] = ()  # ground links without the emulator's truth
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Options:
@@ -91,6 +98,10 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
                       help="tick once per emulator frame (default)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false",
                       help="tick on wall-clock deadlines with the latest sensors")
+    ap.add_argument("--stock-gcs-link", action="append", default=None, metavar="ENDPOINT",
+                    help="link to a third-party ground station (repeatable; MAVSDK, MAVProxy, "
+                         "QGC): the emulator's truth (compid 25 telemetry) is not sent on it, "
+                         "only its parameter replies, command ACKs and texts")
     ap.add_argument("--params", default=None, help="TOML file of parameter values")
     ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--signing-key", default=None, metavar="FILE",
@@ -119,10 +130,11 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
             load_key(ns.signing_key)
         except SigningKeyError as exc:
             ap.error(f"--signing-key: {exc}")
-    gcs = tuple(ns.gcs_link or ["udpout:127.0.0.1:14550"])
+    stock = tuple(ns.stock_gcs_link or ())
+    gcs = tuple(ns.gcs_link or ([] if stock else ["udpout:127.0.0.1:14550"]))
     try:
         parse_endpoint(ns.sim_link)
-        for g in gcs:
+        for g in (*gcs, *stock):
             parse_endpoint(g)
     except EndpointError as exc:
         ap.error(str(exc))
@@ -131,7 +143,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     if ns.params is not None and not Path(ns.params).is_file():
         ap.error(f"--params {ns.params}: no such file")
     return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s,
-                   ns.signing_key, ns.rt_priority, ns.rt_guard_us, ns.lateness_log)
+                   ns.signing_key, ns.rt_priority, ns.rt_guard_us, ns.lateness_log, stock)
 
 
 class OnboardProcess:
@@ -142,8 +154,10 @@ class OnboardProcess:
         self.core = Autopilot(params, rate_hz=opts.rate_hz, lockstep=opts.lockstep)
         self.sim = UdpLink(opts.sim_link, VEHICLE_SYSID, AUTOPILOT_COMPID)
         self._key_path = opts.signing_key
-        self.gcs = [GroundLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i))
-                    for i, g in enumerate(opts.gcs_links)]
+        links = (*opts.gcs_links, *opts.stock_gcs_links)
+        self.gcs = [GroundLink(g, VEHICLE_SYSID, AUTOPILOT_COMPID, signing=self._signing(i),
+                               truth=i < len(opts.gcs_links))
+                    for i, g in enumerate(links)]
         self.stop = False
         self._inputs = TickInputs()
         self._latest_gyro = np.zeros(3)
@@ -161,7 +175,7 @@ class OnboardProcess:
         self.overruns = 0
         self._last_tick_wall = 0.0
         self._last_flush = 0.0
-        self._raw_out: list[bytes] = []  # emulator frames waiting to go to the ground
+        self._raw_out: list[tuple[int, bytes]] = []  # emulator (msgid, frame) for the ground
         self._next_refuse_note = 0.0
         self._dgram_ns = 50_000  # decaying max of one ground datagram's handling, ns
         self.rt_guard_us = RT_GUARD_S * 1e6  # the spin before each deadline now (real time)
@@ -274,7 +288,7 @@ class OnboardProcess:
                         continue
                     self._from_sim(msg)
                 else:
-                    self._raw_out.append(data[fr.start:fr.end])
+                    self._raw_out.append((mid, data[fr.start:fr.end]))
         return frame
 
     def _refuse_sim(self, n: int) -> None:
@@ -289,11 +303,13 @@ class OnboardProcess:
             self.core.events.note(Severity.WARNING, f"refused vehicle data from {where}"[:50])
 
     def _forward_raw(self) -> None:
-        """Send the held emulator frames (truth, parameters, texts) on to the ground."""
+        """Send the held emulator frames (truth, parameters, texts) on to the ground: all of
+        them on the project's links, only replies and texts on a stock link (no truth)."""
         if self._raw_out:
-            for raw in self._raw_out:
+            for mid, raw in self._raw_out:
                 for g in self.gcs:
-                    g.send_bytes(raw)
+                    if g.truth or mid in STOCK_LINK_SIM_IDS:
+                        g.send_bytes(raw)
             self._raw_out.clear()
 
     def _sensor(self, time_usec: int, accel: Sequence[float], gyro: Sequence[float]) -> None:
@@ -336,8 +352,10 @@ class OnboardProcess:
                 msg.target_component == AUTOPILOT_COMPID:
             pass  # the ground got its ACK from us
         else:
+            mid = msg.get_msgId()
             for link in self.gcs:
-                link.forward(msg)
+                if link.truth or mid in STOCK_LINK_SIM_IDS:
+                    link.forward(msg)
         return False
 
     def _emit(self, out: Any) -> None:

@@ -42,8 +42,9 @@ class GroundLink(UdpLink):
     """A ground link whose sends can be held while ``corked`` and go out at :meth:`flush`
     as few datagrams (frames concatenated, each datagram at most ``GROUND_DATAGRAM_BYTES``)."""
 
-    def __init__(self, *args: Any, **kw: Any) -> None:
+    def __init__(self, *args: Any, truth: bool = True, **kw: Any) -> None:
         super().__init__(*args, **kw)
+        self.truth = truth  # False: a stock ground station's link, no emulator truth on it
         self.corked = False
         self._out = bytearray()
 

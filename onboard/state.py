@@ -37,6 +37,19 @@ class Severity(enum.IntEnum):
     INFO = 6
 
 
+def travel(start: tuple[float, float, float], goal: tuple[float, float, float],
+           speed_m_s: float | None, yaw_rad: float | None = None) -> Target:
+    """The target that goes from ``start`` to ``goal`` (north, east, alt m) at ``speed_m_s``
+    (m/s) and stops there; with no speed (or no distance) the goal itself."""
+    d = [g - s0 for g, s0 in zip(goal, start, strict=True)]
+    dist = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    if speed_m_s is None or speed_m_s <= 0.0 or dist < 1e-6:
+        return Target(*goal, yaw_rad=yaw_rad)
+    k = speed_m_s / dist
+    # NED velocity: north, east, down (altitude up)
+    return Target(*start, (d[0] * k, d[1] * k, -d[2] * k), yaw_rad, stop_at=goal)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Now:
     vehicle_s: float
@@ -66,6 +79,9 @@ class Target:
     ``yaw_rad`` is a NED yaw set-point (clockwise seen from above, 0 = north); None keeps the
     yaw set-point in effect (``FlightState.yaw_sp_rad``): take-off, mission items, LOITER, LAND
     and RTL hold the yaw the vehicle was last given.
+
+    ``stop_at`` (north, east, alt m): a travel at a set speed (DO_CHANGE_SPEED, DO_REPOSITION
+    p1): the target moves with its velocity feed-forward and stops there (``Guidance.advance``).
     """
 
     north_m: float = 0.0
@@ -73,6 +89,7 @@ class Target:
     alt_m: float = 0.0
     vel_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float | None = None
+    stop_at: tuple[float, float, float] | None = None
 
 
 class Events:
@@ -103,6 +120,7 @@ class FlightState:
     vehicle_s: float = 0.0  # vehicle time of the last control tick (s)
     battery: Battery | None = None
     battery_v: float = math.nan
+    speed_m_s: float | None = None  # DO_CHANGE_SPEED in effect (None: the controllers' own)
 
 
 __all__ = [
@@ -115,4 +133,5 @@ __all__ = [
     "SERVO_RELEASE",
     "Severity",
     "Target",
+    "travel",
 ]

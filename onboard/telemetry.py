@@ -1,8 +1,10 @@
 """Telemetry out (an edge module: it builds pymavlink messages): HEARTBEAT and SYS_STATUS,
 SERVO_OUTPUT_RAW and TICK_US at TELEM_CTL_HZ, the rest at TELEM_RATE_HZ (LOCAL_POSITION_NED,
 ATTITUDE, ATTITUDE_QUATERNION, POSITION_TARGET_LOCAL_NED, the NAMED_VALUE_FLOAT counters, the
-DEBUG_FLOAT_ARRAY horizons), BATTERY_STATUS at 2 Hz, the mission's progress, STATUSTEXT events,
-and the actuator message to the emulator. It reads the rooms and decides nothing.
+DEBUG_FLOAT_ARRAY horizons), the streams whose rates SET_MESSAGE_INTERVAL sets (``StreamRates``:
+the global frame's GLOBAL_POSITION_INT, GPS_RAW_INT, VFR_HUD, GPS_GLOBAL_ORIGIN, HOME_POSITION,
+and EXTENDED_SYS_STATE, BATTERY_STATUS, MISSION_CURRENT), the mission's progress, STATUSTEXT
+events, and the actuator message to the emulator. It reads the rooms and decides nothing.
 """
 
 from __future__ import annotations
@@ -19,16 +21,85 @@ from onboard.estimator import Estimate
 from onboard.failsafes import FailsafeMonitor, VehicleLinkWatch
 from onboard.mission import MissionProtocol
 from onboard.mission_exec import MissionExec
-from onboard.params import ParamStore
-from onboard.state import Events, FlightState, Now
+from onboard.params import ParamStore, geo_origin
+from onboard.state import Events, FlightState, Now, Result
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, US_PER_DUTY
 from qball_common.frames import quat_from_euler
+from qball_common.geo import geodetic_from_ned
 from qball_common.ids import HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODES
 from qball_common.link import mavlink
 from qball_common.statustext import statustext_chunks
 
 BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
 SLOW_PERIOD_S = 0.2  # horizons and MISSION_CURRENT at 5 Hz of vehicle time
+MIN_STREAM_PERIOD_S = 0.01  # SET_MESSAGE_INTERVAL: at most 100 Hz (the default tick rate)
+M = mavlink
+# The streams SET_MESSAGE_INTERVAL may change, with their default periods (s, vehicle time).
+STREAM_PERIODS_S: dict[int, float] = {
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
+    M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 5.0,  # and at once when home moves
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: BATTERY_PERIOD_S,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: SLOW_PERIOD_S,  # while a mission is loaded
+}
+# What it sends at rates of their own: a SET_MESSAGE_INTERVAL of these is refused with why.
+FIXED_RATES: dict[int, str] = {
+    **{i: "sent at TELEM_RATE_HZ (a parameter)" for i in (
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY)},
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: "sent at TELEM_CTL_HZ (a parameter)",
+    M.MAVLINK_MSG_ID_HEARTBEAT: "fixed 1 Hz of wall time and on change",
+    M.MAVLINK_MSG_ID_SYS_STATUS: "fixed 1 Hz of wall time and on change",
+}
+LANDED = (M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_IN_AIR,
+          M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
+
+
+class StreamRates:
+    """The period of each stream of ``STREAM_PERIODS_S`` (s of vehicle time; None: off) as
+    SET_MESSAGE_INTERVAL left it: interval -1 off, 0 the default, > 0 that interval (us), at
+    most one per control tick (``min_period_s``)."""
+
+    def __init__(self, min_period_s: float) -> None:
+        self.min_period_s = min_period_s
+        self.period_s: dict[int, float | None] = dict(STREAM_PERIODS_S)
+        self._next_s: dict[int, float] = dict.fromkeys(STREAM_PERIODS_S, 0.0)
+
+    def set_interval(self, msg_id: int, interval_us: float) -> tuple[Result, str | None]:
+        """SET_MESSAGE_INTERVAL: (result, why it was refused or None)."""
+        if msg_id in FIXED_RATES:
+            return Result.DENIED, FIXED_RATES[msg_id]
+        if msg_id not in STREAM_PERIODS_S:
+            return Result.UNSUPPORTED, "not a message this autopilot streams"
+        if interval_us == -1:
+            self.period_s[msg_id] = None
+        elif interval_us == 0:
+            self.period_s[msg_id] = STREAM_PERIODS_S[msg_id]
+        elif math.isfinite(interval_us) and interval_us > 0:
+            self.period_s[msg_id] = max(interval_us * 1e-6, self.min_period_s)
+        else:
+            return Result.DENIED, f"interval {interval_us:g} us (-1 off, 0 default, > 0)"
+        self._next_s[msg_id] = 0.0  # the new rate starts now
+        return Result.ACCEPTED, None
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's value: the interval (us), -1 off, 0 not a stream of ours."""
+        if msg_id not in self.period_s:
+            return 0
+        period = self.period_s[msg_id]
+        return -1 if period is None else int(round(period * 1e6))
+
+    def due(self, msg_id: int, t_s: float) -> bool:
+        """True (once per period) when stream ``msg_id`` is due at vehicle time ``t_s``."""
+        period = self.period_s[msg_id]
+        if period is None or t_s + 1e-9 < self._next_s[msg_id]:
+            return False
+        self._next_s[msg_id] = t_s + period
+        return True
 UINT16_MAX = 65535
 INT16_MAX = 32767
 # POSITION_TARGET_LOCAL_NED: position, velocity (zero without a feed-forward) and yaw in use;
@@ -54,6 +125,10 @@ def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_us
     return mavlink.MAVLink_hil_actuator_controls_message(
         time_usec, controls, HIL_MODE_ARMED if armed else 0, HIL_FLAG_LOCKSTEP if lockstep else 0
     )
+
+
+def _i16(v: float) -> int:
+    return int(max(-32767, min(32767, round(v))))
 
 
 def _floats(a: Any) -> list[float]:
@@ -90,10 +165,14 @@ class Telemetry:
         self._next_hb_wall = -math.inf
         self._hb_state: tuple[bool, int] | None = None  # (armed, mode) of the last heartbeat
         self._next_slow_s = 0.0
-        self._next_batt_s = 0.0
         self._reached_sent = -1
         self._text_id = 0  # the last STATUSTEXT id of a chunked text (1..65535)
         self.prearm_ok: Callable[[], bool] = lambda: False  # the core's arming check
+        self.mocap_fresh: Callable[[], bool] = lambda: False  # the global fix (GPS bit)
+        self.rates = StreamRates(MIN_STREAM_PERIOD_S)
+        self._home_sent: tuple[float, ...] | None = None  # home and origin last sent
+        self._last_est: Estimate | None = None
+        self._duty_now = np.full(4, DUTY_DEADBAND)
 
     def finish(self, now: Now, est: Estimate | None, duty: np.ndarray, to_ground: list[Any],
                to_sim: list[Any]) -> None:
@@ -135,13 +214,140 @@ class Telemetry:
         )
 
     def home_position(self) -> Any:
-        """HOME_POSITION: home in the local frame (x, y; z 0: the floor). No geodetic origin is
-        configured, so latitude/longitude/altitude are 0 (stock clients need the message to
-        call home known)."""
+        """HOME_POSITION: home on the floor, local (x, y, z 0) and global (through the origin
+        parameters: latitude/longitude of (x, y), altitude ORIGIN_ALT_M)."""
         n, e = self.state.home
+        lat, lon, alt = geodetic_from_ned(geo_origin(self.params), n, e, 0.0)
         return mavlink.MAVLink_home_position_message(
-            0, 0, 0, float(n), float(e), 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+            round(lat * 1e7), round(lon * 1e7), round(alt * 1000), float(n), float(e), 0.0,
+            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.state.vehicle_s * 1e6))
+
+    def gps_global_origin(self) -> Any:
+        """GPS_GLOBAL_ORIGIN: where local NED (0, 0, 0) is (the ORIGIN_* parameters)."""
+        o = geo_origin(self.params)
+        return mavlink.MAVLink_gps_global_origin_message(
+            round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000),
             int(self.state.vehicle_s * 1e6))
+
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE: on the ground unless flying; taking off while a climb ramp runs;
+        landing on a ramp to the floor (LAND, RTL's descent, a mission's NAV_LAND)."""
+        s = self.state
+        if not (s.armed and s.flying):
+            return LANDED[0]
+        if s.ramp is not None:
+            return LANDED[3] if s.ramp[0] == 0.0 else LANDED[2]
+        return LANDED[3] if s.mode == MODES["LAND"] else LANDED[1]
+
+    def extended_sys_state(self) -> Any:
+        return mavlink.MAVLink_extended_sys_state_message(
+            mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
+
+    def global_fields(self, est: Estimate) -> tuple[float, float, float, float, float, float]:
+        """(lat deg, lon deg, alt m AMSL, ground speed m/s, course deg, heading deg)."""
+        n, e, d = _floats(est.pos_ned_m)
+        lat, lon, alt = geodetic_from_ned(geo_origin(self.params), n, e, d)
+        vn, ve, _ = _floats(est.vel_ned_m_s)
+        heading = math.degrees(float(est.euler_rad[2])) % 360.0
+        return lat, lon, alt, math.hypot(vn, ve), math.degrees(math.atan2(ve, vn)) % 360.0, heading
+
+    def global_position_int(self, t: float, est: Estimate) -> Any:
+        """GLOBAL_POSITION_INT from the estimate: altitude AMSL and above home (the floor),
+        velocity in cm/s, heading in cdeg."""
+        lat, lon, alt, _, _, heading = self.global_fields(est)
+        vn, ve, vd = (_i16(v * 100.0) for v in _floats(est.vel_ned_m_s))
+        return mavlink.MAVLink_global_position_int_message(
+            int(round(t * 1000)) & 0xFFFFFFFF, round(lat * 1e7), round(lon * 1e7),
+            round(alt * 1000), round(est.alt_m * 1000), vn, ve, vd,
+            int(round(heading * 100)) % 36000)
+
+    def gps_raw_int(self, t: float, est: Estimate) -> Any:
+        """GPS_RAW_INT as a mocap-derived fix: 3D while the mocap is fresh (no fix when it is
+        stale); DOP and satellites unknown; accuracies the mocap's (1 cm, 5 cm/s)."""
+        lat, lon, alt, speed, course, _ = self.global_fields(est)
+        fix = mavlink.GPS_FIX_TYPE_3D_FIX if self.mocap_fresh() else mavlink.GPS_FIX_TYPE_NO_FIX
+        cog = int(round(course * 100)) % 36000 if speed >= 0.05 else UINT16_MAX
+        return mavlink.MAVLink_gps_raw_int_message(
+            int(t * 1e6), fix, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+            UINT16_MAX, UINT16_MAX, min(UINT16_MAX - 1, int(round(speed * 100))), cog, 255,
+            0, 10, 10, 50, 0, 0)
+
+    def vfr_hud(self, est: Estimate) -> Any:
+        """VFR_HUD: no wind indoors, so airspeed = ground speed; throttle the mean duty over
+        the working range 0.06..0.1 in %."""
+        _, _, alt, speed, _, heading = self.global_fields(est)
+        duty = float(np.mean(self._duty_now))
+        throttle = int(round(100.0 * (duty - DUTY_DEADBAND) / (DUTY_MAX - DUTY_DEADBAND)))
+        return mavlink.MAVLink_vfr_hud_message(
+            speed, speed, int(round(heading)) % 360, max(0, min(100, throttle)), alt,
+            -float(est.vel_ned_m_s[2]))
+
+    def mission_current(self) -> Any:
+        """MISSION_CURRENT with its mission_state (MAVSDK reads COMPLETE as finished)."""
+        n_items = len(self.missions.items)
+        ex = self.mission
+        if ex.complete:
+            state = mavlink.MISSION_STATE_COMPLETE
+        elif self.state.mode == MODES["AUTO"]:
+            state = mavlink.MISSION_STATE_ACTIVE
+        elif ex.seq >= 0:
+            state = mavlink.MISSION_STATE_PAUSED
+        else:
+            state = mavlink.MISSION_STATE_NOT_STARTED
+        seq = max(0, min(ex.seq, n_items - 1))
+        return mavlink.MAVLink_mission_current_message(seq, n_items, state, 0)
+
+    def requested(self, msg_id: int) -> Any | None:
+        """REQUEST_MESSAGE: the message ``msg_id`` now, or None (not one it sends, or no
+        estimate yet for a position message)."""
+        est, t = self._last_est, self.state.vehicle_s
+        simple: dict[int, Callable[[], Any]] = {
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+        }
+        if msg_id in simple:
+            return simple[msg_id]()
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return self.mission_current() if self.missions.items else None
+        if est is None:
+            return None
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return self.global_position_int(t, est)
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return self.gps_raw_int(t, est)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            return self.vfr_hud(est)
+        return None
+
+    def streams(self, t: float, est: Estimate, out: list[Any]) -> None:
+        """The streams of :class:`StreamRates`, each when due; HOME_POSITION also at once when
+        home (or the origin) moves, e.g. at arming."""
+        self._last_est = est
+        due = self.rates.due
+        if due(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, t):
+            out.append(self.global_position_int(t, est))
+        if due(M.MAVLINK_MSG_ID_GPS_RAW_INT, t):
+            out.append(self.gps_raw_int(t, est))
+        if due(M.MAVLINK_MSG_ID_VFR_HUD, t):
+            out.append(self.vfr_hud(est))
+        if due(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, t):
+            out.append(self.extended_sys_state())
+        if due(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, t):
+            out.append(self.gps_global_origin())
+        home_key = (*self.state.home, self.params["ORIGIN_LAT_DEG"],
+                    self.params["ORIGIN_LON_DEG"], self.params["ORIGIN_ALT_M"])
+        if due(M.MAVLINK_MSG_ID_HOME_POSITION, t) or (
+                home_key != self._home_sent and self.rates.period_s[
+                    M.MAVLINK_MSG_ID_HOME_POSITION] is not None):
+            self._home_sent = home_key
+            out.append(self.home_position())
+        if due(M.MAVLINK_MSG_ID_BATTERY_STATUS, t):
+            out.append(self.battery_status())
+        if self.missions.items and due(M.MAVLINK_MSG_ID_MISSION_CURRENT, t):
+            out.append(self.mission_current())
 
     def sys_status(self) -> Any:
         sensors = (
@@ -152,6 +358,10 @@ class Telemetry:
         )
         lost = self.link.lost
         healthy = 0 if lost else sensors
+        # the mocap-derived global fix (GPS_RAW_INT): MAVSDK's global position health
+        sensors |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        if self.mocap_fresh() and not lost:
+            healthy |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
         if self.state.battery is not None:  # the same numbers as BATTERY_STATUS
             sensors |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
             if not self.failsafes.active("battery") and not lost:
@@ -251,7 +461,9 @@ class Telemetry:
     def send(self, now: Now, est: Estimate, duty: np.ndarray, out: list[Any]) -> None:
         """A control tick's telemetry, each message at its rate."""
         t = now.vehicle_s
+        self._duty_now = duty
         self.control_telemetry(t, duty, out)
+        self.streams(t, est, out)
         rate_hz = self.params["TELEM_RATE_HZ"]
         if not self._due(t, self._next_telem_s, rate_hz):
             return
@@ -289,15 +501,8 @@ class Telemetry:
         self.late_us_max = 0.0
         if s.flying:
             self._axes(t, ms, out)
-        if t + 1e-9 >= self._next_batt_s:
-            self._next_batt_s = t + BATTERY_PERIOD_S
-            out.append(self.battery_status())
         if t + 1e-9 >= self._next_slow_s:
             self._next_slow_s = t + SLOW_PERIOD_S
-            n_items = len(self.missions.items)
-            if n_items and s.mode == MODES["AUTO"]:
-                seq = max(0, self.mission.seq)
-                out.append(mavlink.MAVLink_mission_current_message(seq, n_items, 0, 0))
         reached = self.mission.reached
         if reached >= 0 and reached != self._reached_sent:
             self._reached_sent = reached

@@ -28,7 +28,10 @@ ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 class Stack:
     """sim-vehicle + onboard on free loopback ports; ``gcs_ports[name]`` per ground link."""
 
-    def __init__(self, names: tuple[str, ...], speed: float | None = None, seed: int = 1) -> None:
+    def __init__(self, names: tuple[str, ...], speed: float | None = None, seed: int = 1,
+                 stock: tuple[str, ...] = ()) -> None:
+        """``stock``: names of ``names`` that are stock ground links (``--stock-gcs-link``:
+        no emulator truth on them)."""
         self.sim_port = free_udp_port()
         self.gcs_ports = {n: free_udp_port() for n in names}
         self.log_dir = Path(tempfile.mkdtemp(prefix="gcs-e2e-"))
@@ -37,8 +40,9 @@ class Stack:
             [PY, "-m", "sim_vehicle", "--link", f"udpin:127.0.0.1:{self.sim_port}", "--lockstep",
              "--seed", str(seed), *(["--speed", repr(speed)] if speed else [])],
             [PY, "-m", "onboard", "--sim-link", f"udpout:127.0.0.1:{self.sim_port}", "--lockstep",
-             *[a for p in self.gcs_ports.values()
-               for a in ("--gcs-link", f"udpout:127.0.0.1:{p}")]],
+             *[a for n, p in self.gcs_ports.items()
+               for a in ("--stock-gcs-link" if n in stock else "--gcs-link",
+                         f"udpout:127.0.0.1:{p}")]],
         )
 
     def start(self) -> Stack:

@@ -62,7 +62,7 @@ def test_common_imports_none_of_the_programs():
 
 # The onboard rooms that decide (pure) and the edge modules that speak MAVLink or own sockets.
 ONBOARD_PURE = ("state", "guidance", "modes", "failsafes", "mission_exec", "control_stack",
-                "estimator", "params", "outer", "health")
+                "estimator", "params", "outer", "health", "globalframe")
 ONBOARD_EDGE = ("commands", "ground", "telemetry", "routing", "mission", "process")
 
 
