@@ -1,4 +1,4 @@
-"""``gcs mission upload|download|start|clear`` (QGC WPL 110 files)."""
+"""``gcs mission upload|download|start|clear`` (QGC WPL 110 files; QGC ``.plan`` to upload)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from typing import Annotated
 import typer
 
 from groundstation.cli_base import JsonOpt, echo_json, guard, say, session
-from groundstation.missions import load_qgc_wpl, save_qgc_wpl
+from groundstation.missions import load_mission, save_qgc_wpl
 
-mission_app = typer.Typer(help="Missions: upload/download QGC WPL 110 files, start, clear.",
+mission_app = typer.Typer(help="Missions: upload QGC WPL 110 or .plan files, download WPL, "
+                                "start, clear.",
                           no_args_is_help=True)
 
 
@@ -21,10 +22,13 @@ mission_app = typer.Typer(help="Missions: upload/download QGC WPL 110 files, sta
 @guard("mission upload")
 def mission_upload(
     ctx: typer.Context,
-    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="QGC WPL 110 file.")],
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False,
+                                         help="QGC WPL 110 file, or a QGC .plan (JSON).")],
 ) -> None:
-    """Upload a QGC WPL 110 mission (MISSION_COUNT / REQUEST_INT / ITEM_INT / ACK)."""
-    items = load_qgc_wpl(file)
+    """Upload a QGC WPL 110 or .plan mission (MISSION_COUNT / REQUEST_INT / ITEM_INT / ACK);
+    a home line at index 0 is dropped, global-frame items go as they are (the vehicle converts
+    them through its ORIGIN_* parameters)."""
+    items = load_mission(file)
     with session(ctx) as client:
         n = client.mission_upload(items)
     typer.echo(f"mission upload: {n} items ACCEPTED")

@@ -1,9 +1,12 @@
-"""Mission items and the "QGC WPL 110" text format.
+"""Mission items, the "QGC WPL 110" text format and QGroundControl's ``.plan`` JSON files.
 
-A mission is a list of :class:`MissionItem` in the vehicle's local frame, MAV_FRAME_LOCAL_NED:
-``x`` north m, ``y`` east m, ``z`` down m (altitude 0.8 m is ``z = -0.8``). The commands the
-autopilot flies are NAV_TAKEOFF (z = target), NAV_WAYPOINT (param1 = hold s), NAV_LAND and
-DO_GRIPPER (param2 0 = release).
+A mission is a list of :class:`MissionItem` as MAVLink carries it. In the vehicle's local frame,
+MAV_FRAME_LOCAL_NED: ``x`` north m, ``y`` east m, ``z`` down m (altitude 0.8 m is
+``z = -0.8``); in a global frame ``x``/``y`` are latitude/longitude (deg) and ``z`` the altitude
+(m, AMSL or above home by the frame), which the autopilot converts to its local frame through
+its origin parameters (ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M). The commands the
+autopilot flies are NAV_TAKEOFF (z = target), NAV_WAYPOINT (param1 = hold s), NAV_LAND,
+NAV_DELAY, DO_CHANGE_SPEED (param2 m/s) and DO_GRIPPER (param2 0 = release).
 
 Frames read from a file from another tool:
 
@@ -11,11 +14,13 @@ Frames read from a file from another tool:
 - MAV_FRAME_LOCAL_ENU (4): converted to NED on load (north = y_enu, east = x_enu,
   down = -z_enu); the item is stored as LOCAL_NED.
 - MAV_FRAME_MISSION (2): taken as is (items whose x/y/z are not a position, e.g. DO_GRIPPER).
-- Global frames (0, 3, 5, 6, 10, 11): a DO_ command (no position) is re-tagged MAV_FRAME_MISSION;
-  a NAV_ item is refused with an error naming the line, because the Qball flies in the
-  OptiTrack room frame and has no geodetic origin to convert latitude/longitude against.
-  The exception is index 0 as a NAV_WAYPOINT in frame 0 or 5: QGC's and MAVProxy's home line,
-  dropped on load (the vehicle sets home at arming); the items after it are renumbered from 0.
+- Global frames GLOBAL (0), GLOBAL_RELATIVE_ALT (3), GLOBAL_INT (5), GLOBAL_RELATIVE_ALT_INT
+  (6): a NAV_ item is kept as is (the vehicle converts it); a DO_ command (no position) is
+  re-tagged MAV_FRAME_MISSION. Terrain frames (10, 11) are refused: the vehicle has no terrain.
+  Index 0 as a NAV_WAYPOINT in frame 0 or 5 is QGC's and MAVProxy's home line: dropped on load
+  (the vehicle sets home at arming; DO_SET_HOME moves it); the items after it are renumbered.
+- A ``.plan`` file (QGC's JSON, ``mission.items`` of ``SimpleItem``s, ``params`` p1..p7 with
+  null for NaN): each item as above; its ``plannedHomePosition`` is the home, not an item.
 
 This module holds data and text only; the MAVLink encoding of an item is
 :mod:`qball_common.mission_items` (shared with the autopilot), used by
@@ -25,6 +30,7 @@ This module holds data and text only; the MAVLink encoding of an item is
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -44,7 +50,10 @@ __all__ = [
     "dumps_qgc_wpl",
     "LOCAL_FRAMES",
     "is_local_frame",
+    "load_mission",
+    "load_qgc_plan",
     "load_qgc_wpl",
+    "loads_qgc_plan",
     "loads_qgc_wpl",
     "save_qgc_wpl",
 ]
@@ -71,16 +80,21 @@ GLOBAL_FRAMES = frozenset(
     }
 )
 ACCEPTED_FRAMES = frozenset({FRAME_LOCAL_NED, FRAME_MISSION, FRAME_LOCAL_ENU})
+TERRAIN_FRAMES = frozenset({FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 # MAV_CMD numbers (common.xml)
 CMD_NAV_WAYPOINT = 16
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
 CMD_DO_GRIPPER = 211
+CMD_NAV_DELAY = 93
+CMD_DO_CHANGE_SPEED = 178
 COMMAND_NAMES = {
     CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
     CMD_NAV_LAND: "NAV_LAND",
     CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+    CMD_NAV_DELAY: "NAV_DELAY",
+    CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
     CMD_DO_GRIPPER: "DO_GRIPPER",
 }
 NAV_COMMANDS = frozenset({CMD_NAV_WAYPOINT, CMD_NAV_LAND, CMD_NAV_TAKEOFF})
@@ -258,33 +272,104 @@ def loads_qgc_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
             skipped = 1
             continue
         seq -= skipped
-        if command not in COMMAND_NAMES:
-            known = ", ".join(f"{k} {v}" for k, v in sorted(COMMAND_NAMES.items()))
-            raise MissionFileError(f"{where}: command {command} is not supported ({known})")
-        if frame in GLOBAL_FRAMES:
-            if command in NAV_COMMANDS:
-                raise MissionFileError(
-                    f"{where}: frame {frame} is a global (latitude/longitude) frame; this vehicle "
-                    f"flies the local mocap frame: write the item in MAV_FRAME_LOCAL_NED (1)"
-                )
-            frame = FRAME_MISSION  # a DO_ command carries no position
-        elif frame == FRAME_LOCAL_ENU:
-            x, y, z = y, x, -z  # ENU -> NED
-            frame = FRAME_LOCAL_NED
-        elif frame not in ACCEPTED_FRAMES:
-            raise MissionFileError(
-                f"{where}: frame {frame} is not supported "
-                "(use 1 LOCAL_NED, 4 LOCAL_ENU or 2 MISSION)"
-            )
-        try:
-            items.append(
-                MissionItem(
-                    seq, frame, command, current, autocontinue, p[0], p[1], p[2], p[3], x, y, z
-                )
-            )
-        except ValueError as exc:
-            raise MissionFileError(f"{where}: {exc}") from None
+        items.append(_item(where, seq, current, frame, command, p, x, y, z, autocontinue))
     return items
+
+
+def _item(where: str, seq: int, current: int, frame: int, command: int, p: Sequence[float],
+          x: float, y: float, z: float, autocontinue: int) -> MissionItem:
+    """One item read from a file, its frame checked (see the module docstring)."""
+    if command not in COMMAND_NAMES:
+        known = ", ".join(f"{k} {v}" for k, v in sorted(COMMAND_NAMES.items()))
+        raise MissionFileError(f"{where}: command {command} is not supported ({known})")
+    if frame in TERRAIN_FRAMES and command in NAV_COMMANDS:
+        raise MissionFileError(f"{where}: frame {frame} is terrain-relative; this vehicle has "
+                               "no terrain model (use 3 GLOBAL_RELATIVE_ALT or 1 LOCAL_NED)")
+    if frame in GLOBAL_FRAMES:
+        if command not in NAV_COMMANDS:
+            frame = FRAME_MISSION  # a DO_ command carries no position
+        elif not (-90.0 <= x <= 90.0 and -180.0 <= y <= 180.0):
+            raise MissionFileError(f"{where}: latitude {x} / longitude {y} out of range")
+    elif frame == FRAME_LOCAL_ENU:
+        x, y, z = y, x, -z  # ENU -> NED
+        frame = FRAME_LOCAL_NED
+    elif frame not in ACCEPTED_FRAMES:
+        raise MissionFileError(
+            f"{where}: frame {frame} is not supported "
+            "(use 1 LOCAL_NED, 4 LOCAL_ENU, 2 MISSION or a global frame 0, 3, 5, 6)"
+        )
+    try:
+        return MissionItem(seq, frame, command, current, autocontinue, p[0], p[1], p[2], p[3],
+                           x, y, z)
+    except ValueError as exc:
+        raise MissionFileError(f"{where}: {exc}") from None
+
+
+def loads_qgc_plan(text: str, source: str = "<plan>") -> list[MissionItem]:
+    """Parse a QGroundControl ``.plan`` (JSON) file's mission: its ``SimpleItem``s in order.
+
+    Raises
+    ------
+    MissionFileError
+        Naming the file and the item (``mission.items[i]``) and what is wrong.
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MissionFileError(f"{source}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise MissionFileError(f"{source}: not a QGC plan (fileType is not 'Plan')")
+    mission = doc.get("mission")
+    raw = mission.get("items") if isinstance(mission, dict) else None
+    if not isinstance(raw, list):
+        raise MissionFileError(f"{source}: no mission.items list")
+    items: list[MissionItem] = []
+    for i, it in enumerate(raw):
+        where = f"{source}: mission.items[{i}]"
+        if not isinstance(it, dict) or it.get("type") != "SimpleItem":
+            kind = it.get("type") if isinstance(it, dict) else type(it).__name__
+            raise MissionFileError(f"{where}: {kind!r} items are not supported (SimpleItem "
+                                   "only: a survey or pattern must be exported as waypoints)")
+        params = it.get("params")
+        if not isinstance(params, list) or len(params) != 7:
+            raise MissionFileError(f"{where}: params must be a list of 7 values")
+        vals: list[float] = []
+        for k, v in enumerate(params):
+            if v is None:
+                vals.append(math.nan)
+            elif isinstance(v, int | float) and not isinstance(v, bool):
+                vals.append(float(v))
+            else:
+                raise MissionFileError(f"{where}: params[{k}] = {v!r} is not a number")
+        try:
+            command, frame = int(it["command"]), int(it["frame"])
+        except (KeyError, TypeError, ValueError):
+            raise MissionFileError(f"{where}: needs integer 'command' and 'frame'") from None
+        if not all(math.isfinite(v) for v in vals[4:]):
+            if command in NAV_COMMANDS:
+                raise MissionFileError(f"{where}: a NAV_ item needs a latitude, longitude and "
+                                       "altitude")
+            vals[4:] = [0.0, 0.0, 0.0]
+        items.append(_item(where, len(items), int(not items), frame, command, vals[:4],
+                           vals[4], vals[5], vals[6], int(bool(it.get("autoContinue", True)))))
+    return items
+
+
+def load_qgc_plan(path: str | Path) -> list[MissionItem]:
+    """Read a QGC ``.plan`` file; errors name the file and item."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MissionFileError(f"{path}: cannot read ({exc})") from None
+    return loads_qgc_plan(text, source=str(path))
+
+
+def load_mission(path: str | Path) -> list[MissionItem]:
+    """A mission file by its name: ``.plan`` (QGC JSON), anything else QGC WPL 110."""
+    if Path(path).suffix.lower() == ".plan":
+        return load_qgc_plan(path)
+    return load_qgc_wpl(path)
 
 
 def load_qgc_wpl(path: str | Path) -> list[MissionItem]:

@@ -91,8 +91,11 @@ def item_from_msg(msg: Any, origin: GeoOrigin | None = None) -> tuple[Item | Non
         mavlink.MAV_CMD_NAV_LAND,
     ):
         if frame in GLOBAL_FRAMES and origin is not None:
-            if not all(math.isfinite(v) for v in (x, y, z)) or abs(x) > 90 or abs(y) > 180:
+            if command != mavlink.MAV_CMD_NAV_TAKEOFF and (
+                    not all(math.isfinite(v) for v in (x, y, z)) or abs(x) > 90 or abs(y) > 180):
                 return None, mavlink.MAV_MISSION_INVALID
+            if command == mavlink.MAV_CMD_NAV_TAKEOFF:  # climbs where it stands: the height
+                x, y = origin.lat_deg, origin.lon_deg  # only (QGC may send lat/lon 0 or NaN)
             local = local_from_global(origin, frame, x, y, z)
             if local is None:
                 return None, mavlink.MAV_MISSION_INVALID

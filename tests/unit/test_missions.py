@@ -85,11 +85,16 @@ def test_file_from_another_tool_loads(tmp_path: Path) -> None:
             "line 2: y 'abc' is not a number",
         ),
         ("QGC WPL 110\n1\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-1\t1\n", "line 2: index 1, expected 0"),
-        ("QGC WPL 110\n0\t1\t1\t178\t0\t0\t0\t0\t0\t0\t-1\t1\n", "line 2: command 178"),
+        ("QGC WPL 110\n0\t1\t1\t183\t0\t0\t0\t0\t0\t0\t-1\t1\n", "line 2: command 183"),
         (
             "QGC WPL 110\n0\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-1\t1\n"
-            "1\t0\t3\t16\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
-            "line 3: frame 3 is a global",
+            "1\t0\t10\t16\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
+            "line 3: frame 10 is terrain-relative",
+        ),
+        (
+            "QGC WPL 110\n0\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-1\t1\n"
+            "1\t0\t3\t16\t0\t0\t0\t0\t97.39\t8.54\t10\t1\n",
+            "line 3: latitude 97.39",
         ),
         ("QGC WPL 110\n0\t1\t9\t16\t0\t0\t0\t0\t0\t0\t-1\t1\n", "line 2: frame 9 is not supported"),
         ("QGC WPL 110\n0\t1\t1\t16\t0\t0\t0\t0\tinf\t0\t-1\t1\n", "line 2: MissionItem.x"),
@@ -131,9 +136,59 @@ def test_a_qgc_home_line_at_index_0_is_dropped_and_the_rest_renumbered() -> None
             "2\t0\t1\t16\t1\t0\t0\t0\t1\t0\t-0.8\t1\n")
     items = loads_qgc_wpl(text)
     assert [(i.seq, i.command, i.frame) for i in items] == [(0, 22, 1), (1, 16, 1)]
-    # a global waypoint anywhere else is still refused with the line
-    import pytest
+    # a global waypoint anywhere else goes as it is: the vehicle converts it through its origin
+    items = loads_qgc_wpl(text.replace("2\t0\t1\t16\t1\t0\t0\t0\t1\t0",
+                                       "2\t0\t0\t16\t1\t0\t0\t0\t45.5\t-73.6"))
+    assert [(i.seq, i.command, i.frame, i.x, i.y) for i in items] == [
+        (0, 22, 1, 0.0, 0.0), (1, 16, 0, 45.5, -73.6)]
 
-    from groundstation.missions import MissionFileError
-    with pytest.raises(MissionFileError, match="line 4: frame 0 is a global"):
-        loads_qgc_wpl(text.replace("2\t0\t1\t16", "2\t0\t0\t16"))
+
+def test_the_shipped_qgc_plan_is_the_square_in_the_global_frame() -> None:
+    """groundstation/missions/square.plan (QGC JSON) holds the square of square.waypoints at
+    the lab origin: its corners, converted back through the origin, are the local corners."""
+    from groundstation.missions import load_mission
+    from qball_common.geo import GeoOrigin, ned_from_geodetic
+
+    here = Path(M.__file__).parent / "missions"
+    plan, wpl = load_mission(here / "square.plan"), load_mission(here / "square.waypoints")
+    assert [i.command for i in plan] == [i.command for i in wpl] == [22, 16, 16, 16, 16, 21]
+    assert {i.frame for i in plan} == {M.FRAME_GLOBAL_RELATIVE_ALT} and plan[0].current == 1
+    lab = GeoOrigin(45.4973, -73.579, 50.0)
+    for p, w in zip(plan[1:5], wpl[1:5], strict=True):
+        n, e, _ = ned_from_geodetic(lab, p.x, p.y, 50.0)
+        assert (n, e, -p.z) == pytest.approx((w.x, w.y, w.z), abs=1e-3)
+        assert p.param1 == w.param1 == 5.0
+
+
+@pytest.mark.parametrize(
+    ("doc", "needle"),
+    [
+        ("{", "not JSON"),
+        ('{"fileType": "Mission"}', "not a QGC plan"),
+        ('{"fileType": "Plan", "mission": {}}', "no mission.items"),
+        ('{"fileType": "Plan", "mission": {"items": [{"type": "ComplexItem"}]}}',
+         "mission.items[0]: 'ComplexItem' items are not supported"),
+        ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "command": 16, '
+         '"frame": 3, "params": [0, 0, 0, null, null, null, 1]}]}}', "needs a latitude"),
+        ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "command": 16, '
+         '"frame": 3, "params": [0, 0, 0]}]}}', "7 values"),
+    ],
+)
+def test_bad_plans_name_the_item(tmp_path: Path, doc: str, needle: str) -> None:
+    from groundstation.missions import load_mission
+
+    path = tmp_path / "bad.plan"
+    path.write_text(doc)
+    with pytest.raises(MissionFileError) as info:
+        load_mission(path)
+    assert needle in str(info.value) and str(path) in str(info.value)
+
+
+def test_a_plan_do_change_speed_and_delay_carry_no_position() -> None:
+    doc = ('{"fileType": "Plan", "mission": {"items": ['
+           '{"type": "SimpleItem", "command": 178, "frame": 2, "params": [1, 0.5, -1, 0, 0, 0, 0]},'
+           '{"type": "SimpleItem", "command": 93, "frame": 3, '
+           '"params": [2, -1, -1, -1, null, null, null]}]}}')
+    items = M.loads_qgc_plan(doc)
+    assert [(i.command, i.frame, i.param1, i.param2, i.current) for i in items] == [
+        (178, 2, 1.0, 0.5, 1), (93, 2, 2.0, -1.0, 0)]
