@@ -8,6 +8,7 @@ Expected positions come from ``qball_common.geo`` (itself tested against an exac
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from loop import Loop, command, ground
@@ -111,8 +112,7 @@ def test_message_intervals_are_honoured_or_refused_with_the_reason() -> None:
     assert L.ap.telemetry.rates.interval_us(gpi_id) == 100_000
 
 
-def _upload(L: Loop, items: list[tuple[int, int, float, float, float, float, float, float, float]]
-            ) -> list:
+def _upload(L: Loop, items: list[tuple[Any, ...]]) -> list:
     """(frame, command, p1, p2, p3, p4, x, y, z) as MISSION_ITEM_INT (x/y already on the wire
     scale); the MISSION_ACKs."""
     mark = len(L.out_msgs)
@@ -132,7 +132,7 @@ def test_a_mavsdk_style_global_mission_with_speed_and_delay_flies_paced_and_comp
     wp, spd, dly = R.MAV_CMD_NAV_WAYPOINT, R.MAV_CMD_DO_CHANGE_SPEED, R.MAV_CMD_NAV_DELAY
     nan = math.nan
     corners = [(0.0, 0.0), (1.5, 0.0), (1.5, 1.0)]
-    items = []
+    items: list[tuple[Any, ...]] = []
     for i, (n, e) in enumerate(corners):  # what MAVSDK 4.1 sent (REPORT.md): wp, speed, delay
         items.append((rel, wp, 0.0, 0.1, 0.0, nan, *_ll(n, e), 0.8))
         items.append((msn, spd, 1.0, 0.4, -1.0, 0.0, 0, 0, nan))
