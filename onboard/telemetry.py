@@ -324,8 +324,11 @@ class Telemetry:
 
     def streams(self, t: float, est: Estimate, out: list[Any]) -> None:
         """The streams of :class:`StreamRates`, each when due; HOME_POSITION also at once when
-        home (or the origin) moves, e.g. at arming."""
+        home (or the origin) moves, e.g. at arming. Never on a tick that ran the outer loops
+        (a stream due then goes one tick later), which keeps the slowest tick short."""
         self._last_est = est
+        if self.stack.outer_ran:
+            return
         due = self.rates.due
         if due(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, t):
             out.append(self.global_position_int(t, est))

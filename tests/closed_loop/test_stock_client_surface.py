@@ -97,6 +97,7 @@ def test_integer_params_are_int32_with_the_plain_value() -> None:
 def test_autopilot_version_and_home_position_on_request() -> None:
     L = Loop()
     L.arm_and_takeoff(0.8)
+    mark = len(L.out_msgs)  # HOME_POSITION also streams (0.2 Hz) and goes out at arming
     for cmd, p1 in ((R.MAV_CMD_REQUEST_MESSAGE, 148), (R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1),
                     (R.MAV_CMD_REQUEST_MESSAGE, 242), (R.MAV_CMD_GET_HOME_POSITION, 0)):
         L.send(command(cmd, p1))
@@ -105,7 +106,7 @@ def test_autopilot_version_and_home_position_on_request() -> None:
     versions = _out(L, "AUTOPILOT_VERSION")
     assert len(versions) == 2
     assert versions[0].capabilities & R.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    homes = _out(L, "HOME_POSITION")
+    homes = [m for m in L.out_msgs[mark:] if m.get_type() == "HOME_POSITION"]
     assert len(homes) == 2
     assert (homes[0].x, homes[0].y) == (L.ap.home[0], L.ap.home[1])
 

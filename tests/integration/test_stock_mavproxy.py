@@ -70,7 +70,7 @@ class MavProxy:
 
 
 def test_mavproxy_names_modes_fetches_params_arms_takes_off_without_a_false_fence_alarm() -> None:
-    st = Stack(("mp",), speed=1.0)  # lockstep paced at real time: MAVProxy's own clock
+    st = Stack(("mp",), speed=1.0, stock=("mp",))  # real-time paced; a stock link (no truth)
     work = Path(tempfile.mkdtemp(prefix="mavproxy-"))
     mp = None
     try:
