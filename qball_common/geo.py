@@ -3,7 +3,7 @@
 A local tangent plane at a fixed origin, flat-earth: north and east scale by the WGS84
 meridian and prime-vertical radii of curvature at the origin's latitude, down is altitude
 below the origin. At lab scale (metres to a few hundred metres) the error of the flat-earth
-step against the exact ellipsoid is second order, d^2 / R: 16 um at 10 m, 1.6 mm at 100 m
+step against the exact ellipsoid is second order, ~d^2 / R: 0.012 mm at 10 m, 1.2 mm at 100 m
 (``tests/unit/test_geo.py`` checks it against an exact geodetic -> ECEF -> NED computation).
 Pure: no I/O, no MAVLink.
 """

@@ -148,7 +148,7 @@ def test_a_mavsdk_style_global_mission_with_speed_and_delay_flies_paced_and_comp
     t, pos, _, _ = L.arrays()
     t, pos = t[t0:], pos[t0:]
     speed = np.hypot(np.diff(pos[:, 0]), np.diff(pos[:, 1])) / np.diff(t)
-    # the legs are flown at the commanded 0.4 m/s (MPC alone: ~0.8 m/s on a 1.5 m step)
+    # the legs are flown at the commanded 0.4 m/s (MPC alone: 0.69 m/s peak on this 1.5 m leg)
     smooth = np.convolve(speed, np.ones(25) / 25, mode="valid")
     assert 0.3 < smooth.max() < 0.5, smooth.max()
     cur = _out(L, "MISSION_CURRENT")[-1]

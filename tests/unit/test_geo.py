@@ -44,7 +44,7 @@ def test_flat_earth_matches_the_exact_ellipsoid_at_lab_scale(ned: tuple[float, f
     lat, lon, alt = geodetic_from_ned(LAB, *ned)
     err = np.linalg.norm(exact_ned(LAB, lat, lon, alt) - np.array(ned))
     dist = math.hypot(*ned)
-    # second order: d^2 / R (16 um at 10 m; 100 m: under 3 mm), never a scale error
+    # second order, ~d^2 / R (0.012 mm at 10 m, 1.2 mm at 100 m): never a scale error
     assert err <= 1e-5 + 2.0 * dist**2 / 6.37e6, err
 
 
