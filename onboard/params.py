@@ -17,6 +17,7 @@ from typing import TypeVar
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported
 from qball_common.constants import ENUMS  # the one table of names; the ground converts by it
 from qball_common.constants import SOLVERS as SOLVERS  # re-exported
+from qball_common.geo import GeoOrigin
 from qball_common.param_table import AUTOPILOT
 from qball_common.param_table import ParamSpec as ParamSpec  # re-exported
 
@@ -27,6 +28,11 @@ SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 
 
 _Choice = TypeVar("_Choice", bound=str)
+
+
+def geo_origin(params: ParamStore) -> GeoOrigin:
+    """The global frame's origin from ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M."""
+    return GeoOrigin(params["ORIGIN_LAT_DEG"], params["ORIGIN_LON_DEG"], params["ORIGIN_ALT_M"])
 
 
 class ParamError(ValueError):

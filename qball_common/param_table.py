@@ -26,7 +26,7 @@ from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID
 # Every unit a parameter may have, written as the names in the code write them (DESIGN: units in
 # names): "" = unitless.
 UNITS = frozenset({"", "s", "ms", "m", "m/s", "kg", "N", "N m/(rad s)", "rad", "rad/s", "V",
-                   "Hz"})
+                   "Hz", "deg"})
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -146,6 +146,13 @@ AUTOPILOT: tuple[ParamSpec, ...] = (
        "crash: on the floor with the tilt or altitude error out of bounds this long -> disarm"),
     _P("CRASH_ALT_ERR_M", 0.3, 0.05, 10.0, "m",
        "crash: altitude error (reference - estimate) bound on the floor, once airborne"),
+    # the global frame: where the mocap origin (local NED 0, 0, 0, the floor) is on WGS84;
+    # defaults: the emulator's lab origin (sim_vehicle/qball_x4.toml)
+    _P("ORIGIN_LAT_DEG", 45.4973, -89.0, 89.0, "deg", "latitude of the local origin (WGS84)"),
+    _P("ORIGIN_LON_DEG", -73.579, -180.0, 180.0, "deg", "longitude of the local origin (WGS84)"),
+    _P("ORIGIN_ALT_M", 50.0, -500.0, 9000.0, "m", "altitude AMSL of the local origin"),
+    _P("MIS_SPEED_MAX_MS", 2.0, 0.05, 10.0, "m/s",
+       "fastest DO_CHANGE_SPEED / DO_REPOSITION speed accepted"),
 )
 
 SIMULATOR: tuple[ParamSpec, ...] = (
