@@ -10,6 +10,7 @@ with a documented no-op, so nothing here asks a controller what it is.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 
@@ -23,6 +24,7 @@ from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Severity
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, G_M_S2, K_MOTOR_N
 
+LIFT_CAP = 0.8  # share of the lift headroom the altitude loop may plan with, authority lost
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 VEHICLE_DEFAULTS = {  # Table 3.1
     "ixx": 0.03,
@@ -94,6 +96,9 @@ class ControlStack:
         self.outer_steps = 0  # outer-loop steps (OUT_N)
         self.soft_steps = 0  # ... whose hard output bounds were infeasible: solved soft (SOFT_N)
         self.outer_ran = False  # this tick ran the outer loops (telemetry waits a tick)
+        # the authority lost (onboard.health): the real lift left above the weight (N), the
+        # altitude loop's upper Lift bound while it lasts (None: MPC_LIFT_MAX alone)
+        self.lift_headroom_n: float | None = None
 
     # -------------------------------------------------------------- mass policy
     def model_mass(self) -> float:
@@ -119,6 +124,8 @@ class ControlStack:
         self.mass_change_kg = 0.0
         self.est_effectiveness = 1.0
         self.attitude.set_effectiveness((1.0, 1.0, 1.0, 1.0))
+        self.attitude.yaw_first = False  # a new flight: thrust before yaw again
+        self.lift_headroom_n = None
         self.build(est, fresh=True)
         self.next_outer_s = vehicle_s
 
@@ -144,7 +151,9 @@ class ControlStack:
             ctrl.reset(y[axis], u0)
             if not fresh and old is not None:
                 ctrl.carry_observer(old)
-            eff = self.effectiveness * self.est_effectiveness
+            # only the ground's notice: a loss the IMU measured is in the allocation's per-motor
+            # effectiveness, which raises the duties so the thrust is as asked (gain 1)
+            eff = self.effectiveness
             if eff < 1.0:
                 ctrl.set_effectiveness(eff, bool(self.params.get_int("FTC_RELAX")))
             ctrl.predict_horizon = False  # computed on demand, only when HZN_* is sent
@@ -160,7 +169,7 @@ class ControlStack:
               motor_eff: tuple[float, float, float, float]) -> None:
         """What the IMU found (``onboard.health``): rebuild for it, the altitude loop told the
         lift its motors still make (the old hover thrust, in the new model's units)."""
-        old = self.lift_base_mass() * G_M_S2 / self.est_effectiveness
+        old = self.lift_base_mass() * G_M_S2
         self.mass_change_kg = mass_change_kg
         self.est_effectiveness = est_effectiveness
         self.attitude.set_effectiveness(motor_eff)
@@ -168,7 +177,19 @@ class ControlStack:
             return
         self.rebuild()
         self.controllers["alt"].note_input_offset(
-            old - self.lift_base_mass() * G_M_S2 / est_effectiveness)
+            old - self.lift_base_mass() * G_M_S2)
+
+    def cap_lift(self, headroom_n: float) -> None:
+        """The real lift the motors have left above the weight (N; < 0: short of it) bounds the
+        altitude loop's Lift from above, so its QP plans a descent it can brake: in the outer
+        loops' units (their model gain carries the effectiveness) Lift_max = CAP * headroom / e,
+        CAP leaving the attitude loop its differentials. Re-applied at the next outer step
+        when it moved by more than 0.05 N."""
+        old = self.lift_headroom_n
+        if old is not None and abs(old - headroom_n) <= 0.05:
+            return
+        self.lift_headroom_n = headroom_n
+        self._bound_sp.pop("alt", None)
 
     def payload_released(self) -> None:
         """The gripper let go: reschedule a payload-scheduled stack, or rebuild if configured."""
@@ -243,7 +264,12 @@ class ControlStack:
             if self._bound_sp.get(axis, "unset") == want:
                 continue
             self._bound_sp[axis] = want
-            self.controllers[axis].set_limits(output_limits(self.params, axis, want))
+            lim = output_limits(self.params, axis, want)
+            if axis == "alt" and self.lift_headroom_n is not None:
+                eff = self.effectiveness
+                cap = max(lim.u_min + 0.5, LIFT_CAP * self.lift_headroom_n / eff)
+                lim = dataclasses.replace(lim, u_max=min(lim.u_max, cap))
+            self.controllers[axis].set_limits(lim)
 
     def inner(self, est: Estimate, recovering: bool) -> np.ndarray:
         """The attitude loop and the mixer: motor duties (0.06..0.1). ``recovering``: level."""
@@ -267,7 +293,7 @@ class ControlStack:
         # No 1/effectiveness for a ground notice: the outer controllers carry it in their model
         # gain (set_effectiveness in build), so their Lift makes up for it (the thesis's way).
         # A loss the IMU measured is fed forward too: the hover thrust is known at once.
-        thrust_n = (mass * G_M_S2 / self.est_effectiveness + self.u["alt"]) / tilt_comp
+        thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
         # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
         # [-pi, pi), so the vehicle turns the short way.
         mc = self.attitude.update(

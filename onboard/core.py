@@ -232,6 +232,9 @@ class Autopilot:
                                self._duty.tolist(), est.alt_m)
             self.stack.apply_param_changes(est)
             self._vehicle_failsafes(est)
+            why = self.health.authority(est.alt_m)  # a fault beyond the thrust authority
+            if why is not None:
+                self.modes.controlled_descent(why)
             self.mission.run(est)
             self.stack.outer_ran = False
             duty = self._control(now.vehicle_s, est)

@@ -17,6 +17,12 @@ through the motor model (Eq. 3.7's lag, with the motor effectiveness accommodate
   thrust; announced once ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the
   change began, by the estimator's reckoning, to its detection).
 
+Thrust authority (``AUTH_EN``, ``onboard.control.authority``): every airborne tick, with the
+motors' effectiveness as accommodated (the estimator's, times a ground notice ``FTC_EFF``) and the
+model mass, the margin mu = 4 min(h_i) / (m g) - 1; below ``AUTH_MARGIN`` the authority is lost
+("authority lost: motor 1 at 70 %, max thrust 13.4 N < 13.7 N weight: descending", once per
+flight) and the core starts the controlled descent (``Modes.controlled_descent``).
+
 Each change rebuilds the outer loops from the current estimate, and the altitude loop is told
 the lift the motors still make (``AxisController.note_input_offset``). GS-PID schedules on the
 payload it commands and is left alone by the mass policy. Pure: numbers in, events out.
@@ -26,12 +32,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from onboard.control.authority import authority_loss, thrust_authority
 from onboard.control.fault_estimator import MotorChange, MotorFaultEstimator
 from onboard.control.thrust_ratio import RatioChange, ThrustRatioMonitor
 from onboard.control_stack import ControlStack
 from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Severity
-from qball_common.constants import DUTY_DEADBAND
+from qball_common.constants import DUTY_DEADBAND, DUTY_MAX
 
 MIN_ALT_M = 0.1  # below it the floor may carry the vehicle: the monitors rest
 THRESHOLD = 0.05  # a 5 % step of the ratio, 5 points of a motor's effectiveness
@@ -58,6 +65,7 @@ class ActuatorHealth:
         s = self.state
         if not s.flying and self.motor_eff != (1.0, 1.0, 1.0, 1.0):
             self._set_motor_eff((1.0, 1.0, 1.0, 1.0))  # a new flight starts healthy
+            self.faults.reset()
         self.ratio.propagate(duty_applied)
         active = s.armed and s.flying and accel_m_s2 is not None and alt_m > MIN_ALT_M
         f_z = float(accel_m_s2[2]) if accel_m_s2 is not None else float("nan")
@@ -68,28 +76,52 @@ class ActuatorHealth:
             self.faults.reset()  # its collective row is on the model mass
         mc = self.faults.update(t_s, gyro_rad_s, f_z, m,
                                 self.ratio.motor_thrusts_n, active)
-        if rc is not None:
-            self._ratio_change(t_s, rc)
-        elif mc is not None:
+        # both may fire on one tick (a large collective loss): a ratio step the mass policy
+        # leaves alone must not swallow the estimator's finding (its baseline has moved on)
+        if not (rc is not None and self._ratio_change(t_s, rc)) and mc is not None:
             self._motor_change(t_s, mc)
 
-    def _ratio_change(self, t_s: float, rc: RatioChange) -> None:
+    def authority(self, alt_m: float) -> str | None:
+        """The reason, once, when the thrust authority is lost in flight (module docstring);
+        the caller starts the descent. None while it holds, off (AUTH_EN 0), on the ground
+        or already lost this flight. Once lost, every airborne tick tells the outer loops the
+        lift they still have (``ControlStack.cap_lift``), as the estimate is refined."""
+        s, p = self.state, self.params
+        if not p.get_int("AUTH_EN") or not s.flying or alt_m <= MIN_ALT_M:
+            return None
+        notice = self.stack.effectiveness  # FTC_EFF: the ground's collective notice
+        eff = [min(1.0, max(0.0, e * notice)) for e in self.motor_eff]
+        v = self.stack.vehicle
+        a = thrust_authority(eff, self.stack.model_mass(),
+                             v["k_motor_n"] * (DUTY_MAX - DUTY_DEADBAND))
+        if s.authority_lost is not None:
+            self.stack.cap_lift(a.level_n - a.weight_n)
+            return None
+        why = authority_loss(a, p["AUTH_MARGIN"])
+        if why is not None:
+            s.authority_lost = why
+            self.stack.cap_lift(a.level_n - a.weight_n)
+        return why
+
+    def _ratio_change(self, t_s: float, rc: RatioChange) -> bool:
+        """The mass policy on a ratio step; True when it changed the model mass."""
         p = self.params
         if not p.get_int("MDL_MASS_EST") or p.enum("CTRL_TYPE") == "gs-pid":
-            return
+            return False
         if rc.ratio < 1.0 and p.get_int("FTC_EST_EN"):
-            return  # a loss of thrust: the motor fault estimator isolates and measures it
+            return False  # a loss of thrust: the motor fault estimator isolates and measures it
         stack = self.stack
         m_old = stack.model_mass()
         m_new = max(p["MDL_MASS_KG"], m_old / rc.ratio)
         if abs(m_new - m_old) < 1e-3:
-            return  # lighter than the empty vehicle cannot be: a fault that went away
+            return False  # lighter than the empty vehicle cannot be: a fault that went away
         self.detections += 1
         # one STATUSTEXT is 50 characters: the text and its time must fit
         self.events.note(Severity.INFO, f"mass change {m_old:.2f} -> {m_new:.2f} kg t={t_s:.2f}")
         stack.adapt(stack.mass_change_kg + m_new - m_old, stack.est_effectiveness, self.motor_eff)
         self.faults.reset()  # its collective row is on the model mass: learn it again
         self._mass_seen = stack.model_mass()
+        return True
 
     def _motor_change(self, t_s: float, mc: MotorChange) -> None:
         if not self.params.get_int("FTC_EST_EN") or mc.effectiveness >= 1.0:
@@ -106,7 +138,9 @@ class ActuatorHealth:
         self._set_motor_eff((e[0], e[1], e[2], e[3]))
 
     def _set_motor_eff(self, e: tuple[float, float, float, float]) -> None:
+        old = self.motor_eff
         self.motor_eff = e
         self.ratio.set_effectiveness(e)
         self.stack.adapt(self.stack.mass_change_kg, sum(e) / 4.0, e)
-        self.faults.reset()
+        # the estimator keeps its baseline: what the finding missed of a large loss is found next
+        self.faults.accommodate([n / o for n, o in zip(e, old, strict=True)])

@@ -8,6 +8,7 @@ table of their own (``onboard.failsafes``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from onboard.control_stack import ControlStack
@@ -62,6 +63,7 @@ class Modes:
         est = self.estimator.estimate()
         s.armed = True
         s.flying = False
+        s.authority_lost = None  # a new arm: a new flight may try again
         s.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
         s.target = Target(s.home[0], s.home[1], 0.0)
         s.yaw_sp_rad = 0.0
@@ -93,6 +95,10 @@ class Modes:
             return Result.DENIED
         if mode == s.mode:
             return Result.ACCEPTED
+        if s.authority_lost is not None and s.flying:
+            self.events.note(Severity.WARNING,
+                             f"mode {MODE_NAMES[mode]} refused: authority lost, landing")
+            return Result.DENIED
         est = self.estimator.estimate()
         if mode == MODES["AUTO"]:
             if not self.mission.has_items():
@@ -136,6 +142,10 @@ class Modes:
         if not s.armed:
             self.events.note(Severity.WARNING, "takeoff refused: arm first")
             return Result.TEMPORARILY_REJECTED
+        if s.authority_lost is not None:
+            self.events.note(Severity.WARNING,
+                             "takeoff refused: authority lost, disarm and arm again")
+            return Result.DENIED
         if s.flying:
             if s.ramp is not None and abs(s.ramp[0] - alt_m) < 1e-6:
                 return Result.ACCEPTED  # a retry of the same take-off
@@ -157,11 +167,32 @@ class Modes:
         s.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), s.ref_alt_m)
         self.stack.start(est, s.vehicle_s)
 
+    def controlled_descent(self, why: str) -> None:
+        """The thrust authority is lost (``why``, onboard.health): say so once, LAND from here
+        at AUTH_DSC_MS at most (from the altitude it has, not back up to the reference), the
+        allocation keeping yaw before the collective; no other mode and no take-off until a
+        new arm."""
+        s = self.state
+        self.events.note(Severity.CRITICAL, f"authority lost: {why}: descending")
+        est = self.estimator.estimate()
+        self.guidance.hold_here(est)
+        s.ref_alt_m = max(0.0, min(s.ref_alt_m, est.alt_m))
+        s.target = dataclasses.replace(s.target, alt_m=s.ref_alt_m)
+        s.ramp = (0.0, min(self.params["LAND_RATE_MS"], self.params["AUTH_DSC_MS"]))
+        self.stack.attitude.yaw_first = True
+        if s.mode != MODES["LAND"]:
+            s.mode = MODES["LAND"]
+            self.events.note(Severity.INFO, "mode LAND (authority lost)")
+
     def landed(self, est: Estimate) -> bool:
-        """Landing complete (near the floor with the reference at the floor): disarm, True."""
+        """Landing complete (near the floor with the reference at the floor; or, the authority
+        lost, on the floor and level, however fast it came down): disarm, True."""
         s = self.state
         ramp = s.ramp
-        if not (ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0 and est.alt_m < 0.05):
+        level = max(abs(float(est.euler_rad[0])), abs(float(est.euler_rad[1]))) <= \
+            self.params["FS_TILT_RAD"]
+        down = ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0
+        if not ((down or (s.authority_lost is not None and level)) and est.alt_m < 0.05):
             return False
         s.flying = False
         s.ramp = None

@@ -131,6 +131,15 @@ SPECS: tuple[ParamSpec, ...] = (
         "FTC_EST_EN", 0, 0, 1,
         "1: motor faults found, isolated and accommodated onboard from the IMU", True,
     ),
+    ParamSpec(
+        "AUTH_EN", 1, 0, 1,
+        "1: a fault beyond the thrust authority -> controlled descent, land, disarm", True,
+    ),
+    ParamSpec(
+        "AUTH_MARGIN", 0.1, 0.0, 1.0,
+        "authority lost below this margin: 4 min(motor max thrust) / weight - 1",
+    ),
+    ParamSpec("AUTH_DSC_MS", 0.3, 0.05, 1.0, "controlled descent rate bound m/s"),
     ParamSpec("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (as PX4)", True),
     # failsafes
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),

@@ -103,6 +103,9 @@ class FlightState:
     vehicle_s: float = 0.0  # vehicle time of the last control tick (s)
     battery: Battery | None = None
     battery_v: float = math.nan
+    # why the thrust authority was lost (onboard.health): a controlled descent, no take-off,
+    # no other mode, until a new arm
+    authority_lost: str | None = None
 
 
 __all__ = [

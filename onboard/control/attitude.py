@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from onboard.control.lqr import dlqr
-from onboard.control.mixer import MotorLimits, allocate_fast, torques_fast
+from onboard.control.mixer import MotorLimits, allocate_fast, allocate_yaw_first, torques_fast
 from onboard.control.models import discretise
 from onboard.control.types import FloatArray, Vector
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N
@@ -188,6 +188,9 @@ class AttitudeController:
         self._lim = MotorLimits.build(None, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
         self._thrust_hat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._int = [0.0, 0.0, 0.0]  # integral torque (N m) per axis
+        # the allocation's priority: roll/pitch, thrust, yaw (False); roll/pitch, yaw, thrust
+        # (True: authority lost, see mixer.allocate_yaw_first)
+        self.yaw_first = False
 
     @property
     def gains(self) -> FloatArray:
@@ -283,7 +286,8 @@ class AttitudeController:
             tau_p += acc[1]
             tau_y += acc[2]
         lim = self._lim
-        f, duty, saturated, _, _ = allocate_fast(
+        alloc = allocate_yaw_first if self.yaw_first else allocate_fast
+        f, duty, saturated, _, _ = alloc(
             thrust, tau_r, tau_p, tau_y, arm, c, deadband, duty_max, lim
         )
         # Eq. (3.7), exact ZOH, on the duties actually commanded. The steady-state thrust

@@ -121,6 +121,28 @@ class MotorFaultEstimator:
         self._onset_s: float | None = None
         self._early_s: float | None = None  # the run's first sample beyond a fifth of it
 
+    def accommodate(self, scale4: Sequence[float]) -> None:
+        """The modelled thrusts of motor i are now ``scale4[i]`` times what they were (a
+        change found and accommodated: the model carries it from now on).
+
+        What was measured stays, rescaled into the new model's units: the filtered modelled
+        thrusts by ``scale4``, the baseline by its inverse. So the baseline is still the one
+        learnt before the change, and a part of the change the finding missed (its filtered
+        e still lagged a large step) is a change against it and is found and added next,
+        instead of being learnt as the new baseline by a fresh warm-up.
+        """
+        s = [float(v) for v in scale4]
+        if len(s) != 4 or not all(math.isfinite(v) and v > 0 for v in s):
+            raise ValueError(f"scale4 must be 4 values > 0, got {scale4}")
+        if self._prev is not None:
+            wx, wy, wz, t_prev = self._prev
+            self._prev = (wx, wy, wz, [t * k for t, k in zip(t_prev, s, strict=True)])
+        if self._f_model is not None:
+            self._f_model = [t * k for t, k in zip(self._f_model, s, strict=True)]
+        if self.e_base is not None:
+            self.e_base = [b / k for b, k in zip(self.e_base, s, strict=True)]
+        self._onset_s = self._early_s = None
+
     @property
     def effectiveness(self) -> tuple[float, ...] | None:
         """The filtered e_i (measured over modelled thrust), None before the first sample."""

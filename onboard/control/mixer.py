@@ -318,6 +318,61 @@ def allocate_fast(
     return (f0, f1, f2, f3), (d0, d1, d2, d3), saturated, rp_scale, yaw_scale
 
 
+def allocate_yaw_first(
+    thrust_n: float,
+    tau_roll: float,
+    tau_pitch: float,
+    tau_yaw: float,
+    arm_m: float,
+    c: float,
+    deadband: float,
+    duty_max: float,
+    lim: MotorLimits,
+) -> tuple[Float4, Float4, bool, float, float]:
+    """:func:`allocate_fast` with yaw before the collective: roll/pitch, then yaw, then thrust.
+
+    For a vehicle that has lost thrust authority (``onboard.health``): the weakest motor then
+    sits at its bound, and with the collective allocated first the yaw differential has no
+    headroom left in one direction, so a yaw disturbance that way spins the vehicle up
+    unopposed (with Table 3.1's c = 1 and K6 = 0.001 N m s/rad there is nothing else to stop
+    it). Yaw costs little thrust (|tau_yaw| / c N), so it goes first: (1) roll/pitch scaled to
+    fit as in :func:`allocate_fast`; (2) the largest yaw scale s in [0, 1] for which some
+    common collective t keeps every motor in [0, h_i], i.e. for every pair (i, j)
+    ``p_j + s y_j - h_j <= p_i + s y_i``; (3) the collective moved into what remains.
+    Same return values as :func:`allocate_fast`.
+    """
+    h = lim.f_hi_n
+    u2, u3, u4 = -tau_pitch / arm_m, tau_roll / arm_m, -tau_yaw / c
+    r = (-0.5 * u3, -0.5 * u2, 0.5 * u3, 0.5 * u2)
+    y = (0.25 * u4, -0.25 * u4, 0.25 * u4, -0.25 * u4)
+    rmin = min(r)
+    rp_scale = 1.0
+    for j in range(4):
+        g = r[j] - rmin
+        if g > 1e-15 and h[j] / g < rp_scale:
+            rp_scale = h[j] / g
+    p = [rp_scale * v for v in r]
+    yaw_scale = 1.0
+    for i in range(4):
+        for j in range(4):
+            # t <= h_j - p_j - s y_j and t >= -p_i - s y_i: need s (y_j - y_i) <= h_j - p_j + p_i
+            gy = y[j] - y[i]
+            if gy > 1e-15:
+                yaw_scale = min(yaw_scale, (h[j] - p[j] + p[i]) / gy)
+    yaw_scale = max(0.0, yaw_scale)
+    b = [pv + yaw_scale * yv for pv, yv in zip(p, y, strict=True)]
+    t_lo = max(-v for v in b)
+    t_hi = min(hv - v for hv, v in zip(h, b, strict=True))
+    t_req = 0.25 * thrust_n
+    t = t_lo if t_lo > t_hi else min(t_hi, max(t_lo, t_req))
+    f = [min(hv, max(0.0, t + v)) for hv, v in zip(h, b, strict=True)]
+    duty = [min(duty_max, max(deadband, deadband + fv / k)) if k > 0.0 else deadband
+            for fv, k in zip(f, lim.eff_k_n, strict=True)]
+    saturated = rp_scale < 1.0 - 1e-12 or yaw_scale < 1.0 - 1e-12 or abs(t - t_req) > 1e-12
+    return ((f[0], f[1], f[2], f[3]), (duty[0], duty[1], duty[2], duty[3]), saturated,
+            rp_scale, yaw_scale)
+
+
 def torques_fast(f: tuple[float, ...], arm_m: float, c: float) -> tuple[float, float, float]:
     """:func:`torques_from_thrusts` on four Python floats (no validation): FRD torques (N m)."""
     f0, f1, f2, f3 = f

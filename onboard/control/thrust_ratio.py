@@ -115,6 +115,14 @@ class ThrustRatioMonitor:
         e = tuple(float(v) for v in eff4)
         if len(e) != 4 or not all(0.0 < v <= 1.0 for v in e):
             raise ValueError(f"eff4 must be 4 values in (0, 1], got {eff4}")
+        # The modelled thrusts so far were made with the old effectiveness: rescale them (the
+        # lag is linear), and the ratios with their total, so the accommodation is no step.
+        before = sum(self._thrust_n)
+        self._thrust_n = [t * n / o for t, n, o in zip(self._thrust_n, e, self._eff, strict=True)]
+        after = sum(self._thrust_n)
+        if before > 0.0 and after > 0.0 and not math.isnan(self.r_fast):
+            self.r_fast *= before / after
+            self.r_base *= before / after
         self._eff = (e[0], e[1], e[2], e[3])
 
     def propagate(self, duty: Sequence[float]) -> None:
