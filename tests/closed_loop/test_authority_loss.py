@@ -116,3 +116,19 @@ def test_a_collective_loss_below_the_margin_lands_too() -> None:
     assert "landed" in L.events and not any("crash" in e for e in L.events)
     top, touch, tilt, _ = _descent(L, t0)
     assert top <= 0.5 and touch <= 0.4 and tilt <= 3.0, (top, touch, tilt)
+
+
+def test_a_large_loss_is_sized_right_and_not_counted_twice() -> None:
+    """The first finding of a large loss lags it (the filtered e has not caught up); the rest is
+    found next against the baseline kept (MotorFaultEstimator.accommodate), so the last finding
+    is the loss. The allocation alone makes up for it: in hover afterwards the altitude loop
+    holds Lift ~ 0 (counted twice, it held m g (1 - 1/e) = -3.7 N at e = 0.79)."""
+    L, _ = _fly(0.79, mask=15, AUTH_MARGIN=0.0)  # 15.2 N level: within authority with 0
+    L.run(4.0)
+    found = [float(e.split(" at ")[1].split(" %")[0]) for e in L.events
+             if e.startswith("all motors at")]
+    assert found and abs(found[-1] - 79.0) <= 1.5, found
+    assert len(found) <= 3
+    assert not any(e.startswith("authority lost") for e in L.events)
+    assert abs(L.ap.stack.u["alt"]) < 1.0, L.ap.stack.u
+    assert abs(L.sim.truth.alt_m - 0.8) < 0.05
