@@ -30,6 +30,14 @@ time of the last one is that same instant, counted once.
   is a false alarm); the first gives ``fault_detected_delay_s`` (its ``t=`` minus the emulator's
   first ``SIM: fault applied``), ``fault_motor_isolated`` (N, 0 for all four) and
   ``fault_effectiveness_est`` (P / 100).
+- controlled descent (``AUTH_EN``): ``authority_losses`` counts the autopilot's ``authority
+  lost:`` STATUSTEXTs (in a scenario without such a fault each is a false alarm). From the first
+  of them to the touchdown (the first truth sample with altitude <= 0.05 m, the autopilot's
+  landing threshold): ``descent_max_rate_m_s`` the largest ``-(alt_k+1 - alt_k) / (t_k+1 -
+  t_k)`` over successive truth samples, ``touchdown_rate_m_s`` the mean descent rate over the
+  0.1 s before the touchdown (from the truth sample at or after its start), and
+  ``touchdown_tilt_rad`` the largest truth tilt in ``[touchdown, touchdown + 1 s]``; None
+  without an announcement or a touchdown after it.
 - fault recovery: time from the fault to the first instant after which ``|sp_alt - alt| <=
   recovery_band_m`` (5 cm) holds for ``recovery_hold_s`` (2 s) without a break; None if the
   band was never left after the fault (nothing to recover from) or it never holds again.
@@ -74,6 +82,7 @@ __all__ = [
     "FlightArrays",
     "compute_metrics",
     "counter_share_pct",
+    "descent_metrics",
     "fault_alt_loss_m",
     "fault_findings",
     "fault_recovery_s",
@@ -116,6 +125,12 @@ DEFINITIONS: dict[str, str] = {
     "fault_detected_delay_s": "the emulator's fault to the autopilot's first finding (vehicle s)",
     "fault_motor_isolated": "the motor the first finding names, 0 for all four",
     "fault_effectiveness_est": "the effectiveness the first finding gives (0..1)",
+    "authority_losses": "the autopilot's 'authority lost:' STATUSTEXTs (AUTH_EN): with no "
+    "fault beyond authority in the scenario, each is a false alarm",
+    "descent_max_rate_m_s": "largest truth descent rate, first 'authority lost' to touchdown "
+    "(truth alt <= 0.05 m)",
+    "touchdown_rate_m_s": "mean truth descent rate over the 0.1 s before that touchdown",
+    "touchdown_tilt_rad": "largest truth tilt in the second after that touchdown",
     "steady_state_offset_m": "|mean altitude error| over every sample of the hold windows",
     "max_tilt_rad": "largest truth tilt (thrust axis from vertical), take-off command to end",
     "hover_max_tilt_rad": "largest truth tilt in the hold windows",
@@ -481,6 +496,52 @@ def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
     return out
 
 
+LOST_PREFIX = "authority lost:"  # the autopilot's announcement (onboard.health, AUTH_EN)
+TOUCH_M = 0.05  # "on the floor": the autopilot's landing threshold (onboard.modes.landed)
+
+
+def descent_metrics(
+    events: Sequence[tuple[float, str, str]], t_s: F, alt_m: F, att_t_s: F, tilt: F,
+    touch_m: float = TOUCH_M, rate_window_s: float = 0.1, tilt_window_s: float = 1.0,
+) -> dict[str, Any]:
+    """The controlled descent after a lost authority (module docstring): the number of the
+    autopilot's ``authority lost:`` texts, and from the first of them to the touchdown (the
+    first truth sample at or below ``touch_m``) the largest descent rate between successive
+    truth samples, the mean descent rate over the last ``rate_window_s`` before the touchdown
+    and the largest truth tilt in ``[touchdown, touchdown + tilt_window_s]``. None where there
+    is no announcement or no touchdown after it."""
+    lost = [t for t, src, text in events if src == "1/1" and text.startswith(LOST_PREFIX)]
+    out: dict[str, Any] = {"authority_losses": len(lost), "descent_max_rate_m_s": None,
+                           "touchdown_rate_m_s": None, "touchdown_tilt_rad": None}
+    if not lost:
+        return out
+    after = np.flatnonzero(t_s >= lost[0])
+    if len(after) == 0:
+        return out
+    i0 = int(after[0])
+    down = np.flatnonzero(alt_m[i0:] <= touch_m)
+    if len(down) == 0:
+        return out
+    i1 = i0 + int(down[0])
+    if i1 > i0:
+        tt, aa = t_s[i0:i1 + 1], alt_m[i0:i1 + 1]
+        dt = np.diff(tt)
+        ok = dt > 0
+        rate = -np.diff(aa)[ok] / dt[ok]
+        if len(rate):
+            out["descent_max_rate_m_s"] = float(np.max(rate))
+        t_td = float(t_s[i1])
+        j = int(np.searchsorted(t_s, t_td - rate_window_s, side="left"))
+        j = min(max(j, i0), i1 - 1)
+        if t_s[i1] > t_s[j]:
+            out["touchdown_rate_m_s"] = float((alt_m[j] - alt_m[i1]) / (t_s[i1] - t_s[j]))
+    t_td = float(t_s[i1])
+    sel = (att_t_s >= t_td) & (att_t_s <= t_td + tilt_window_s)
+    if np.any(sel):
+        out["touchdown_tilt_rad"] = float(np.max(tilt[sel]))
+    return out
+
+
 def compute_metrics(
     path: str | Path,
     *,
@@ -518,7 +579,8 @@ def compute_metrics(
          "hover_max_tilt_rad", "pwm_min", "pwm_max", "duty_saturation_pct",
          "hover_thrust_std_n", "soft_fallback_pct", "constraint_violations",
          "floor_contacts_in_flight", "fault_detections", "fault_detected_delay_s",
-         "fault_motor_isolated", "fault_effectiveness_est",
+         "fault_motor_isolated", "fault_effectiveness_est", "authority_losses",
+         "descent_max_rate_m_s", "touchdown_rate_m_s", "touchdown_tilt_rad",
          "qp_solve_us_p50", "qp_solve_us_p99", "tick_us_p99", "messages_recorded",
          "sim_time_s", "takeoff_command_s"]
     )
@@ -582,6 +644,9 @@ def compute_metrics(
     out["soft_fallback_pct"] = counter_share_pct(fa.counters_t_s[:n_out], fa.out_n, fa.soft_n,
                                                  flight)
     out.update(fault_findings(fa.events))
+    # (empty arrays when nothing was recorded: then no touchdown, the metrics None)
+    out.update(descent_metrics(fa.events, t, -p[:, 2], fa.att_t_s,
+                               tilt_rad(fa.roll_rad, fa.pitch_rad)))
     out["floor_contacts_in_flight"] = sum(
         1 for e in fa.events if e[2].startswith("SIM: floor contact"))
     out["qp_solve_us_p50"] = _pct(fa.qp_us, 50)

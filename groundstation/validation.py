@@ -15,6 +15,10 @@ The ``[expect]`` table of a scenario TOML (every key optional)::
     end = { n = 0.0, e = 0.0, alt_m = 0.8, tol_m = 0.05 }  # truth at the last sample
     events = [{ text = "SIM: fault applied", after_s = 24.0, by_s = 26.0 }]  # STATUSTEXT prefix
     mission_completed = true                    # MISSION_ITEM_REACHED of the last item
+    descent = { max_rate_m_s = 0.5, touchdown_rate_m_s = 0.4, touchdown_tilt_rad = 0.05 }
+        # a lost authority (``authority lost:`` STATUSTEXT) and a controlled descent after it:
+        # a touchdown, the rates and the touchdown tilt within these (metrics.descent_metrics),
+        # and no "crash detected" from the autopilot
 
 Besides what a scenario declares, an autopilot STATUSTEXT that starts with ``failsafe`` or ends
 with ``aborted`` makes a flight invalid (the autopilot's own words become the reason).
@@ -28,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.metrics import FlightArrays
+from groundstation.metrics import FlightArrays, descent_metrics, tilt_rad
 
 TARGET_TOL_M = 1e-3  # the published target "is" a waypoint within float32 rounding
 
@@ -57,11 +61,14 @@ class Expectations:
     end_tol_m: float = 0.05
     events: tuple[EventExpect, ...] = ()
     mission_completed: bool = False
+    # the controlled descent's bounds: max rate m/s, touchdown rate m/s, touchdown tilt rad
+    descent: tuple[float, float, float] | None = None
 
     @classmethod
     def from_toml(cls, doc: dict[str, Any]) -> Expectations:
         """From the ``[expect]`` table; raises ExpectError naming the bad key."""
-        known = {"takeoff", "visit", "visit_radius_m", "end", "events", "mission_completed"}
+        known = {"takeoff", "visit", "visit_radius_m", "end", "events", "mission_completed",
+                 "descent"}
         unknown = set(doc) - known
         if unknown:
             raise ExpectError(
@@ -102,6 +109,10 @@ class Expectations:
             if not isinstance(doc["mission_completed"], bool):
                 raise ExpectError("[expect] mission_completed: true or false")
             kw["mission_completed"] = doc["mission_completed"]
+        if "descent" in doc:
+            keys = ("max_rate_m_s", "touchdown_rate_m_s", "touchdown_tilt_rad")
+            dc = _table(doc["descent"], "descent", set(keys))
+            kw["descent"] = tuple(_pos(dc, k, "descent") for k in keys)
         return cls(**kw)
 
 
@@ -181,10 +192,34 @@ def check_flight(
                     f"ended {d:.3f} m from ({n:.2f}, {e:.2f}, {a:.2f}), more than "
                     f"{exp.end_tol_m:.3f} m"
                 )
+    if exp.descent is not None:
+        reasons += _check_descent(fa, exp.descent)
     for _, src, text in fa.events:
         if src == "1/1" and (text.startswith("failsafe") or text.endswith("aborted")):
             reasons.append(f"autopilot: {text}")
     return done, reasons
+
+
+def _check_descent(fa: FlightArrays, bounds: tuple[float, float, float]) -> list[str]:
+    """The controlled descent after a lost authority, within ``bounds`` (max rate m/s,
+    touchdown rate m/s, touchdown tilt rad), with no crash declared."""
+    alt = -fa.truth_ned_m[:, 2]  # (0, 3) when nothing was recorded: no samples, no touchdown
+    tilt = tilt_rad(fa.roll_rad, fa.pitch_rad)
+    d = descent_metrics(fa.events, fa.truth_t_s, alt, fa.att_t_s, tilt)
+    if d["authority_losses"] == 0:
+        return ["no lost authority announced ('authority lost:')"]
+    reasons = [f"autopilot: {text}" for _, src, text in fa.events
+               if src == "1/1" and text.startswith("crash detected")]
+    got = (d["descent_max_rate_m_s"], d["touchdown_rate_m_s"], d["touchdown_tilt_rad"])
+    if got[2] is None:  # the tilt is measured whenever there is a touchdown (and attitude)
+        return reasons + ["no touchdown after the lost authority"]
+    names = ("descent rate", "touchdown rate", "touchdown tilt")
+    units = ("m/s", "m/s", "rad")
+    for name, unit, v, bound in zip(names, units, got, bounds, strict=True):
+        if v is None or v > bound:
+            shown = "none" if v is None else f"{v:.2f}"
+            reasons.append(f"{name} {shown} {unit} beyond {bound:.2f} {unit}")
+    return reasons
 
 
 def _check_visits(fa: FlightArrays, exp: Expectations) -> list[str]:

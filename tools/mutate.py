@@ -74,6 +74,7 @@ METRICS_TESTS = (
     "tests/unit/test_metrics_mutants.py",
     "tests/unit/test_metrics_checks.py",
     "tests/unit/test_metrics.py",
+    "tests/unit/test_descent_metrics.py",
     # the rest of that file compares two loaders that both call the mutated code
     "tests/unit/test_ground_fast_metrics.py::test_wanted_topic_rejects_odd_names",
 )
@@ -153,13 +154,15 @@ TARGETS = (
             "thrust_from_duty_n",
             "hover_thrust_std_n",
             "counter_share_pct",
+            "descent_metrics",
             "compute_metrics",
         ),
         METRICS_TESTS,
     ),
     # Scenario validation: every function of the file.
     Target("groundstation/validation.py", None,
-           ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py")),
+           ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py",
+            "tests/unit/test_descent_metrics.py")),
 )
 
 _SWAP_CMP: dict[type, type] = {
