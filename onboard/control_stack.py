@@ -168,7 +168,8 @@ class ControlStack:
     def adapt(self, mass_change_kg: float, est_effectiveness: float,
               motor_eff: tuple[float, float, float, float]) -> None:
         """What the IMU found (``onboard.health``): rebuild for it, the altitude loop told the
-        lift its motors still make (the old hover thrust, in the new model's units)."""
+        lift its motors still make (the old hover thrust against the new one: a mass change;
+        an effectiveness change is the allocation's, see ``inner``)."""
         old = self.lift_base_mass() * G_M_S2
         self.mass_change_kg = mass_change_kg
         self.est_effectiveness = est_effectiveness
@@ -292,7 +293,9 @@ class ControlStack:
         tilt_comp = max(0.5, math.cos(roll) * math.cos(pitch))
         # No 1/effectiveness for a ground notice: the outer controllers carry it in their model
         # gain (set_effectiveness in build), so their Lift makes up for it (the thesis's way).
-        # A loss the IMU measured is fed forward too: the hover thrust is known at once.
+        # A loss the IMU measured is in the allocation's per-motor effectiveness, which raises
+        # the duties by 1/e_i so the thrust is as asked: the hover thrust is known at once, and
+        # dividing by e here as well would count it twice.
         thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
         # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
         # [-pi, pi), so the vehicle turns the short way.

@@ -12,10 +12,14 @@ through the motor model (Eq. 3.7's lag, with the motor effectiveness accommodate
   announced as "mass change 1.70 -> 1.40 kg t=30.10".
 * ``MotorFaultEstimator`` (``onboard.control.fault_estimator``): each motor's thrust measured
   from the gyro and the specific force. With ``FTC_EST_EN`` 1 a loss (5 points for 0.1 s) is
-  accommodated: the motor's effectiveness in the attitude loop and the allocation, the mean in
-  the outer loops' model gain and du bounds (``FTC_RELAX``, section 4.4.2) and in the hover
-  thrust; announced once ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the
-  change began, by the estimator's reckoning, to its detection).
+  accommodated in the attitude loop and the allocation, whose duties rise by 1/e_i so every
+  thrust is as asked (the outer loops' model gain and the hover thrust then need nothing: the
+  ground's notice ``FTC_EFF``, which the allocation does not know, is the one that scales them);
+  announced ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the change
+  began, by the estimator's reckoning, to its detection). The estimator keeps its baseline
+  through the accommodation (``accommodate``), so the part of a large loss the first finding
+  missed (its filtered e lags the step) is found and added next: a 28 % loss reads 79 %, then
+  73 %.
 
 Thrust authority (``AUTH_EN``, ``onboard.control.authority``): every airborne tick, with the
 motors' effectiveness as accommodated (the estimator's, times a ground notice ``FTC_EFF``) and the

@@ -398,7 +398,8 @@ def allocate(
     largest scale that fits; (2) the collective thrust is then moved as little as needed so
     that every motor is within range (so altitude gives way before attitude); (3) the yaw
     differential is scaled into the headroom that is left (the thesis holds yaw at zero and
-    treats it as the least important axis).
+    treats it as the least important axis). With the thrust authority lost the attitude loop
+    uses :func:`allocate_yaw_first` instead (yaw before the collective).
 
     Parameters
     ----------
