@@ -40,6 +40,8 @@ class Modes:
         self.guidance = guidance
         self.stack = stack
         self.mission = mission
+        # the descent rate (m/s) at the first tick below 0.05 m after the authority was lost
+        self.touchdown_m_s: float | None = None
 
     def arm_check(self) -> tuple[Result, str | None]:
         """What arming requires (and SYS_STATUS PREARM_CHECK reports): ACCEPTED, or the result
@@ -163,6 +165,7 @@ class Modes:
         s = self.state
         est = self.estimator.estimate()
         s.flying = True
+        self.touchdown_m_s = None
         s.ref_alt_m = max(0.0, est.alt_m)
         s.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), s.ref_alt_m)
         self.stack.start(est, s.vehicle_s)
@@ -173,6 +176,7 @@ class Modes:
         allocation keeping yaw before the collective; no other mode and no take-off until a
         new arm."""
         s = self.state
+        self.touchdown_m_s = None
         self.events.note(Severity.CRITICAL, f"authority lost: {why}: descending")
         est = self.estimator.estimate()
         self.guidance.hold_here(est)
@@ -186,13 +190,20 @@ class Modes:
 
     def landed(self, est: Estimate) -> bool:
         """Landing complete (near the floor with the reference at the floor; or, the authority
-        lost, on the floor and level, however fast it came down): disarm, True."""
+        lost, on the floor, level and coming down no faster than AUTH_TD_MS, wherever the
+        reference is): disarm, True. A harder or tilted touchdown is left to the crash watch."""
         s = self.state
         ramp = s.ramp
         level = max(abs(float(est.euler_rad[0])), abs(float(est.euler_rad[1]))) <= \
             self.params["FS_TILT_RAD"]
+        if s.authority_lost is not None and est.alt_m < 0.05 and self.touchdown_m_s is None:
+            # the descent rate as it reaches the floor (NED: down is +z), kept: after an impact
+            # the estimate's velocity decays within a few ticks
+            self.touchdown_m_s = float(est.vel_ned_m_s[2])
+        soft = self.touchdown_m_s is not None and self.touchdown_m_s <= self.params["AUTH_TD_MS"]
         down = ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0
-        if not ((down or (s.authority_lost is not None and level)) and est.alt_m < 0.05):
+        lost_down = s.authority_lost is not None and level and soft
+        if not ((down or lost_down) and est.alt_m < 0.05):
             return False
         s.flying = False
         s.ramp = None

@@ -140,6 +140,10 @@ SPECS: tuple[ParamSpec, ...] = (
         "authority lost below this margin: 4 min(motor max thrust) / weight - 1",
     ),
     ParamSpec("AUTH_DSC_MS", 0.3, 0.05, 1.0, "controlled descent rate bound m/s"),
+    ParamSpec(
+        "AUTH_TD_MS", 1.0, 0.1, 5.0,
+        "authority lost: a level touchdown up to this descent rate is a landing m/s",
+    ),
     ParamSpec("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (as PX4)", True),
     # failsafes
     ParamSpec("FS_SP_TMO_S", 1.0, 0.1, 60.0, "GUIDED set-point stream loss timeout s (wall clock)"),

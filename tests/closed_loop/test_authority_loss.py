@@ -132,3 +132,21 @@ def test_a_large_loss_is_sized_right_and_not_counted_twice() -> None:
     assert not any(e.startswith("authority lost") for e in L.events)
     assert abs(L.ap.stack.u["alt"]) < 1.0, L.ap.stack.u
     assert abs(L.sim.truth.alt_m - 0.8) < 0.05
+
+
+def test_a_hard_touchdown_is_a_crash_however_level() -> None:
+    """Motor 1 at 55 %: 10.6 N level for 13.7 N, nothing can stop the sink (about 1.9 m/s at
+    the floor from 0.8 m). Level but faster than AUTH_TD_MS (1 m/s) it is no landing: the crash
+    watch declares it. With AUTH_TD_MS 3 the same touchdown counts as a landing."""
+    for td_ms, landed in ((1.0, False), (3.0, True)):
+        L, _ = _fly(0.55, AUTH_TD_MS=td_ms)
+        for _ in range(600):
+            L.run(0.01)
+            if not L.ap.armed:
+                break
+        assert any(e.startswith("authority lost: motor 1 at") for e in L.events)
+        assert not L.ap.armed
+        assert ("landed" in L.events) is landed, L.events[-4:]
+        assert any(e.startswith("crash detected:") for e in L.events) is not landed
+        touch = L.ap.modes.touchdown_m_s
+        assert touch is not None and 1.2 < touch < 3.0, touch

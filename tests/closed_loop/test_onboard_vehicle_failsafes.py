@@ -58,6 +58,9 @@ def test_tilt_beyond_the_envelope_triggers_attitude_recovery_and_levels():
     # The recovery brushes the floor for ~0.5 s before it climbs again: crash detection
     # (tests/closed_loop/test_crash.py) would disarm it; this test is about the levelling.
     L.ap.params.set("CRASH_TMO_S", 10.0)
+    # Two dead motors are beyond the thrust authority too (the IMU's mass finding reads the
+    # thrust deficit as 4-6 kg): with AUTH_EN 1 it would land; here the motors come back.
+    L.ap.params.set("AUTH_EN", 0)
     # Right and front motors dead: roll right and pitch down, their yaw torques cancel.
     L.sim.set_motor_effectiveness(1, 0.0)
     L.sim.set_motor_effectiveness(2, 0.0)
