@@ -8,6 +8,7 @@ table of their own (``onboard.failsafes``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from onboard.control_stack import ControlStack
@@ -40,6 +41,8 @@ class Modes:
         self.guidance = guidance
         self.stack = stack
         self.mission = mission
+        # the descent rate (m/s) at the first tick below 0.05 m after the authority was lost
+        self.touchdown_m_s: float | None = None
 
     def arm_check(self) -> tuple[Result, str | None]:
         """What arming requires (and SYS_STATUS PREARM_CHECK reports): ACCEPTED, or the result
@@ -63,6 +66,7 @@ class Modes:
         est = self.estimator.estimate()
         s.armed = True
         s.flying = False
+        s.authority_lost = None  # a new arm: a new flight may try again
         s.home = (float(est.pos_ned_m[0]), float(est.pos_ned_m[1]))
         s.target = Target(s.home[0], s.home[1], 0.0)
         s.yaw_sp_rad = 0.0
@@ -94,6 +98,10 @@ class Modes:
             return Result.DENIED
         if mode == s.mode:
             return Result.ACCEPTED
+        if s.authority_lost is not None and s.flying:
+            self.events.note(Severity.WARNING,
+                             f"mode {MODE_NAMES[mode]} refused: authority lost, landing")
+            return Result.DENIED
         est = self.estimator.estimate()
         if mode == MODES["AUTO"]:
             if not self.mission.has_items():
@@ -137,6 +145,10 @@ class Modes:
         if not s.armed:
             self.events.note(Severity.WARNING, "takeoff refused: arm first")
             return Result.TEMPORARILY_REJECTED
+        if s.authority_lost is not None:
+            self.events.note(Severity.WARNING,
+                             "takeoff refused: authority lost, disarm and arm again")
+            return Result.DENIED
         if s.flying:
             if s.ramp is not None and abs(s.ramp[0] - alt_m) < 1e-6:
                 return Result.ACCEPTED  # a retry of the same take-off
@@ -230,15 +242,45 @@ class Modes:
         s = self.state
         est = self.estimator.estimate()
         s.flying = True
+        self.touchdown_m_s = None
         s.ref_alt_m = max(0.0, est.alt_m)
         s.target = Target(float(est.pos_ned_m[0]), float(est.pos_ned_m[1]), s.ref_alt_m)
         self.stack.start(est, s.vehicle_s)
 
+    def controlled_descent(self, why: str) -> None:
+        """The thrust authority is lost (``why``, onboard.health): say so once, LAND from here
+        at AUTH_DSC_MS at most (from the altitude it has, not back up to the reference), the
+        allocation keeping yaw before the collective; no other mode and no take-off until a
+        new arm."""
+        s = self.state
+        self.touchdown_m_s = None
+        self.events.note(Severity.CRITICAL, f"authority lost: {why}: descending")
+        est = self.estimator.estimate()
+        self.guidance.hold_here(est)
+        s.ref_alt_m = max(0.0, min(s.ref_alt_m, est.alt_m))
+        s.target = dataclasses.replace(s.target, alt_m=s.ref_alt_m)
+        s.ramp = (0.0, min(self.params["LAND_RATE_MS"], self.params["AUTH_DSC_MS"]))
+        self.stack.attitude.yaw_first = True
+        if s.mode != MODES["LAND"]:
+            s.mode = MODES["LAND"]
+            self.events.note(Severity.INFO, "mode LAND (authority lost)")
+
     def landed(self, est: Estimate) -> bool:
-        """Landing complete (near the floor with the reference at the floor): disarm, True."""
+        """Landing complete (near the floor with the reference at the floor; or, the authority
+        lost, on the floor, level and coming down no faster than AUTH_TD_MS, wherever the
+        reference is): disarm, True. A harder or tilted touchdown is left to the crash watch."""
         s = self.state
         ramp = s.ramp
-        if not (ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0 and est.alt_m < 0.05):
+        level = max(abs(float(est.euler_rad[0])), abs(float(est.euler_rad[1]))) <= \
+            self.params["FS_TILT_RAD"]
+        if s.authority_lost is not None and est.alt_m < 0.05 and self.touchdown_m_s is None:
+            # the descent rate as it reaches the floor (NED: down is +z), kept: after an impact
+            # the estimate's velocity decays within a few ticks
+            self.touchdown_m_s = float(est.vel_ned_m_s[2])
+        soft = self.touchdown_m_s is not None and self.touchdown_m_s <= self.params["AUTH_TD_MS"]
+        down = ramp is not None and ramp[0] == 0.0 and s.ref_alt_m <= 0.0
+        lost_down = s.authority_lost is not None and level and soft
+        if not ((down or lost_down) and est.alt_m < 0.05):
             return False
         s.flying = False
         s.ramp = None

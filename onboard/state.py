@@ -121,6 +121,9 @@ class FlightState:
     battery: Battery | None = None
     battery_v: float = math.nan
     speed_m_s: float | None = None  # DO_CHANGE_SPEED in effect (None: the controllers' own)
+    # why the thrust authority was lost (onboard.health): a controlled descent, no take-off,
+    # no other mode, until a new arm
+    authority_lost: str | None = None
 
 
 __all__ = [

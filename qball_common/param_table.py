@@ -153,6 +153,14 @@ AUTOPILOT: tuple[ParamSpec, ...] = (
     _P("ORIGIN_ALT_M", 50.0, -500.0, 9000.0, "m", "altitude AMSL of the local origin"),
     _P("MIS_SPEED_MAX_MS", 2.0, 0.05, 10.0, "m/s",
        "fastest DO_CHANGE_SPEED / DO_REPOSITION speed accepted"),
+    # a fault beyond the thrust authority (onboard.health, onboard/control/authority.py)
+    _P("AUTH_EN", 1, 0, 1, "",
+       "1: a fault beyond the thrust authority -> controlled descent, land, disarm", True),
+    _P("AUTH_MARGIN", 0.1, 0.0, 1.0, "",
+       "authority lost below this margin: 4 min(motor max thrust) / weight - 1"),
+    _P("AUTH_DSC_MS", 0.3, 0.05, 1.0, "m/s", "controlled descent rate bound"),
+    _P("AUTH_TD_MS", 1.0, 0.1, 5.0, "m/s",
+       "authority lost: a level touchdown up to this descent rate is a landing"),
 )
 
 SIMULATOR: tuple[ParamSpec, ...] = (
