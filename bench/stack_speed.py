@@ -19,12 +19,24 @@ with this work's commits reverted: ``git show C1 C2 | patch -R -p1``).
 ``--profile DIR`` runs the two children under cProfile timed by CPU (``DIR/sim-vehicle.prof``,
 ``DIR/onboard.prof``) and the worker too (``DIR/ground.prof``), for one run of this tree.
 
-Run: ``.venv/bin/python bench/stack_speed.py [--runs 3] [--baseline HEAD~3] [--scenario square]``
+``--budget DIR`` times the stages of each process (:data:`BUDGET_STAGES`: the functions of the
+per-frame path, wrapped in the child or the worker) and prints the per-frame CPU budget: us per
+10 ms vehicle frame, per process and stage, the median call times the calls per frame (what a
+stage costs without the machine's preemptions; the mean beside it keeps them), and what the
+top-level stages leave of the process's CPU in flight (``/proc``, from the first physics step /
+the first ticked frame after the hold to the end of the flight): the poll, the wake-ups, the
+loop itself and the stages' tails. The wrappers cost about a microsecond a call, so the speeds
+of a ``--budget`` run are lower; with ``--baseline`` both trees run the same wrappers.
+``--no-pin`` lets the kernel place the processes (the runner's ``--no-pin-cpus``).
+
+Run: ``.venv/bin/python bench/stack_speed.py [--runs 3] [--baseline HEAD~3] [--scenario square]
+[--budget DIR]``
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 import json
 import math
@@ -51,9 +63,12 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / _TICKS
 
 
-def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
+def worker(scenario: str, profile_dir: str | None,
+           budget_dir: str | None = None, pin: bool = True) -> dict[str, Any]:
     """Fly one scenario in this process (whichever tree is first on sys.path)."""
     import groundstation.scenario as gs
+
+    ground_times = install_budget("ground") if budget_dir is not None else None
 
     cpu: dict[str, float] = {}
     orig_start, orig_close = gs._Children.start, gs._Children.close
@@ -62,9 +77,14 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
         if profile_dir is not None:  # argv = [python, "-m", module, ...]
             argv = [argv[0], str(Path(__file__).resolve()), "--child-profile",
                     str(Path(profile_dir) / f"{name}.prof"), *argv[2:]]
+        elif budget_dir is not None:
+            argv = [argv[0], str(Path(__file__).resolve()), "--child-budget",
+                    str(Path(budget_dir) / f"{name}.json"), name, *argv[2:]]
         orig_start(self, name, argv)
 
     def close(self: Any) -> None:
+        if budget_dir is not None:
+            _FLIGHT_END.append(time.process_time())
         for name, p in self.procs.items():
             cpu[name] = _cpu_s(p.pid)
         orig_close(self)
@@ -84,11 +104,15 @@ def worker(scenario: str, profile_dir: str | None) -> dict[str, Any]:
         for key in ("started", "configured"):
             if key in line and key not in marks:
                 marks[key] = time.monotonic()
+                if key == "configured" and budget_dir is not None:
+                    _FLIGHT_CPU0.append(time.process_time())
 
     c0 = time.process_time()
     res = gs.run_scenario(scenario, gs.RunOptions(out_dir=out_dir, report=False,
-                                                  progress=progress))
+                                                  progress=progress, pin_cpus=pin))
     cpu["ground"] = time.process_time() - c0
+    if ground_times is not None:
+        _budget_dump(str(Path(budget_dir) / "ground.json"), ground_times, c0)  # type: ignore[arg-type]
     if prof is not None:
         prof.disable()
         prof.dump_stats(str(Path(profile_dir) / "ground.prof"))  # type: ignore[arg-type]
@@ -117,6 +141,128 @@ def child_profile(out: str, module: str, args: list[str]) -> None:
         prof.dump_stats(out)
 
 
+# ---- per-stage CPU budget (--budget) ------------------------------------------------------
+# Each stage is a function wrapped in the child (or the worker) with a perf_counter_ns pair;
+# on the chain's core a stage that does not block runs on the CPU for its wall time, so the
+# median per call is its CPU cost with the machine's preemptions left out (the mean keeps
+# them). What is not in a stage (poll, the wake-ups, the loop itself) is the process's CPU
+# (/proc) minus the stages' sums.
+BUDGET_STAGES: dict[str, list[tuple[str, str, str, bool]]] = {
+    # process -> (module, attr, label, top level: the top-level stages do not overlap, and
+    # what they leave of the process's CPU is the loop itself: poll, wake-ups, bookkeeping)
+    "sim-vehicle": [
+        ("sim_vehicle.hil", "HilServer._read", "recvfrom + actuator decode", True),
+        ("sim_vehicle.hil", "HilServer._actuator", "actuator sanitize", True),
+        ("sim_vehicle.simulator", "Simulator.step", "physics step (motors, RK4, sensors)", True),
+        ("sim_vehicle.hil", "frame_fields", "  frame fields", False),
+        ("qball_common.mavraw", "FastEncoder.encode", "  MAVLink encode (per message)", False),
+        ("qball_common.link", "UdpLink.send_bytes", "  sendto", False),
+        ("sim_vehicle.hil", "HilServer.send_frame", "frame out (fields, encode, sendto)", True),
+    ],
+    "onboard": [
+        ("onboard.process", "OnboardProcess._drain_sim", "recvfrom + sensor decode", True),
+        ("onboard.estimator", "Estimator.predict", "  estimator predict", False),
+        ("onboard.estimator", "Estimator.correct_mocap", "  estimator mocap correction", False),
+        ("onboard.health", "ActuatorHealth.update", "  health (mass + fault estimators)", False),
+        ("onboard.control_stack", "ControlStack.outer_step", "  outer loops (MPC + QP)", False),
+        ("onboard.control_stack", "ControlStack.inner", "  attitude loop + mixer", False),
+        ("onboard.core", "Autopilot.tick_control", "tick_control (all of it)", True),
+        ("onboard.core", "TickOutputs.actuator_message", "actuator message build", True),
+        ("qball_common.link", "UdpLink.send_bytes", "actuator encode + sendto", True),
+        ("onboard.process", "OnboardProcess._forward_raw", "forward truth frames", True),
+        ("onboard.process", "OnboardProcess._drain_ground", "ground datagrams in", True),
+        ("onboard.core", "Autopilot.tick_finish", "  telemetry build (tick_finish)", False),
+        ("qball_common.mavraw", "FastEncoder.encode_msg", "  MAVLink encode (per message)",
+         False),
+        ("onboard.process", "OnboardProcess._emit", "telemetry build + encode", True),
+        ("onboard.routing", "GroundLink.flush", "sendto (ground)", True),
+    ],
+    "ground": [
+        ("groundstation.client", "GroundClient.poll", "recvfrom + decode", True),
+        ("groundstation.status", "TelemetryState.update", "  telemetry state", False),
+        ("groundstation.recorder", "McapRecorder.record", "  recorder enqueue", False),
+        ("groundstation.client", "GroundClient.dispatch", "dispatch (state, listeners)", True),
+        ("groundstation.recorder", "McapRecorder._write", "recorder write (JSON + MCAP)", True),
+        ("groundstation.launch", "Children.dead", "children check", True),
+    ],
+}
+
+
+# The call that starts the flight in each child (the first physics step, the onboard tick of
+# the second frame: the first comes before the hold is released): its process time splits
+# start-up + configuration from the flight.
+BUDGET_FLIGHT_MARK = {"sim-vehicle": "physics step (motors, RK4, sensors)",
+                      "onboard": "  estimator predict"}
+_FLIGHT_CPU0: list[float] = []
+_FLIGHT_END: list[float] = []  # the worker: when the flight loop ended (metrics come after)
+
+
+def install_budget(process: str) -> dict[str, list[int]]:
+    """Wrap the stages of ``process``; returns label -> list of call durations (ns)."""
+    import importlib
+
+    times: dict[str, list[int]] = {}
+    clock = time.perf_counter_ns
+    mark = BUDGET_FLIGHT_MARK.get(process)
+    for module, attr, label, _ in BUDGET_STAGES[process]:
+        mod = importlib.import_module(module)
+        owner: Any = mod
+        *path, name = attr.split(".")
+        for p in path:
+            owner = getattr(owner, p)
+        fn = getattr(owner, name)
+        acc = times.setdefault(label, [])
+
+        def wrapped(*a: Any, _fn: Any = fn, _acc: list[int] = acc, _mark: bool = label == mark,
+                    **kw: Any) -> Any:
+            if _mark and len(_acc) == 1:
+                _FLIGHT_CPU0.append(time.process_time())
+            t0 = clock()
+            try:
+                return _fn(*a, **kw)
+            finally:
+                _acc.append(clock() - t0)
+
+        setattr(owner, name, wrapped)
+    return times
+
+
+def _budget_dump(out: str, times: dict[str, list[int]], cpu0: float) -> None:
+    end = _FLIGHT_END[0] if _FLIGHT_END else time.process_time()
+    res = {"gc": gc.get_stats(), "cpu_s": end - cpu0,
+           "flight_cpu_s": end - (_FLIGHT_CPU0 or [cpu0])[0], "threads": _thread_cpu(),
+           "stages": {k: [len(v), sum(v) / 1e9, statistics.median(v) / 1e3 if v else 0.0]
+                      for k, v in times.items()}}
+    Path(out).write_text(json.dumps(res))
+
+
+def _thread_cpu() -> dict[str, float]:
+    out: dict[str, float] = {}
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            f = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[f"{name}-{task.name}"] = (int(f[11]) + int(f[12])) / _TICKS
+    return out
+
+
+def child_budget(out: str, process: str, module: str, args: list[str]) -> None:
+    """Run ``python -m module args`` with its stages timed (see :data:`BUDGET_STAGES`)."""
+    import runpy
+
+    times = install_budget(process)
+    sys.argv = [module, *args]
+    cpu0 = time.process_time()
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit:
+        pass
+    finally:
+        _budget_dump(out, times, cpu0)
+
+
 def _export(ref: str) -> Path:
     """The tree of ``ref`` in a temporary directory (git archive; the repo is untouched)."""
     data = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", ref],
@@ -127,16 +273,72 @@ def _export(ref: str) -> Path:
     return dest
 
 
-def _run_tree(tree: Path, scenario: str, profile_dir: str | None = None) -> dict[str, Any]:
+def _run_tree(tree: Path, scenario: str, profile_dir: str | None = None,
+              budget_dir: str | None = None, no_pin: bool = False) -> dict[str, Any]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     argv = [sys.executable, str(Path(__file__).resolve()), "--worker", "--scenario", scenario]
     if profile_dir is not None:
         argv += ["--profile", profile_dir]
+    if budget_dir is not None:
+        argv += ["--budget", budget_dir]
+    if no_pin:
+        argv += ["--no-pin"]
     out = subprocess.run(argv, cwd=str(tree), env=env, capture_output=True, text=True,
                          timeout=300)
     if out.returncode != 0:
         raise RuntimeError(f"worker in {tree} failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _budget_cell(runs: list[tuple[dict[str, Any], int]], label: str | None) -> str:
+    """One process's stage over runs of (stage timings, frames): us of CPU per frame as the
+    median call times the calls per frame (preemptions left out), then calls per frame and
+    the mean us per frame (preemptions in); ``label`` None: the process's CPU per frame."""
+    vals = []
+    for b, f in runs:
+        if label is None:
+            vals.append((b["flight_cpu_s"] * 1e6 / f, 0.0, 0.0))
+            continue
+        st = b["stages"].get(label)
+        if st is None:
+            return f"{'-':>26s}"
+        vals.append((st[2] * st[0] / f, st[0] / f, st[1] * 1e6 / f))
+    us, per, mean = (statistics.median(v[i] for v in vals) for i in range(3))
+    if label is None:
+        return f"{us:26.0f}"
+    return f"{f'{us:.0f} ({per:.2f}/f, mean {mean:.0f})':>26s}"
+
+
+def budget_rows(dirs: dict[str, list[Path]]) -> list[tuple[str, list[str]]]:
+    """The per-frame budget, per process and stage, of each tree's --budget runs."""
+    rows: list[tuple[str, list[str]]] = []
+    frames = {n: [json.loads((d / "sim-vehicle.json").read_text())["stages"][
+        "physics step (motors, RK4, sensors)"][0] for d in ds] for n, ds in dirs.items()}
+    for proc, stages in BUDGET_STAGES.items():
+        runs = {n: list(zip([json.loads((d / f"{proc}.json").read_text()) for d in ds],
+                            frames[n], strict=True)) for n, ds in dirs.items()}
+        rows.append((f"{proc}: the process in flight (/proc)",
+                     [_budget_cell(runs[n], None) for n in dirs]))
+        for _, _, label, _ in stages:
+            rows.append((f"  {label}", [_budget_cell(runs[n], label) for n in dirs]))
+        rest = []
+        for n in dirs:
+            vals = []
+            for b, f in runs[n]:
+                top = sum(b["stages"][lb][2] * b["stages"][lb][0]
+                          for _, _, lb, is_top in stages if is_top and lb in b["stages"])
+                vals.append((b["flight_cpu_s"] * 1e6 - top) / f)
+            rest.append(f"{statistics.median(vals):26.0f}")
+        rows.append(("  the rest (poll, wake-ups, the loop, the stages' tails)", rest))
+    return rows
+
+
+def _budget_table(dirs: dict[str, list[Path]]) -> None:
+    names = list(dirs)
+    print(f"{'per 10 ms frame: us of CPU (median x calls; calls/frame, mean)':58s}"
+          + "".join(f"{n:>26s}" for n in names))
+    for label, cells in budget_rows(dirs):
+        print(f"{label:58s}" + "".join(cells))
 
 
 def _median(runs: list[dict[str, Any]], key: str, sub: str | None = None) -> float:
@@ -148,6 +350,9 @@ def main() -> None:
     if len(sys.argv) > 3 and sys.argv[1] == "--child-profile":
         child_profile(sys.argv[2], sys.argv[3], sys.argv[4:])
         return
+    if len(sys.argv) > 4 and sys.argv[1] == "--child-budget":
+        child_budget(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5:])
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="square")
     ap.add_argument("--runs", type=int, default=3)
@@ -155,10 +360,15 @@ def main() -> None:
     ap.add_argument("--baseline-dir", default=None, metavar="DIR",
                     help="a tree to compare with (e.g. HEAD with some commits reverted)")
     ap.add_argument("--profile", default=None, metavar="DIR")
+    ap.add_argument("--budget", default=None, metavar="DIR",
+                    help="time each stage of each process (one run per tree) and print the "
+                         "per-frame CPU budget; the stage timings go to DIR")
+    ap.add_argument("--no-pin", action="store_true",
+                    help="let the kernel place the processes (the runner's --no-pin-cpus)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.scenario, args.profile)))
+        print(json.dumps(worker(args.scenario, args.profile, args.budget, not args.no_pin)))
         return
     if args.profile is not None:
         Path(args.profile).mkdir(parents=True, exist_ok=True)
@@ -171,9 +381,17 @@ def main() -> None:
     elif args.baseline_dir is not None:
         trees = {"baseline dir": Path(args.baseline_dir).resolve(), **trees}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
-    for _ in range(args.runs):
-        for name, tree in trees.items():
-            runs[name].append(_run_tree(tree, args.scenario))
+    budget_dirs: dict[str, list[Path]] = {k: [] for k in trees}
+    for i in range(args.runs):
+        for j, (name, tree) in enumerate(trees.items()):
+            bdir = None
+            if args.budget is not None:
+                bdir = Path(args.budget).resolve() / f"tree{j}-run{i}"
+                bdir.mkdir(parents=True, exist_ok=True)
+                budget_dirs[name].append(bdir)
+            runs[name].append(_run_tree(tree, args.scenario,
+                                        budget_dir=None if bdir is None else str(bdir),
+                                        no_pin=args.no_pin))
     names = list(trees)
     rows = [("speed_x_realtime (median)", "speed_x", None, "{:.2f}"),
             ("wall time, s", "wall_s", None, "{:.2f}"),
@@ -198,8 +416,12 @@ def main() -> None:
         print(line)
     per_run = ", ".join(f"{n}: " + " ".join(f"{r['speed_x']:.1f}" for r in runs[n]) for n in names)
     print(f"speed_x_realtime per run -> {per_run}")
+    if args.budget is not None:
+        print("(stage wrappers on: the speeds above are slower than without --budget)")
+        _budget_table(budget_dirs)
     best = _median(runs["this tree"], "speed_x")
-    print(f"target >= 20x real time: {'PASS' if best >= 20 else 'FAIL'} ({best:.1f}x)")
+    print(f"target >= 30x real time (issue 13): {'PASS' if best >= 30 else 'FAIL'} "
+          f"({best:.1f}x)")
 
 
 if __name__ == "__main__":
