@@ -108,6 +108,7 @@ CRASH_TILT_RAD = 1.2
 # The runner records the control outputs at the tick rate (every tick's duties and TICK_US:
 # hover thrust std, in-flight tick time); a scenario's [onboard] table may set it otherwise.
 RUNNER_ONBOARD_DEFAULTS = {"TELEM_CTL_HZ": 100.0}
+DEAD_CHECK_S = 0.1  # wall time between the flight loop's checks that both children still run
 CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
 
 
@@ -300,6 +301,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             f"with {opts.controller}"
         )
         next_say = 10.0
+        next_dead_check = 0.0
         while True:
             client.pump(0.05)
             t = _vehicle_time_s(client)
@@ -310,10 +312,13 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             if t >= next_say:
                 say(f"{sc.name}: t={t:.0f} s")
                 next_say += 10.0
-            dead = children.dead()
-            if dead:
-                failure = dead
-                break
+            now = time.monotonic()
+            if now >= next_dead_check:  # two waitpid calls: ten times a second is enough
+                next_dead_check = now + DEAD_CHECK_S
+                dead = children.dead()
+                if dead:
+                    failure = dead
+                    break
             att = client.state.get(1, SIM_COMPID, "ATTITUDE")
             if att is not None and max(abs(att.roll), abs(att.pitch)) > CRASH_TILT_RAD:
                 failure = (

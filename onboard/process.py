@@ -210,6 +210,8 @@ class OnboardProcess:
                     budget -= 1
                 self._dgram_ns = cost
             self._ground_read += link.stats.datagrams_in - before
+            if not msgs:
+                continue
             gcs_sysid = self.core.params.get_int("GCS_SYSID")
             for msg in msgs:
                 route = route_ground(msg, gcs_sysid)
@@ -219,12 +221,12 @@ class OnboardProcess:
                     self._inputs.ground.append(msg)
         return out_of_time
 
-    def _drain_sim(self) -> bool:
-        """Emulator datagrams: sensors into the next tick's inputs, the rest held for
-        :meth:`_forward_raw`; True when a new sensor frame is complete."""
+    def _drain_sim(self, max_datagrams: int = 10_000) -> bool:
+        """Emulator datagrams (up to ``max_datagrams``): sensors into the next tick's inputs,
+        the rest held for :meth:`_forward_raw`; True when a new sensor frame is complete."""
         frame = False
         sim = self.sim
-        for data in sim.recv_datagrams():
+        for data in sim.recv_datagrams(max_datagrams):
             from_peer = sim.last_rx_addr == sim.peer
             if not from_peer and sim.endpoint.scheme != "udpin":
                 self._refuse_sim(1)  # a stranger's datagram: not even parsed
@@ -241,15 +243,16 @@ class OnboardProcess:
                         continue
                     frame = self._from_sim(msg) or frame
                 continue
+            stats, crc_ok = sim.stats, mavraw.crc_ok
             for fr in frames:
-                if not mavraw.crc_ok(data, fr):
-                    sim.stats.bad_frames += 1
+                if not crc_ok(data, fr):
+                    stats.bad_frames += 1
                     continue
-                if fr.sysid != VEHICLE_SYSID or fr.compid != SIM_COMPID:
+                mid, sysid, compid = fr.msgid, fr.sysid, fr.compid
+                if sysid != VEHICLE_SYSID or compid != SIM_COMPID:
                     self._refuse_sim(1)
                     continue
-                sim.stats.messages_in += 1
-                mid = fr.msgid
+                stats.messages_in += 1
                 if mid == _HIL_SENSOR.id:
                     v = mavraw.payload_fields(data, fr)
                     t_us, a, g = v[_HS_IX[0]], _HS_IX[1], _HS_IX[2]
@@ -264,7 +267,7 @@ class OnboardProcess:
                     v = mavraw.payload_fields(data, fr)
                     iv, ic, im, ir = _BAT_IX
                     self._battery(v[iv:iv + 10], v[ic], v[im], v[ir])
-                elif mid in _DECODED_IDS or any(g.signing is not None for g in self.gcs):
+                elif mid in _DECODED_IDS or self._ground_signed():
                     try:  # CRC already checked; the codec builds the message object
                         msg = sim.mav.decode(bytearray(data[fr.start:fr.end]))
                     except Exception:  # noqa: BLE001 - a payload pymavlink cannot unpack
@@ -274,6 +277,13 @@ class OnboardProcess:
                 else:
                     self._raw_out.append(data[fr.start:fr.end])
         return frame
+
+    def _ground_signed(self) -> bool:
+        """A signed ground link: emulator frames go to it re-packed (and signed), not raw."""
+        for g in self.gcs:
+            if g.signing is not None:
+                return True
+        return False
 
     def _refuse_sim(self, n: int) -> None:
         """Frames on the vehicle link that are not the emulator's (another address, or ids
@@ -341,9 +351,9 @@ class OnboardProcess:
     def _emit(self, out: Any) -> None:
         """Finish the tick (telemetry, heartbeats, texts) and send its messages."""
         self.core.tick_finish(out)
-        for msg in out.to_ground:
+        if out.to_ground:
             for link in self.gcs:
-                link.send(msg)
+                link.send_all(out.to_ground)
         for msg in out.to_sim:
             self.sim.send(msg)
 
@@ -418,11 +428,21 @@ class OnboardProcess:
         self._emit(out)
         self._flush_ground()
         last_hello = time.monotonic()
+        sim_fd = self.sim.fileno()
         while not self._deadline_passed(t_end):
-            poller.poll(wait_ms)
+            ready = poller.poll(wait_ms)
+            # What the poll saw is read, one emulator datagram per turn (in lockstep its frame
+            # is the one datagram there is): no recvfrom that finds a socket empty, two a frame
+            # before. A datagram that comes after the poll is seen by the next one, at once.
+            sim_ready = ground_ready = False
+            for fd, _ in ready:
+                if fd == sim_fd:
+                    sim_ready = True
+                else:
+                    ground_ready = True
             # The emulator first: it waits for our reply, so everything else (the ground's
             # datagrams, forwarding, telemetry) is done after the actuator message is out.
-            if self._drain_sim():
+            if sim_ready and self._drain_sim(1):
                 if self._frame_usec == self._ticked_usec and self._last_actuator is not None:
                     # A re-sent frame (our reply was lost, or the emulator is held): answer it
                     # again without ticking, so vehicle time is never counted twice.
@@ -436,7 +456,8 @@ class OnboardProcess:
                     # The actuator reply first (the emulator waits for it), then the ground.
                     self.sim.send(self._last_actuator)
                 self._forward_raw()
-                self._drain_ground()  # for the next tick
+                if ground_ready:
+                    self._drain_ground()  # for the next tick
                 self._emit(out)
             elif time.monotonic() - self._last_tick_wall >= HOUSEKEEPING_S:
                 self._forward_raw()

@@ -58,6 +58,24 @@ class GroundLink(UdpLink):
         self.stats.messages_out += 1
         return True
 
+    def send_all(self, msgs: list[Any]) -> None:
+        """:meth:`send` each message (same bytes, same sequence numbers); unsigned and corked,
+        packed straight into the held datagram (the telemetry of every tick goes here)."""
+        if self.signing is not None or not self.corked or self._sock is None or \
+                self.peer is None:
+            for msg in msgs:
+                self.send(msg)
+            return
+        enc = self._enc.encode_msg
+        out = self._out
+        for msg in msgs:
+            buf = enc(msg)
+            if out and len(out) + len(buf) > GROUND_DATAGRAM_BYTES:
+                self.flush()
+                out = self._out
+            out += buf
+        self.stats.messages_out += len(msgs)
+
     def flush(self) -> None:
         """Send what is held (one datagram per ``GROUND_DATAGRAM_BYTES``)."""
         if not self._out:

@@ -29,6 +29,8 @@ HEADER_LEN = 10
 STX = 0xFD
 _CRC = struct.Struct("<H")
 _HEADER = struct.Struct("<BBBBBBBHB")
+_ADDR = struct.Struct("<BBHB")  # sysid, compid, msgid low 16 bits, msgid high 8 bits (at 5)
+_tuple_new = tuple.__new__
 _MAP = MESSAGE_CLASSES
 _CRC_EXTRA = {msgid: bytes((layout(cls).crc_extra,)) for msgid, cls in _MAP.items()}
 _UNPACKER = {msgid: layout(cls).unpacker for msgid, cls in _MAP.items()}
@@ -59,14 +61,16 @@ def split_frames(data: bytes) -> list[RawFrame] | None:
     out: list[RawFrame] = []
     n = len(data)
     i = 0
+    new, unpack = _tuple_new, _ADDR.unpack_from
     while i < n:
         if n - i < HEADER_LEN + 2 or data[i] != STX or data[i + 2] != 0:
             return None
         end = i + HEADER_LEN + data[i + 1] + 2
         if end > n:
             return None
-        out.append(RawFrame(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16,
-                            data[i + 5], data[i + 6], i, end))
+        sysid, compid, id_lo, id_hi = unpack(data, i + 5)
+        # tuple.__new__ builds the named tuple without RawFrame.__new__'s Python frame
+        out.append(new(RawFrame, (id_lo | id_hi << 16, sysid, compid, i, end)))
         i = end
     return out
 
@@ -129,7 +133,7 @@ class FastEncoder:
         self.mav = mav
         self._specs: dict[Any, tuple[Any, Any, list[int] | None, tuple[int, ...], int, int,
                                      bytes]] = {}
-        self._getters: dict[Any, Any] = {}
+        self._getters: dict[Any, tuple[Any, Any]] = {}
 
     def _spec(self, cls: Any) -> tuple[Any, Any, list[int] | None, tuple[int, ...], int, int,
                                        bytes]:
@@ -152,8 +156,15 @@ class FastEncoder:
         return spec
 
     def encode(self, cls: Any, args: tuple[Any, ...]) -> bytes:
-        packer, getter, arrays, chars, id_hi, id_lo, crc_extra = self._spec(cls)
-        wire = getter(args)
+        spec = self._specs.get(cls)
+        if spec is None:
+            spec = self._spec(cls)
+        return self._pack(spec, spec[1](args))
+
+    def _pack(self, spec: tuple[Any, Any, list[int] | None, tuple[int, ...], int, int, bytes],
+              wire: Any) -> bytes:
+        """The frame of one message from its field values in wire order."""
+        packer, _, arrays, chars, id_hi, id_lo, crc_extra = spec
         if chars:  # text given as str packs as its bytes (only the char fields are looked at)
             wire = list(wire)
             for i in chars:
@@ -173,27 +184,31 @@ class FastEncoder:
             payload = packer.pack(*flat)
         payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trailing-zero truncation
         mav = self.mav
-        body = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+        seq = mav.seq
+        body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             id_lo, id_hi) + payload
-        mav.seq = (mav.seq + 1) % 256
+        mav.seq = (seq + 1) % 256
         return body + _CRC.pack(_mcrf4xx(body[1:] + crc_extra))
 
     def encode_msg(self, msg: Any) -> bytes:
         """``msg.pack(mav)`` for an unsigned link, from the message object's fields.
 
         A char field is packed from its raw bytes (:func:`~qball_common.mavlink_internals.
-        char_attr`, what pymavlink packs), so the bytes are pymavlink's for any content.
+        char_attr`, what pymavlink packs), so the bytes are pymavlink's for any content. The
+        fields are read in wire order by one getter (no constructor-order tuple between).
         """
         cls = type(msg)
-        get = self._getters.get(cls)
-        if get is None:
+        plan = self._getters.get(cls)
+        if plan is None:
+            spec = self._specs.get(cls) or self._spec(cls)
             lay = layout(cls)
-            attrs = [char_attr(n) if t == "char" else n
-                     for n, t in zip(lay.fields, lay.types, strict=True)]
+            types = dict(zip(lay.fields, lay.types, strict=True))
+            attrs = [char_attr(n) if types[n] == "char" else n for n in lay.wire_fields]
             one = operator.attrgetter(*attrs)
             get = one if len(attrs) > 1 else (lambda m, _g=one: (_g(m),))
-            self._getters[cls] = get
-        return self.encode(cls, get(msg))
+            plan = self._getters[cls] = (spec, get)
+        spec, get = plan
+        return self._pack(spec, get(msg))
 
 
 # --- decoding into message objects -----------------------------------------------------------

@@ -100,8 +100,9 @@ def sanitize_controls(controls: Any, mode: int) -> tuple[ActuatorCommand | None,
                       min(1.0, max(0.0, c3)))
     servo = min(1.0, max(-1.0, c4))
     clamped = (d0 != c0) + (d1 != c1) + (d2 != c2) + (d3 != c3) + (servo != c4)
-    cmd = ActuatorCommand((d0 * DUTY_MAX, d1 * DUTY_MAX, d2 * DUTY_MAX, d3 * DUTY_MAX), servo,
-                          bool(int(mode) & HIL_MODE_ARMED))
+    # every value is a finite float here: the command's own checks would find nothing
+    cmd = ActuatorCommand.unchecked((d0 * DUTY_MAX, d1 * DUTY_MAX, d2 * DUTY_MAX, d3 * DUTY_MAX),
+                                    servo, bool(int(mode) & HIL_MODE_ARMED))
     return cmd, clamped
 
 
@@ -262,8 +263,11 @@ class HilServer:
             truth = self.sim.frame % self._truth_every == 0
             fields = frame_fields(self.sim, self.sim.sensors(), truth)
             enc = self._enc.encode
-            body = b"".join([enc(cls, args) for cls, args in fields[:-1]])
-            self._frame_buf = body + self._texts_bytes() + enc(*fields[-1])
+            parts = [enc(cls, args) for cls, args in fields[:-1]]
+            if self._pending_text:  # STATUSTEXTs go before HIL_SENSOR ("frame complete")
+                parts.append(self._texts_bytes())
+            parts.append(enc(*fields[-1]))  # packed last: its sequence number is the frame's last
+            self._frame_buf = b"".join(parts)
             self.link.send_bytes(self._frame_buf)
             self.stats.frames_sent += 1
         self._last_send = self.clock()
@@ -370,8 +374,9 @@ class HilServer:
         else:
             self._run_realtime(stop)
 
-    def _read(self) -> list[Any]:
-        """Every waiting message; actuator frames take the fast decoder.
+    def _read(self, max_datagrams: int = 10_000) -> list[Any]:
+        """The messages of up to ``max_datagrams`` waiting datagrams; actuator frames take the
+        fast decoder.
 
         HIL_ACTUATOR_CONTROLS counts only from the current peer and from the autopilot's ids
         (sysid 1, compid 1): anything else is counted and dropped, so a stranger sending to
@@ -379,7 +384,7 @@ class HilServer:
         """
         link = self.link
         out: list[Any] = []
-        for data in link.recv_datagrams():
+        for data in link.recv_datagrams(max_datagrams):
             addr = link.last_rx_addr
             if addr == link.peer:
                 act = fast_actuator(data)
@@ -422,8 +427,12 @@ class HilServer:
             timeout = 0.1
             if send_due is not None:
                 timeout = max(0.0, min(timeout, send_due - now))
+            # One datagram per wake-up: in lockstep one is all there is (the actuator reply),
+            # and reading on until the socket is empty costs a failed recvfrom (and its
+            # exception) every frame; anything queued behind it makes the next wait return
+            # at once, in the same order.
             if link.wait(timeout):
-                for msg in self._read():
+                for msg in self._read(1):
                     if isinstance(msg, ActuatorFrame):
                         if not self._started or send_due is not None or self.sim.hold:
                             self.stats.actuators_stale += 1

@@ -10,6 +10,7 @@ import math
 
 from qball_common.constants import DUTY_DEADBAND
 
+_set = object.__setattr__  # fields of a frozen dataclass, set once at construction
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # [w, x, y, z], body FRD -> NED
 
@@ -41,6 +42,18 @@ class ActuatorCommand:
                 raise ValueError(f"duty: motor {i + 1} duty {d!r} is not a finite number")
         if not isinstance(self.servo, int | float) or not math.isfinite(self.servo):
             raise ValueError(f"servo: {self.servo!r} is not a finite number")
+
+    @classmethod
+    def unchecked(cls, duty: tuple[float, float, float, float], servo: float,
+                  armed: bool) -> ActuatorCommand:
+        """A command from values the caller has checked already (four finite float duties, a
+        finite float servo): the same object, without ``__post_init__``'s checks (the
+        emulator's actuator reader builds one per frame)."""
+        cmd = object.__new__(cls)
+        _set(cmd, "duty", duty)
+        _set(cmd, "servo", servo)
+        _set(cmd, "armed", armed)
+        return cmd
 
     @classmethod
     def hover(cls, duty: float, servo: float = 1.0) -> ActuatorCommand:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pymavlink.generator.mavcrc import x25crc_slow
 
+from qball_common.constants import DUTY_MAX
 from qball_common.link import mavlink
 from sim_vehicle.hil import FastEncoder, fast_actuator, frame_fields, mcrf4xx, sanitize_controls
 from sim_vehicle.params import VehicleParams
@@ -81,3 +82,14 @@ def test_sanitize_controls_clamps_and_rejects() -> None:
         cmd, _ = sanitize_controls([0.7, 0.7, bad, 0.7, 1.0] + [0.0] * 11, 128)
         assert cmd is None
     assert sanitize_controls([0.7, 0.7], 128) == (None, 0)
+
+
+def test_unchecked_command_is_the_checked_one() -> None:
+    duty = (0.0886, 0.07, 0.1, 0.0)
+    assert ActuatorCommand.unchecked(duty, -0.5, True) == ActuatorCommand(duty, -0.5, True)
+    cmd, clamped = sanitize_controls([0.886, 1.5, -0.2, 0.7, -3.0] + [0.0] * 11, 128)
+    assert clamped == 3
+    duty = (0.886 * DUTY_MAX, 1.0 * DUTY_MAX, 0.0 * DUTY_MAX, 0.7 * DUTY_MAX)
+    assert cmd == ActuatorCommand(duty, -1.0, True)
+    with pytest.raises(AttributeError):  # still frozen
+        cmd.servo = 0.0  # type: ignore[misc]
