@@ -86,11 +86,11 @@ def crc_ok(data: bytes, frame: RawFrame) -> bool:
 
 def payload_fields(data: bytes, frame: RawFrame) -> tuple[Any, ...]:
     """The payload's values in wire order (arrays flattened; trailing zeros restored)."""
-    unpacker = layout(_MAP[frame.msgid]).unpacker
-    payload = data[frame.start + HEADER_LEN:frame.end - 2]
-    if len(payload) < unpacker.size:
-        payload = payload + bytes(unpacker.size - len(payload))
-    return tuple(unpacker.unpack(payload[:unpacker.size]))
+    unpacker = _UNPACKER[frame.msgid]
+    start, stop = frame.start + HEADER_LEN, frame.end - 2
+    if stop - start >= unpacker.size:  # a whole payload: unpacked in place
+        return unpacker.unpack_from(data, start)
+    return unpacker.unpack(data[start:stop] + bytes(unpacker.size - (stop - start)))
 
 
 def one_payload(data: bytes, msgid: int) -> tuple[Any, ...] | None:
