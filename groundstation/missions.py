@@ -355,14 +355,16 @@ def loads_qgc_plan(text: str, source: str = "<plan>") -> list[MissionItem]:
     return items
 
 
-def load_qgc_plan(path: str | Path) -> list[MissionItem]:
-    """Read a QGC ``.plan`` file; errors name the file and item."""
-    path = Path(path)
+def _read_mission_text(path: str | Path) -> str:
     try:
-        text = path.read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionFileError(f"{path}: cannot read ({exc})") from None
-    return loads_qgc_plan(text, source=str(path))
+
+
+def load_qgc_plan(path: str | Path) -> list[MissionItem]:
+    """Read a QGC ``.plan`` file; errors name the file and item."""
+    return loads_qgc_plan(_read_mission_text(path), source=str(path))
 
 
 def load_mission(path: str | Path) -> list[MissionItem]:
@@ -374,12 +376,7 @@ def load_mission(path: str | Path) -> list[MissionItem]:
 
 def load_qgc_wpl(path: str | Path) -> list[MissionItem]:
     """Read a QGC WPL 110 file; errors name the file and line."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(f"{path}: cannot read ({exc})") from None
-    return loads_qgc_wpl(text, source=str(path))
+    return loads_qgc_wpl(_read_mission_text(path), source=str(path))
 
 
 def renumber(items: Iterable[MissionItem]) -> list[MissionItem]:

@@ -55,6 +55,7 @@ STOCK_LINK_SIM_IDS = frozenset({mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
                                 mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
                                 mavlink.MAVLINK_MSG_ID_STATUSTEXT})
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
+DGRAM_COST_CAP_NS = 1_000_000  # the largest one-datagram cost the reader plans for, ns
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
 LATENESS_KEEP = 500_000  # real-time ticks whose lateness is kept
 RT_GUARD_S = 0.0003  # real time: the last 0.3 ms before a deadline is spun, not slept ...
@@ -222,8 +223,10 @@ class OnboardProcess:
                     if link.stats.datagrams_in == n0:
                         break  # nothing waiting
                     # decaying maximum of the cost of one datagram (a burst of garbage or
-                    # extreme frames costs up to a millisecond each to parse)
-                    cost = max(t1 - t, cost - (cost >> 6))
+                    # extreme frames costs up to a millisecond each to parse), capped: one
+                    # read stalled by a preemption must not make every later one "too long"
+                    # (the cost decays only as datagrams are read: it locked the ground out)
+                    cost = min(DGRAM_COST_CAP_NS, max(t1 - t, cost - (cost >> 6)))
                     t = t1
                     budget -= 1
                 self._dgram_ns = cost

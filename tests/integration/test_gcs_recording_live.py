@@ -256,7 +256,8 @@ def _independent_metrics(path: Path) -> dict[str, float]:
     return {"max_tilt_rad": max(v for tb, v in tilt if tb >= t_cmd_ms),
             "pwm_min": min(pwm), "pwm_max": max(pwm),
             "rms_tracking_error_m": math.sqrt(sum(sq) / len(sq)),
-            "qp_solve_us_p50": float(np.median(qp))}
+            # every QP_US sample from the first MPC step on (before it: 0, no QP has run)
+            "qp_solve_us_p50": float(np.median(qp[next(i for i, v in enumerate(qp) if v > 0):]))}
 
 
 def test_report_cli_writes_the_plots_and_metrics_that_match(flight: Flight,

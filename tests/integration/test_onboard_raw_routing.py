@@ -9,6 +9,7 @@ unchanged, batched in one datagram.
 from __future__ import annotations
 
 import socket
+from typing import Any
 
 import numpy as np
 
@@ -124,6 +125,52 @@ def test_odd_datagram_takes_the_parser_and_big_batches_split() -> None:
         assert len(got) == -(-len(b"".join(texts)) // (GROUND_DATAGRAM_BYTES // len(texts[0])
                                                        * len(texts[0])))
         assert max(len(d) for d in got) <= GROUND_DATAGRAM_BYTES
+    finally:
+        proc.sim.close()
+        for g in proc.gcs:
+            g.close()
+        sim.close()
+        gcs.close()
+
+
+def test_one_stalled_ground_read_does_not_lock_the_ground_out() -> None:
+    # Real time reads a ground datagram only if the slowest recent one would end before the
+    # control deadline. One read stalled for 20 ms (a preemption) once made that estimate
+    # larger than a period; it decays only as datagrams are read, so none was read again: the
+    # socket filled, the heartbeats stopped and the ground-loss failsafe landed the vehicle.
+    import time
+
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    sim, gcs = _sock(sim_port), _sock(gcs_port)
+    proc = OnboardProcess(parse_args(["--sim-link", f"udpout:127.0.0.1:{sim_port}",
+                                      "--gcs-link", f"udpout:127.0.0.1:{gcs_port}",
+                                      "--realtime"]), ParamStore())
+    ground = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    hb = bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(ground))
+    try:
+        proc.sim.open()
+        link = proc.gcs[0]
+        link.open()
+        real_poll = link.poll
+        stalled = [False]
+
+        def poll_once_stalled(n: int) -> Any:
+            if not stalled[0]:
+                stalled[0] = True
+                time.sleep(0.02)
+            return real_poll(n)
+
+        link.poll = poll_once_stalled  # type: ignore[method-assign]
+        read = 0
+        for _ in range(10):  # ten periods of 10 ms, a heartbeat waiting in each
+            gcs.sendto(hb, ("127.0.0.1", link.local_port))
+            time.sleep(0.002)
+            proc._ground_read = 0  # a new tick
+            proc._drain_ground(stop_at_ns=time.monotonic_ns() + 8_000_000)
+            read += len(proc._inputs.ground)
+            proc._inputs.ground.clear()
+        assert stalled[0]
+        assert read >= 8, f"{read} of 10 heartbeats read after one stalled read"
     finally:
         proc.sim.close()
         for g in proc.gcs:
