@@ -154,7 +154,7 @@ def test_one_stalled_ground_read_does_not_lock_the_ground_out() -> None:
         real_poll = link.poll
         stalled = [False]
 
-        def poll_once_stalled(n: int) -> Any:
+        def poll_once_stalled(n: int) -> list[Any]:
             if not stalled[0]:
                 stalled[0] = True
                 time.sleep(0.02)
