@@ -154,11 +154,11 @@ def test_one_stalled_ground_read_does_not_lock_the_ground_out() -> None:
         real_poll = link.poll
         stalled = [False]
 
-        def poll_once_stalled(n: int) -> list[Any]:
+        def poll_once_stalled(max_datagrams: int = 1) -> list[Any]:
             if not stalled[0]:
                 stalled[0] = True
                 time.sleep(0.02)
-            return real_poll(n)
+            return real_poll(max_datagrams)
 
         link.poll = poll_once_stalled  # type: ignore[method-assign]
         read = 0
