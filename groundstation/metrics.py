@@ -66,15 +66,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.event_metrics import FOUND_RE as FOUND_RE  # re-exported
+from groundstation.event_metrics import descent_metrics, fault_findings
 from groundstation.flight import F, FlightArrays
 from groundstation.logio import read_messages
+from groundstation.metric_definitions import DEFINITIONS as DEFINITIONS  # re-exported
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N, US_PER_DUTY
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
 
@@ -104,51 +107,8 @@ __all__ = [
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
-# the autopilot's onboard fault finding (onboard.health): motor N (or all four) and its percent
-FOUND_RE = re.compile(r"^(?:motor (\d)|all motors) at ([0-9.]+) %, found in ")
 TRUTH = (VEHICLE_SYSID, SIM_COMPID)  # the emulator's truth, forwarded by the autopilot
 AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
-
-
-# One line per metric, for the report's table (the module docstring has the full text).
-DEFINITIONS: dict[str, str] = {
-    "valid": "the flight did what its scenario declares ([expect]); else invalid_reasons say why",
-    "mission_completed": "the autopilot reported the mission's last item reached",
-    "completed": "ran to its end without a crash or a dead process",
-    "rms_tracking_error_m": "RMS 3-D truth - target in effect, every sample, take-off command "
-    "to end",
-    "max_tracking_error_m": "largest 3-D truth - target, same samples",
-    "payload_overshoot_pct": "100 (peak alt within 15 s of release - set-point) / set-point",
-    "fault_max_alt_loss_m": "largest drop below the altitude set-point within 15 s of the fault",
-    "fault_recovery_s": "fault to back inside 5 cm for 2 s; None if the band was never left",
-    "fault_detections": "the autopilot's onboard fault findings (FTC_EST_EN; 'motor N at' / "
-    "'all motors at' STATUSTEXTs): with no fault in the scenario, each is a false alarm",
-    "fault_detected_delay_s": "the emulator's fault to the autopilot's first finding (vehicle s)",
-    "fault_motor_isolated": "the motor the first finding names, 0 for all four",
-    "fault_effectiveness_est": "the effectiveness the first finding gives (0..1)",
-    "authority_losses": "the autopilot's 'authority lost:' STATUSTEXTs (AUTH_EN): with no "
-    "fault beyond authority in the scenario, each is a false alarm",
-    "descent_max_rate_m_s": "largest truth descent rate, first 'authority lost' to touchdown "
-    "(truth alt <= 0.05 m)",
-    "touchdown_rate_m_s": "mean truth descent rate over the 0.1 s before that touchdown",
-    "touchdown_tilt_rad": "largest truth tilt in the second after that touchdown",
-    "steady_state_offset_m": "|mean altitude error| over every sample of the hold windows",
-    "max_tilt_rad": "largest truth tilt (thrust axis from vertical), take-off command to end",
-    "hover_max_tilt_rad": "largest truth tilt in the hold windows",
-    "pwm_min": "smallest armed motor duty (clamped to 0.06..0.1 by construction)",
-    "pwm_max": "largest armed motor duty",
-    "duty_saturation_pct": "share of flying ticks whose allocation cut the request or sat at a "
-    "duty bound, before the clamp",
-    "soft_fallback_pct": "share of outer-loop steps whose hard output bounds were infeasible "
-    "and were solved soft (Eq. 2.35)",
-    "hover_thrust_std_n": "largest per-hold-window std of the total commanded thrust (Eq. 3.7)",
-    "constraint_violations": "truth samples with |roll| or |pitch| beyond the envelope",
-    "floor_contacts_in_flight": "emulator floor-contact events in flight",
-    "qp_solve_us_p50": "median QP time of an MPC step (all axes), every QP_US sample from the "
-    "first one above 0 (before the first MPC step it is 0: no QP has run); None without a QP",
-    "qp_solve_us_p99": "99th percentile of the same",
-    "tick_us_p99": "99th percentile of TICK_US (every tick in the scenarios: TELEM_CTL_HZ 100)",
-}
 
 
 def _arr(rows: list[Any], cols: int | None = None) -> F:
@@ -487,69 +447,6 @@ def counter_share_pct(
     if dc <= 0:
         return None
     return 100.0 * (float(sat_n[i1]) - s0) / dc
-
-
-def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
-    """The fault metrics of the autopilot's findings: count, and of the first one the delay
-    after the emulator's first ``SIM: fault applied``, the motor (0 = all) and the estimate."""
-    found = [(t, FOUND_RE.match(text)) for t, src, text in events if src == "1/1"]
-    hits = [(t, m) for t, m in found if m is not None]
-    out: dict[str, Any] = {"fault_detections": len(hits), "fault_detected_delay_s": None,
-                           "fault_motor_isolated": None, "fault_effectiveness_est": None}
-    if hits:
-        t, m = hits[0]
-        out["fault_motor_isolated"] = int(m.group(1)) if m.group(1) else 0
-        out["fault_effectiveness_est"] = float(m.group(2)) / 100.0
-        applied = [te for te, _, text in events if text.startswith("SIM: fault applied")]
-        if applied:
-            out["fault_detected_delay_s"] = t - applied[0]
-    return out
-
-
-LOST_PREFIX = "authority lost:"  # the autopilot's announcement (onboard.health, AUTH_EN)
-TOUCH_M = 0.05  # "on the floor": the autopilot's landing threshold (onboard.modes.landed)
-
-
-def descent_metrics(
-    events: Sequence[tuple[float, str, str]], t_s: F, alt_m: F, att_t_s: F, tilt: F,
-    touch_m: float = TOUCH_M, rate_window_s: float = 0.1, tilt_window_s: float = 1.0,
-) -> dict[str, Any]:
-    """The controlled descent after a lost authority (module docstring): the number of the
-    autopilot's ``authority lost:`` texts, and from the first of them to the touchdown (the
-    first truth sample at or below ``touch_m``) the largest descent rate between successive
-    truth samples, the mean descent rate over the last ``rate_window_s`` before the touchdown
-    and the largest truth tilt in ``[touchdown, touchdown + tilt_window_s]``. None where there
-    is no announcement or no touchdown after it."""
-    lost = [t for t, src, text in events if src == "1/1" and text.startswith(LOST_PREFIX)]
-    out: dict[str, Any] = {"authority_losses": len(lost), "descent_max_rate_m_s": None,
-                           "touchdown_rate_m_s": None, "touchdown_tilt_rad": None}
-    if not lost:
-        return out
-    after = np.flatnonzero(t_s >= lost[0])
-    if len(after) == 0:
-        return out
-    i0 = int(after[0])
-    down = np.flatnonzero(alt_m[i0:] <= touch_m)
-    if len(down) == 0:
-        return out
-    i1 = i0 + int(down[0])
-    if i1 > i0:
-        tt, aa = t_s[i0:i1 + 1], alt_m[i0:i1 + 1]
-        dt = np.diff(tt)
-        ok = dt > 0
-        rate = -np.diff(aa)[ok] / dt[ok]
-        if len(rate):
-            out["descent_max_rate_m_s"] = float(np.max(rate))
-        t_td = float(t_s[i1])
-        j = int(np.searchsorted(t_s, t_td - rate_window_s, side="left"))
-        j = min(max(j, i0), i1 - 1)
-        if t_s[i1] > t_s[j]:
-            out["touchdown_rate_m_s"] = float((alt_m[j] - alt_m[i1]) / (t_s[i1] - t_s[j]))
-    t_td = float(t_s[i1])
-    sel = (att_t_s >= t_td) & (att_t_s <= t_td + tilt_window_s)
-    if np.any(sel):
-        out["touchdown_tilt_rad"] = float(np.max(tilt[sel]))
-    return out
 
 
 def compute_metrics(

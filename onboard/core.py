@@ -40,10 +40,11 @@ from onboard.failsafes import (
     link_signals,
     vehicle_signals,
 )
+from onboard.fence import MissionFence
 from onboard.ground import GroundInput
 from onboard.guidance import Guidance
 from onboard.health import ActuatorHealth
-from onboard.mission import Item, MissionProtocol
+from onboard.mission import MissionProtocol
 from onboard.mission_exec import MissionExec
 from onboard.modes import Modes
 from onboard.params import ParamStore, geo_origin
@@ -57,33 +58,12 @@ from onboard.state import (
     Result,
     Severity,
     Target,
+    TickInputs,
 )
 from onboard.telemetry import Telemetry as TelemetryOut
 from onboard.telemetry import actuator_message
 from qball_common.constants import DUTY_DEADBAND, DUTY_IDLE
 from qball_common.ids import GCS_COMPID, MODE_NAMES, MODES
-
-MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 16, 21, 22  # no pymavlink here
-MAV_CMD_DO_CHANGE_SPEED = 178
-
-
-@dataclasses.dataclass(slots=True)
-class TickInputs:
-    """What arrived since the last tick.
-
-    ``gyro_rad_s`` is set when a new HIL_SENSOR frame arrived (a control tick); None for a
-    housekeeping tick (messages and link failsafes only, no actuator output). ``battery`` is
-    the latest battery report; ``battery_v`` a bare pack voltage (V) when that is all there is.
-    """
-
-    gyro_rad_s: np.ndarray | None = None
-    accel_m_s2: np.ndarray | None = None
-    mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
-    battery_v: float | None = None
-    battery: Battery | None = None
-    ground: list[Any] = dataclasses.field(default_factory=list)
-    late_us: float = 0.0
-    frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive
 
 
 @dataclasses.dataclass(slots=True)
@@ -140,7 +120,8 @@ class Autopilot:
         s, ev = self.state, self.events
         self.estimator = Estimator(self.dt_s)
         self.missions = MissionProtocol()
-        self.missions.check_item = self._mission_item_refusal
+        self.fence = MissionFence(s, params, self.estimator)
+        self.missions.check_item = self.fence.item_refusal
         self.missions.note = lambda text: self.events.note(Severity.WARNING, text)
         self.missions.origin = lambda: geo_origin(self.params)
         self.stack = ControlStack(s, params, self.estimator, ev, rate_hz, vehicle)
@@ -349,30 +330,6 @@ class Autopilot:
             s.home[0] + clip(n), s.home[1] + clip(e),
             min(s.target.alt_m, s.ref_alt_m, self.params["FENCE_ALT_M"] - inset),
         )
-
-    def fence_home(self) -> tuple[float, float]:
-        """Home as the fence sees it: set at arming; before, where arming would set it."""
-        if self.state.armed:
-            return self.state.home
-        est = self.estimator.estimate()
-        return (float(est.pos_ned_m[0]), float(est.pos_ned_m[1])) if est.valid else self.state.home
-
-    def _mission_item_refusal(self, item: Item) -> str | None:
-        """An uploaded item whose position or altitude the fence would not let it reach."""
-        if item.home_placeholder:
-            return None
-        if item.command == MAV_CMD_DO_CHANGE_SPEED:
-            top = self.params["MIS_SPEED_MAX_MS"]
-            if item.param2 <= top:
-                return None
-            return f"speed {item.param2:g} m/s > MIS_SPEED_MAX_MS {top:g}"
-        if item.command == MAV_CMD_NAV_TAKEOFF:
-            return fence_violation(self.fence_home()[0], self.fence_home()[1], item.alt_m,
-                                   self.fence_home(), self.params)
-        if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND):
-            alt = 0.0 if item.command == MAV_CMD_NAV_LAND else item.alt_m
-            return fence_violation(item.north_m, item.east_m, alt, self.fence_home(), self.params)
-        return None
 
     def _keep_target_inside(self) -> None:
         """During a breach (outside LAND/RTL) a target outside the fence is pulled inside: a

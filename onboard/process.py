@@ -16,34 +16,30 @@ leaves as few datagrams (<= ``GROUND_DATAGRAM_BYTES``), after the actuator reply
 
 from __future__ import annotations
 
-import argparse
 import collections
-import dataclasses
 import gc
-import math
 import os
 import select
 import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from onboard.control.mpc import resolve_solver_name
+from onboard.console import exit_line, start_line
+from onboard.console import write_lateness_log as write_lateness_log  # re-exported
 from onboard.core import Autopilot, Battery, Now, TickInputs
+from onboard.options import LATENESS_KEEP, Options, parse_args
 from onboard.params import ParamError, ParamStore
 from onboard.routing import GROUND_DATAGRAM_BYTES as GROUND_DATAGRAM_BYTES  # re-exported
 from onboard.routing import GroundLink, route_ground
 from onboard.state import Severity
 from qball_common import mavraw
-from qball_common.cli_args import add_clock_mode
-from qball_common.constants import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID, VEHICLE_SYSID
-from qball_common.link import EndpointError, PortInUseError, UdpLink, mavlink, parse_endpoint
-from qball_common.signing import SigningConfig, SigningKeyError, load_key, ts_path
+from qball_common.link import PortInUseError, UdpLink, mavlink
+from qball_common.signing import SigningConfig, ts_path
 
 # Emulator messages the controller consumes and does not forward (sensors).
 SENSOR_TYPES = {"HIL_SENSOR", "ATT_POS_MOCAP", "BATTERY_STATUS"}  # see _drain / _from_sim
@@ -57,7 +53,6 @@ STOCK_LINK_SIM_IDS = frozenset({mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
 FRAME_HOLD_S = 0.03  # real time: run control on the latest sensors for at most this long
 DGRAM_COST_CAP_NS = 1_000_000  # the largest one-datagram cost the reader plans for, ns
 GROUND_BUDGET = 32  # ground datagrams read per tick (3200/s at 100 Hz): a flood cannot stall it
-LATENESS_KEEP = 500_000  # real-time ticks whose lateness is kept
 RT_GUARD_S = 0.0003  # real time: the last 0.3 ms before a deadline is spun, not slept ...
 RT_GUARD_MIN_NS = 100_000  # ... then, by default, 1.5 x the p99 of the measured wake-up delay
 RT_GUARD_WINDOW = 200  # timed sleeps per guard update (2 s at 100 Hz)
@@ -72,79 +67,6 @@ _MC_IX = mavraw.field_index(_MOCAP, ["time_usec", "q", "x"])
 _BAT_IX = mavraw.field_index(
     _BATTERY, ["voltages", "current_battery", "current_consumed", "battery_remaining"])
 _DECODED_IDS = {_ACK.id}  # unpacked by pymavlink (rare); sensors are unpacked inline
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class Options:
-    sim_link: str
-    gcs_links: tuple[str, ...]
-    rate_hz: float
-    lockstep: bool
-    params: str | None
-    duration_s: float | None = None
-    signing_key: str | None = None  # key file: MAVLink 2 signing on the ground links
-    rt_priority: int | None = None  # real time: SCHED_FIFO priority of the loop (1..99)
-    rt_guard_us: float | None = None  # real time: spin before a deadline (None: measured)
-    lateness_log: str | None = None  # real time: write "tick_ns late_us" lines here at exit
-    stock_gcs_links: tuple[str, ...] = ()  # ground links without the emulator's truth
-
-
-def parse_args(argv: Sequence[str] | None = None) -> Options:
-    ap = argparse.ArgumentParser(prog="onboard", description="Qball-X4 MPC autopilot (MAVLink)")
-    ap.add_argument("--sim-link", default="udpout:127.0.0.1:14560",
-                    help="link to the vehicle (HIL), e.g. udpout:127.0.0.1:14560")
-    ap.add_argument("--gcs-link", action="append", default=None,
-                    help="link to a ground station (repeatable), e.g. udpout:127.0.0.1:14550")
-    ap.add_argument("--rate-hz", type=float, default=100.0,
-                    help="control loop rate Hz (default 100)")
-    add_clock_mode(ap, lockstep_help="tick once per emulator frame (default)",
-                   realtime_help="tick on wall-clock deadlines with the latest sensors")
-    ap.add_argument("--stock-gcs-link", action="append", default=None, metavar="ENDPOINT",
-                    help="link to a third-party ground station (repeatable; MAVSDK, MAVProxy, "
-                         "QGC): the emulator's truth (compid 25 telemetry) is not sent on it, "
-                         "only its parameter replies, command ACKs and texts")
-    ap.add_argument("--params", default=None, help="TOML file of parameter values")
-    ap.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
-    ap.add_argument("--signing-key", default=None, metavar="FILE",
-                    help="MAVLink 2 signing key file (mode 0600) for the ground links")
-    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                    help="real time: run the loop under SCHED_FIFO priority N (1..99; needs "
-                         "root or CAP_SYS_NICE): other processes no longer delay its deadlines")
-    ap.add_argument("--rt-guard-us", type=float, default=None, metavar="US",
-                    help="real time: spin the last US microseconds before each deadline instead "
-                         "of sleeping (default: measured, 1.5 x the p99 wake-up delay, "
-                         "100 us .. a quarter period)")
-    ap.add_argument("--lateness-log", default=None, metavar="FILE",
-                    help="real time: at exit write one line per tick: start (monotonic ns) "
-                         f"and lateness (us), the last {LATENESS_KEEP} ticks")
-    ns = ap.parse_args(argv)
-    if ns.rt_guard_us is not None and not (math.isfinite(ns.rt_guard_us)
-                                           and 0.0 <= ns.rt_guard_us <= 100_000.0):
-        ap.error(f"--rt-guard-us {ns.rt_guard_us}: must be within 0..100000")
-    if ns.rt_priority is not None:
-        if ns.lockstep:
-            ap.error("--rt-priority: only with --realtime (lockstep has no deadlines)")
-        if not 1 <= ns.rt_priority <= 99:
-            ap.error(f"--rt-priority {ns.rt_priority}: must be within 1..99")
-    if ns.signing_key is not None:
-        try:
-            load_key(ns.signing_key)
-        except SigningKeyError as exc:
-            ap.error(f"--signing-key: {exc}")
-    stock = tuple(ns.stock_gcs_link or ())
-    gcs = tuple(ns.gcs_link or ([] if stock else ["udpout:127.0.0.1:14550"]))
-    try:
-        parse_endpoint(ns.sim_link)
-        for g in (*gcs, *stock):
-            parse_endpoint(g)
-    except EndpointError as exc:
-        ap.error(str(exc))
-    if not (math.isfinite(ns.rate_hz) and 10.0 <= ns.rate_hz <= 1000.0):
-        ap.error(f"--rate-hz {ns.rate_hz}: must be within 10..1000")
-    if ns.params is not None and not Path(ns.params).is_file():
-        ap.error(f"--params {ns.params}: no such file")
-    return Options(ns.sim_link, gcs, ns.rate_hz, ns.lockstep, ns.params, ns.duration_s,
-                   ns.signing_key, ns.rt_priority, ns.rt_guard_us, ns.lateness_log, stock)
 
 
 class OnboardProcess:
@@ -437,38 +359,6 @@ class OnboardProcess:
             return True
         return self.stop
 
-    # ---------------------------------------------------------------- start and exit lines
-    def start_line(self) -> str:
-        """What the process runs: mode, links, controller and solver, loop rates (one line)."""
-        p = self.core.params
-        ctrl = p.choice("CTRL_TYPE", CONTROLLERS)
-        if ctrl.startswith("mpc"):
-            solver = p.choice("MPC_SOLVER", SOLVERS)
-            policy = p.choice("MPC_CON_POL", CONSTRAINT_POLICIES)
-            resolved = resolve_solver_name(solver, policy)
-            qp = f"solver {solver}" + (f" ({resolved})" if resolved != solver else "")
-        else:
-            qp = "no QP"
-        ground = ", ".join(_describe_link(g) for g in self.gcs)
-        mode = "lockstep" if self.opts.lockstep else "real time"
-        return (f"onboard: {mode}, vehicle {_describe_link(self.sim)}, ground {ground}; "
-                f"controller {ctrl}, {qp}; loop {self.opts.rate_hz:g} Hz, "
-                f"outer {1.0 / p['MPC_TS_S']:g} Hz (MPC_TS_S {p['MPC_TS_S']:g} s)")
-
-    def exit_line(self) -> str:
-        """Why the loop stopped and what it did (one line)."""
-        wall_s = time.monotonic() - self._wall_start if self._wall_start is not None else 0.0
-        ticks = self.core.counters["ticks"]
-        if self.opts.lockstep:
-            timing = "lockstep (no deadlines)"
-        else:
-            late = sorted(self.lateness_us)
-            p99 = late[int(0.99 * (len(late) - 1))] if late else math.nan
-            timing = (f"{self.overruns} missed deadlines (late > 1 period), "
-                      f"lateness p99 {p99:.0f} us")
-        return (f"onboard: stopped ({self.stop_reason or 'loop ended'}) after {ticks} control "
-                f"ticks, {wall_s:.1f} s wall, vehicle t={self._vehicle_s:.2f} s; {timing}")
-
     def _flush_ground(self) -> None:
         self._last_flush = time.monotonic()
         for link in self.gcs:
@@ -646,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         proc.stop_reason = proc.stop_reason or signal.Signals(signum).name
 
     def _started() -> None:
-        print(proc.start_line(), file=sys.stderr, flush=True)
+        print(start_line(proc), file=sys.stderr, flush=True)
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
@@ -666,20 +556,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if opts.lateness_log is not None:
             write_lateness_log(proc, opts.lateness_log)
-        print(proc.exit_line(), file=sys.stderr, flush=True)
-
-
-def _describe_link(link: UdpLink) -> str:
-    """``udpout:HOST:PORT`` with the local port it sends from, or ``udpin:HOST:PORT``."""
-    ep = link.endpoint
-    return str(ep) if ep.scheme == "udpin" else f"{ep} (from port {link.local_port})"
-
-
-def write_lateness_log(proc: OnboardProcess, path: str) -> None:
-    """One line per kept real-time tick: its start (monotonic ns) and its lateness (us)."""
-    try:
-        with open(path, "w") as f:
-            for t_ns, late in zip(proc.tick_ns, proc.lateness_us, strict=True):
-                f.write(f"{t_ns} {late:.1f}\n")
-    except OSError as exc:
-        print(f"onboard: --lateness-log {path}: {exc}", file=sys.stderr)
+        print(exit_line(proc), file=sys.stderr, flush=True)

@@ -12,6 +12,9 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from typing import Any
+
+import numpy as np
 
 from qball_common.ids import MODES
 
@@ -138,3 +141,22 @@ __all__ = [
     "Target",
     "travel",
 ]
+
+
+@dataclasses.dataclass(slots=True)
+class TickInputs:
+    """What arrived since the last tick.
+
+    ``gyro_rad_s`` is set when a new HIL_SENSOR frame arrived (a control tick); None for a
+    housekeeping tick (messages and link failsafes only, no actuator output). ``battery`` is
+    the latest battery report; ``battery_v`` a bare pack voltage (V) when that is all there is.
+    """
+
+    gyro_rad_s: np.ndarray | None = None
+    accel_m_s2: np.ndarray | None = None
+    mocap: list[tuple[float, np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
+    battery_v: float | None = None
+    battery: Battery | None = None
+    ground: list[Any] = dataclasses.field(default_factory=list)
+    late_us: float = 0.0
+    frame_seen: bool = False  # a re-sent frame arrived: the vehicle link is alive

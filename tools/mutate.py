@@ -156,13 +156,13 @@ TARGETS = (
             "thrust_from_duty_n",
             "hover_thrust_std_n",
             "counter_share_pct",
-            "fault_findings",
             "qp_samples_us",
-            "descent_metrics",
             "compute_metrics",
         ),
         METRICS_TESTS,
     ),
+    # The metrics read from the autopilot's announcements: every function of the file.
+    Target("groundstation/event_metrics.py", None, METRICS_TESTS),
     # Scenario validation: every function of the file.
     Target("groundstation/validation.py", None,
            ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py",

@@ -61,9 +61,10 @@ def test_common_imports_none_of_the_programs():
 
 
 # The onboard rooms that decide (pure) and the edge modules that speak MAVLink or own sockets.
-ONBOARD_PURE = ("state", "guidance", "modes", "failsafes", "mission_exec", "control_stack",
+ONBOARD_PURE = ("state", "guidance", "modes", "failsafes", "mission_exec", "control_stack", "fence",
                 "estimator", "params", "outer", "health", "globalframe")
-ONBOARD_EDGE = ("commands", "ground", "telemetry", "routing", "mission", "process")
+ONBOARD_EDGE = ("commands", "ground", "telemetry", "routing", "mission", "process", "options",
+                "console")
 
 
 def _runtime_modules(path: Path) -> set[str]:

@@ -240,3 +240,10 @@ def test_qp_percentiles_start_at_the_first_mpc_step_and_keep_every_later_sample(
     assert m["qp_solve_us_p50"] == 2.0
     m = _metrics(qp_us=np.zeros(40))  # PID / LQR: no QP at all
     assert m["qp_solve_us_p50"] is None and m["qp_solve_us_p99"] is None
+
+
+def test_every_metric_key_has_a_definition_the_reports_print() -> None:
+    from groundstation.metric_definitions import DEFINITIONS
+
+    m = _metrics(qp_us=np.array([1.0, 2.0]))
+    assert set(m) <= set(DEFINITIONS), sorted(set(m) - set(DEFINITIONS))
