@@ -238,6 +238,8 @@ def test_qp_percentiles_start_at_the_first_mpc_step_and_keep_every_later_sample(
     assert m["qp_solve_us_p99"] == pytest.approx(float(np.percentile([2.0, 4.0], 99)))
     m = _metrics(qp_us=np.array([0.0, 2.0, 0.0, 4.0]))  # a later 0 is a sample of the window
     assert m["qp_solve_us_p50"] == 2.0
+    m = _metrics(qp_us=np.array([0.0, 0.0, 0.5, 4.0]))  # any time above 0 is a QP's, 0.5 us too
+    assert m["qp_solve_us_p50"] == 2.25
     m = _metrics(qp_us=np.zeros(40))  # PID / LQR: no QP at all
     assert m["qp_solve_us_p50"] is None and m["qp_solve_us_p99"] is None
 
