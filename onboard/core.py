@@ -145,8 +145,6 @@ class Autopilot:
         self.commands.request_message = self.telemetry.requested
         self.commands.set_interval = self.telemetry.rates.set_interval
         self.commands.get_interval = self.telemetry.rates.interval_us
-        self.telemetry.mocap_fresh = lambda: (
-            (e := self.estimator.estimate()).valid and e.mocap_age_s <= 0.5)
         self._duty = np.full(4, DUTY_DEADBAND)
         # (now, estimate or None, control seconds) of a tick whose tick_finish is still due
         self._pending_finish: tuple[Now, Estimate | None, float] | None = None

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from onboard.control.authority import authority_loss, thrust_authority
+from onboard.control.authority import Authority, authority_loss, thrust_authority
 from onboard.control.fault_estimator import MotorChange, MotorFaultEstimator
 from onboard.control.thrust_ratio import RatioChange, ThrustRatioMonitor
 from onboard.control_stack import ControlStack
@@ -61,6 +61,8 @@ class ActuatorHealth:
                                           dt_s, threshold=THRESHOLD)
         self.motor_eff = (1.0, 1.0, 1.0, 1.0)
         self._mass_seen = stack.model_mass()
+        self._auth_key: tuple[tuple[float, ...], float, float] | None = None
+        self._auth: Authority | None = None
         self.detections = 0  # changes acted on (mass or fault), for telemetry and tests
 
     def update(self, t_s: float, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float] | None,
@@ -93,11 +95,7 @@ class ActuatorHealth:
         s, p = self.state, self.params
         if not p.get_int("AUTH_EN") or not s.flying or alt_m <= MIN_ALT_M:
             return None
-        notice = self.stack.effectiveness  # FTC_EFF: the ground's collective notice
-        eff = [min(1.0, max(0.0, e * notice)) for e in self.motor_eff]
-        v = self.stack.vehicle
-        a = thrust_authority(eff, self.stack.model_mass(),
-                             v["k_motor_n"] * (DUTY_MAX - DUTY_DEADBAND))
+        a = self._authority()
         if s.authority_lost is not None:
             self.stack.cap_lift(a.level_n - a.weight_n)
             return None
@@ -106,6 +104,19 @@ class ActuatorHealth:
             s.authority_lost = why
             self.stack.cap_lift(a.level_n - a.weight_n)
         return why
+
+    def _authority(self) -> Authority:
+        """The authority of the motors as accommodated, computed again only when what it is
+        made of moves (the effectiveness, a notice, the model mass): not on every tick."""
+        key = (self.motor_eff, self.stack.effectiveness, self.stack.model_mass())
+        if key != self._auth_key:
+            motor_eff, notice, mass = key  # notice: FTC_EFF, the ground's collective notice
+            eff = [min(1.0, max(0.0, e * notice)) for e in motor_eff]
+            v = self.stack.vehicle
+            self._auth = thrust_authority(eff, mass, v["k_motor_n"] * (DUTY_MAX - DUTY_DEADBAND))
+            self._auth_key = key
+        assert self._auth is not None
+        return self._auth
 
     def _ratio_change(self, t_s: float, rc: RatioChange) -> bool:
         """The mass policy on a ratio step; True when it changed the model mass."""

@@ -127,6 +127,15 @@ def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_us
     )
 
 
+MOCAP_FRESH_S = 0.5  # a mocap sample at most this old makes the global fix (GPS_RAW_INT) 3D
+
+
+def _mocap_fresh(est: Estimate | None) -> bool:
+    """The mocap-derived global fix holds: an estimate with a mocap sample in the last 0.5 s
+    (``est``: the tick's estimate; None before the first control tick)."""
+    return est is not None and est.valid and est.mocap_age_s <= MOCAP_FRESH_S
+
+
 def _i16(v: float) -> int:
     return int(max(-32767, min(32767, round(v))))
 
@@ -169,7 +178,6 @@ class Telemetry:
         self._reached_sent = -1
         self._text_id = 0  # the last STATUSTEXT id of a chunked text (1..65535)
         self.prearm_ok: Callable[[], bool] = lambda: False  # the core's arming check
-        self.mocap_fresh: Callable[[], bool] = lambda: False  # the global fix (GPS bit)
         self.rates = StreamRates(MIN_STREAM_PERIOD_S)
         self._home_sent: tuple[float, ...] | None = None  # home and origin last sent
         self._last_est: Estimate | None = None
@@ -266,7 +274,7 @@ class Telemetry:
         """GPS_RAW_INT as a mocap-derived fix: 3D while the mocap is fresh (no fix when it is
         stale); DOP and satellites unknown; accuracies the mocap's (1 cm, 5 cm/s)."""
         lat, lon, alt, speed, course, _ = self.global_fields(est)
-        fix = mavlink.GPS_FIX_TYPE_3D_FIX if self.mocap_fresh() else mavlink.GPS_FIX_TYPE_NO_FIX
+        fix = mavlink.GPS_FIX_TYPE_3D_FIX if _mocap_fresh(est) else mavlink.GPS_FIX_TYPE_NO_FIX
         cog = int(round(course * 100)) % 36000 if speed >= 0.05 else UINT16_MAX
         return mavlink.MAVLink_gps_raw_int_message(
             int(t * 1e6), fix, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
@@ -364,7 +372,7 @@ class Telemetry:
         healthy = 0 if lost else sensors
         # the mocap-derived global fix (GPS_RAW_INT): MAVSDK's global position health
         sensors |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
-        if self.mocap_fresh() and not lost:
+        if _mocap_fresh(self._last_est) and not lost:
             healthy |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
         if self.state.battery is not None:  # the same numbers as BATTERY_STATUS
             sensors |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY

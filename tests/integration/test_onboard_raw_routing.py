@@ -25,6 +25,14 @@ def _sock(port: int) -> socket.socket:
     return s
 
 
+def _close(proc: OnboardProcess, *socks: socket.socket) -> None:
+    proc.sim.close()
+    for g in proc.gcs:
+        g.close()
+    for s in socks:
+        s.close()
+
+
 def test_raw_split_forwards_bytes_counts_bad_and_feeds_sensors() -> None:
     sim_port, gcs_port = free_udp_port(), free_udp_port()
     sim, gcs = _sock(sim_port), _sock(gcs_port)
@@ -82,11 +90,7 @@ def test_raw_split_forwards_bytes_counts_bad_and_feeds_sensors() -> None:
             extra = b""
         assert extra == b""
     finally:
-        proc.sim.close()
-        for g in proc.gcs:
-            g.close()
-        sim.close()
-        gcs.close()
+        _close(proc, sim, gcs)
 
 
 def test_odd_datagram_takes_the_parser_and_big_batches_split() -> None:
@@ -126,11 +130,7 @@ def test_odd_datagram_takes_the_parser_and_big_batches_split() -> None:
                                                        * len(texts[0])))
         assert max(len(d) for d in got) <= GROUND_DATAGRAM_BYTES
     finally:
-        proc.sim.close()
-        for g in proc.gcs:
-            g.close()
-        sim.close()
-        gcs.close()
+        _close(proc, sim, gcs)
 
 
 def test_one_stalled_ground_read_does_not_lock_the_ground_out() -> None:
@@ -172,8 +172,4 @@ def test_one_stalled_ground_read_does_not_lock_the_ground_out() -> None:
         assert stalled[0]
         assert read >= 8, f"{read} of 10 heartbeats read after one stalled read"
     finally:
-        proc.sim.close()
-        for g in proc.gcs:
-            g.close()
-        sim.close()
-        gcs.close()
+        _close(proc, sim, gcs)
