@@ -18,6 +18,14 @@ __all__ = ["FOUND_RE", "LOST_PREFIX", "TOUCH_M", "descent_metrics", "fault_findi
 
 # the autopilot's onboard fault finding (onboard.health): motor N (or all four) and its percent
 FOUND_RE = re.compile(r"^(?:motor (\d)|all motors) at ([0-9.]+) %, found in ")
+T_RE = re.compile(r" t=([0-9.]+)")  # the vehicle time a text gives for what it tells
+
+
+def _told_t(t_rx: float, text: str) -> float:
+    """The vehicle time of what a text tells: its own ``t=``, else when it was received (the
+    autopilot announces a fault once its refinements settle, up to 0.5 s after finding it)."""
+    m = T_RE.search(text)
+    return float(m.group(1)) if m else t_rx
 
 
 def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
@@ -31,9 +39,10 @@ def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
         t, m = hits[0]
         out["fault_motor_isolated"] = int(m.group(1)) if m.group(1) else 0
         out["fault_effectiveness_est"] = float(m.group(2)) / 100.0
-        applied = [te for te, _, text in events if text.startswith("SIM: fault applied")]
+        applied = [_told_t(te, text) for te, _, text in events
+                   if text.startswith("SIM: fault applied")]
         if applied:
-            out["fault_detected_delay_s"] = t - applied[0]
+            out["fault_detected_delay_s"] = _told_t(t, m.string) - applied[0]
     return out
 
 

@@ -19,11 +19,14 @@ DEFINITIONS: dict[str, str] = {
     "payload_overshoot_pct": "100 (peak alt within 15 s of release - set-point) / set-point",
     "fault_max_alt_loss_m": "largest drop below the altitude set-point within 15 s of the fault",
     "fault_recovery_s": "fault to back inside 5 cm for 2 s; None if the band was never left",
-    "fault_detections": "the autopilot's onboard fault findings (FTC_EST_EN; 'motor N at' / "
-    "'all motors at' STATUSTEXTs): with no fault in the scenario, each is a false alarm",
-    "fault_detected_delay_s": "the emulator's fault to the autopilot's first finding (vehicle s)",
+    "fault_detections": "the autopilot's onboard fault announcements (FTC_EST_EN; 'motor N at' "
+    "/ 'all motors at' STATUSTEXTs, one a fault): with no fault in the scenario, each is a "
+    "false alarm",
+    "fault_detected_delay_s": "the emulator's fault to the autopilot's first finding (vehicle s, "
+    "each at the t= its text gives)",
     "fault_motor_isolated": "the motor the first finding names, 0 for all four",
-    "fault_effectiveness_est": "the effectiveness the first finding gives (0..1)",
+    "fault_effectiveness_est": "the effectiveness the first announcement gives (0..1; a fault "
+    "is announced once, 0.5 s after it was first found, with the estimate refined by then)",
     "authority_losses": "the autopilot's 'authority lost:' STATUSTEXTs (AUTH_EN): with no "
     "fault beyond authority in the scenario, each is a false alarm",
     "descent_max_rate_m_s": "largest truth descent rate, first 'authority lost' to touchdown "

@@ -26,10 +26,12 @@ time of the last one is that same instant, counted once.
 - fault altitude loss: largest ``sp_alt - alt`` in ``[t_fault, t_fault + fault_window_s]``
   (0 if it never drops below the set-point).
 - fault findings (``FTC_EST_EN``): the autopilot's "motor N at P %, found in ..." and "all motors
-  at P %, ..." STATUSTEXTs. ``fault_detections`` counts them (in a scenario without a fault each
-  is a false alarm); the first gives ``fault_detected_delay_s`` (its ``t=`` minus the emulator's
-  first ``SIM: fault applied``), ``fault_motor_isolated`` (N, 0 for all four) and
-  ``fault_effectiveness_est`` (P / 100).
+  at P %, ..." STATUSTEXTs, one a fault (its refinements within 0.5 s of the first finding are
+  accommodated at once and announced together when that window closes). ``fault_detections``
+  counts them (in a scenario without a fault each is a false alarm); the first gives
+  ``fault_detected_delay_s`` (its ``t=``, the first finding, minus the ``t=`` of the emulator's
+  first ``SIM: fault applied``; the receipt times where a text has none),
+  ``fault_motor_isolated`` (N, 0 for all four) and ``fault_effectiveness_est`` (P / 100).
 - controlled descent (``AUTH_EN``): ``authority_losses`` counts the autopilot's ``authority
   lost:`` STATUSTEXTs (in a scenario without such a fault each is a false alarm). From the first
   of them to the touchdown (the first truth sample with altitude <= 0.05 m, the autopilot's

@@ -15,11 +15,14 @@ through the motor model (Eq. 3.7's lag, with the motor effectiveness accommodate
   accommodated in the attitude loop and the allocation, whose duties rise by 1/e_i so every
   thrust is as asked (the outer loops' model gain and the hover thrust then need nothing: the
   ground's notice ``FTC_EFF``, which the allocation does not know, is the one that scales them);
-  announced ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the change
-  began, by the estimator's reckoning, to its detection). The estimator keeps its baseline
-  through the accommodation (``accommodate``), so the part of a large loss the first finding
-  missed (its filtered e lags the step) is found and added next: a 28 % loss reads 79 %, then
-  73 %.
+  announced once ("motor 3 at 90.1 %, found in 0.19 s t=35.20": the time from where the
+  change began, by the estimator's reckoning, to its first detection, at t). The estimator keeps
+  its baseline through the accommodation (``accommodate``), so the part of a large loss the
+  first finding missed (its filtered e lags the step) is found and added next: a 28 % loss is
+  accommodated at 79 %, then at 73 %. Findings of the same motor (or of all four) within
+  ``ANNOUNCE_S`` of the first are one fault: each is accommodated at once, and the fault is
+  announced when that window closes (or earlier, when the authority is lost or the vehicle
+  lands) with the effectiveness reached then and the first finding's delay and time.
 
 Thrust authority (``AUTH_EN``, ``onboard.control.authority``): every airborne tick, with the
 motors' effectiveness as accommodated (the estimator's, times a ground notice ``FTC_EFF``) and the
@@ -35,6 +38,7 @@ payload it commands and is left alone by the mass policy. Pure: numbers in, even
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from onboard.control.authority import Authority, authority_loss, thrust_authority
 from onboard.control.fault_estimator import MotorChange, MotorFaultEstimator
@@ -46,6 +50,16 @@ from qball_common.constants import DUTY_DEADBAND, DUTY_MAX
 
 MIN_ALT_M = 0.1  # below it the floor may carry the vehicle: the monitors rest
 THRESHOLD = 0.05  # a 5 % step of the ratio, 5 points of a motor's effectiveness
+ANNOUNCE_S = 0.5  # a finding's refinements within it are one fault, announced once
+
+
+@dataclass
+class _Finding:
+    """A fault found and accommodated, not yet announced: motor 1-4, 0 for all four."""
+
+    motor: int
+    t_s: float  # its first finding
+    delay_s: float  # from the change's onset to the first finding
 
 
 class ActuatorHealth:
@@ -64,11 +78,15 @@ class ActuatorHealth:
         self._auth_key: tuple[tuple[float, ...], float, float] | None = None
         self._auth: Authority | None = None
         self.detections = 0  # changes acted on (mass or fault), for telemetry and tests
+        self._finding: _Finding | None = None  # accommodated, announced when ANNOUNCE_S is up
 
     def update(self, t_s: float, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float] | None,
                duty_applied: Sequence[float], alt_m: float) -> None:
         """One control tick: ``duty_applied`` the duties the motors held since the last one."""
         s = self.state
+        f = self._finding
+        if f is not None and (not s.flying or t_s - f.t_s >= ANNOUNCE_S):
+            self._announce()
         if not s.flying and self.motor_eff != (1.0, 1.0, 1.0, 1.0):
             self._set_motor_eff((1.0, 1.0, 1.0, 1.0))  # a new flight starts healthy
             self.faults.reset()
@@ -101,6 +119,7 @@ class ActuatorHealth:
             return None
         why = authority_loss(a, p["AUTH_MARGIN"])
         if why is not None:
+            self._announce()  # the fault before what it leads to
             s.authority_lost = why
             self.stack.cap_lift(a.level_n - a.weight_n)
         return why
@@ -142,15 +161,27 @@ class ActuatorHealth:
         if not self.params.get_int("FTC_EST_EN") or mc.effectiveness >= 1.0:
             return  # a gain of thrust is a lighter vehicle: the mass policy's
         e = list(self.motor_eff)
-        if mc.kind == "single":
-            e[mc.motor - 1] *= mc.effectiveness
-            what = f"motor {mc.motor} at {100.0 * e[mc.motor - 1]:.1f} %"
+        motor = mc.motor if mc.kind == "single" else 0
+        if motor:
+            e[motor - 1] *= mc.effectiveness
         else:
             e = [v * mc.effectiveness for v in e]
-            what = f"all motors at {100.0 * sum(e) / 4.0:.1f} %"
         self.detections += 1
-        self.events.note(Severity.WARNING, f"{what}, found in {t_s - mc.onset_s:.2f} s t={t_s:.2f}")
+        f = self._finding
+        if f is None or f.motor != motor or t_s - f.t_s >= ANNOUNCE_S:
+            self._announce()  # another fault: the one before is told first
+            self._finding = _Finding(motor, t_s, t_s - mc.onset_s)
         self._set_motor_eff((e[0], e[1], e[2], e[3]))
+
+    def _announce(self) -> None:
+        """The pending fault, once, with the effectiveness accommodated so far."""
+        f, self._finding = self._finding, None
+        if f is None:
+            return
+        e = self.motor_eff
+        what = (f"motor {f.motor} at {100.0 * e[f.motor - 1]:.1f} %" if f.motor
+                else f"all motors at {100.0 * sum(e) / 4.0:.1f} %")
+        self.events.note(Severity.WARNING, f"{what}, found in {f.delay_s:.2f} s t={f.t_s:.2f}")
 
     def _set_motor_eff(self, e: tuple[float, float, float, float]) -> None:
         old = self.motor_eff

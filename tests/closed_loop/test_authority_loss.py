@@ -78,6 +78,10 @@ def test_beyond_authority_descends_at_a_bounded_rate_lands_level_and_disarms() -
     assert tilt <= 3.0, f"touchdown tilt {tilt:.1f} deg"
     assert yaw <= 90.0, f"yaw {yaw:.0f} deg"  # yaw kept before the collective: no spin
     assert len([e for e in L.events if e.startswith("authority lost:")]) == 1
+    # the fault is told once, before what it leads to
+    found = [i for i, e in enumerate(L.events) if e.startswith("motor 1 at")]
+    lost_i = [i for i, e in enumerate(L.events) if e.startswith("authority lost:")]
+    assert len(found) == 1 and found[0] < lost_i[0], L.events
     # a new arm is a new flight: the take-off is accepted again
     L.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     L.send(command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 0.8))
@@ -127,8 +131,8 @@ def test_a_large_loss_is_sized_right_and_not_counted_twice() -> None:
     L.run(4.0)
     found = [float(e.split(" at ")[1].split(" %")[0]) for e in L.events
              if e.startswith("all motors at")]
-    assert found and abs(found[-1] - 79.0) <= 1.5, found
-    assert len(found) <= 3
+    assert len(found) == 1 and abs(found[0] - 79.0) <= 1.5, found  # announced once, refined
+    assert L.ap.health.detections >= 2  # ... though found (and accommodated) more than once
     assert not any(e.startswith("authority lost") for e in L.events)
     assert abs(L.ap.stack.u["alt"]) < 1.0, L.ap.stack.u
     assert abs(L.sim.truth.alt_m - 0.8) < 0.05
