@@ -7,6 +7,14 @@ at once (flushed and synced), so a killed campaign loses only the runs in flight
 is submitted once more (it may land on another worker); the line written is the last attempt's,
 with ``attempts`` and the first attempt's ``retry_reason``. ``resume`` skips the run ids
 already in the file. Only the final outcome of a run is written, so every run id is there once.
+
+Dask's task profiler is off on the LocalCluster's workers (``PROFILE_KEY``): every 10 ms it
+walks the stack of the running task from the worker's event-loop thread, under the GIL, and a
+flight's ground runs in that task. With two flights on two cores (each flight's processes on
+its own core) it starved the ground for seconds: 5 s without a ground heartbeat and the
+autopilot's link failsafe landed the vehicle, in 5 of the first 16 flights of one campaign (3 of
+24 smoke flights; 0 of 16 with the profiler off). Workers of a cluster given by ``--scheduler``
+are the user's: their setting is checked and a line says how to turn it off.
 """
 
 from __future__ import annotations
@@ -28,6 +36,8 @@ from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
 from groundstation.campaign.worker import FlightTask, fly
 
 RESULTS = "results.jsonl"
+PROFILE_KEY = "distributed.worker.profile.enabled"
+PROFILE_ENV = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "ws://", "wss://")
 MAX_ATTEMPTS = 2  # a failed run is tried once more, never dropped
 
@@ -112,9 +122,12 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         finally:
             client.close()
         return
+    import dask
+
     n = workers or usable_cores()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    with dask.config.set({PROFILE_KEY: False}):  # the nannies hand it to their workers
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     try:
         client = Client(cluster)
         try:
@@ -145,6 +158,14 @@ def _dashboard(client: Any) -> str | None:
     except ImportError:
         return None
     return str(link)
+
+
+def _profiling(client: Any) -> list[str]:
+    """The workers that profile their tasks (module docstring), by address."""
+    import dask
+
+    on = client.run(lambda: bool(dask.config.get(PROFILE_KEY, default=True)))
+    return sorted(addr for addr, enabled in on.items() if enabled)
 
 
 def _flights_per_host(client: Any) -> tuple[tuple[str, int], ...]:
@@ -229,6 +250,11 @@ def run_campaign(
         where = scheduler or "a LocalCluster"
         say(f"engine: {n_workers} Dask workers on {where}"
             + (f"; dashboard {dashboard}" if dashboard else ""))
+        profiling = _profiling(client)
+        if profiling:
+            say(f"warning: {len(profiling)} of {n_workers} workers profile their tasks every "
+                f"10 ms ({PROFILE_KEY}), which can starve a flight's ground of the CPU until "
+                f"the autopilot's ground-link failsafe lands it; start them with {PROFILE_ENV}")
         with contextlib.suppress(Exception):  # a cluster that refuses plugins still flies
             client.register_plugin(_KillChildren())
         per_host = _flights_per_host(client)

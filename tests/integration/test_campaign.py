@@ -64,6 +64,7 @@ def local_run(
 def test_small_campaign_on_a_local_cluster(local_run: tuple[Path, Any]) -> None:
     out, r = local_run
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "profile their tasks" not in r.stderr  # the LocalCluster's workers do not
     planned = load_spec(SMALL).runs()
     recs = _records(out)
     assert set(recs) == {p.run_id for p in planned}  # every run, once
@@ -166,11 +167,12 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
                 [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                  "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True))
-        with open(tmp_path / "worker.log", "wb") as log:
+        with open(tmp_path / "worker.log", "wb") as log:  # started as the README says
             procs.append(subprocess.Popen(
                 [str(BIN / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
                  "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
-                stderr=subprocess.STDOUT, start_new_session=True))
+                stderr=subprocess.STDOUT, start_new_session=True,
+                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}))
         from distributed import Client
 
         deadline = time.monotonic() + 60
@@ -226,6 +228,7 @@ def test_same_campaign_through_a_scheduler_and_deterministic(
              "--keep-logs")
     assert r.returncode == 0, r.stderr[-3000:]
     assert f"on {dask_cluster}" in r.stderr
+    assert "profile their tasks" not in r.stderr
     a, b = _records(out), _records(other)
     assert set(a) == set(b)
     assert all(rec["status"] == "ok" for rec in b.values())

@@ -9,6 +9,7 @@ import os
 import threading
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -330,3 +331,26 @@ def test_campaign_list_names_the_shipped_specs() -> None:
     rows = {x["name"]: x["runs"] for x in json.loads(r.output)}
     assert rows == {"smoke": 8, "thesis": len(list_scenarios()) * 5 * 20,
                     "false-alarms": 9 * 5 * 20}
+
+
+def test_workers_that_profile_their_tasks_are_named() -> None:
+    """engine._profiling asks every worker for Dask's profiler setting (client.run); a worker
+    left at Dask's default (on) is named, one started with the README's setting is not."""
+    import dask
+
+    from groundstation.campaign.engine import PROFILE_KEY, _profiling
+
+    class _Client:  # client.run: the function on each worker, by address
+        def __init__(self, settings: dict[str, bool | None]) -> None:
+            self.settings = settings
+
+        def run(self, fn: Any) -> dict[str, Any]:
+            out = {}
+            for addr, on in self.settings.items():
+                with dask.config.set({PROFILE_KEY: on} if on is not None else {}):
+                    out[addr] = fn()
+            return out
+
+    got = _profiling(_Client({"tcp://b:2": True, "tcp://a:1": None, "tcp://c:3": False}))
+    assert got == ["tcp://a:1", "tcp://b:2"]  # None: Dask's own default, which is on
+    assert _profiling(_Client({"tcp://c:3": False})) == []
