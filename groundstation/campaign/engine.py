@@ -8,13 +8,15 @@ is submitted once more (it may land on another worker); the line written is the 
 with ``attempts`` and the first attempt's ``retry_reason``. ``resume`` skips the run ids
 already in the file. Only the final outcome of a run is written, so every run id is there once.
 
-Dask's task profiler is off on the LocalCluster's workers (``PROFILE_KEY``): every 10 ms it
-walks the stack of the running task from the worker's event-loop thread, under the GIL, and a
-flight's ground runs in that task. With two flights on two cores (each flight's processes on
-its own core) it starved the ground for seconds: 5 s without a ground heartbeat and the
-autopilot's link failsafe landed the vehicle, in 5 of the first 16 flights of one campaign (3 of
-24 smoke flights; 0 of 16 with the profiler off). Workers of a cluster given by ``--scheduler``
-are the user's: their setting is checked and a line says how to turn it off.
+Each flight's ground runs in a process of its own (``groundstation.campaign.flight``), and
+Dask's task profiler is off on the LocalCluster's workers (``PROFILE_KEY``). When the ground ran
+in the task itself, the worker's event-loop thread (the profiler walks the running task's stack
+every 10 ms, under the GIL; heartbeats, the memory monitor) starved it for seconds with two
+flights on two cores: 5 s without a ground heartbeat and the autopilot's link failsafe landed
+the vehicle, in 5 of the first 16 flights of one campaign (3 of 24 smoke flights with the
+profiler on, 1 of 24 with it off; 0 of 8 with the ground in its own process, with a second
+campaign flying beside it). Workers of a cluster given by ``--scheduler`` are the user's: their
+profiler setting is checked and a line says how to turn it off.
 """
 
 from __future__ import annotations

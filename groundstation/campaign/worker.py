@@ -1,9 +1,12 @@
 """One campaign run on a Dask worker: a lockstep scenario flight of the real processes.
 
 :func:`fly` writes the scenario with the sampled parameters into a scenario file of its own
-(the runner loads a path as it loads a name), calls :func:`groundstation.scenario.run_scenario`
-(free ports, ``sim-vehicle`` + ``onboard`` started, configured, flown, recorded, metrics from
-the MCAP, children always ended) and returns the result record; it never raises.
+(the runner loads a path as it loads a name), has a process of its own fly it
+(:mod:`groundstation.campaign.flight`: :func:`groundstation.scenario.run_scenario` as ``gcs
+scenario run`` calls it: free ports, ``sim-vehicle`` + ``onboard`` started, configured, flown,
+recorded, metrics from the MCAP, children always ended) and returns the result record; it
+never raises. In the worker's own process the flight's ground shared the GIL with the worker's
+event loop and was starved for seconds on a busy machine (``groundstation.campaign.flight``).
 
 CPU placement: the runner puts a lockstep flight's chain (emulator + autopilot) on one core and
 its ground on the others. With several flights at once on one machine each flight gets its own
@@ -17,10 +20,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
-import math
+import json
 import os
 import shutil
+import signal
 import socket
+import subprocess
+import sys
 import tempfile
 import time
 import tomllib
@@ -28,17 +34,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from groundstation.campaign.flight import json_safe
 from groundstation.campaign.params import is_sim_param
 from groundstation.campaign.tomlw import dumps
-from groundstation.scenario import (
-    METRIC_KEYS,
-    FlightFailed,
-    FlightInvalid,
-    RunOptions,
-    ScenarioError,
-    run_scenario,
-    scenario_dir,
-)
+from groundstation.launch import end_processes
+from groundstation.scenario import METRIC_KEYS, scenario_dir
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "qball-campaign-cpus"
 
@@ -133,18 +133,6 @@ def _unplaced() -> Iterator[tuple[set[int] | None, bool]]:
     yield None, False
 
 
-def _json_safe(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None  # JSON has no NaN; a metric that is not a number is no value
-    if isinstance(v, dict):
-        return {str(k): _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    if hasattr(v, "item"):  # numpy scalar
-        return _json_safe(v.item())
-    return v
-
-
 def _worker_name() -> str:
     try:
         from distributed import get_worker
@@ -196,21 +184,10 @@ def fly(task: FlightTask) -> dict[str, Any]:
         placement = claim_cpus(flights) if task.placement == "shares" else _unplaced()
         with placement as (share, pin):
             record["cpus"] = None if share is None else sorted(share)
-            opts = RunOptions(controller=task.controller, solver=task.solver, seed=task.seed,
-                              out_dir=out_dir, report=False, progress=None, pin_cpus=pin,
-                              wall_timeout_s=task.timeout_s)
-            try:
-                result = run_scenario(str(path), opts)
-                record["status"] = "ok"
-            except FlightInvalid as exc:  # flew to its end, did not do what it must
-                result = exc.result
-                record["status"] = "invalid"
-                record["reason"] = "; ".join(str(r) for r in result.get("invalid_reasons") or [])
-            except FlightFailed as exc:  # crash, timeout, a child died: the metrics so far
-                result = exc.result
-                record["reason"] = str(exc)
-            except ScenarioError as exc:  # e.g. a parameter refused: nothing flew
-                record["reason"] = str(exc)
+            request = {"scenario": str(path), "controller": task.controller,
+                       "solver": task.solver, "seed": task.seed, "out_dir": str(out_dir),
+                       "pin": pin, "timeout_s": task.timeout_s}
+            record["status"], record["reason"], result = fly_in_process(request, scratch)
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"
     finally:
@@ -225,5 +202,42 @@ def fly(task: FlightTask) -> dict[str, Any]:
             metrics["mcap_path"] = None  # removed with the scratch directory
         record["metrics"] = metrics
     record["wall_time_s"] = time.monotonic() - t0
-    safe: dict[str, Any] = _json_safe(record)
+    safe: dict[str, Any] = json_safe(record)
     return safe
+
+
+def fly_in_process(request: dict[str, Any], scratch: Path,
+                   guard_s: float | None = None) -> tuple[str, str, dict[str, Any] | None]:
+    """(status, reason, result) of one flight flown by a process of its own
+    (:mod:`groundstation.campaign.flight`), which inherits this thread's cores. It is ended
+    with its children whatever happens here (SIGTERM, so the runner ends the emulator and the
+    autopilot itself, then SIGKILL to its process group); ``guard_s`` (default: the flight's
+    wall timeout + 60 s, or 30 min) bounds a process that never ends."""
+    req_path, out_path, log_path = (scratch / "flight-request.json",
+                                    scratch / "flight-outcome.json", scratch / "flight.log")
+    req_path.write_text(json.dumps(request))
+    if guard_s is None:
+        timeout = request.get("timeout_s")
+        guard_s = float(timeout) + 60.0 if timeout else 1800.0
+    with open(log_path, "wb") as log:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "groundstation.campaign.flight", str(req_path),
+             str(out_path)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    hung = False
+    try:
+        p.wait(timeout=guard_s)
+    except subprocess.TimeoutExpired:
+        hung = True
+    finally:
+        end_processes([p], grace_s=15.0)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.pid, signal.SIGKILL)  # what a killed runner left behind
+    late = f"the flight process gave no outcome in {guard_s:.0f} s"
+    if out_path.exists():  # also after the SIGTERM of a hung one: the runner tells what it had
+        outcome = json.loads(out_path.read_text())
+        if hung:
+            return "failed", f"{late}; then {outcome['reason']}", outcome["result"]
+        return str(outcome["status"]), str(outcome["reason"]), outcome["result"]
+    tail = " | ".join(log_path.read_text(errors="replace").strip().splitlines()[-3:])
+    why = late if hung else f"the flight process exited {p.returncode} with no outcome"
+    return "failed", why + (f": {tail}" if tail else ""), None
