@@ -460,7 +460,14 @@ class HilServer:
                                     assert wall0 is not None
                                     send_due = wall0 + self.sim.t_s / cfg.speed
                     else:
+                        held = self.sim.hold
                         self.handle(msg)
+                        if held and not self.sim.hold and self._started and send_due is None:
+                            # Released (SIM_HOLD 0): the frame again at once. The autopilot's
+                            # replies while held were stale; waiting for the next re-send
+                            # (retransmit_s, 0.5 s) stalled every scenario's start by 0.5 s of
+                            # wall time, and the autopilot reported "vehicle link lost".
+                            self.send_frame(retransmit=True)
                     if not self._started:
                         self._started = True
                         wall0 = self.clock()

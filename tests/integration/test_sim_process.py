@@ -344,7 +344,12 @@ def test_hold_keeps_time_at_zero_until_sim_hold_is_cleared(tmp_path: Any) -> Non
         frames(5, reply=True)
         assert set(times) == {0}  # held: answered frames do not advance time
         link.send(mavlink.MAVLink_param_set_message(1, 25, b"SIM_HOLD", 0.0, 9))
+        t_release = time.monotonic()
         times.clear()
+        frames(1, reply=True)
+        # released: the held frame comes again at once, not after the 0.5 s re-send period
+        # (which stalled every scenario's start and made the autopilot say "vehicle link lost")
+        assert times == [0] and time.monotonic() - t_release < 0.25, time.monotonic() - t_release
         frames(20, reply=True)
         assert max(times) >= 10 * 10_000  # running again: 10 ms per answered frame
         # SIM_HOLD_AT_S: time stops at the flight's end however many replies come
