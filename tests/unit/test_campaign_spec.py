@@ -276,7 +276,11 @@ def test_cpu_shares() -> None:
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs two cores")
-def test_claim_cpus_gives_each_flight_its_own_share() -> None:
+def test_claim_cpus_gives_each_flight_its_own_share(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from groundstation.campaign import worker
+
+    monkeypatch.setattr(worker, "LOCK_DIR", tmp_path)  # not the shares a campaign here holds
     cpus = sorted(os.sched_getaffinity(0))
     shares = cpu_shares(cpus, 2)
     with claim_cpus(1) as (alone, pin):
