@@ -80,7 +80,7 @@ def test_no_vehicle_is_a_clear_timeout_in_process() -> None:
     assert "Traceback" not in result.output
 
 
-def test_no_vehicle_subprocess_default_timeout_under_5_s() -> None:
+def test_no_vehicle_subprocess_gives_up_after_its_3_s_default() -> None:
     env = dict(os.environ)
     t0 = time.monotonic()
     proc = subprocess.Popen(
@@ -89,13 +89,17 @@ def test_no_vehicle_subprocess_default_timeout_under_5_s() -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
     try:
-        out, err = proc.communicate(timeout=10)
+        out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     elapsed = time.monotonic() - t0
-    assert elapsed < 5.0
+    # the default wait is 3 s, said in the one line; the process (interpreter start-up, the
+    # imports, the wait) is over well before the 10 s allowed here even on a loaded machine
+    # (over 5 s was seen with a campaign flying on both cores)
+    assert "within 3 s" in err, err
+    assert elapsed < 10.0
     assert proc.returncode == 1
     assert err.strip().splitlines() == [
         err.strip().splitlines()[0]
