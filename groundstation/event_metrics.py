@@ -18,19 +18,13 @@ __all__ = ["FOUND_RE", "LOST_PREFIX", "TOUCH_M", "descent_metrics", "fault_findi
 
 # the autopilot's onboard fault finding (onboard.health): motor N (or all four) and its percent
 FOUND_RE = re.compile(r"^(?:motor (\d)|all motors) at ([0-9.]+) %, found in ")
-T_RE = re.compile(r" t=([0-9.]+)")  # the vehicle time a text gives for what it tells
-
-
-def _told_t(t_rx: float, text: str) -> float:
-    """The vehicle time of what a text tells: its own ``t=``, else when it was received (the
-    autopilot announces a fault once its refinements settle, up to 0.5 s after finding it)."""
-    m = T_RE.search(text)
-    return float(m.group(1)) if m else t_rx
 
 
 def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
     """The fault metrics of the autopilot's findings: count, and of the first one the delay
-    after the emulator's first ``SIM: fault applied``, the motor (0 = all) and the estimate."""
+    after the emulator's first ``SIM: fault applied``, the motor (0 = all) and the estimate.
+    Event times are those ``load_flight`` gives: a text's own ``t=`` where it has one (the
+    autopilot announces a fault up to 0.5 s after it first found it, at the ``t=`` it names)."""
     found = [(t, FOUND_RE.match(text)) for t, src, text in events if src == "1/1"]
     hits = [(t, m) for t, m in found if m is not None]
     out: dict[str, Any] = {"fault_detections": len(hits), "fault_detected_delay_s": None,
@@ -39,10 +33,9 @@ def fault_findings(events: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
         t, m = hits[0]
         out["fault_motor_isolated"] = int(m.group(1)) if m.group(1) else 0
         out["fault_effectiveness_est"] = float(m.group(2)) / 100.0
-        applied = [_told_t(te, text) for te, _, text in events
-                   if text.startswith("SIM: fault applied")]
+        applied = [te for te, _, text in events if text.startswith("SIM: fault applied")]
         if applied:
-            out["fault_detected_delay_s"] = _told_t(t, m.string) - applied[0]
+            out["fault_detected_delay_s"] = t - applied[0]
     return out
 
 

@@ -53,7 +53,7 @@ THRESHOLD = 0.05  # a 5 % step of the ratio, 5 points of a motor's effectiveness
 ANNOUNCE_S = 0.5  # a finding's refinements within it are one fault, announced once
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class _Finding:
     """A fault found and accommodated, not yet announced: motor 1-4, 0 for all four."""
 

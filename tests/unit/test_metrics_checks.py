@@ -189,12 +189,8 @@ def test_fault_findings_count_only_the_autopilots_texts_and_read_the_first() -> 
     # a collective finding names motor 0; without a fault event there is no delay
     coll = fault_findings([(25.2, "1/1", "all motors at 91.4 %, found in 0.17 s t=25.20")])
     assert coll["fault_motor_isolated"] == 0 and coll["fault_detected_delay_s"] is None
-    # the delay is between the times the texts give, not when they arrived: the autopilot
-    # announces a fault once its refinements settle (0.5 s after the first finding)
-    late = fault_findings([(25.03, "1/25", "SIM: fault applied t=25.000 motors 1 eff=0.720"),
-                           (25.65, "1/1", "motor 1 at 72.9 %, found in 0.15 s t=25.15")])
+    # the delay is between the event times, which load_flight takes from the texts' own t=
+    # (the autopilot announces a fault once its refinements settle, 0.5 s after finding it)
+    late = fault_findings([(25.0, "1/25", "SIM: fault applied t=25.000 motors 1 eff=0.720"),
+                           (25.15, "1/1", "motor 1 at 72.9 %, found in 0.15 s t=25.15")])
     assert abs(late["fault_detected_delay_s"] - 0.15) < 1e-9
-    # without a t= the receipt times count
-    bare = fault_findings([(25.03, "1/25", "SIM: fault applied"),
-                           (25.65, "1/1", "motor 1 at 72.9 %, found in 0.15 s")])
-    assert abs(bare["fault_detected_delay_s"] - 0.62) < 1e-9
