@@ -11,9 +11,11 @@ Timing is on the vehicle clock: the emulator starts held (``--hold``) so the who
 configuration happens at vehicle time 0, then ``SIM_HOLD`` = 0 lets time run; missions use
 ``NAV_DELAY`` with an absolute vehicle time (param1 = -1), so a take-off "at 5 s" happens at
 5 s of simulation time however fast the lockstep runs, and a run repeats exactly. Faults are
-scheduled in the emulator (``SIM_FLT_T_S``). The one thing the runner does on its own clock
-is the fault notice of ``fault-single``: like the diagnosis unit the thesis assumes, it
-tells the autopilot (``FTC_EFF``) when the emulator reports the fault.
+scheduled in the emulator (``SIM_FLT_T_S``). The fault notice of ``fault-single`` (like the
+diagnosis unit the thesis assumes, the runner tells the autopilot ``FTC_EFF``) is on the vehicle
+clock too: ``fault_notice_delay_s`` after the scheduled fault the emulator holds time
+(``SIM_HOLD_AT_S``), the runner sets ``FTC_EFF`` and lets time run again, so the notice takes
+effect on the same frame in every run, however loaded the machine.
 
 With ``RunOptions.signing_key`` (``gcs scenario run --signing-key FILE``) the key file is checked
 before anything starts, onboard gets ``--signing-key FILE`` and the runner's ground link signs
@@ -112,6 +114,7 @@ CRASH_TILT_RAD = 1.2
 # The runner records the control outputs at the tick rate (every tick's duties and TICK_US:
 # hover thrust std, in-flight tick time); a scenario's [onboard] table may set it otherwise.
 RUNNER_ONBOARD_DEFAULTS = {"TELEM_CTL_HZ": 100.0}
+NOTICE_LOOKAHEAD_S = 0.5  # vehicle time before the notice from which the runner asks for the hold
 DEAD_CHECK_S = 0.1  # wall time between the flight loop's checks that both children still run
 CONFIG_DEADLINE_S = 4.5  # vehicle time by which the configuration must be done (first event at 5 s)
 
@@ -150,6 +153,27 @@ class RunOptions:
 def _vehicle_time_s(client: GroundClient) -> float:
     msg = client.state.get(1, 1, "LOCAL_POSITION_NED")
     return -1.0 if msg is None else msg.time_boot_ms / 1000.0
+
+
+def _give_fault_notice(client: GroundClient, sc: Scenario, notice_at: float, end_at: float,
+                       realtime: bool, t: float) -> bool:
+    """The diagnosis unit's notice (FTC_EFF) at vehicle time ``notice_at``; True once given.
+
+    Lockstep: the emulator holds time at ``notice_at`` (SIM_HOLD_AT_S), so the notice takes
+    effect on the frame after it however far behind the ground reads: this waits for the hold
+    (SIM_HOLD reads 1), sets FTC_EFF, moves the hold to the flight's end and lets time run.
+    Real time: the vehicle time the ground last saw has reached ``notice_at``."""
+    if realtime:
+        if t < notice_at:
+            return False
+        client.param_set("FTC_EFF", float(sc.fault_notice_eff or 0.0))
+        return True
+    if client.param_get("SIM_HOLD", component=SIM_COMPID) < 0.5:
+        return False  # not there yet
+    client.param_set("FTC_EFF", float(sc.fault_notice_eff or 0.0))
+    client.param_set("SIM_HOLD_AT_S", end_at, component=SIM_COMPID)
+    client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)
+    return True
 
 
 def selection_params(controller: str, solver: str) -> dict[str, int]:
@@ -250,7 +274,10 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     wall0 = time.monotonic()
     failure: str | None = None
     completed = False
-    notice_sent = False
+    end_at = sc.duration_s + 0.05
+    notice_at = sc.fault_notice_at_s
+    if notice_at is not None and notice_at >= sc.duration_s:
+        notice_at = None  # after the flight's end: nothing to tell
     t_flown: float | None = None
     wall_timeout = opts.wall_timeout_s or (
         sc.duration_s * 1.5 + 30.0 if opts.realtime else max(60.0, sc.duration_s * 3.0)
@@ -261,17 +288,6 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         recorder.start()
         client = GroundClient(link, timeout_s=0.5, retries=6)
         client.add_listener(recorder.record)
-        fault_seen: list[float] = []
-
-        def _watch(msg: Any, _rx_ns: int) -> None:
-            if (
-                msg.get_type() == "STATUSTEXT"
-                and msg.get_srcComponent() == SIM_COMPID
-                and "fault applied" in _text(msg)
-            ):
-                fault_seen.append(time.monotonic())
-
-        client.add_listener(_watch)
         children.start("sim-vehicle", sim_argv)
         children.start("onboard", onb_argv)
         say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
@@ -288,8 +304,10 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 children.pin(plan[0])
                 affinity_before = _set_thread_affinity(plan[1])
             if not opts.realtime:
-                # time stops a few frames past the end, however far behind the ground reads
-                client.param_set("SIM_HOLD_AT_S", sc.duration_s + 0.05, component=SIM_COMPID)
+                # time stops at the fault notice (given while time stands, below), then a few
+                # frames past the end, however far behind the ground reads
+                client.param_set("SIM_HOLD_AT_S", notice_at if notice_at is not None else end_at,
+                                 component=SIM_COMPID)
                 client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)  # time starts now
         except ClientError as exc:
             dead = children.dead()
@@ -333,10 +351,15 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                 failure = (f"timeout: vehicle time {t:.1f} s of {sc.duration_s:.0f} s after "
                            f"{wall_timeout:.0f} s wall")
                 break
-            if sc.fault_notice_eff is not None and not notice_sent and fault_seen:
-                notice_sent = True
-                client.param_set("FTC_EFF", sc.fault_notice_eff)
-                say(f"{sc.name}: fault notice FTC_EFF={sc.fault_notice_eff} at t={t:.2f} s")
+            if notice_at is not None and t >= notice_at - NOTICE_LOOKAHEAD_S:
+                try:
+                    if _give_fault_notice(client, sc, notice_at, end_at, opts.realtime, t):
+                        say(f"{sc.name}: fault notice FTC_EFF={sc.fault_notice_eff} at "
+                            f"t={notice_at:.2f} s")
+                        notice_at = None
+                except ClientError as exc:
+                    failure = f"fault notice failed: {children.dead() or exc}"
+                    break
     finally:
         wall_s = time.monotonic() - wall0
         children.close()
@@ -407,11 +430,6 @@ def _signing_config(key_file: str | Path | None) -> SigningConfig | None:
         return SigningConfig.from_key_file(key_file)
     except SigningKeyError as exc:
         raise SigningSetupError(f"--signing-key: {exc}") from None
-
-
-def _text(msg: Any) -> str:
-    t = msg.text
-    return t.decode(errors="replace") if isinstance(t, bytes) else str(t)
 
 
 def write_metrics_json(path: str | Path, result: dict[str, Any]) -> None:

@@ -21,8 +21,8 @@ from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: us
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
 from qball_common.link import mavlink
 
-__all__ = ["REMOVED_KEYS", "SIM_PARAM_PREFIX", "Scenario", "ScenarioError", "list_scenarios",
-           "load_scenario", "scenario_dir"]
+__all__ = ["FAULT_NOTICE_DELAY_S", "REMOVED_KEYS", "SIM_PARAM_PREFIX", "Scenario",
+           "ScenarioError", "list_scenarios", "load_scenario", "scenario_dir"]
 
 REMOVED_KEYS = {
     "tracking_window_s": "tracking error is over every sample from the take-off command to the "
@@ -30,6 +30,11 @@ REMOVED_KEYS = {
     "steady_window_s": "use hold_windows_s = [[start, end], ...]",
 }
 SIM_PARAM_PREFIX = "SIM_"
+# The diagnosis unit's delay: with ``fault_notice_eff`` the runner gives the autopilot the fault
+# notice this long after the emulator's scheduled fault (SIM_FLT_T_S), on the vehicle clock.
+# The thesis assumes a diagnosis unit and gives no delay (section 4.4.2); 0.2 s is ten outer
+# periods, a fast detector's figure. A scenario sets its own with ``fault_notice_delay_s``.
+FAULT_NOTICE_DELAY_S = 0.2
 
 
 class ScenarioError(RuntimeError):
@@ -50,6 +55,7 @@ class Scenario:
     onboard_params: dict[str, float]
     mission: tuple[MissionItem, ...]
     fault_notice_eff: float | None
+    fault_notice_delay_s: float
     takeoff_alt_m: float | None
     source: str
 
@@ -64,6 +70,21 @@ class Scenario:
                 )
         if not self.mission:
             raise ScenarioError(f"{self.source}: no mission items")
+        if not (math.isfinite(self.fault_notice_delay_s) and self.fault_notice_delay_s >= 0):
+            raise ScenarioError(f"{self.source}: fault_notice_delay_s must be >= 0, got "
+                                f"{self.fault_notice_delay_s}")
+        if self.fault_notice_eff is not None and self.fault_notice_at_s is None:
+            raise ScenarioError(f"{self.source}: fault_notice_eff needs a scheduled fault "
+                                f"([sim] SIM_FLT_T_S >= 0)")
+
+    @property
+    def fault_notice_at_s(self) -> float | None:
+        """Vehicle time of the fault notice: the scheduled fault plus the diagnosis delay
+        (None without ``fault_notice_eff`` or a scheduled fault)."""
+        t_fault = self.sim_params.get("SIM_FLT_T_S", -1.0)
+        if self.fault_notice_eff is None or t_fault < 0:
+            return None
+        return t_fault + self.fault_notice_delay_s
 
 
 def scenario_dir() -> Path:
@@ -194,6 +215,7 @@ def load_scenario(name_or_path: str) -> Scenario:
             fault_notice_eff=None
             if "fault_notice_eff" not in doc
             else float(doc["fault_notice_eff"]),
+            fault_notice_delay_s=float(doc.get("fault_notice_delay_s", FAULT_NOTICE_DELAY_S)),
             takeoff_alt_m=takeoff,
             source=where,
         )

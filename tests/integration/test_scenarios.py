@@ -345,3 +345,52 @@ def test_lockstep_run_puts_the_chain_on_one_core_and_restores_the_ground(tmp_pat
     assert len(common) >= 0.95 * max(len(a.truth_t_s), len(b.truth_t_s))
     np.testing.assert_array_equal(a.truth_ned_m[ia], b.truth_ned_m[ib])
     assert free["rms_tracking_error_m"] == pytest.approx(r["rms_tracking_error_m"], rel=0.01)
+
+
+def _fault_hover_toml(delay_s: float | None, fault_t: str = "5.0") -> str:
+    """The short hover with motor 1 at 90 % from ``fault_t`` and the runner's fault notice."""
+    body = hover_scenario_toml("fault-hover", land_s=7.0)
+    head, sim_rest = body.split("[sim]\n", 1)
+    notice = "fault_notice_eff = 0.9\n" + (
+        "" if delay_s is None else f"fault_notice_delay_s = {delay_s}\n")
+    sim = (f"SIM_BATT_EN = 0\nSIM_FLT_T_S = {fault_t}\nSIM_FLT_EFF = 0.9\nSIM_FLT_MASK = 1\n")
+    return head + notice + "[sim]\n" + sim + sim_rest.replace(
+        "[expect]", "[onboard]\nMDL_PAYLOAD_KG = 0.0\nFTC_RELAX = 1\n\n[expect]", 1)
+
+
+def test_fault_notice_is_given_on_the_vehicle_clock_and_repeats_to_the_frame(tmp_path):
+    from groundstation.metrics import load_flight
+
+    scenario = tmp_path / "fault-hover.toml"
+    scenario.write_text(_fault_hover_toml(0.3))
+    said: list[str] = []
+    r = run_scenario(str(scenario), RunOptions(out_dir=tmp_path / "a", report=False,
+                                               progress=said.append))
+    assert r["valid"] is True, r["invalid_reasons"]
+    assert any("fault notice FTC_EFF=0.9 at t=5.30 s" in s for s in said), said
+    a = load_flight(r["mcap_path"])
+    told = [t for t, _src, text in a.events if text.startswith("fault notice")]
+    applied = [t for t, _src, text in a.events if text.startswith("SIM: fault applied")]
+    assert applied == [pytest.approx(5.0, abs=1e-6)]
+    # the autopilot takes the notice while time stands at 5.30 s, and says so on its next tick
+    assert len(told) == 1 and 5.3 - 1e-6 <= told[0] <= 5.3 + 0.03, told
+    # a second run (the ground on any core, so its reads come at other wall times) flies the
+    # same flight after the notice, sample for sample
+    b = load_flight(run_scenario(str(scenario), RunOptions(
+        out_dir=tmp_path / "b", report=False, pin_cpus=False))["mcap_path"])
+    common, ia, ib = np.intersect1d(a.truth_t_s, b.truth_t_s, return_indices=True)
+    late = common > 5.3
+    assert late.sum() > 50
+    np.testing.assert_array_equal(a.truth_ned_m[ia][late], b.truth_ned_m[ib][late])
+
+
+def test_a_fault_notice_without_a_scheduled_fault_or_with_a_negative_delay_is_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(_fault_hover_toml(-0.1))
+    with pytest.raises(ScenarioError, match="fault_notice_delay_s must be >= 0, got -0.1"):
+        load_scenario(str(bad))
+    bad.write_text(_fault_hover_toml(None, fault_t="-1.0"))
+    with pytest.raises(ScenarioError, match=r"fault_notice_eff needs a scheduled fault"):
+        load_scenario(str(bad))
+    bad.write_text(_fault_hover_toml(None))
+    assert load_scenario(str(bad)).fault_notice_at_s == pytest.approx(5.2)  # the default delay
