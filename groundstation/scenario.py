@@ -155,9 +155,10 @@ def _vehicle_time_s(client: GroundClient) -> float:
     return -1.0 if msg is None else msg.time_boot_ms / 1000.0
 
 
-def _give_fault_notice(client: GroundClient, sc: Scenario, notice_at: float, end_at: float,
+def _give_fault_notice(client: GroundClient, eff: float, notice_at: float, end_at: float,
                        realtime: bool, t: float) -> bool:
-    """The diagnosis unit's notice (FTC_EFF) at vehicle time ``notice_at``; True once given.
+    """The diagnosis unit's notice (``FTC_EFF`` = ``eff``) at vehicle time ``notice_at``; True
+    once given.
 
     Lockstep: the emulator holds time at ``notice_at`` (SIM_HOLD_AT_S), so the notice takes
     effect on the frame after it however far behind the ground reads: this waits for the hold
@@ -166,11 +167,11 @@ def _give_fault_notice(client: GroundClient, sc: Scenario, notice_at: float, end
     if realtime:
         if t < notice_at:
             return False
-        client.param_set("FTC_EFF", float(sc.fault_notice_eff or 0.0))
+        client.param_set("FTC_EFF", eff)
         return True
-    if client.param_get("SIM_HOLD", component=SIM_COMPID) < 0.5:
+    if client.param_get("SIM_HOLD", component=SIM_COMPID) != 1.0:
         return False  # not there yet
-    client.param_set("FTC_EFF", float(sc.fault_notice_eff or 0.0))
+    client.param_set("FTC_EFF", eff)
     client.param_set("SIM_HOLD_AT_S", end_at, component=SIM_COMPID)
     client.param_set("SIM_HOLD", 0.0, component=SIM_COMPID)
     return True
@@ -352,8 +353,10 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                            f"{wall_timeout:.0f} s wall")
                 break
             if notice_at is not None and t >= notice_at - NOTICE_LOOKAHEAD_S:
+                assert sc.fault_notice_eff is not None  # notice_at is None without it
                 try:
-                    if _give_fault_notice(client, sc, notice_at, end_at, opts.realtime, t):
+                    if _give_fault_notice(client, sc.fault_notice_eff, notice_at, end_at,
+                                          opts.realtime, t):
                         say(f"{sc.name}: fault notice FTC_EFF={sc.fault_notice_eff} at "
                             f"t={notice_at:.2f} s")
                         notice_at = None

@@ -81,8 +81,8 @@ class Scenario:
     def fault_notice_at_s(self) -> float | None:
         """Vehicle time of the fault notice: the scheduled fault plus the diagnosis delay
         (None without ``fault_notice_eff`` or a scheduled fault)."""
-        t_fault = self.sim_params.get("SIM_FLT_T_S", -1.0)
-        if self.fault_notice_eff is None or t_fault < 0:
+        t_fault = self.sim_params.get("SIM_FLT_T_S")
+        if self.fault_notice_eff is None or t_fault is None or t_fault < 0:
             return None
         return t_fault + self.fault_notice_delay_s
 

@@ -167,6 +167,11 @@ TARGETS = (
     Target("groundstation/validation.py", None,
            ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py",
             "tests/unit/test_descent_metrics.py")),
+    # The runner's fault notice on the vehicle clock (the hold, the notice, the release).
+    Target("groundstation/scenario.py", ("_give_fault_notice",),
+           ("tests/unit/test_scenario_notice.py",)),
+    Target("groundstation/scenario_config.py", ("Scenario.fault_notice_at_s",),
+           ("tests/unit/test_scenario_notice.py",)),
 )
 
 _SWAP_CMP: dict[type, type] = {
