@@ -42,8 +42,8 @@ def headline(scenario: str) -> tuple[str, str]:
     return RMS, "RMS err m"
 
 
-def _num(x: float) -> str:
-    return f"{x:.3g}"
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"  # a statistic of one run has no sd
 
 
 def _short(text: str, n: int = 90) -> str:

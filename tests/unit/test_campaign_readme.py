@@ -32,6 +32,7 @@ SUMMARY: dict[str, Any] = {
         {"scenario": "payload-drop", "arm": "pid", "runs": 2, "ok": 2, "invalid": 0, "failed": 0},
         {"scenario": "square", "arm": "mpc", "runs": 1, "ok": 0, "invalid": 1, "failed": 0},
         {"scenario": "square", "arm": "pid", "runs": 1, "ok": 0, "invalid": 0, "failed": 1},
+        {"scenario": "square", "arm": "lqr", "runs": 1, "ok": 1, "invalid": 0, "failed": 0},
     ],
     "reasons": [
         {"scenario": "square", "arm": "mpc", "status": "invalid", "reason": "x", "count": 1,
@@ -43,6 +44,7 @@ SUMMARY: dict[str, Any] = {
         _stat("payload-drop", "mpc", "rms_tracking_error_m", 0.1234, 0.01, 0.11, 0.14),
         _stat("payload-drop", "mpc", "payload_overshoot_pct", 2.5, 0.25, 2.1, 2.9),
         _stat("payload-drop", "pid", "payload_overshoot_pct", 6.0, 0.5, 5.5, 6.5, n=2),
+        {**_stat("square", "lqr", "max_tilt_rad", 0.2, 0.0, 0.2, 0.2, n=1), "std": None},
     ],
     "paired": [
         {"scenario": "payload-drop", "a": "mpc", "b": "pid", "metric": "payload_overshoot_pct",
@@ -71,8 +73,9 @@ def test_digest_rows_cells_reasons_and_paired_headline() -> None:
     assert ("| square | mpc | 0/1 | - | max tilt rad | - | take-off not reached / by 12 s (1) |"
             in lines)
     assert "| square | pid | 0/1 | - | max tilt rad | - | configuration failed (1) |" in lines
-    assert "| payload-drop | overshoot % | -3.5 [-4, -3] (2) |" in lines
-    assert "| square | max tilt rad | - |" in lines
+    assert "| square | lqr | 1/1 | - | max tilt rad | 0.2 +- - [0.2, 0.2] |  |" in lines  # n = 1
+    assert "| payload-drop | overshoot % | -3.5 [-4, -3] (2) | - |" in lines  # mpc - pid, - lqr
+    assert "| square | max tilt rad | - | - |" in lines
     assert "9 [8, 10]" not in "\n".join(lines)
 
 
@@ -85,7 +88,7 @@ def test_write_replaces_only_the_marked_block_and_refuses_a_file_without(tmp_pat
     assert proc.returncode == 0, proc.stderr
     text = readme.read_text()
     assert text.startswith("a\n<!-- campaign-demo:start -->\n7 of 8 runs")
-    assert text.endswith("(2) |\n| square | max tilt rad | - |\n<!-- campaign-demo:end -->\nb\n")
+    assert text.endswith("| square | max tilt rad | - | - |\n<!-- campaign-demo:end -->\nb\n")
     assert "old" not in text
     bare = tmp_path / "bare.md"
     bare.write_text("nothing here\n")
