@@ -121,16 +121,32 @@ class Terminated(ScenarioError):
     """The runner got SIGTERM mid-flight (its children were ended first)."""
 
 
+_TERM_MESSAGE = "terminated (SIGTERM): children ended, the recording kept"
+_term_seen: list[int] = []  # the handler's mark: a Terminated swallowed on its way still counts
+
+
 def raise_on_sigterm() -> Any:
     """SIGTERM raises :class:`Terminated` while a flight runs, so the ``finally`` that ends the
-    children runs (Python's default handler would leave them flying). Returns the previous
-    handler, or None off the main thread (where no handler can be set)."""
+    children runs (Python's default handler would leave them flying). The handler also leaves a
+    mark that :func:`raise_if_terminated` turns into the same error: the raise can land inside
+    a decoder's ``except Exception`` (a bad datagram is dropped, not raised) and be lost there,
+    and the flight loop checks the mark on every pump. Returns the previous handler, or None
+    off the main thread (where no handler can be set)."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         return None
+    _term_seen.clear()
 
     def _handler(signum: int, frame: Any) -> None:
-        raise Terminated("terminated (SIGTERM): children ended, the recording kept")
+        _term_seen.append(signum)
+        raise Terminated(_TERM_MESSAGE)
 
     return signal.signal(signal.SIGTERM, _handler)
+
+
+def raise_if_terminated() -> None:
+    """Raise :class:`Terminated` if SIGTERM came since :func:`raise_on_sigterm`, even when the
+    handler's own raise was swallowed by the code it interrupted."""
+    if _term_seen:
+        raise Terminated(_TERM_MESSAGE)

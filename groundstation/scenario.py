@@ -41,7 +41,13 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.client import ClientError, GroundClient
-from groundstation.launch import Children, Terminated, cpu_plan, raise_on_sigterm
+from groundstation.launch import (
+    Children,
+    Terminated,
+    cpu_plan,
+    raise_if_terminated,
+    raise_on_sigterm,
+)
 from groundstation.launch import restore_thread_affinity as _restore_thread_affinity
 from groundstation.launch import set_thread_affinity as _set_thread_affinity
 from groundstation.missions import save_qgc_wpl
@@ -327,6 +333,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         next_dead_check = 0.0
         while True:
             client.pump(0.05)
+            raise_if_terminated()
             t = _vehicle_time_s(client)
             if t >= sc.duration_s:
                 completed = True
