@@ -10,7 +10,7 @@ import collections
 import time
 from typing import Any
 
-from test_gcs_stack import Stack, observer
+from test_gcs_stack import Stack, observer, pump_until
 
 from qball_common.link import mavlink
 
@@ -33,6 +33,11 @@ def test_truth_goes_to_the_project_link_only_and_sim_params_pass_on_both() -> No
                                                                   m.get_type())]))
         proj.wait_heartbeat(10.0)
         stock.wait_heartbeat(10.0)
+        # The autopilot's heartbeats come before the emulator listens (its imports take
+        # longer): a request forwarded then is lost (stop 20's CI run). Ask once the emulator's
+        # truth is on the project link, as a user would once the vehicle is up.
+        pump_until(proj, lambda: seen["proj"][(25, "HIL_STATE_QUATERNION")] > 0, 10.0,
+                   "the emulator's first truth frame on the project link")
         # a broadcast parameter list from the stock station reaches the emulator too
         stock.send(mavlink.MAVLink_param_request_list_message(1, 0))
         end = time.monotonic() + 3.0
@@ -43,7 +48,7 @@ def test_truth_goes_to_the_project_link_only_and_sim_params_pass_on_both() -> No
             assert seen["proj"][(25, kind)] > 20, (kind, seen["proj"])  # 50 Hz of vehicle time
             assert seen["stock"][(25, kind)] == 0, kind
         assert not {k for c, k in seen["stock"] if c == 25} & TRUTH, seen["stock"]
-        assert seen["stock"][(25, "PARAM_VALUE")] > 5  # the emulator's SIM_* parameters
+        assert seen["stock"][(25, "PARAM_VALUE")] > 5, st.logs()  # the emulator's SIM_* ones
         for kind in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "HEARTBEAT"):
             assert seen["stock"][(1, kind)] > 0, kind  # the autopilot's own, unchanged
             assert seen["proj"][(1, kind)] > 0, kind
