@@ -19,7 +19,7 @@ demo: venv
 	$(BIN)/gcs scenario run square
 
 test: venv
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python tools/run_tests.py
 
 # mypy checks what [tool.mypy] files lists in pyproject.toml (the packages, bench, tests).
 lint: venv

@@ -27,6 +27,8 @@ from groundstation.status import TelemetryState, format_status, snapshot
 from qball_common.ids import MODES
 from qball_common.link import UdpLink, free_udp_port, mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 
 @pytest.fixture(scope="module")
 def stack() -> Iterator[tuple[Stack, GroundClient]]:

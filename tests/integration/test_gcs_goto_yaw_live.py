@@ -9,10 +9,13 @@ import subprocess
 import time
 from typing import Any
 
+import pytest
 from test_gcs_stack import ENV, PY, Stack, gcs, observer, pump_until, relax_sim_timeout
 
 from qball_common.ids import MODES, SIM_COMPID
 from qball_common.link import mavlink
+
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 GOAL = (0.3, -0.2, 0.6)  # N, E, alt (m)
 YAW_DEG = 30.0

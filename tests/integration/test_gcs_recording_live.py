@@ -32,6 +32,8 @@ from groundstation.missions import MissionItem
 from groundstation.recorder import McapRecorder
 from qball_common.link import mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 FLIGHT_S = 16.0  # vehicle time
 NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux; Python does not export it

@@ -16,10 +16,13 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from test_onboard_harness import Stack
 
 from qball_common.ids import MODES
 from qball_common.link import mavlink
+
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 ALT_M = 0.8
 SCHED_S = 0.6  # the latest a failsafe text may reach this test after its timeout

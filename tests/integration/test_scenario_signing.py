@@ -35,6 +35,8 @@ from groundstation.scenario import (
 )
 from qball_common.signing import generate_key_file, load_key
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 SHORT_TOML = hover_scenario_toml("signed-hover", land_s=7.0)
 
 

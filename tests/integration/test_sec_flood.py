@@ -34,6 +34,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 _spec = importlib.util.spec_from_file_location(
     "sec_flood", Path(__file__).resolve().parents[2] / "bench" / "flood.py")
 assert _spec is not None and _spec.loader is not None

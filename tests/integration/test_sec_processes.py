@@ -12,6 +12,8 @@ import pytest
 
 from qball_common.link import UdpLink, mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 _spec = importlib.util.spec_from_file_location(
     "sec_fuzz", Path(__file__).resolve().parents[2] / "bench" / "fuzz.py")
 assert _spec is not None and _spec.loader is not None

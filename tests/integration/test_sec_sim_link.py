@@ -9,10 +9,14 @@ from __future__ import annotations
 import socket
 import time
 
+import pytest
+
 from onboard.params import ParamStore
 from onboard.process import OnboardProcess, parse_args
 from qball_common.ids import SIM_COMPID, VEHICLE_SYSID
 from qball_common.link import free_udp_port, mavlink
+
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 
 def _hil_sensor(t_us: int, sysid: int = VEHICLE_SYSID, compid: int = SIM_COMPID,

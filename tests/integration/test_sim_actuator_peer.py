@@ -12,9 +12,12 @@ import re
 import time
 from typing import Any
 
+import pytest
 from test_sim_process import STOP, Client, kill, spawn
 
 from qball_common.link import UdpLink, mavlink
+
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 
 def _stats(proc: Any) -> dict[str, int]:

@@ -19,6 +19,8 @@ import pytest
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from sim_vehicle.sim_params import PARAMS
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 PY = sys.executable
 STOP = [0.6] * 4  # duty 0.06 / 0.1
 

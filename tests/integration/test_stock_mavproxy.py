@@ -19,7 +19,7 @@ from test_gcs_stack import ENV, Stack
 MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) or shutil.which(
     "mavproxy.py")
 
-pytestmark = [pytest.mark.slow,
+pytestmark = [pytest.mark.slow, pytest.mark.realtime,
               pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (test extra)")]
 
 

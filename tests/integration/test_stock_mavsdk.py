@@ -27,7 +27,7 @@ from qball_common.geo import GeoOrigin, geodetic_from_ned, ned_from_geodetic
 
 mavsdk = pytest.importorskip("mavsdk", reason="mavsdk not installed (test extra)")
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 LAB = GeoOrigin(45.4973, -73.579, 50.0)  # ORIGIN_* defaults = the emulator's lab origin
 

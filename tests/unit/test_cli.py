@@ -21,6 +21,8 @@ from groundstation.cli import app  # noqa: E402
 from groundstation.missions import MissionItem, load_qgc_wpl, save_qgc_wpl  # noqa: E402
 from qball_common.link import free_udp_port, mavlink  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 runner = CliRunner()
 
 COMMANDS = [

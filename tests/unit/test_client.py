@@ -22,6 +22,8 @@ from groundstation.client import (  # noqa: E402
 from groundstation.missions import MissionItem  # noqa: E402
 from qball_common.link import UdpLink, free_udp_port, mavlink  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 
 

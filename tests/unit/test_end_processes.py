@@ -7,7 +7,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from groundstation.launch import end_processes
+
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 PY = sys.executable
 _READY_THEN_SLEEP = "import sys, time; print('ready', flush=True); time.sleep(60)"

@@ -12,6 +12,8 @@ from groundstation import logio
 from groundstation.recorder import McapRecorder
 from qball_common.link import mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 
 def _write(path: Path, n: int) -> None:
     with McapRecorder(path, flush_interval_s=0.01, derived=False) as rec:

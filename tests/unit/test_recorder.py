@@ -23,6 +23,8 @@ from groundstation import logio
 from groundstation.recorder import McapRecorder, RecorderError
 from qball_common.link import mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 
 def _rx(msg, sysid: int, compid: int, seq: int):
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)

@@ -14,6 +14,8 @@ from groundstation.recorder import McapRecorder
 from groundstation.replay import ReplayError, replay
 from qball_common.link import UdpLink, free_udp_port, mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 DT_S = 0.02
 
 

@@ -24,6 +24,8 @@ from qball_common.link import free_udp_port, mavlink
 sys.path.insert(0, str(Path(__file__).parent))
 from test_client_fakes import FakeVehicle  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 runner = CliRunner()
 
 

@@ -22,6 +22,8 @@ from groundstation.scene import SceneDeriver, mission_from_wpl, scene_schema_byt
 from groundstation.schemas import FOXGLOVE_SCHEMAS, schema_bytes_for
 from qball_common.link import mavlink
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+
 SCENE = json.loads(scene_schema_bytes())
 T0 = 1_700_000_000_000_000_000
 WPL = ("QGC WPL 110\n0\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-0.8\t1\n"
