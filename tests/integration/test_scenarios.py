@@ -71,16 +71,18 @@ def test_square_mpc_flies_all_four_legs_and_proves_it(tmp_path_factory):
     end = truth[-1][1]
     assert math.dist((end["x"], end["y"], -end["z"]), (0.0, 0.0, 0.8)) < 0.05
     # RMS recomputed here: truth against the target in effect, every sample from the take-off
-    # command to the end
-    t_cmd = next(log for log, d in rows["/mavlink/1/1/STATUSTEXT"]
+    # command to the end, on the vehicle clock (the text says "t=<vehicle s>"; the ground's
+    # receive times of the text and of the truth, from two processes, drift apart under load)
+    t_cmd = next(float(d["text"].rsplit("t=", 1)[1])
+                 for _log, d in rows["/mavlink/1/1/STATUSTEXT"]
                  if d["text"].startswith("takeoff to"))
     targets = [(d["time_boot_ms"], (d["x"], d["y"], d["z"]))
                for _log, d in rows["/mavlink/1/1/POSITION_TARGET_LOCAL_NED"]]
     sq, n, j = 0.0, 0, -1
-    for log, d in truth:
+    for _log, d in truth:
         while j + 1 < len(targets) and targets[j + 1][0] <= d["time_boot_ms"]:
             j += 1
-        if log < t_cmd or j < 0:
+        if d["time_boot_ms"] * 1e-3 < t_cmd or j < 0:
             continue
         sq += math.dist((d["x"], d["y"], d["z"]), targets[j][1]) ** 2
         n += 1
