@@ -7,9 +7,14 @@ import socket
 import time
 
 import numpy as np
+import pytest
 from test_onboard_harness import Stack
 
 from qball_common.link import mavlink
+
+# the GUIDED set-point stream is timed on the wall clock (FS_SP_TMO_S): starved for a second,
+# the autopilot loiters
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 ALT_M = 0.8
 M = mavlink

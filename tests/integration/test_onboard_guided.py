@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from test_onboard_harness import Stack
+
+# the GUIDED set-point stream is timed on the wall clock (FS_SP_TMO_S): starved for a second,
+# the autopilot loiters
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
 ALT_M = 0.8
 # The thesis's square (Fig. 4.7): 1 m side, 10 s per corner.
