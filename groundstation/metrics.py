@@ -6,9 +6,14 @@ independent computation. :func:`compute_metrics` glues the two.
 
 Time axis: vehicle time in s (``time_boot_ms`` / ``time_usec`` of each message; in
 lockstep the emulator's simulation time, which the autopilot also stamps with). Messages
-without a vehicle time (``STATUSTEXT``) get one by interpolating their receive time on the
-(receive time, vehicle time) pairs of the truth ``LOCAL_POSITION_NED``; emulator events that
-say ``t=...`` use that time. Altitude is ``-z_ned``.
+without a vehicle time (``STATUSTEXT``, ``MISSION_ITEM_REACHED``) get one in this order: the
+``t=...`` the text says (the emulator's events, the autopilot's take-off); else the vehicle
+time of the sender's last stamped message before it in the file (the autopilot sends a tick's
+``SERVO_OUTPUT_RAW`` before its texts, the emulator its truth before its texts: one link, in
+order); else, before any, its receive time interpolated on the (receive time, vehicle time)
+pairs of the truth ``LOCAL_POSITION_NED``. Receive times alone misplace events on a loaded
+machine: a ground that reads late stamps seconds of vehicle time with one receive time (an
+envelope flight's "mission complete" at ~100 s read as 150 s). Altitude is ``-z_ned``.
 
 Definitions (all in the module so the scenario runner, the report and the README agree).
 Every metric uses **every sample** of its window; nothing is dropped for being bad. A sample is
@@ -173,8 +178,10 @@ def flight_from_messages(
     armed_now: bool | None = None  # None until the first heartbeat
     qp, tick = [], []
     cnt_t, ctl, sat, outer, soft = [], [], [], [], []
-    reached_log: list[tuple[int, int]] = []
-    raw_events: list[tuple[int, str, str]] = []
+    reached_log: list[tuple[int, int, float | None]] = []
+    raw_events: list[tuple[int, str, str, float | None]] = []
+    ap_t: float | None = None  # the vehicle time of the autopilot's last stamped message
+    truth_last: float | None = None  # and of the emulator's last truth sample
     n_mav = 0
     for topic, log_ns, _seq, d in messages:
         if not topic.startswith("/mavlink/"):
@@ -184,26 +191,31 @@ def flight_from_messages(
         src = (int(parts[2]), int(parts[3]))
         name = parts[4]
         if name == "LOCAL_POSITION_NED" and src == TRUTH:
-            truth_t.append(d["time_boot_ms"] / 1e3)
+            truth_last = d["time_boot_ms"] / 1e3
+            truth_t.append(truth_last)
             truth_p.append((_f(d["x"]), _f(d["y"]), _f(d["z"])))
             truth_log.append(log_ns)
         elif name == "POSITION_TARGET_LOCAL_NED" and src == AUTOPILOT:
             mask = int(d["type_mask"])
             p = [_f(d[k]) for k in ("x", "y", "z")]
             p = [math.nan if mask & (1 << i) else v for i, v in enumerate(p)]
-            ref_t.append(d["time_boot_ms"] / 1e3)
+            ap_t = d["time_boot_ms"] / 1e3
+            ref_t.append(ap_t)
             ref_p.append(p)
         elif name == "ATTITUDE" and src == TRUTH:
             att_t.append(d["time_boot_ms"] / 1e3)
             roll.append(_f(d["roll"]))
             pitch.append(_f(d["pitch"]))
         elif name == "SERVO_OUTPUT_RAW" and src == AUTOPILOT:
-            pwm_t.append(d["time_usec"] / 1e6)
+            ap_t = d["time_usec"] / 1e6
+            pwm_t.append(ap_t)
             pwm.append([d[f"servo{i}_raw"] / US_PER_DUTY for i in range(1, 5)])
             pwm_hb.append(armed_now)
         elif name == "HEARTBEAT" and src == AUTOPILOT:
             armed_now = bool(int(d["base_mode"]) & ARMED_FLAG)
         elif name == "NAMED_VALUE_FLOAT" and src == AUTOPILOT and len(parts) > 5:
+            if "time_boot_ms" in d:
+                ap_t = d["time_boot_ms"] / 1e3
             if parts[5] == "QP_US":
                 qp.append(_f(d["value"]))
             elif parts[5] == "TICK_US":
@@ -218,22 +230,25 @@ def flight_from_messages(
             elif parts[5] == "SOFT_N":
                 soft.append(_f(d["value"]))
         elif name == "MISSION_ITEM_REACHED" and src == AUTOPILOT:
-            reached_log.append((log_ns, int(d["seq"])))
+            reached_log.append((log_ns, int(d["seq"]), ap_t))
         elif name == "STATUSTEXT":
-            raw_events.append((log_ns, f"{src[0]}/{src[1]}", str(d["text"])))
+            anchor = ap_t if src == AUTOPILOT else truth_last if src == TRUTH else None
+            raw_events.append((log_ns, f"{src[0]}/{src[1]}", str(d["text"]), anchor))
     tl = np.asarray(truth_log, dtype=float)
     tt = np.asarray(truth_t, dtype=float)
 
-    def vehicle_time(log_ns: float) -> float:
+    def vehicle_time(log_ns: float, anchor: float | None = None) -> float:
+        if anchor is not None:  # the sender's last stamped message before it: its tick
+            return anchor
         if len(tl) == 0:
             return math.nan
         return float(np.interp(log_ns, tl, tt))
 
     events = []
-    for log_ns, src_s, text in raw_events:
+    for log_ns, src_s, text, anchor in raw_events:
         # an event that carries its vehicle time (the emulator's, the autopilot's take-off)
         m = _T_RE.search(text) if text.startswith("SIM: ") or src_s == "1/1" else None
-        t = float(m.group(1)) if m else vehicle_time(log_ns)
+        t = float(m.group(1)) if m else vehicle_time(log_ns, anchor)
         events.append((t, src_s, text))
     n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first
     n_out = min(len(outer), len(soft), len(cnt_t))  # OUT_N, SOFT_N: same message group
@@ -261,7 +276,7 @@ def flight_from_messages(
         tick_us=_arr(tick),
         events=tuple(events),
         messages_recorded=n_mav,
-        reached=tuple((vehicle_time(ns), seq) for ns, seq in reached_log),
+        reached=tuple((vehicle_time(ns, anchor), seq) for ns, seq, anchor in reached_log),
         counters_t_s=_arr(cnt_t[:n_cnt]),
         ctl_n=_arr(ctl[:n_cnt]),
         sat_n=_arr(sat[:n_cnt]),

@@ -1,4 +1,4 @@
-"""The whole suite as two pytest sessions at once (``make test``): wall-clock tests and the rest.
+"""The suite as two pytest sessions at once (``make test-split``): wall-clock tests and the rest.
 
     python tools/run_tests.py [PYTEST ARGS...]
 

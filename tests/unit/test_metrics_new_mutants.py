@@ -80,8 +80,38 @@ def test_the_autopilots_and_the_emulators_sim_texts_carry_their_time_others_do_n
         _row("/mavlink/1/25/STATUSTEXT", 1.5, text="lockstep t=9.00"),  # not "SIM: "
         _row("/mavlink/255/190/STATUSTEXT", 1.5, text="ground t=4"),
     ]
+    # the emulator's text without "SIM: " takes the vehicle time of its last truth sample
+    # before it in the file; the ground's own, its receive time on the truth's
     assert [(t, src) for t, src, _ in flight_from_messages(rows).events] == [
-        (2.0, "1/1"), (15.0, "1/25"), (15.0, "255/190")]
+        (2.0, "1/1"), (20.0, "1/25"), (15.0, "255/190")]
+
+
+def test_a_text_without_t_takes_its_senders_last_stamped_tick_not_a_late_receive_time() -> None:
+    """A ground that reads late stamps seconds of vehicle time with one receive time (stop 20's
+    CI: an envelope flight's "mission complete" at ~100 s read as 150 s). The autopilot's text
+    and MISSION_ITEM_REACHED take the time of its SERVO_OUTPUT_RAW / set-point / named value
+    sent before them; the emulator's, its last truth sample."""
+    late = 9.0  # everything below read in one batch at this receive time
+    rows = [
+        _truth(1.0, 10_000), _truth(2.0, 20_000),  # read in time
+        _truth(late, 95_000),
+        _row("/mavlink/1/1/SERVO_OUTPUT_RAW", late, time_usec=99_990_000,
+             **{f"servo{i}_raw": 1700 for i in range(1, 5)}),
+        _row("/mavlink/1/1/MISSION_ITEM_REACHED", late, seq=4),
+        _row("/mavlink/1/1/STATUSTEXT", late, text="mission complete"),
+        _row("/mavlink/1/1/POSITION_TARGET_LOCAL_NED", late, time_boot_ms=120_000, type_mask=0,
+             x=0.0, y=0.0, z=-0.8),
+        _row("/mavlink/1/1/STATUSTEXT", late, text="mode LOITER"),
+        _named("CTL_N", late, 1.0, time_boot_ms=130_000),
+        _row("/mavlink/1/1/STATUSTEXT", late, text="landed"),
+        _truth(late, 150_000),
+        _row("/mavlink/1/25/STATUSTEXT", late, text="lockstep held"),
+    ]
+    fa = flight_from_messages(rows)
+    assert [(t, text) for t, _src, text in fa.events] == [
+        (99.99, "mission complete"), (120.0, "mode LOITER"), (130.0, "landed"),
+        (150.0, "lockstep held")]
+    assert fa.reached == ((99.99, 4),)
 
 
 # -- takeoff_command_s -----------------------------------------------------------------------------
