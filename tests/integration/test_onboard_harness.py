@@ -32,6 +32,11 @@ from qball_common.link import UdpLink, free_udp_port, mavlink
 
 PY = sys.executable
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+# The autopilot disarms when the emulator's frames stop for FS_SIM_TMO_S (0.5 s of wall time).
+# A lockstep emulator starved that long on a loaded 2-core machine (make test-split runs these
+# tests at low priority beside real-time ones) disarmed a take-off test; the harness gives it
+# the slack test_gcs_stack gives (SIM_TIMEOUT_S), unless a test sets its own.
+SIM_TIMEOUT_S = 3.0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -64,7 +69,8 @@ class Stack:
 
     def __init__(self, params: dict[str, float] | None = None, payload_kg: float = 0.0,
                  seed: int = 1) -> None:
-        self.params = {"MDL_PAYLOAD_KG": payload_kg, **(params or {})}
+        self.params = {"MDL_PAYLOAD_KG": payload_kg, "FS_SIM_TMO_S": SIM_TIMEOUT_S,
+                       **(params or {})}
         self.payload_kg = payload_kg
         self.seed = seed
         self.sim_port = free_udp_port()
