@@ -25,6 +25,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from test_gcs_stack import SIM_TIMEOUT_S
+
 from groundstation.client import GroundClient
 from groundstation.launch import end_processes
 from qball_common.ids import MODE_NAMES, MODES, SIM_COMPID
@@ -32,11 +34,6 @@ from qball_common.link import UdpLink, free_udp_port, mavlink
 
 PY = sys.executable
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-# The autopilot disarms when the emulator's frames stop for FS_SIM_TMO_S (0.5 s of wall time).
-# A lockstep emulator starved that long on a loaded 2-core machine (make test-split runs these
-# tests at low priority beside real-time ones) disarmed a take-off test; the harness gives it
-# the slack test_gcs_stack gives (SIM_TIMEOUT_S), unless a test sets its own.
-SIM_TIMEOUT_S = 3.0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -69,6 +66,8 @@ class Stack:
 
     def __init__(self, params: dict[str, float] | None = None, payload_kg: float = 0.0,
                  seed: int = 1) -> None:
+        # FS_SIM_TMO_S: the slack test_gcs_stack gives a starved lockstep emulator (at the
+        # default 0.5 s of wall time a loaded machine disarmed a take-off test)
         self.params = {"MDL_PAYLOAD_KG": payload_kg, "FS_SIM_TMO_S": SIM_TIMEOUT_S,
                        **(params or {})}
         self.payload_kg = payload_kg
