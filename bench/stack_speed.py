@@ -29,6 +29,11 @@ loop itself and the stages' tails. The wrappers cost about a microsecond a call,
 of a ``--budget`` run are lower; with ``--baseline`` both trees run the same wrappers.
 ``--no-pin`` lets the kernel place the processes (the runner's ``--no-pin-cpus``).
 
+Each run also flies the scenario in one process (``bench/inprocess.py``: the same physics and
+autopilot, no sockets, checked against the scenario's ``[expect]``) after the stack's flights,
+and the table ends with the stack's flight-alone speed as a share of it (``--no-inprocess``
+skips it).
+
 Run: ``.venv/bin/python bench/stack_speed.py [--runs 3] [--baseline HEAD~3] [--scenario square]
 [--budget DIR]``
 """
@@ -341,6 +346,19 @@ def _budget_table(dirs: dict[str, list[Path]]) -> None:
         print(f"{label:58s}" + "".join(cells))
 
 
+def _run_inprocess(scenario: str) -> dict[str, Any]:
+    """``bench/inprocess.py``'s flight of ``scenario`` (this tree), in a process of its own."""
+    argv = [sys.executable, str(ROOT / "bench" / "inprocess.py"), "--scenario", scenario]
+    out = subprocess.run(argv, cwd=str(ROOT), capture_output=True, text=True, timeout=300)
+    lines = out.stdout.strip().splitlines()
+    if not lines:
+        raise RuntimeError(f"bench/inprocess.py failed:\n{out.stderr[-2000:]}")
+    r: dict[str, Any] = json.loads(lines[-1])
+    if not r["valid"]:  # a flight that did not fly its scenario is no reference
+        raise RuntimeError(f"the in-process {scenario} flight is not valid: {r['reason']}")
+    return r
+
+
 def _median(runs: list[dict[str, Any]], key: str, sub: str | None = None) -> float:
     vals = [r[key][sub] if sub else r[key] for r in runs]
     return float(statistics.median(vals))
@@ -365,6 +383,8 @@ def main() -> None:
                          "per-frame CPU budget; the stage timings go to DIR")
     ap.add_argument("--no-pin", action="store_true",
                     help="let the kernel place the processes (the runner's --no-pin-cpus)")
+    ap.add_argument("--no-inprocess", action="store_true",
+                    help="skip the in-process reference flight (bench/inprocess.py)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -381,6 +401,7 @@ def main() -> None:
     elif args.baseline_dir is not None:
         trees = {"baseline dir": Path(args.baseline_dir).resolve(), **trees}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
+    inproc: list[dict[str, Any]] = []
     budget_dirs: dict[str, list[Path]] = {k: [] for k in trees}
     for i in range(args.runs):
         for j, (name, tree) in enumerate(trees.items()):
@@ -392,6 +413,8 @@ def main() -> None:
             runs[name].append(_run_tree(tree, args.scenario,
                                         budget_dir=None if bdir is None else str(bdir),
                                         no_pin=args.no_pin))
+        if not args.no_inprocess:
+            inproc.append(_run_inprocess(args.scenario))
     names = list(trees)
     rows = [("speed_x_realtime (median)", "speed_x", None, "{:.2f}"),
             ("wall time, s", "wall_s", None, "{:.2f}"),
@@ -419,6 +442,15 @@ def main() -> None:
     if args.budget is not None:
         print("(stage wrappers on: the speeds above are slower than without --budget)")
         _budget_table(budget_dirs)
+    if inproc:
+        ip_x = statistics.median(r["x_realtime"] for r in inproc)
+        stack_x = _median(runs["this tree"], "flight_x")
+        print("in process, the same flight (physics + autopilot, no sockets, "
+              "bench/inprocess.py), x real time per run -> "
+              + " ".join(f"{r['x_realtime']:.1f}" for r in inproc))
+        print(f"  median {ip_x:.1f}x, CPU {statistics.median(r['cpu_s'] for r in inproc):.2f} s, "
+              f"rms tracking error {statistics.median(r['rms_m'] for r in inproc):.4f} m; this "
+              f"tree's stack, flight alone: {stack_x:.1f}x = {stack_x / ip_x:.2f} of in process")
     best = _median(runs["this tree"], "speed_x")
     print(f"target >= 30x real time (issue 13): {'PASS' if best >= 30 else 'FAIL'} "
           f"({best:.1f}x)")
