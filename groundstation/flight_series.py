@@ -6,10 +6,15 @@ set-points, the outer-loop commands (``U_NOR``/``U_EAS`` = sin of the tilt comma
 = Lift), loop timing, battery, flight modes. :func:`load_series` reads both from the same pass
 over the file (the metrics' arrays are built from the same rows, by the same function).
 
-Time axis: vehicle time in s, as in the metrics. Messages without a vehicle time
-(``HEARTBEAT``, ``BATTERY_STATUS``) get one by interpolating their receive time on the
-(receive time, vehicle time) pairs of the truth ``LOCAL_POSITION_NED`` (the estimate's when
-the log holds no truth). NED frame, m; altitude is ``-z``.
+Time axis: vehicle time in s, as in the metrics. Messages without a vehicle time take that of
+the tick that sent them, found in the file's order among the autopilot's stamped messages (its
+estimate, set-point, duties or a named value): ``BATTERY_STATUS``, as the metrics' untimed
+texts, the last one before it; ``HEARTBEAT``, which a tick sends before its telemetry, the
+first one after it (the last one before it at the end of a log). So a ground that read a second
+of flight late still places a mode change at its tick. Only with neither does one get its time by
+interpolating its receive time on the (receive time, vehicle time) pairs of the truth
+``LOCAL_POSITION_NED`` (the estimate's when the log holds no truth). NED frame, m; altitude is
+``-z``.
 """
 
 from __future__ import annotations
@@ -119,9 +124,22 @@ class _Collector:
         self.rows: dict[str, list[tuple[float, list[float]]]] = {
             k: [] for k in ("truth_pos", "est_pos", "truth_att", "est_att", "target", "duty")}
         self.named: dict[str, list[tuple[float, list[float]]]] = {}
-        self.untimed: dict[str, list[tuple[int, list[float]]]] = {"battery": [], "hb": []}
+        # (receive time, the autopilot's last stamped vehicle time or None, values)
+        self.untimed: dict[str, list[tuple[int, float | None, list[float]]]] = {
+            "battery": [], "hb": []}
         self.clock: dict[str, tuple[list[int], list[float]]] = {"25": ([], []), "1": ([], [])}
         self.last_log_ns: int | None = None
+        self.ap_t: float | None = None  # vehicle time of the autopilot's last stamped message
+        self._hb_waiting: list[int] = []  # heartbeats with no stamped message after them yet
+
+    def _stamp(self, t_s: float) -> None:
+        """A stamped autopilot message at ``t_s``: the anchor of what follows, and of the
+        heartbeats waiting for it (a tick sends its heartbeat before its telemetry)."""
+        self.ap_t = t_s
+        hb = self.untimed["hb"]
+        for i in self._hb_waiting:
+            hb[i] = (hb[i][0], t_s, hb[i][2])
+        self._hb_waiting.clear()
 
     def tap(self, rows: Iterator[tuple[str, int, int, dict[str, Any]]]
             ) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
@@ -135,6 +153,8 @@ class _Collector:
         if len(parts) < 5 or parts[2] != "1":
             return
         comp, name = parts[3], parts[4]
+        if comp == "1" and "time_boot_ms" in d:
+            self._stamp(d["time_boot_ms"] / 1e3)
         if name == "LOCAL_POSITION_NED" and comp in ("1", "25"):
             t = d["time_boot_ms"] / 1e3
             self.clock[comp][0].append(log_ns)
@@ -157,28 +177,36 @@ class _Collector:
         elif name == "SERVO_OUTPUT_RAW":
             from qball_common.constants import US_PER_DUTY
 
+            self._stamp(d["time_usec"] / 1e6)
             self.rows["duty"].append((d["time_usec"] / 1e6,
                                       [d[f"servo{i}_raw"] / US_PER_DUTY for i in range(1, 5)]))
         elif name == "NAMED_VALUE_FLOAT" and len(parts) > 5:
             self.named.setdefault(parts[5], []).append((d["time_boot_ms"] / 1e3,
                                                         [_f(d["value"])]))
-        elif name == "HEARTBEAT":
-            self.untimed["hb"].append((log_ns, [float(d["custom_mode"]),
-                                                float(int(d["base_mode"]) & ARMED_FLAG)]))
+        elif name == "HEARTBEAT":  # its tick's telemetry comes next: anchored by _stamp
+            self._hb_waiting.append(len(self.untimed["hb"]))
+            self.untimed["hb"].append((log_ns, self.ap_t, [
+                float(d["custom_mode"]), float(int(d["base_mode"]) & ARMED_FLAG)]))
         elif name == "BATTERY_STATUS":
             cells = [v for v in d["voltages"] if v != UINT16_UNKNOWN]
             volt = sum(cells) / 1000.0 if cells else math.nan
             cur = d["current_battery"] / 100.0 if d["current_battery"] >= 0 else math.nan
             rem = float(d["battery_remaining"]) if d["battery_remaining"] >= 0 else math.nan
-            self.untimed["battery"].append((log_ns, [volt, cur, rem]))
+            self.untimed["battery"].append((log_ns, self.ap_t, [volt, cur, rem]))
 
-    def vehicle_time(self, log_ns: list[int]) -> F:
-        """Vehicle time of receive times, on the truth's clock pairs (else the estimate's)."""
+    def vehicle_time(self, rows: list[tuple[int, float | None, list[float]]]) -> F:
+        """Vehicle time of untimed rows: the anchor (the autopilot's last stamped message before
+        the row) where there is one, else the receive time on the truth's clock pairs (else the
+        estimate's); NaN with neither."""
         ln, tt = self.clock["25"] if self.clock["25"][0] else self.clock["1"]
-        if not ln:
-            return np.full(len(log_ns), np.nan)
-        return np.interp(np.asarray(log_ns, dtype=float), np.asarray(ln, dtype=float),
-                         np.asarray(tt, dtype=float))
+        out = np.full(len(rows), np.nan)
+        if ln:
+            out[:] = np.interp(np.asarray([r[0] for r in rows], dtype=float),
+                               np.asarray(ln, dtype=float), np.asarray(tt, dtype=float))
+        for i, (_ns, anchor, _vals) in enumerate(rows):
+            if anchor is not None:
+                out[i] = anchor
+        return out
 
 
 def _track(rows: list[tuple[float, list[float]]], k: int) -> Track:
@@ -206,13 +234,12 @@ def load_series(path: str | Path) -> FlightSeries:
               for k, rows in col.rows.items()}
     named = {n: _track(rows, 1) for n, rows in col.named.items()}
     batt = col.untimed["battery"]
-    battery = (Track(col.vehicle_time([r[0] for r in batt]),
-                     np.asarray([r[1] for r in batt], dtype=float))
+    battery = (Track(col.vehicle_time(batt), np.asarray([r[2] for r in batt], dtype=float))
                if batt else Track.empty(3))
     ends = [float(tr.t_s.max()) for tr in tracks.values() if len(tr)]
     t_end = max(ends) if ends else math.nan
     hb = col.untimed["hb"]
-    modes = _mode_spans(col.vehicle_time([r[0] for r in hb]), [r[1] for r in hb], t_end)
+    modes = _mode_spans(col.vehicle_time(hb), [r[2] for r in hb], t_end)
     return FlightSeries(
         truth_pos=tracks["truth_pos"], est_pos=tracks["est_pos"],
         truth_att=tracks["truth_att"], est_att=tracks["est_att"], target=tracks["target"],
