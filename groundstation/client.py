@@ -60,6 +60,7 @@ __all__ = [
     "MissionDownloadTransaction",
     "MissionError",
     "MissionUploadTransaction",
+    "POLL_DATAGRAMS",
     "ParamEntry",
     "ParamError",
     "ParamListTransaction",
@@ -75,6 +76,9 @@ __all__ = [
 ]
 
 Listener = Callable[[Any, int], object]
+# datagrams read per poll (about 10 messages each from the autopilot, ~30 us each: tens of ms
+# of CPU); the link's own cap, 10 000, is a whole lockstep flight
+POLL_DATAGRAMS = 256
 
 
 @dataclasses.dataclass(slots=True)
@@ -207,7 +211,13 @@ class GroundClient:
         return msgs
 
     def poll(self) -> list[Any]:
-        """Every message waiting on the link (non-blocking), as :meth:`UdpLink.poll` gives them.
+        """The messages of the next :data:`POLL_DATAGRAMS` datagrams waiting on the link
+        (non-blocking), as :meth:`UdpLink.poll` gives them.
+
+        At most that many a call, so :meth:`pump` runs its periodic tasks (the ground heartbeat)
+        between batches however far behind it reads: a ground starved of CPU that drained a
+        whole flight's backlog in one call went quiet for longer than the autopilot's
+        ground-link failsafe.
 
         With the fast decoder, a datagram from the current peer on an unsigned link is split
         and decoded by :class:`FrameDecoder`; everything else goes to the link's parser, which
@@ -215,10 +225,10 @@ class GroundClient:
         """
         link, dec = self.link, self.decoder
         if dec is None or link.signing is not None:
-            return link.poll()
+            return link.poll(POLL_DATAGRAMS)
         out: list[Any] = []
         stats = link.stats
-        for data in link.recv_datagrams():
+        for data in link.recv_datagrams(POLL_DATAGRAMS):
             msgs = dec.decode(data) if link.last_rx_addr == link.peer else None
             if msgs is None:
                 out.extend(link.decode(data))
