@@ -18,8 +18,8 @@ from groundstation.scenario_config import ScenarioError
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
 
-__all__ = ["Children", "Terminated", "cpu_plan", "end_processes", "raise_on_sigterm",
-           "restore_thread_affinity", "set_thread_affinity"]
+__all__ = ["SINGLE_THREAD_ENV", "Children", "Terminated", "child_env", "cpu_plan",
+           "end_processes", "raise_on_sigterm", "restore_thread_affinity", "set_thread_affinity"]
 
 
 def end_processes(procs: Iterable[subprocess.Popen[bytes]], grace_s: float = 3.0) -> None:
@@ -77,6 +77,21 @@ def restore_thread_affinity(before: dict[int, set[int]]) -> None:
             continue
 
 
+# One BLAS thread per process unless the user set their own: a flight's emulator and autopilot
+# share one core (the runner's plan), so OpenBLAS's pool (one thread per core, spun up at numpy
+# import: ~0.08 s of CPU a process here) only competes with them; one thread also keeps a
+# flight's floating point independent of the machine's core count.
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """``base`` (default ``os.environ``) with :data:`SINGLE_THREAD_ENV` where it sets nothing."""
+    env = dict(os.environ if base is None else base)
+    for k, v in SINGLE_THREAD_ENV.items():
+        env.setdefault(k, v)
+    return env
+
+
 class Children:
     """The two child processes; ended in ``close()`` whatever happened."""
 
@@ -103,6 +118,7 @@ class Children:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
+                env=child_env(),
             )
 
     def dead(self) -> str | None:

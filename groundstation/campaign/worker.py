@@ -37,7 +37,7 @@ from typing import Any
 from groundstation.campaign.flight import json_safe
 from groundstation.campaign.params import is_sim_param
 from groundstation.campaign.tomlw import dumps
-from groundstation.launch import end_processes
+from groundstation.launch import child_env, end_processes
 from groundstation.scenario import METRIC_KEYS, scenario_dir
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "qball-campaign-cpus"
@@ -222,7 +222,8 @@ def fly_in_process(request: dict[str, Any], scratch: Path,
     with open(log_path, "wb") as log:
         p = subprocess.Popen(
             [sys.executable, "-m", "groundstation.campaign.flight", str(req_path),
-             str(out_path)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+             str(out_path)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            env=child_env())
     hung = False
     try:
         p.wait(timeout=guard_s)
