@@ -36,7 +36,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -47,7 +47,8 @@ from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import wire_values
 
-__all__ = ["FastWriter", "McapRecorder", "RecorderError", "install_signal_handlers", "wire_json"]
+__all__ = ["FastWriter", "McapRecorder", "MemoryRecorder", "RecorderError",
+           "install_signal_handlers", "message_json", "message_topic", "wire_json"]
 
 _NAMED = ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT")
 _HORIZON_NAMES = ("HZN_N", "HZN_E", "HZN_A")
@@ -82,6 +83,92 @@ def _stringify(meta: dict[str, Any], name: str) -> dict[str, str]:
     return {
         str(k): v if isinstance(v, str) else json.dumps(v, default=str) for k, v in meta.items()
     }
+
+
+def message_topic(msg: Any) -> tuple[tuple[Any, ...], str, str]:
+    """(channel key, topic, message name) of one MAVLink message, as the recorder files it."""
+    name = msg.get_type()
+    sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+    if name in _NAMED:
+        vname = str(msg.name)
+        return (sysid, compid, name, vname), f"/mavlink/{sysid}/{compid}/{name}/{vname}", name
+    return (sysid, compid, name), f"/mavlink/{sysid}/{compid}/{name}", name
+
+
+def message_json(msg: Any, fast: bool = True) -> bytes:
+    """The JSON the recorder writes for one MAVLink message (raises for what it cannot record:
+    BAD_DATA, UNKNOWN_nnn, not a MAVLink message)."""
+    wire = wire_values(msg) if fast else None
+    data = None if wire is None else wire_json(msg.get_msgId(), wire)
+    return message_to_json(msg) if data is None else data
+
+
+def _recordable(msg: Any) -> bool:
+    """What :meth:`McapRecorder.record` would write rather than count as unrecorded (the
+    decoder's BAD_DATA and UNKNOWN_nnn), without encoding it."""
+    try:
+        name = msg.get_type()
+    except AttributeError:
+        return False
+    return name != "BAD_DATA" and not name.startswith("UNKNOWN_")
+
+
+class MemoryRecorder:
+    """The ``/mavlink/`` rows of the topics ``where`` selects, kept in memory as
+    :class:`McapRecorder` writes them (the same topic, sequence, receive time and JSON bytes,
+    decoded by the same ``json.loads`` as a reader of the file): a flight's metrics without
+    writing its MCAP (``gcs scenario run --no-record``, campaign runs without ``--keep-logs``).
+
+    ``mavlink_count`` counts every message the MCAP would hold on a ``/mavlink/`` channel,
+    selected or not (``messages_recorded``). Same lifecycle as :class:`McapRecorder`; no
+    thread: :meth:`record` encodes a selected message at once, on the caller's thread.
+    """
+
+    def __init__(self, where: Callable[[str], bool]) -> None:
+        self._where = where
+        self._wanted: dict[tuple[Any, ...], str | None] = {}  # key -> topic if selected
+        self._rows: list[tuple[str, int, int, bytes]] = []
+        self.mavlink_count = 0
+        self.unrecorded = 0
+        self.dropped = 0  # the recorder's counters, for the same checks
+        self._started = self._finished = False
+
+    def start(self) -> MemoryRecorder:
+        if self._started:
+            raise RecorderError("recorder already started")
+        self._started = True
+        return self
+
+    def finish(self) -> None:
+        self._finished = True
+
+    def record(self, msg: Any, log_time_ns: int | None = None) -> bool:
+        if not self._started or self._finished:
+            self.dropped += 1
+            return False
+        if not _recordable(msg):
+            self.unrecorded += 1
+            return True
+        try:
+            key, topic, _name = message_topic(msg)
+            wanted = self._wanted.get(key, "")
+            if wanted == "":
+                wanted = self._wanted[key] = topic if self._where(topic) else None
+            data = message_json(msg) if wanted is not None else b""
+        except (SchemaError, AttributeError, TypeError, ValueError):
+            self.unrecorded += 1
+            return True
+        self.mavlink_count += 1
+        if wanted is not None:
+            t_ns = time.time_ns() if log_time_ns is None else log_time_ns
+            self._rows.append((wanted, t_ns, msg.get_seq(), data))
+        return True
+
+    def rows(self) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
+        """``(topic, log_time_ns, sequence, fields)`` in arrival order, as
+        :func:`groundstation.logio.read_messages` gives a file's."""
+        for topic, t_ns, seq, data in self._rows:
+            yield topic, t_ns, seq, json.loads(data)
 
 
 class McapRecorder:
@@ -322,22 +409,12 @@ class McapRecorder:
 
     def _write(self, msg: Any, t_ns: int) -> None:
         try:
-            name = msg.get_type()
-            sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-            wire = wire_values(msg) if self.fast else None
-            data = None if wire is None else wire_json(msg.get_msgId(), wire)
-            if data is None:
-                data = message_to_json(msg)
+            data = message_json(msg, self.fast)
+            key, topic, name = message_topic(msg)
         except (SchemaError, AttributeError, TypeError, ValueError):
             self.unrecorded += 1  # BAD_DATA, UNKNOWN_nnn or not a MAVLink message
             return
-        if name in _NAMED:
-            vname = str(msg.name)
-            key: tuple[Any, ...] = (sysid, compid, name, vname)
-            topic = f"/mavlink/{sysid}/{compid}/{name}/{vname}"
-        else:
-            key = (sysid, compid, name)
-            topic = f"/mavlink/{sysid}/{compid}/{name}"
+        sysid, compid = key[0], key[1]
         cid = self._channels.get(key)
         if cid is None:
             cid = self._channel(key, topic, f"mavlink.{name}", schema_bytes_for(name))

@@ -154,6 +154,8 @@ class RunOptions:
     signing_key: str | Path | None = None  # MAVLink 2 key file (mode 0600) for onboard + runner
     pin_cpus: bool = True  # lockstep: sim-vehicle + onboard on one core, the ground on the rest
     live_port: int | None = None  # serve the recording to Foxglove on this port (0 = any free)
+    # False: no MCAP; the metrics from the same rows kept in memory (recorder.MemoryRecorder)
+    record: bool = True
 
 
 def _vehicle_time_s(client: GroundClient) -> float:
@@ -195,10 +197,13 @@ def selection_params(controller: str, solver: str) -> dict[str, int]:
 def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     """Fly one scenario; return the metrics dict (``METRIC_KEYS``). Raises ScenarioError on failure
     (after ending the children and keeping what was recorded)."""
-    from groundstation.metrics import compute_metrics
-    from groundstation.recorder import McapRecorder
+    from groundstation.metrics import compute_metrics, wanted_topic
+    from groundstation.recorder import McapRecorder, MemoryRecorder
 
     opts = opts or RunOptions()
+    if not opts.record and (opts.report or opts.live_port is not None):
+        raise ScenarioError("a flight that is not recorded has no report and no live view "
+                            "(they read the recording)")
     if opts.controller not in CONTROLLERS:
         raise ScenarioError(f"controller {opts.controller!r}: one of {', '.join(CONTROLLERS)}")
     if opts.solver not in SOLVERS:
@@ -275,8 +280,10 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     from groundstation.live import recorder_extras  # scene channels; live view if asked
 
     extras = recorder_extras(metadata["mission"]["qgc_wpl"], opts.live_port, opts.progress)
-    recorder = McapRecorder(mcap_path, metadata=metadata, derivers=extras.derivers,
-                            taps=extras.taps)
+    memory = None if opts.record else MemoryRecorder(wanted_topic)
+    recorder = memory or McapRecorder(mcap_path, metadata=metadata, derivers=extras.derivers,
+                                      taps=extras.taps)
+    log_note = f"log: {mcap_path}" if memory is None else "not recorded"
     link = UdpLink(f"udpin:127.0.0.1:{gcs_port}", 255, 190, signing=signing)
     wall0 = time.monotonic()
     failure: str | None = None
@@ -379,9 +386,13 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         _restore_thread_affinity(affinity_before)
         if term_before is not None:
             signal.signal(signal.SIGTERM, term_before)
-    from groundstation.metrics import load_flight
+    from groundstation.metrics import flight_from_messages, load_flight
 
-    arrays = load_flight(mcap_path)
+    if memory is None:
+        arrays = load_flight(mcap_path)
+    else:  # the rows the file would hold, read as load_flight reads them
+        arrays = dataclasses.replace(flight_from_messages(memory.rows()),
+                                     messages_recorded=memory.mavlink_count)
     metrics = compute_metrics(
         mcap_path,
         arrays=arrays,
@@ -410,7 +421,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "mission_completed": mission_done,
             "wall_time_s": wall_s,
             "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
-            "mcap_path": str(mcap_path),
+            "mcap_path": None if memory is not None else str(mcap_path),
         }
     )
     if opts.report:
@@ -419,14 +430,14 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         write_report(mcap_path, out_dir / base, metrics=result)
     if failure is not None:
         raise FlightFailed(
-            f"{sc.name} with {opts.controller}: {failure} (log: {mcap_path}, "
+            f"{sc.name} with {opts.controller}: {failure} ({log_note}, "
             f"children logs: {work})",
             result,
         )
     if reasons:
         raise FlightInvalid(
             f"{sc.name} with {opts.controller}: invalid, because " + "; ".join(reasons)
-            + f" (log: {mcap_path})",
+            + f" ({log_note})",
             result,
         )
     return result

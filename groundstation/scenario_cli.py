@@ -90,6 +90,9 @@ def scenario_run(
         Path | None, typer.Option("--metrics-json", help="Write the metrics here.")
     ] = None,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the PNG report.")] = False,
+    no_record: Annotated[bool, typer.Option(
+        "--no-record", help="Write no MCAP: the metrics from the same messages kept in memory "
+        "(implies --no-report; not with --live).")] = False,
     live: Annotated[bool, typer.Option("--live", help="Serve the recording to Foxglove over "
                                        "WebSocket while flying.")] = False,
     live_port: Annotated[int, typer.Option("--live-port", min=0, max=65535,
@@ -119,6 +122,10 @@ def scenario_run(
         )
     if solver not in SOLVERS:
         raise typer.BadParameter(f"{solver!r}: one of {', '.join(SOLVERS)}", param_hint="--solver")
+    if no_record and live:
+        raise typer.BadParameter("--live serves the recording: not with --no-record",
+                                 param_hint="--no-record")
+    no_report = no_report or no_record
     if signing_key is None:  # `gcs --signing-key FILE scenario run ...` signs as well
         root_key = getattr(ctx.find_root().obj, "signing_key", None)
         signing_key = None if root_key is None else Path(root_key)
@@ -133,6 +140,7 @@ def scenario_run(
         signing_key=signing_key,
         pin_cpus=pin_cpus,
         live_port=live_port if live else None,
+        record=not no_record,
     )
     failed: str | None = None
     try:

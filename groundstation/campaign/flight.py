@@ -7,8 +7,9 @@ heartbeats, the memory monitor) held the GIL while the worker's core was busy an
 ground for seconds, until the autopilot's ground-link failsafe landed the vehicle.
 
 REQ is a JSON object: ``scenario`` (a scenario file), ``controller``, ``solver``, ``seed``,
-``out_dir``, ``pin`` (the runner's CPU plan within the cores this process inherits) and
-``timeout_s`` (the wall timeout, or null for the runner's own). OUT receives ``status`` (``ok``,
+``out_dir``, ``pin`` (the runner's CPU plan within the cores this process inherits),
+``timeout_s`` (the wall timeout, or null for the runner's own) and ``record`` (default true;
+false: no MCAP, the metrics from the same rows kept in memory). OUT receives ``status`` (``ok``,
 ``invalid`` or ``failed``), ``reason`` and ``result`` (the runner's result dict, JSON-safe, or
 null when nothing flew). Exit 0 once OUT is written, whatever the flight did.
 """
@@ -67,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     req = json.loads(Path(args[0]).read_text())
     opts = RunOptions(controller=req["controller"], solver=req["solver"], seed=int(req["seed"]),
                       out_dir=Path(req["out_dir"]), report=False, progress=None,
-                      pin_cpus=bool(req["pin"]), wall_timeout_s=req["timeout_s"])
+                      pin_cpus=bool(req["pin"]), wall_timeout_s=req["timeout_s"],
+                      record=bool(req.get("record", True)))
     try:
         status, reason, result = fly_here(req["scenario"], opts)
     except Exception as exc:  # noqa: BLE001 - told to the campaign, never lost

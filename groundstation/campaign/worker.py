@@ -186,7 +186,9 @@ def fly(task: FlightTask) -> dict[str, Any]:
             record["cpus"] = None if share is None else sorted(share)
             request = {"scenario": str(path), "controller": task.controller,
                        "solver": task.solver, "seed": task.seed, "out_dir": str(out_dir),
-                       "pin": pin, "timeout_s": task.timeout_s}
+                       "pin": pin, "timeout_s": task.timeout_s,
+                       # a log nobody keeps is not written: the metrics from memory
+                       "record": task.keep_logs}
             record["status"], record["reason"], result = fly_in_process(request, scratch)
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"
