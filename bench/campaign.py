@@ -6,7 +6,9 @@ The same runs (``--scenario`` with mpc and pid, ``--runs / 2`` seeds, the plant'
 dispersed as in ``smoke.toml``) fly as a campaign on a LocalCluster of 1 worker and of 2
 workers, alternating when ``--repeat`` > 1 so machine load hits both alike. Runs per minute
 count from the first submission to the last result (the cluster's start-up is shown apart);
-the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machine).
+the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machine). Each
+run's ``cpu_s`` (its ground, emulator and autopilot, start-up included) gives the bound the
+CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run).
 ``--placement kernel`` leaves the flights' processes to the operating system instead of giving
 each flight its own core (the campaign's default, ``shares``).
 """
@@ -62,22 +64,35 @@ def main() -> int:
                     "startup": o.wall_time_s - o.flight_wall_s, "flight_wall": o.flight_wall_s,
                     "rpm": 60.0 * o.flown / o.flight_wall_s,
                     "run_s": statistics.mean(r["wall_time_s"] for r in recs),
+                    "cpu_s": statistics.mean(r["cpu_s"] for r in recs),
                 })
     print()
     print("| workers | flights | ok | campaign wall s | cluster start-up s | flying wall s "
-          "| runs/min | mean run wall s |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| runs/min | mean run wall s | mean run CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for workers, rs in rows.items():
         for r in rs:
             print(f"| {workers} | {r['flights']:.0f} | {r['ok']:.0f} | {r['wall']:.1f} | "
                   f"{r['startup']:.1f} | {r['flight_wall']:.1f} | {r['rpm']:.1f} | "
-                  f"{r['run_s']:.2f} |")
+                  f"{r['run_s']:.2f} | {r['cpu_s']:.2f} |")
     rpm1 = statistics.median(r["rpm"] for r in rows[1])
     rpm2 = statistics.median(r["rpm"] for r in rows[2])
     ratio = rpm2 / rpm1
     print()
     print(f"runs/min: 1 worker {rpm1:.1f}, 2 workers {rpm2:.1f}: {ratio:.2f}x "
           f"(target >= {TARGET}x: {'PASS' if ratio >= TARGET else 'FAIL'})")
+    # what the CPU allows: n workers fly at most cores / (CPU per run) runs a second, whatever
+    # their number; one worker flies a run per its wall time (its CPU per run is higher: the
+    # chain and its ground hand off across cores)
+    n_cores = cores or 1
+    for workers in (1, 2):
+        cpu = statistics.median(r["cpu_s"] for r in rows[workers])
+        print(f"{workers} worker(s): {cpu:.2f} CPU s per run, so at most "
+              f"{60.0 * n_cores / cpu:.1f} runs/min on {n_cores} cores")
+    cpu2 = statistics.median(r["cpu_s"] for r in rows[2])
+    wall1 = statistics.median(r["run_s"] for r in rows[1])
+    print(f"CPU bound on the ratio: {n_cores} cores x {wall1:.2f} s (1 worker's wall per run) / "
+          f"{cpu2:.2f} CPU s (2 workers' per run) = {n_cores * wall1 / cpu2:.2f}x")
     return 0
 
 

@@ -22,6 +22,7 @@ import dataclasses
 import fcntl
 import json
 import os
+import resource
 import shutil
 import signal
 import socket
@@ -169,6 +170,7 @@ def fly(task: FlightTask) -> dict[str, Any]:
         "attempt": task.attempt,
         "cpus": None,
         "wall_time_s": None,
+        "cpu_s": None,
         "metrics": None,
         "mcap": None,
     }
@@ -189,7 +191,9 @@ def fly(task: FlightTask) -> dict[str, Any]:
                        "pin": pin, "timeout_s": task.timeout_s,
                        # a log nobody keeps is not written: the metrics from memory
                        "record": task.keep_logs}
+            c0 = _children_cpu_s()
             record["status"], record["reason"], result = fly_in_process(request, scratch)
+            record["cpu_s"] = _children_cpu_s() - c0
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"
     finally:
@@ -206,6 +210,14 @@ def fly(task: FlightTask) -> dict[str, Any]:
     record["wall_time_s"] = time.monotonic() - t0
     safe: dict[str, Any] = json_safe(record)
     return safe
+
+
+def _children_cpu_s() -> float:
+    """User + system CPU of this process's waited-for children and theirs (the flight process,
+    its emulator and autopilot), s. One task at a time per worker (one thread each): the
+    difference around a flight is that flight's."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def fly_in_process(request: dict[str, Any], scratch: Path,

@@ -76,6 +76,8 @@ def test_small_campaign_on_a_local_cluster(local_run: tuple[Path, Any]) -> None:
         assert rec["status"] == "ok", rec["reason"]
         assert rec["metrics"]["valid"] is True and rec["attempts"] == 1
         assert rec["wall_time_s"] > 0 and rec["worker"]
+        # three Python processes started and flown: well over half a CPU second, and counted
+        assert 0.5 < rec["cpu_s"] < 10 * rec["wall_time_s"]
         assert (out / rec["mcap"]).is_file() and rec["mcap"].startswith(f"runs/{p.run_id}/")
     workers = {rec["worker"] for rec in recs.values()}
     assert len(workers) == 2  # both workers flew
@@ -262,6 +264,9 @@ def test_a_refused_parameter_fails_that_run_and_the_campaign_finishes(tmp_path: 
     assert "MDL_MASS_KG" in bad["reason"] and "25" in bad["reason"]
     assert "MDL_MASS_KG" in bad["retry_reason"]
     assert good["status"] == "ok" and good["attempts"] == 1
+    # no --keep-logs: no MCAP written anywhere; the metrics from the rows kept in memory
+    assert good["metrics"]["mcap_path"] is None and good["metrics"]["messages_recorded"] > 1000
+    assert not list(out.glob("**/*.mcap"))
     s = json.loads((out / "summary.json").read_text())
     assert (s["runs"]["ok"], s["runs"]["failed"]) == (1, 1)
     (reason,) = s["reasons"]
