@@ -28,6 +28,8 @@ the first ticked frame after the hold to the end of the flight): the poll, the w
 loop itself and the stages' tails. The wrappers cost about a microsecond a call, so the speeds
 of a ``--budget`` run are lower; with ``--baseline`` both trees run the same wrappers.
 ``--no-pin`` lets the kernel place the processes (the runner's ``--no-pin-cpus``).
+``--no-record`` flies as a campaign run without ``--keep-logs`` does (no MCAP, the metrics from
+the rows kept in memory; ``gcs scenario run --no-record``).
 
 Each run also flies the scenario in one process (``bench/inprocess.py``: the same physics and
 autopilot, no sockets, checked against the scenario's ``[expect]``) after the stack's flights,
@@ -41,6 +43,7 @@ Run: ``.venv/bin/python bench/stack_speed.py [--runs 3] [--baseline HEAD~3] [--s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import io
 import json
@@ -69,7 +72,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def worker(scenario: str, profile_dir: str | None,
-           budget_dir: str | None = None, pin: bool = True) -> dict[str, Any]:
+           budget_dir: str | None = None, pin: bool = True, record: bool = True) -> dict[str, Any]:
     """Fly one scenario in this process (whichever tree is first on sys.path)."""
     import groundstation.scenario as gs
 
@@ -113,8 +116,10 @@ def worker(scenario: str, profile_dir: str | None,
                     _FLIGHT_CPU0.append(time.process_time())
 
     c0 = time.process_time()
-    res = gs.run_scenario(scenario, gs.RunOptions(out_dir=out_dir, report=False,
-                                                  progress=progress, pin_cpus=pin))
+    opts = gs.RunOptions(out_dir=out_dir, report=False, progress=progress, pin_cpus=pin)
+    if not record and "record" in {f.name for f in dataclasses.fields(opts)}:
+        opts = dataclasses.replace(opts, record=False)  # a tree without the option records
+    res = gs.run_scenario(scenario, opts)
     cpu["ground"] = time.process_time() - c0
     if ground_times is not None:
         _budget_dump(str(Path(budget_dir) / "ground.json"), ground_times, c0)  # type: ignore[arg-type]
@@ -279,7 +284,8 @@ def _export(ref: str) -> Path:
 
 
 def _run_tree(tree: Path, scenario: str, profile_dir: str | None = None,
-              budget_dir: str | None = None, no_pin: bool = False) -> dict[str, Any]:
+              budget_dir: str | None = None, no_pin: bool = False,
+              no_record: bool = False) -> dict[str, Any]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     argv = [sys.executable, str(Path(__file__).resolve()), "--worker", "--scenario", scenario]
     if profile_dir is not None:
@@ -288,6 +294,8 @@ def _run_tree(tree: Path, scenario: str, profile_dir: str | None = None,
         argv += ["--budget", budget_dir]
     if no_pin:
         argv += ["--no-pin"]
+    if no_record:
+        argv += ["--no-record"]
     out = subprocess.run(argv, cwd=str(tree), env=env, capture_output=True, text=True,
                          timeout=300)
     if out.returncode != 0:
@@ -383,12 +391,16 @@ def main() -> None:
                          "per-frame CPU budget; the stage timings go to DIR")
     ap.add_argument("--no-pin", action="store_true",
                     help="let the kernel place the processes (the runner's --no-pin-cpus)")
+    ap.add_argument("--no-record", action="store_true",
+                    help="fly as a campaign run without --keep-logs does (no MCAP; the metrics "
+                         "from memory); a tree without that option records")
     ap.add_argument("--no-inprocess", action="store_true",
                     help="skip the in-process reference flight (bench/inprocess.py)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.scenario, args.profile, args.budget, not args.no_pin)))
+        print(json.dumps(worker(args.scenario, args.profile, args.budget, not args.no_pin,
+                                not args.no_record)))
         return
     if args.profile is not None:
         Path(args.profile).mkdir(parents=True, exist_ok=True)
@@ -412,7 +424,7 @@ def main() -> None:
                 budget_dirs[name].append(bdir)
             runs[name].append(_run_tree(tree, args.scenario,
                                         budget_dir=None if bdir is None else str(bdir),
-                                        no_pin=args.no_pin))
+                                        no_pin=args.no_pin, no_record=args.no_record))
         if not args.no_inprocess:
             inproc.append(_run_inprocess(args.scenario))
     names = list(trees)

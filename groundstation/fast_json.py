@@ -2,7 +2,9 @@
 
 :func:`wire_json` gives the bytes :func:`groundstation.schemas.message_to_json` gives (tested
 for every common-dialect message), with one %-format per message id instead of a dict and
-``json.dumps``; it declines (None) whatever needs the general encoder.
+``json.dumps``; it declines (None) whatever needs the general encoder. :func:`wire_fields` gives
+what ``json.loads`` of those bytes gives, without the text (the metrics' rows of a flight that
+is not recorded, :class:`groundstation.recorder.MemoryRecorder`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 
 from qball_common.mavlink_internals import layout, message_class
 
-__all__ = ["wire_json"]
+__all__ = ["wire_fields", "wire_json"]
 
 _FLOAT_TYPES = ("float", "double")
 _ascii_json = json.encoder.encode_basestring_ascii  # what json.dumps uses for str (C)
@@ -92,3 +94,54 @@ def wire_json(msgid: int, wire: tuple[Any, ...] | None) -> bytes | None:
             except UnicodeDecodeError:
                 return None
     return (fmt % tuple(vals)).encode()
+
+
+# (name, wire position, array length (0: scalar), char) per field, and the floats getter
+_FieldsPlan = tuple[tuple[tuple[str, int, int, bool], ...], Callable[[Any], Any] | None]
+_fields_plans: dict[int, _FieldsPlan | None] = {}
+
+
+def _fields_plan(msgid: int) -> _FieldsPlan | None:
+    cls = message_class(msgid)
+    if cls is None:
+        _fields_plans[msgid] = None
+        return None
+    lay = layout(cls)
+    types = dict(zip(lay.fields, lay.types, strict=True))
+    lengths = dict(zip(lay.wire_fields, lay.wire_lengths, strict=True))
+    fields: list[tuple[str, int, int, bool]] = []
+    floats: list[int] = []
+    for name in lay.fields:  # message_to_dict's key order, as wire_json writes them
+        pos, n, ftype = lay.wire_pos[name], lengths[name], types[name]
+        if ftype == "char":
+            fields.append((name, pos, 0, True))
+            continue
+        if ftype in _FLOAT_TYPES:
+            floats.extend(range(pos, pos + n) if n else [pos])
+        fields.append((name, pos, n, False))
+    plan = (tuple(fields), _getter(floats))
+    _fields_plans[msgid] = plan
+    return plan
+
+
+def wire_fields(msgid: int, wire: tuple[Any, ...] | None) -> dict[str, Any] | None:
+    """``json.loads(wire_json(msgid, wire))``, built from the wire values without the JSON text;
+    None exactly where :func:`wire_json` is None (the general encoder's cases)."""
+    plan = _fields_plans[msgid] if msgid in _fields_plans else _fields_plan(msgid)
+    if plan is None or wire is None:
+        return None
+    fields, floats = plan
+    if floats is not None:
+        total = sum(floats(wire))
+        if total - total != 0.0:  # NaN or Inf: wire_json declines these too
+            return None
+    out: dict[str, Any] = {}
+    for name, pos, n, char in fields:
+        if char:
+            try:
+                out[name] = wire[pos].rstrip(b"\x00").decode("utf-8")
+            except UnicodeDecodeError:
+                return None
+        else:
+            out[name] = list(wire[pos:pos + n]) if n else wire[pos]
+    return out

@@ -42,7 +42,7 @@ from typing import Any, BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
-from groundstation.fast_json import wire_json
+from groundstation.fast_json import wire_fields, wire_json
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import wire_values
@@ -115,9 +115,11 @@ def _recordable(msg: Any) -> bool:
 
 class MemoryRecorder:
     """The ``/mavlink/`` rows of the topics ``where`` selects, kept in memory as
-    :class:`McapRecorder` writes them (the same topic, sequence, receive time and JSON bytes,
-    decoded by the same ``json.loads`` as a reader of the file): a flight's metrics without
-    writing its MCAP (``gcs scenario run --no-record``, campaign runs without ``--keep-logs``).
+    :class:`McapRecorder` writes them (the same topic, sequence and receive time; the fields a
+    reader's ``json.loads`` gives of the recorder's JSON: built from the wire values by
+    :func:`~groundstation.fast_json.wire_fields` where the recorder's fast JSON applies, else
+    ``json.loads`` of :func:`message_json`): a flight's metrics without writing its MCAP
+    (``gcs scenario run --no-record``, campaign runs without ``--keep-logs``).
 
     ``mavlink_count`` counts every message the MCAP would hold on a ``/mavlink/`` channel,
     selected or not (``messages_recorded``). Same lifecycle as :class:`McapRecorder`; no
@@ -127,7 +129,7 @@ class MemoryRecorder:
     def __init__(self, where: Callable[[str], bool]) -> None:
         self._where = where
         self._wanted: dict[tuple[Any, ...], str | None] = {}  # key -> topic if selected
-        self._rows: list[tuple[str, int, int, bytes]] = []
+        self._rows: list[tuple[str, int, int, dict[str, Any]]] = []
         self.mavlink_count = 0
         self.unrecorded = 0
         self.dropped = 0  # the recorder's counters, for the same checks
@@ -154,21 +156,24 @@ class MemoryRecorder:
             wanted = self._wanted.get(key, "")
             if wanted == "":
                 wanted = self._wanted[key] = topic if self._where(topic) else None
-            data = message_json(msg) if wanted is not None else b""
+            fields = None
+            if wanted is not None:  # the JSON's fields straight from the wire values, or the JSON
+                fields = wire_fields(msg.get_msgId(), wire_values(msg))
+                if fields is None:
+                    fields = json.loads(message_json(msg))
         except (SchemaError, AttributeError, TypeError, ValueError):
             self.unrecorded += 1
             return True
         self.mavlink_count += 1
-        if wanted is not None:
+        if wanted is not None and fields is not None:
             t_ns = time.time_ns() if log_time_ns is None else log_time_ns
-            self._rows.append((wanted, t_ns, msg.get_seq(), data))
+            self._rows.append((wanted, t_ns, msg.get_seq(), fields))
         return True
 
     def rows(self) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
         """``(topic, log_time_ns, sequence, fields)`` in arrival order, as
         :func:`groundstation.logio.read_messages` gives a file's."""
-        for topic, t_ns, seq, data in self._rows:
-            yield topic, t_ns, seq, json.loads(data)
+        yield from self._rows
 
 
 class McapRecorder:

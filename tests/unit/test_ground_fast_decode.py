@@ -20,6 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from groundstation.client import FrameDecoder, GroundClient
+from groundstation.fast_json import wire_fields
 from groundstation.recorder import McapRecorder, wire_json
 from groundstation.schemas import encode_frame, json_to_message, message_to_json
 from qball_common.link import UdpLink, free_udp_port, mavlink
@@ -114,9 +115,13 @@ def test_every_message_id_decodes_like_pymavlink(special: bool) -> None:
         _same(got[0], ref[0])
         expect = message_to_json(ref[0])
         fast = wire_json(got[0].get_msgId(), wire_values(got[0]))
+        fields = wire_fields(got[0].get_msgId(), wire_values(got[0]))
+        assert (fields is None) == (fast is None)  # the same cases take the general path
         if fast is not None:
             n_fast_json += 1
             assert fast == expect
+            assert fields == json.loads(fast)  # what a reader of the file gets
+            assert list(fields) == list(json.loads(fast))  # in the same order
         assert (fast or message_to_json(got[0])) == expect
     assert dec.decoded == len(frames) == 3 * len(mavlink.mavlink_map)
     if special:
