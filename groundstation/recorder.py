@@ -103,16 +103,6 @@ def message_json(msg: Any, fast: bool = True) -> bytes:
     return message_to_json(msg) if data is None else data
 
 
-def _recordable(msg: Any) -> bool:
-    """What :meth:`McapRecorder.record` would write rather than count as unrecorded (the
-    decoder's BAD_DATA and UNKNOWN_nnn), without encoding it."""
-    try:
-        name = msg.get_type()
-    except AttributeError:
-        return False
-    return name != "BAD_DATA" and not name.startswith("UNKNOWN_")
-
-
 class MemoryRecorder:
     """The ``/mavlink/`` rows of the topics ``where`` selects, kept in memory as
     :class:`McapRecorder` writes them (the same topic, sequence and receive time; the fields a
@@ -148,13 +138,16 @@ class MemoryRecorder:
         if not self._started or self._finished:
             self.dropped += 1
             return False
-        if not _recordable(msg):
-            self.unrecorded += 1
-            return True
         try:
-            key, topic, _name = message_topic(msg)
+            name = msg.get_type()
+            if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
+                self.unrecorded += 1  # what McapRecorder cannot encode either
+                return True
+            src = (msg.get_srcSystem(), msg.get_srcComponent(), name)
+            key = (*src, str(msg.name)) if name in _NAMED else src
             wanted = self._wanted.get(key, "")
-            if wanted == "":
+            if wanted == "":  # a new channel: its topic, and whether it is selected
+                topic = message_topic(msg)[1]
                 wanted = self._wanted[key] = topic if self._where(topic) else None
             fields = None
             if wanted is not None:  # the JSON's fields straight from the wire values, or the JSON
