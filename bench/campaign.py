@@ -10,7 +10,10 @@ the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machi
 run's ``cpu_s`` (its ground, emulator and autopilot, start-up included) gives the bound the
 CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run).
 ``--placement kernel`` leaves the flights' processes to the operating system instead of giving
-each flight its own core (the campaign's default, ``shares``).
+each flight its own core (the campaign's default, ``shares``). At the end, one flight of the
+scenario through the whole stack (as a campaign run flies it, no MCAP) and the same flight in
+one process (``bench/inprocess.py``) give the stack's speed as a share of the in-process one
+(``--no-stack-speed`` skips them).
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from groundstation.campaign.engine import read_results, run_campaign  # noqa: E402
 from groundstation.campaign.spec import parse_spec  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stack_speed import ROOT, _run_inprocess, _run_tree  # noqa: E402
+
 TARGET = 1.7
 
 
@@ -36,6 +42,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=8, help="flights per campaign (even)")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--placement", choices=("shares", "kernel"), default="shares")
+    ap.add_argument("--no-stack-speed", action="store_true",
+                    help="skip the stack's speed beside the in-process flight")
     args = ap.parse_args()
     seeds = max(1, args.runs // 2)
     spec = parse_spec({"name": "bench", "scenarios": [args.scenario],
@@ -93,6 +101,15 @@ def main() -> int:
     wall1 = statistics.median(r["run_s"] for r in rows[1])
     print(f"CPU bound on the ratio: {n_cores} cores x {wall1:.2f} s (1 worker's wall per run) / "
           f"{cpu2:.2f} CPU s (2 workers' per run) = {n_cores * wall1 / cpu2:.2f}x")
+    if not args.no_stack_speed:
+        # one flight of the scenario as a campaign run flies it (no MCAP), then the same flight
+        # in one process (bench/inprocess.py): what the sockets and processes cost, this run
+        stack = _run_tree(ROOT, args.scenario, no_record=True)
+        inproc = _run_inprocess(args.scenario)
+        print(f"whole stack, flight alone: {stack['flight_x']:.1f}x real time; in process "
+              f"(physics + autopilot, no sockets): {inproc['x_realtime']:.1f}x; the stack flies "
+              f"at {stack['flight_x'] / inproc['x_realtime']:.2f} of the in-process speed "
+              "(bench/stack_speed.py: several runs and the per-frame budget)")
     return 0
 
 
