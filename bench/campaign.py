@@ -19,6 +19,7 @@ one process (``bench/inprocess.py``) give the stack's speed as a share of the in
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import sys
@@ -72,7 +73,9 @@ def main() -> int:
                     "startup": o.wall_time_s - o.flight_wall_s, "flight_wall": o.flight_wall_s,
                     "rpm": 60.0 * o.flown / o.flight_wall_s,
                     "run_s": statistics.mean(r["wall_time_s"] for r in recs),
-                    "cpu_s": statistics.mean(r["cpu_s"] for r in recs),
+                    # None where the worker could not count it (a failed run's record)
+                    "cpu_s": statistics.mean([r["cpu_s"] for r in recs
+                                              if r.get("cpu_s") is not None] or [math.nan]),
                 })
     print()
     print("| workers | flights | ok | campaign wall s | cluster start-up s | flying wall s "

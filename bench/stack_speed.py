@@ -357,7 +357,10 @@ def _budget_table(dirs: dict[str, list[Path]]) -> None:
 def _run_inprocess(scenario: str) -> dict[str, Any]:
     """``bench/inprocess.py``'s flight of ``scenario`` (this tree), in a process of its own."""
     argv = [sys.executable, str(ROOT / "bench" / "inprocess.py"), "--scenario", scenario]
-    out = subprocess.run(argv, cwd=str(ROOT), capture_output=True, text=True, timeout=300)
+    from groundstation.launch import child_env  # one BLAS thread, as the stack's children
+
+    out = subprocess.run(argv, cwd=str(ROOT), capture_output=True, text=True, timeout=300,
+                         env=child_env())
     lines = out.stdout.strip().splitlines()
     if not lines:
         raise RuntimeError(f"bench/inprocess.py failed:\n{out.stderr[-2000:]}")

@@ -195,7 +195,8 @@ class GroundClient:
                 self.send(out)
 
     def pump(self, timeout_s: float = 0.02) -> list[Any]:
-        """Wait up to ``timeout_s`` for input, dispatch all of it, run periodic tasks."""
+        """Wait up to ``timeout_s`` for input, dispatch what :meth:`poll` reads of it (at most
+        :data:`POLL_DATAGRAMS` datagrams; the rest on the next call), run periodic tasks."""
         now = self.clock()
         next_due = self._run_periodic(now)
         wait_s = max(0.0, min(timeout_s, next_due - now))

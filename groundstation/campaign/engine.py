@@ -197,8 +197,8 @@ def failed_record(run: RunSpec, task: FlightTask, reason: str) -> dict[str, Any]
         "run_id": run.run_id, "scenario": run.scenario, "controller": run.controller,
         "solver": run.solver, "seed": run.seed, "sample": run.sample,
         "params": run.params_dict, "status": "failed", "reason": reason, "worker": None,
-        "attempt": task.attempt, "cpus": None, "wall_time_s": None, "metrics": None,
-        "mcap": None,
+        "attempt": task.attempt, "cpus": None, "wall_time_s": None, "cpu_s": None,
+        "metrics": None, "mcap": None,
     }
 
 

@@ -56,7 +56,8 @@ def _reason_parts(rec: dict[str, Any]) -> list[str]:
         return [str(r) for r in reasons]
     text = str(rec.get("reason") or "unknown")
     text = re.sub(r"^\S+ with \S+: ", "", text)  # the runner's "<scenario> with <controller>: "
-    text = re.sub(r" \(log: .*\)$", "", text)  # paths of files that are gone
+    # paths of files that are gone: "(log: ...)", or "(not recorded, children logs: ...)"
+    text = re.sub(r" \((log: |not recorded).*\)$", "", text)
     return [text]
 
 

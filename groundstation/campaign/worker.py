@@ -193,7 +193,8 @@ def fly(task: FlightTask) -> dict[str, Any]:
                        "record": task.keep_logs}
             c0 = _children_cpu_s()
             record["status"], record["reason"], result = fly_in_process(request, scratch)
-            record["cpu_s"] = _children_cpu_s() - c0
+            if _worker_threads() == 1:  # else other tasks' flights are in the difference too
+                record["cpu_s"] = _children_cpu_s() - c0
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"
     finally:
@@ -212,10 +213,21 @@ def fly(task: FlightTask) -> dict[str, Any]:
     return safe
 
 
+def _worker_threads() -> int:
+    """Task threads of this Dask worker (1 off a worker: tests, bench)."""
+    try:
+        from distributed import get_worker
+
+        return int(get_worker().state.nthreads)
+    except (ImportError, ValueError, AttributeError):
+        return 1
+
+
 def _children_cpu_s() -> float:
     """User + system CPU of this process's waited-for children and theirs (the flight process,
-    its emulator and autopilot), s. One task at a time per worker (one thread each): the
-    difference around a flight is that flight's."""
+    its emulator and autopilot), s. On a worker of one thread the difference around a flight is
+    that flight's (``cpu_s`` is None on a worker of more: the flights at once share the count;
+    a hung flight's children, killed and reaped by nobody, are not in it)."""
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
 

@@ -99,6 +99,9 @@ def test_summary_counts_stats_and_pairs() -> None:
     recs += [_rec("square", "pid", s + 1, rms_tracking_error_m=v) for s, v in enumerate(pid)]
     recs += [_rec("square", "pid", 5, "invalid", rms_tracking_error_m=0.9)]
     recs += [_rec("square", "pid", 6, "failed"), _rec("square", "mpc", 6, "failed")]
+    # a run without its MCAP names the children's logs (removed with the run's scratch)
+    recs[-1]["reason"] = ("square with mpc: crash: truth tilt 1.30 rad at t=3.0 s (not "
+                          "recorded, children logs: /tmp/scenario-square-x)")
     meta = {"name": "t", "scenarios": ["square"], "arms": ["mpc", "pid"], "solvers": ["auto"],
             "planned_runs": 14, "run_ids": [r["run_id"] for r in recs] + ["a", "b"]}
     s = summarize(recs, meta)
@@ -125,3 +128,4 @@ def test_summary_counts_stats_and_pairs() -> None:
     assert "12 of 14 planned runs recorded (2 missing): 9 ok, 1 invalid, 2 failed" in md
     assert "| square | mpc minus pid | rms_tracking_error_m | 4 |" in md
     assert "/tmp/x.mcap" not in md  # paths of removed files left out of the reasons
+    assert "/tmp/scenario-square-x" not in md and "not recorded" not in md
