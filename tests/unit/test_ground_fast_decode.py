@@ -118,6 +118,7 @@ def test_every_message_id_decodes_like_pymavlink(special: bool) -> None:
         fields = wire_fields(got[0].get_msgId(), wire_values(got[0]))
         assert (fields is None) == (fast is None)  # the same cases take the general path
         if fast is not None:
+            assert fields is not None
             n_fast_json += 1
             assert fast == expect
             assert fields == json.loads(fast)  # what a reader of the file gets
