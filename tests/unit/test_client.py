@@ -155,14 +155,18 @@ def test_wait_heartbeat_times_out_without_vehicle() -> None:
         assert time.monotonic() - t0 < 0.6
 
 
-def test_a_backlog_is_read_in_batches_with_the_heartbeat_between_them() -> None:
+def test_a_backlog_is_read_in_batches_with_the_heartbeat_between_them(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """A ground that fell behind (starved of CPU) must keep its heartbeat going: one pump reads
-    at most POLL_DATAGRAMS datagrams, and the periodic tasks run between pumps."""
-    from groundstation.client import POLL_DATAGRAMS
+    at most POLL_DATAGRAMS datagrams, and the periodic tasks run between pumps. (A cap of 16
+    here, so the backlog fits any socket buffer; the shipped cap is 256.)"""
+    import groundstation.client as gc
 
+    assert gc.POLL_DATAGRAMS == 256
+    monkeypatch.setattr(gc, "POLL_DATAGRAMS", 16)
     port = free_udp_port()
     with UdpLink(f"udpin:127.0.0.1:{port}", 255, 190) as link:
-        sent = 3 * POLL_DATAGRAMS + 10
+        sent = 3 * 16 + 10
         beats: list[float] = []
         with UdpLink(f"udpout:127.0.0.1:{port}", 1, 1) as vehicle:
             for _ in range(sent):  # the backlog, before the ground reads any of it
@@ -172,5 +176,5 @@ def test_a_backlog_is_read_in_batches_with_the_heartbeat_between_them() -> None:
             client = GroundClient(link, clock=lambda: next(clock), heartbeat_period_s=0)
             client.add_periodic("beat", 1.0, lambda: beats.append(0.0))
             sizes = [len(client.pump(0.0)) for _ in range(5)]
-    assert sizes == [POLL_DATAGRAMS] * 3 + [10, 0]
+    assert sizes == [16] * 3 + [10, 0]
     assert len(beats) >= 5  # at least one run of the periodic task per pump
