@@ -35,15 +35,23 @@ def _getter(idx: list[int]) -> Callable[[Any], Any] | None:
     return operator.itemgetter(*idx)
 
 
-def _json_plan(msgid: int) -> _JsonPlan | None:
-    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
+def _fields_layout(msgid: int) -> tuple[Any, dict[str, str], dict[str, int]] | None:
+    """(layout, type by field, wire array length by field) of a message id; None if unknown."""
     cls = message_class(msgid)
     if cls is None:
-        _json_plans[msgid] = None
         return None
     lay = layout(cls)
-    types = dict(zip(lay.fields, lay.types, strict=True))
-    lengths = dict(zip(lay.wire_fields, lay.wire_lengths, strict=True))
+    return (lay, dict(zip(lay.fields, lay.types, strict=True)),
+            dict(zip(lay.wire_fields, lay.wire_lengths, strict=True)))
+
+
+def _json_plan(msgid: int) -> _JsonPlan | None:
+    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
+    found = _fields_layout(msgid)
+    if found is None:
+        _json_plans[msgid] = None
+        return None
+    lay, types, lengths = found
     parts: list[str] = []
     perm: list[int] = []
     floats: list[int] = []
@@ -102,13 +110,11 @@ _fields_plans: dict[int, _FieldsPlan | None] = {}
 
 
 def _fields_plan(msgid: int) -> _FieldsPlan | None:
-    cls = message_class(msgid)
-    if cls is None:
+    found = _fields_layout(msgid)
+    if found is None:
         _fields_plans[msgid] = None
         return None
-    lay = layout(cls)
-    types = dict(zip(lay.fields, lay.types, strict=True))
-    lengths = dict(zip(lay.wire_fields, lay.wire_lengths, strict=True))
+    lay, types, lengths = found
     fields: list[tuple[str, int, int, bool]] = []
     floats: list[int] = []
     for name in lay.fields:  # message_to_dict's key order, as wire_json writes them

@@ -134,23 +134,24 @@ def _unplaced() -> Iterator[tuple[set[int] | None, bool]]:
     yield None, False
 
 
-def _worker_name() -> str:
+def _dask_worker() -> Any:
+    """The Dask worker running this task, or None (tests, bench)."""
     try:
         from distributed import get_worker
 
-        w = get_worker()
-        return f"{w.name}@{w.address}"
-    except (ImportError, ValueError):  # not on a Dask worker (tests, bench)
-        return f"pid {os.getpid()}@{socket.gethostname()}"
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
+
+
+def _worker_name() -> str:
+    w = _dask_worker()
+    return f"pid {os.getpid()}@{socket.gethostname()}" if w is None else f"{w.name}@{w.address}"
 
 
 def _host() -> str:
-    try:
-        from distributed import get_worker
-
-        return str(get_worker().address.split("://")[-1].rsplit(":", 1)[0])
-    except (ImportError, ValueError):
-        return "127.0.0.1"
+    w = _dask_worker()
+    return "127.0.0.1" if w is None else str(w.address.split("://")[-1].rsplit(":", 1)[0])
 
 
 def fly(task: FlightTask) -> dict[str, Any]:
@@ -215,12 +216,8 @@ def fly(task: FlightTask) -> dict[str, Any]:
 
 def _worker_threads() -> int:
     """Task threads of this Dask worker (1 off a worker: tests, bench)."""
-    try:
-        from distributed import get_worker
-
-        return int(get_worker().state.nthreads)
-    except (ImportError, ValueError, AttributeError):
-        return 1
+    w = _dask_worker()
+    return 1 if w is None else int(w.state.nthreads)
 
 
 def _children_cpu_s() -> float:

@@ -3,19 +3,14 @@ flight that did not fly it is reported invalid with the runner's reasons."""
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
 import loop
 import pytest
 
-_spec = importlib.util.spec_from_file_location(
-    "bench_inprocess", Path(__file__).resolve().parents[2] / "bench" / "inprocess.py")
-assert _spec is not None and _spec.loader is not None
-inprocess = importlib.util.module_from_spec(_spec)
-sys.modules["bench_inprocess"] = inprocess
-_spec.loader.exec_module(inprocess)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+import inprocess  # noqa: E402 - bench/ scripts are top-level modules, as bench/ imports them
 
 
 def test_the_square_flown_in_process_is_valid_and_timed() -> None:
