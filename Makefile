@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: venv demo test test-split lint mutate bench clean
+.PHONY: venv demo test lint mutate bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -18,12 +18,9 @@ venv: $(BIN)/python
 demo: venv
 	$(BIN)/gcs scenario run square
 
+# The CPU-bound tests on every core (pytest-xdist), then the wall-clock (realtime) ones alone:
+# tools/run_tests.py. Plain `pytest -q tests` runs the same tests in one session.
 test: venv
-	$(BIN)/python -m pytest -q tests
-
-# The same suite as two sessions side by side (tools/run_tests.py): not yet the default, see
-# the README's Tests section.
-test-split: venv
 	$(BIN)/python tools/run_tests.py
 
 # mypy checks what [tool.mypy] files lists in pyproject.toml (the packages, bench, tests).

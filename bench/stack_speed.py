@@ -407,7 +407,8 @@ def main() -> None:
         return
     if args.profile is not None:
         Path(args.profile).mkdir(parents=True, exist_ok=True)
-        r = _run_tree(ROOT, args.scenario, str(Path(args.profile).resolve()))
+        r = _run_tree(ROOT, args.scenario, str(Path(args.profile).resolve()),
+                      no_pin=args.no_pin, no_record=args.no_record)
         print(f"profiled run: {r['speed_x']:.1f}x real time; profiles in {args.profile}")
         return
     trees = {"this tree": ROOT}

@@ -32,7 +32,8 @@ from qball_common.signing import (
 )
 
 __all__ = ["Endpoint", "EndpointError", "LinkStats", "PortInUseError", "SigningConfig", "UdpLink",
-           "endpoint_arg", "free_udp_port", "mavlink", "parse_endpoint"]
+           "PORT_LANE_ENV", "endpoint_arg", "free_port", "free_udp_port", "mavlink",
+           "parse_endpoint", "port_lane"]
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
@@ -431,8 +432,40 @@ class UdpLink:
         return self.send_bytes(bytes(msg.get_msgbuf()))
 
 
+# Processes that pick free ports side by side (a parallel test session's workers, say) can
+# each be given a lane, "k/n": their ports are then the ones with port % n == k, so no two of
+# them can pick the same port in the moment between the pick and a child's bind.
+PORT_LANE_ENV = "QBALL_PORT_LANE"
+
+
+def port_lane(value: str | None = None) -> tuple[int, int] | None:
+    """(k, n) of ``QBALL_PORT_LANE`` (or ``value``), None when unset; a malformed lane raises
+    ValueError naming the variable."""
+    raw = os.environ.get(PORT_LANE_ENV) if value is None else value
+    if not raw:
+        return None
+    try:
+        k_s, n_s = raw.split("/")
+        k, n = int(k_s), int(n_s)
+    except ValueError:
+        k, n = -1, 0
+    if not 0 <= k < n:
+        raise ValueError(f"{PORT_LANE_ENV}={raw!r}: expected k/n with 0 <= k < n, e.g. 0/2")
+    return k, n
+
+
+def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:
+    """A port of ``kind`` (UDP or TCP) free on ``host`` right now, in this process's lane."""
+    lane = port_lane()
+    for _ in range(10_000):
+        with socket.socket(socket.AF_INET, kind) as s:
+            s.bind((host, 0))
+            port = int(s.getsockname()[1])
+        if lane is None or port % lane[1] == lane[0]:
+            return port
+    raise OSError(f"no free port in lane {os.environ.get(PORT_LANE_ENV)} on {host}")
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port that is free on ``host`` right now (for tests and scenario runs)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    return free_port(socket.SOCK_DGRAM, host)

@@ -1,19 +1,20 @@
-"""The suite as two pytest sessions at once (``make test-split``): wall-clock tests and the rest.
+"""The suite (``make test``): the CPU-bound tests on every core, then the wall-clock ones alone.
 
     python tools/run_tests.py [PYTEST ARGS...]
 
 Most of the suite is CPU-bound (lockstep flights, unit tests) and does not care how long it
-takes; the tests marked ``realtime`` assert on wall-clock time (a stack in real time, a stock
-client, a timeout, pacing) and spend most of their time waiting. Run one after the other, the
-waiting adds up (about a third of the suite's wall time); run side by side, the CPU-bound
-session fills the cores the real-time one leaves idle. The CPU-bound session runs at a lower
-priority (``nice`` +10), so a real-time test's processes get a core when they wake up, as on a
-quiet machine.
+takes or what runs beside it: it runs first, spread over the machine's cores by pytest-xdist
+(``-n CORES --dist worksteal``; each worker picks its free ports in a lane of its own,
+``tests/conftest.py``). The tests marked ``realtime`` assert on wall-clock time (a stack in
+real time, a stock client, a timeout, pacing) and spend most of their time waiting: they run
+after, in one ordinary session with the machine to themselves, as on a quiet machine. (Run
+beside the CPU-bound tests, even with those at a lower priority, they were starved now and
+then on a shared 2-core VM: four fresh-clone runs, four different real-time failures.)
 
-The CPU-bound session streams its output here; the real-time one writes to a log printed when
-both have ended. Each gets its own ``--basetemp``. The exit status is the first non-zero of
-the two (5, "no tests collected", counts as a failure: a marker typo must not pass). Extra
-arguments go to both sessions (e.g. ``-x``, ``-k flood``).
+``QBALL_TEST_WORKERS=N`` sets the worker count (1: no xdist, one session as plain pytest).
+The exit status is the first non-zero of the two sessions (5, "no tests collected", counts as
+a failure: a marker typo must not pass). Extra arguments go to both (e.g. ``-x``, ``-k flood``,
+or test paths, which then replace ``tests``).
 """
 
 from __future__ import annotations
@@ -21,50 +22,52 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-NICE = 10  # the CPU-bound session's niceness: the real-time tests' processes come first
 MARK = "realtime"
+WORKERS_ENV = "QBALL_TEST_WORKERS"
 
 
-def _pytest(marker: str, basetemp: Path, extra: list[str]) -> list[str]:
-    return [sys.executable, "-m", "pytest", "-q", "tests", "-m", marker,
-            f"--basetemp={basetemp}", *extra]
+def workers() -> int:
+    """The CPU-bound session's worker count: ``QBALL_TEST_WORKERS``, else the usable cores."""
+    raw = os.environ.get(WORKERS_ENV)
+    if raw:
+        try:
+            n = int(raw)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise SystemExit(f"run_tests: {WORKERS_ENV}={raw!r}: expected a whole number >= 1")
+        return n
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, cores or 1)
+
+
+def _pytest(marker: str, extra: list[str], n: int) -> list[str]:
+    # a test path among the arguments (tests/unit/test_x.py[::name]) replaces the whole suite
+    paths = any(not a.startswith("-") and (ROOT / a.split("::")[0]).exists() for a in extra)
+    cmd = [sys.executable, "-m", "pytest", "-q", *([] if paths else ["tests"]), "-m", marker]
+    if n > 1:
+        cmd += ["-n", str(n), "--dist", "worksteal"]
+    return [*cmd, *extra]
 
 
 def main(argv: list[str] | None = None) -> int:
     extra = sys.argv[1:] if argv is None else argv
-    with tempfile.TemporaryDirectory(prefix="qball-tests-") as tmp:
-        base = Path(tmp)
-        rt_log = base / "realtime.log"
-        t0 = time.monotonic()
-        rest: subprocess.Popen[bytes] | None = None
-        with open(rt_log, "wb") as log:
-            rt = subprocess.Popen(_pytest(MARK, base / "rt", extra), cwd=ROOT,
-                                  stdout=log, stderr=subprocess.STDOUT,
-                                  stdin=subprocess.DEVNULL)
-            try:
-                print(f"run_tests: the '{MARK}' tests in a session of their own (pid {rt.pid}), "
-                      f"the rest here at nice +{NICE}", flush=True)
-                rest = subprocess.Popen(_pytest(f"not {MARK}", base / "rest", extra), cwd=ROOT,
-                                        stdin=subprocess.DEVNULL,
-                                        preexec_fn=lambda: os.nice(NICE))
-                rest_rc = rest.wait()
-                rest_s = time.monotonic() - t0
-                rt_rc = rt.wait()
-                rt_s = time.monotonic() - t0
-            finally:  # Ctrl-C or an error here: neither session is left running
-                for p in (rt, rest):
-                    if p is not None and p.poll() is None:
-                        p.kill()
-                        p.wait()
-        print(f"\n----- the '{MARK}' session (ended at {rt_s:.0f} s) -----", flush=True)
-        sys.stdout.write(rt_log.read_text(errors="replace"))
-        print(f"\nrun_tests: not {MARK}: exit {rest_rc} at {rest_s:.0f} s; {MARK}: exit {rt_rc} "
-              f"at {rt_s:.0f} s; whole suite {max(rest_s, rt_s):.0f} s", flush=True)
+    n = workers()
+    t0 = time.monotonic()
+    print(f"run_tests: the tests not marked '{MARK}' on {n} worker(s), then the '{MARK}' ones "
+          "alone", flush=True)
+    rest_rc = subprocess.call(_pytest(f"not {MARK}", extra, n), cwd=ROOT,
+                              stdin=subprocess.DEVNULL)
+    rest_s = time.monotonic() - t0
+    print(f"\n----- the '{MARK}' session -----", flush=True)
+    rt_rc = subprocess.call(_pytest(MARK, extra, 1), cwd=ROOT, stdin=subprocess.DEVNULL)
+    rt_s = time.monotonic() - t0 - rest_s
+    print(f"\nrun_tests: not {MARK}: exit {rest_rc} in {rest_s:.0f} s; {MARK}: exit {rt_rc} "
+          f"in {rt_s:.0f} s; whole suite {rest_s + rt_s:.0f} s", flush=True)
     return rest_rc or rt_rc
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from groundstation.campaign.spec import load_spec
+from qball_common.link import free_port
 
 DATA = Path(__file__).resolve().parent / "campaign_data"
 SMALL = DATA / "small.toml"
@@ -151,16 +152,12 @@ def _records_last(out: Path) -> dict[str, dict[str, Any]]:
     return by_id
 
 
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture()
 def dask_cluster(tmp_path: Path) -> Iterator[str]:
     """A ``dask scheduler`` and a ``dask worker`` (2 processes, 1 thread each) on loopback."""
-    port = _free_tcp_port()
+    port = free_port(socket.SOCK_STREAM)
     address = f"tcp://127.0.0.1:{port}"
     procs: list[subprocess.Popen[bytes]] = []
     try:

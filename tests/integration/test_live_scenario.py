@@ -13,6 +13,7 @@ from pathlib import Path
 
 import groundstation
 from groundstation.logio import log_info
+from qball_common.link import free_port
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "unit"))
 from test_scene_live import _client_messages  # noqa: E402
@@ -21,14 +22,10 @@ WANT = {"/mavlink/1/1/LOCAL_POSITION_NED", "/tf", "/scene/trail", "/scene/missio
         "/scene/fence", "/reference/pose"}
 
 
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_square_live(tmp_path: Path) -> None:
-    port = _free_tcp_port()
+    port = free_port(socket.SOCK_STREAM)
     proc = subprocess.Popen(
         [sys.executable, "-m", "groundstation", "scenario", "run", "square", "--live",
          "--live-port", str(port), "--out", str(tmp_path), "--no-report"],
