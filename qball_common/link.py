@@ -15,6 +15,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import dataclasses
 import errno
 import hashlib
+import random
 import select
 import socket
 import time
@@ -32,7 +33,7 @@ from qball_common.signing import (
 )
 
 __all__ = ["Endpoint", "EndpointError", "LinkStats", "PortInUseError", "SigningConfig", "UdpLink",
-           "PORT_LANE_ENV", "endpoint_arg", "free_port", "free_udp_port", "mavlink",
+           "LANE_PORTS", "PORT_LANE_ENV", "endpoint_arg", "free_port", "free_udp_port", "mavlink",
            "parse_endpoint", "port_lane"]
 
 _SCHEMES = ("udpin", "udpout")
@@ -434,8 +435,12 @@ class UdpLink:
 
 # Processes that pick free ports side by side (a parallel test session's workers, say) can
 # each be given a lane, "k/n": their ports are then the ones with port % n == k, so no two of
-# them can pick the same port in the moment between the pick and a child's bind.
+# them can pick the same port in the moment between the pick and a child's bind. A lane's ports
+# are drawn from below Linux's ephemeral range (32768-60999), where the kernel never hands one
+# out on its own (its own choice of a TCP port for bind(0) is odd-numbered, so a lane cannot be
+# had by filtering the kernel's picks).
 PORT_LANE_ENV = "QBALL_PORT_LANE"
+LANE_PORTS = range(20000, 32768)
 
 
 def port_lane(value: str | None = None) -> tuple[int, int] | None:
@@ -455,15 +460,25 @@ def port_lane(value: str | None = None) -> tuple[int, int] | None:
 
 
 def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:
-    """A port of ``kind`` (UDP or TCP) free on ``host`` right now, in this process's lane."""
+    """A port of ``kind`` (UDP or TCP) free on ``host`` right now: the kernel's pick, or with a
+    lane (``QBALL_PORT_LANE``) a random free port of the lane in :data:`LANE_PORTS`."""
     lane = port_lane()
-    for _ in range(10_000):
+    if lane is None:
         with socket.socket(socket.AF_INET, kind) as s:
             s.bind((host, 0))
-            port = int(s.getsockname()[1])
-        if lane is None or port % lane[1] == lane[0]:
+            return int(s.getsockname()[1])
+    k, n = lane
+    first = LANE_PORTS.start + (k - LANE_PORTS.start) % n
+    for _ in range(1000):
+        port = random.randrange(first, LANE_PORTS.stop, n)
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind((host, port))
+            except OSError:  # taken: another one
+                continue
             return port
-    raise OSError(f"no free port in lane {os.environ.get(PORT_LANE_ENV)} on {host}")
+    raise OSError(f"no free port in lane {k}/{n} of {LANE_PORTS.start}-{LANE_PORTS.stop - 1} "
+                  f"on {host}")
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
