@@ -440,7 +440,7 @@ class UdpLink:
 # out on its own (its own choice of a TCP port for bind(0) is odd-numbered, so a lane cannot be
 # had by filtering the kernel's picks).
 PORT_LANE_ENV = "QBALL_PORT_LANE"
-LANE_PORTS = range(20000, 32768)
+LANE_PORTS = range(20480, 32768)
 
 
 def port_lane(value: str | None = None) -> tuple[int, int] | None:

@@ -45,7 +45,8 @@ def test_battery_status_reaches_the_ground_with_the_emulators_pack(stack: Stack)
     stack.client.add_listener(_listen)
     stack.spin_vt(3.0)
     ground = list(rows)
-    assert 5 <= len(ground) <= 7  # 2 Hz over 3 s of vehicle time
+    # 2 Hz over 3 s of vehicle time (the vehicle times the ground saw them at, if not)
+    assert 5 <= len(ground) <= 7, [round(t, 2) for t, _ in ground]
     for _, m in ground:
         assert list(m.voltages[P.batt_cells:]) == [UNUSED] * (10 - P.batt_cells)
         assert abs(m.current_battery / 100.0 - P.batt_idle_a) < 0.006  # disarmed: avionics
