@@ -125,11 +125,6 @@ class GroundClient:
     ) -> None:
         self.link = link
         self.decoder: FrameDecoder | None = FrameDecoder() if fast_decode else None
-        # datagrams a poll reads (None: POLL_DATAGRAMS). A caller that stops pumping the moment
-        # a condition holds (a test's "until 3 s of vehicle time") sets 1: a ground that has
-        # fallen behind a lockstep flight would otherwise dispatch up to 256 datagrams past it,
-        # about 15 s of vehicle time
-        self.poll_datagrams: int | None = None
         self.target_sysid = target_sysid
         self.target_compid = target_compid
         self.clock = clock
@@ -217,8 +212,8 @@ class GroundClient:
         return msgs
 
     def poll(self) -> list[Any]:
-        """The messages of the next :data:`POLL_DATAGRAMS` (or ``poll_datagrams``) datagrams
-        waiting on the link (non-blocking), as :meth:`UdpLink.poll` gives them.
+        """The messages of the next :data:`POLL_DATAGRAMS` datagrams waiting on the link
+        (non-blocking), as :meth:`UdpLink.poll` gives them.
 
         At most that many a call, so :meth:`pump` runs its periodic tasks (the ground heartbeat)
         between batches however far behind it reads: a ground starved of CPU that drained a
@@ -230,12 +225,11 @@ class GroundClient:
         also counts bad input and adopts a new peer.
         """
         link, dec = self.link, self.decoder
-        cap = self.poll_datagrams or POLL_DATAGRAMS
         if dec is None or link.signing is not None:
-            return link.poll(cap)
+            return link.poll(POLL_DATAGRAMS)
         out: list[Any] = []
         stats = link.stats
-        for data in link.recv_datagrams(cap):
+        for data in link.recv_datagrams(POLL_DATAGRAMS):
             msgs = dec.decode(data) if link.last_rx_addr == link.peer else None
             if msgs is None:
                 out.extend(link.decode(data))

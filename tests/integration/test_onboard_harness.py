@@ -103,10 +103,6 @@ class Stack:
                                 "--params", str(pfile)])
         self.link.open()
         client = GroundClient(self.link, timeout_s=0.5, retries=6)
-        # one datagram a pump: spin_until stops within a datagram (a few ticks) of its condition
-        # however far behind the flight this process reads (256 a pump overshot ~15 s of
-        # vehicle time on a loaded machine, and a 3 s window counted 29 battery reports)
-        client.poll_datagrams = 1
         self.client = client
         send_hb = client.send_heartbeat
 

@@ -178,26 +178,3 @@ def test_a_backlog_is_read_in_batches_with_the_heartbeat_between_them(
             sizes = [len(client.pump(0.0)) for _ in range(5)]
     assert sizes == [16] * 3 + [10, 0]
     assert len(beats) >= 5  # at least one run of the periodic task per pump
-
-
-def test_a_client_can_read_one_datagram_a_pump() -> None:
-    """``poll_datagrams = 1`` (the test harness's setting): a pump dispatches one datagram of a
-    backlog, so a loop that stops when a condition holds stops there, not 256 datagrams on."""
-    port = free_udp_port()
-    with UdpLink(f"udpin:127.0.0.1:{port}", 255, 190) as link:
-        with UdpLink(f"udpout:127.0.0.1:{port}", 1, 1) as vehicle:
-            for i in range(5):  # five datagrams of two messages each
-                vehicle.send_bytes(b"".join(vehicle._enc.encode_msg(m) for m in (
-                    mavlink.MAVLink_heartbeat_message(2, 3, 0, i, 4, 3),
-                    mavlink.MAVLink_system_time_message(i, i))))
-            time.sleep(0.05)
-            client = GroundClient(link, heartbeat_period_s=0)
-            client.poll_datagrams = 1
-            first = client.pump(0.0)
-            assert [m.get_type() for m in first] == ["HEARTBEAT", "SYSTEM_TIME"]
-            assert [len(client.pump(0.0)) for _ in range(5)] == [2, 2, 2, 2, 0]
-            client.poll_datagrams = None  # back to POLL_DATAGRAMS: the rest at once
-            for i in range(3):
-                vehicle.send(mavlink.MAVLink_system_time_message(i, i))
-            time.sleep(0.05)
-            assert len(client.pump(0.0)) == 3
