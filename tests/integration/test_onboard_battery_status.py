@@ -43,10 +43,13 @@ def test_battery_status_reaches_the_ground_with_the_emulators_pack(stack: Stack)
             sys_status.append((stack.vt_s, msg))
 
     stack.client.add_listener(_listen)
+    t0 = stack.vt_s
     stack.spin_vt(3.0)
-    ground = list(rows)
-    # 2 Hz over 3 s of vehicle time (the vehicle times the ground saw them at, if not)
-    assert 5 <= len(ground) <= 7, [round(t, 2) for t, _ in ground]
+    # 2 Hz over 3 s of vehicle time. Counted by the vehicle time they came with: a ground that
+    # has fallen behind the flight dispatches a whole batch (up to 256 datagrams, ~15 s of
+    # vehicle time on a loaded machine) before spin_vt sees its end; 29 were counted so once.
+    ground = [r for r in rows if t0 < r[0] <= t0 + 3.0]
+    assert 5 <= len(ground) <= 7, [round(t, 2) for t, _ in rows]
     for _, m in ground:
         assert list(m.voltages[P.batt_cells:]) == [UNUSED] * (10 - P.batt_cells)
         assert abs(m.current_battery / 100.0 - P.batt_idle_a) < 0.006  # disarmed: avionics
