@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+import pytest
 from test_onboard_harness import ARMED, Stack
 
 from qball_common.ids import MODES
@@ -14,6 +15,9 @@ CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 A, DENIED, UNSUP, TEMP = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED,
                           M.MAV_RESULT_TEMPORARILY_REJECTED)
 MOTOR, OFF, OK = M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_OK
+# each ACK must come within 0.3 s of wall time: run apart (tools/run_tests.py); beside the
+# parallel lockstep session a behind ground read one after its window once
+pytestmark = pytest.mark.realtime
 
 
 def one_ack(stack: Stack, cmd: int, *params: float, window_s: float = 0.3, **kw: object) -> int:
