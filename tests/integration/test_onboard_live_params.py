@@ -10,6 +10,8 @@ from test_onboard_harness import Stack
 
 from qball_common.link import mavlink
 
+# the whole parameter list within 1 s of wall time: run apart (tools/run_tests.py)
+pytestmark = pytest.mark.realtime
 ALT_M = 0.8
 HOLD_S = 3.0  # vehicle seconds flown on each setting
 TOL_M = 0.05
