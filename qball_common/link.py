@@ -34,7 +34,7 @@ from qball_common.signing import (
 
 __all__ = ["Endpoint", "EndpointError", "LinkStats", "PortInUseError", "SigningConfig", "UdpLink",
            "LANE_PORTS", "PORT_LANE_ENV", "endpoint_arg", "free_port", "free_udp_port", "mavlink",
-           "parse_endpoint", "port_lane"]
+           "parse_endpoint", "port_lane", "worker_lane"]
 
 _SCHEMES = ("udpin", "udpout")
 MAX_DATAGRAM = 65535
@@ -436,11 +436,14 @@ class UdpLink:
 # Processes that pick free ports side by side (a parallel test session's workers, say) can
 # each be given a lane, "k/n": their ports are then the ones with port % n == k, so no two of
 # them can pick the same port in the moment between the pick and a child's bind. A lane's ports
-# are drawn from below Linux's ephemeral range (32768-60999), where the kernel never hands one
-# out on its own (its own choice of a TCP port for bind(0) is odd-numbered, so a lane cannot be
-# had by filtering the kernel's picks).
+# are drawn at random from LANE_PORTS, below Linux's default ephemeral range (32768-60999), where
+# the kernel does not hand one out on its own unless ip_local_port_range was lowered (its own
+# bind(0) pick cannot be filtered into lanes: it gives TCP odd-numbered ports).
 PORT_LANE_ENV = "QBALL_PORT_LANE"
-LANE_PORTS = range(20480, 32768)
+LANE_PORTS = range(10240, 32768)
+_MAX_LANES = len(LANE_PORTS) // 64  # at least 64 ports a lane
+_RECENT = 64  # ports this process handed out lately and does not hand out again
+_recent: list[int] = []
 
 
 def port_lane(value: str | None = None) -> tuple[int, int] | None:
@@ -454,14 +457,23 @@ def port_lane(value: str | None = None) -> tuple[int, int] | None:
         k, n = int(k_s), int(n_s)
     except ValueError:
         k, n = -1, 0
-    if not 0 <= k < n:
-        raise ValueError(f"{PORT_LANE_ENV}={raw!r}: expected k/n with 0 <= k < n, e.g. 0/2")
+    if not 0 <= k < n <= _MAX_LANES:
+        raise ValueError(f"{PORT_LANE_ENV}={raw!r}: expected k/n with 0 <= k < n <= "
+                         f"{_MAX_LANES}, e.g. 0/2")
     return k, n
+
+
+def worker_lane(index: int, count: int, outer: str | None = None) -> str:
+    """The lane of worker ``index`` of ``count`` (a replacement worker's index wraps), nested
+    in ``outer`` (a lane the whole session was given) so that sessions stay apart too."""
+    k, n = port_lane(outer) or (0, 1)
+    return f"{k + n * (index % count)}/{n * count}"
 
 
 def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:
     """A port of ``kind`` (UDP or TCP) free on ``host`` right now: the kernel's pick, or with a
-    lane (``QBALL_PORT_LANE``) a random free port of the lane in :data:`LANE_PORTS`."""
+    lane (``QBALL_PORT_LANE``) a random free port of the lane in :data:`LANE_PORTS`, never one
+    of the last ones this process handed out (a caller picks two before either is bound)."""
     lane = port_lane()
     if lane is None:
         with socket.socket(socket.AF_INET, kind) as s:
@@ -471,12 +483,18 @@ def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:
     first = LANE_PORTS.start + (k - LANE_PORTS.start) % n
     for _ in range(1000):
         port = random.randrange(first, LANE_PORTS.stop, n)
+        if port in _recent:
+            continue
         with socket.socket(socket.AF_INET, kind) as s:
             try:
                 s.bind((host, port))
-            except OSError:  # taken: another one
-                continue
-            return port
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    continue  # taken: another one
+                raise
+        _recent.append(port)
+        del _recent[:-_RECENT]
+        return port
     raise OSError(f"no free port in lane {k}/{n} of {LANE_PORTS.start}-{LANE_PORTS.stop - 1} "
                   f"on {host}")
 

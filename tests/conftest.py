@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from qball_common.link import PORT_LANE_ENV
+from qball_common.link import PORT_LANE_ENV, worker_lane
 
 if TYPE_CHECKING:
     from test_onboard_harness import Stack
@@ -23,8 +23,9 @@ if TYPE_CHECKING:
 def pytest_configure(config: pytest.Config) -> None:
     worker = os.environ.get("PYTEST_XDIST_WORKER")  # "gw0", "gw1", ... in a worker only
     count = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
-    if worker and count and PORT_LANE_ENV not in os.environ:
-        os.environ[PORT_LANE_ENV] = f"{int(worker[2:])}/{int(count)}"
+    if worker and count:  # nested in a lane the session was given, if any
+        os.environ[PORT_LANE_ENV] = worker_lane(int(worker[2:]), int(count),
+                                                os.environ.get(PORT_LANE_ENV))
 
 
 @pytest.fixture

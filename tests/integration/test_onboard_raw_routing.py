@@ -12,10 +12,14 @@ import socket
 from typing import Any
 
 import numpy as np
+import pytest
 
 from onboard.params import ParamStore
 from onboard.process import OnboardProcess, parse_args
 from qball_common.link import free_udp_port, mavlink
+
+# a stalled-read test reads in 8 ms windows of wall time: run apart (tools/run_tests.py)
+pytestmark = pytest.mark.realtime
 
 
 def _sock(port: int) -> socket.socket:

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import subprocess
 
+import pytest
 from test_onboard_harness import PY, Stack
+
+# two 1 Hz heartbeats of wall time within 3.5 s: run apart (tools/run_tests.py)
+pytestmark = pytest.mark.realtime
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

@@ -2,11 +2,30 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
-from qball_common.link import LANE_PORTS, PORT_LANE_ENV, free_port, free_udp_port, port_lane
+import qball_common.link as link
+from qball_common.link import (
+    LANE_PORTS,
+    PORT_LANE_ENV,
+    free_port,
+    free_udp_port,
+    port_lane,
+    worker_lane,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(autouse=True)
+def _fresh_memory(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(link, "_recent", [])  # what this process handed out: per test
 
 
 def test_ports_stay_in_their_lane(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -17,9 +36,16 @@ def test_ports_stay_in_their_lane(monkeypatch: pytest.MonkeyPatch) -> None:
         assert all(p % 3 == k and p in LANE_PORTS for p in udp + tcp), (k, udp, tcp)
 
 
+def test_two_picks_before_either_is_bound_differ(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A caller takes two ports, then its children bind them: never the same one twice."""
+    monkeypatch.setenv(PORT_LANE_ENV, "5/352")  # 64 ports: a repeat would come up at once
+    picks = [free_udp_port() for _ in range(64)]
+    assert len(set(picks)) == 64
+
+
 def test_a_taken_port_is_never_given(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every port of a small lane but one is held: that one comes back, every time."""
-    monkeypatch.setenv(PORT_LANE_ENV, "0/1600")  # 8 ports: 20800, 22400, ... 32000
+    """Every port of a lane but one is held: that one comes back; then none is left."""
+    monkeypatch.setenv(PORT_LANE_ENV, "0/352")  # 64 ports: 10240, 10592, ...
     held: list[socket.socket] = []
 
     def hold(port: int) -> bool:
@@ -33,14 +59,15 @@ def test_a_taken_port_is_never_given(monkeypatch: pytest.MonkeyPatch) -> None:
         return True
 
     try:
-        lane = [p for p in LANE_PORTS if p % 1600 == 0]
+        lane = [p for p in LANE_PORTS if p % 352 == 0]
         free = [p for p in lane if hold(p)]
         assert free, "every port of the lane is taken on this machine"
         held.pop(0).close()  # free[0] is the one left free
-        assert {free_port(socket.SOCK_STREAM) for _ in range(10)} == {free[0]}
-        hold(free[0])
-        with pytest.raises(OSError, match="no free port in lane 0/1600"):
-            free_port(socket.SOCK_STREAM)
+        assert free_port(socket.SOCK_STREAM) == free[0]
+        link._recent.clear()  # another process: it may have the same one
+        assert free_port(socket.SOCK_STREAM) == free[0]
+        with pytest.raises(OSError, match="no free port in lane 0/352"):
+            free_port(socket.SOCK_STREAM)  # free[0] was just handed out here
     finally:
         for s in held:
             s.close()
@@ -54,14 +81,22 @@ def test_no_lane_is_any_free_port(monkeypatch: pytest.MonkeyPatch) -> None:
     assert len({free_udp_port() % 2 for _ in range(40)}) == 2
 
 
-def test_port_is_free_and_bindable(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_port_of_the_lane_is_bindable(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(PORT_LANE_ENV, "1/2")
     port = free_udp_port()
+    assert port % 2 == 1 and port in LANE_PORTS
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", port))  # raises if it were taken
 
 
-@pytest.mark.parametrize("bad", ["2/2", "-1/2", "1", "a/b", "0/0", "1/2/3"])
+def test_an_error_other_than_in_use_is_raised_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(PORT_LANE_ENV, "0/2")
+    with pytest.raises(OSError) as err:
+        free_port(socket.SOCK_DGRAM, host="192.0.2.1")  # not an address of this machine
+    assert "no free port" not in str(err.value)
+
+
+@pytest.mark.parametrize("bad", ["2/2", "-1/2", "1", "a/b", "0/0", "1/2/3", "0/353"])
 def test_malformed_lane_names_the_variable(bad: str) -> None:
     with pytest.raises(ValueError, match=PORT_LANE_ENV):
         port_lane(bad)
@@ -69,4 +104,34 @@ def test_malformed_lane_names_the_variable(bad: str) -> None:
 
 def test_lane_values() -> None:
     assert port_lane("0/2") == (0, 2)
-    assert port_lane("1/2") == (1, 2)
+    assert port_lane("1/352") == (1, 352)
+
+
+def test_worker_lanes_are_disjoint_wrap_and_nest() -> None:
+    assert [worker_lane(i, 2) for i in range(2)] == ["0/2", "1/2"]
+    assert worker_lane(5, 2) == "1/2"  # a replacement worker (gw5 of 2) gets a valid lane
+    # a session given lane 1/3: its two workers' lanes are inside it and apart from each other
+    inner = [worker_lane(i, 2, "1/3") for i in range(2)]
+    assert inner == ["1/6", "4/6"]
+    assert all(int(lane.split("/")[0]) % 3 == 1 for lane in inner)
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_lane_probe(i: int) -> None:
+    """Run by the next test only (in an xdist session of its own): writes this worker's lane."""
+    out = os.environ.get("QBALL_LANE_PROBE_OUT")
+    if out is None:
+        pytest.skip("the lane probe of test_each_xdist_worker_gets_its_lane")
+    (Path(out) / os.environ["PYTEST_XDIST_WORKER"]).write_text(os.environ[PORT_LANE_ENV])
+
+
+def test_each_xdist_worker_gets_its_lane(tmp_path: Path) -> None:
+    """tests/conftest.py gives each worker its own lane (a session of 2 workers here)."""
+    env = {k: v for k, v in os.environ.items() if k != PORT_LANE_ENV}
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          "-n", "2", "tests/unit/test_port_lane.py", "-k", "lane_probe"],
+                         env={**env, "QBALL_LANE_PROBE_OUT": str(tmp_path)}, cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    lanes = {p.name: p.read_text() for p in tmp_path.iterdir()}
+    assert lanes == {"gw0": "0/2", "gw1": "1/2"}

@@ -1,29 +1,116 @@
-"""tools/run_tests.py (``make test``): both sessions run, either one's failure fails it, and
-a bad worker count is refused."""
+"""tools/run_tests.py (``make test``): the two sessions, their arguments, their exit statuses,
+and an interrupted run that ends every test process it started."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
+from types import ModuleType
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "tools" / "run_tests.py"
+
+
+def _module() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("run_tests", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["run_tests"] = mod  # its dataclass looks its module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+rt = _module()
+
+
+def _run(*args: str, env: dict[str, str] | None = None,
+         timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env={**os.environ, **(env or {})})
 
 
 def test_a_selection_that_collects_nothing_fails_and_both_sessions_report() -> None:
-    out = subprocess.run([sys.executable, str(ROOT / "tools" / "run_tests.py"),
-                          "tests/unit/test_port_lane.py", "-k", "no_test_has_this_name_xyz"],
-                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    out = _run("tests/unit/test_port_lane.py", "-k", "no_test_has_this_name_xyz")
     assert out.returncode == 5, out.stdout[-2000:] + out.stderr[-2000:]  # pytest: none collected
-    assert "not realtime: exit 5" in out.stdout and "realtime: exit 5" in out.stdout
+    assert "not realtime: exit 5" in out.stdout and "; realtime: exit 5" in out.stdout
     assert "----- the 'realtime' session" in out.stdout
 
 
+def test_tests_on_one_side_only_pass_and_a_failure_on_either_side_fails() -> None:
+    out = _run("tests/unit/test_port_lane.py", "-k", "test_lane_values")  # none are realtime
+    assert out.returncode == 0, out.stdout[-2000:]
+    assert "; realtime: exit 5" in out.stdout  # the empty session ran, and does not fail it
+    assert rt.result(0, 5) == rt.result(5, 0) == rt.result(0, 0) == 0
+    assert rt.result(1, 0) == rt.result(0, 1) == rt.result(5, 1) == 1
+    assert rt.result(5, 5) == 5 and rt.result(4, None) == 4
+
 
 def test_a_bad_worker_count_is_refused_before_any_test_runs() -> None:
-    out = subprocess.run([sys.executable, str(ROOT / "tools" / "run_tests.py"), "-k", "x"],
-                         capture_output=True, text=True, timeout=60, cwd=ROOT,
-                         env={**os.environ, "QBALL_TEST_WORKERS": "two"})
-    assert out.returncode != 0
-    assert "QBALL_TEST_WORKERS='two'" in out.stderr and "session" not in out.stdout
+    for bad in ("two", "0", "-1"):
+        out = _run("-k", "x", env={"QBALL_TEST_WORKERS": bad}, timeout=60)
+        assert out.returncode != 0
+        assert f"QBALL_TEST_WORKERS={bad!r}" in out.stderr and "session" not in out.stdout
+    out = _run("-n", "0", "-k", "x", timeout=60)
+    assert out.returncode != 0 and "-n='0'" in out.stderr
+
+
+def test_the_two_command_lines() -> None:
+    a = rt.parse(["-x", "-mnot slow", "--basetemp", "/tmp/bt", "-p", "no:cacheprovider"])
+    assert a.exitfirst and a.marks == "not slow" and not a.paths
+    first, second = rt.command(a, False, 2), rt.command(a, True, 1)
+    assert first[first.index("-m", 3) + 1] == "(not realtime) and (not slow)"
+    assert second[second.index("-m", 3) + 1] == "(realtime) and (not slow)"
+    assert first[first.index("-n") + 1] == "2" and "worksteal" in first
+    assert "-n" not in second  # the real-time session never has workers
+    assert "--basetemp=/tmp/bt/cpu" in first and "--basetemp=/tmp/bt/realtime" in second
+    assert "tests" in first and first[-3:] == ["-x", "-p", "no:cacheprovider"]
+    p = rt.parse(["tests/unit/test_port_lane.py::test_lane_values", "-n", "3", "--dist=load"])
+    cmd = rt.command(p, False, rt.workers(p))
+    assert p.paths and "tests" not in cmd and cmd[-1].endswith("::test_lane_values")
+    assert cmd[cmd.index("-n"):cmd.index("-n") + 4] == ["-n", "3", "--dist", "load"]
+    assert "-n" not in rt.command(rt.parse([]), False, 1)  # one worker: plain pytest
+
+
+@pytest.mark.parametrize("i", [0])
+def test_sleep_probe(i: int) -> None:
+    """Run by the next test only: sleeps until interrupted, then says it cleaned up."""
+    out = os.environ.get("QBALL_SLEEP_PROBE_OUT")
+    if out is None:
+        pytest.skip("the probe of test_sigterm_ends_the_session_through_its_finally")
+    d = Path(out)
+    (d / "pid").write_text(str(os.getpid()))
+    try:
+        time.sleep(120)
+    finally:
+        (d / "cleaned").write_text("yes")
+
+
+def test_sigterm_ends_the_session_through_its_finally(tmp_path: Path) -> None:
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "tests/unit/test_run_tests.py", "-k",
+                             "sleep_probe"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL,
+                            env={**os.environ, "QBALL_SLEEP_PROBE_OUT": str(tmp_path),
+                                 "QBALL_TEST_WORKERS": "2"})
+    try:
+        end = time.monotonic() + 60
+        while not (tmp_path / "pid").exists() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert (tmp_path / "pid").exists(), "the probe never started"
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+        assert rc != 0  # interrupted
+        assert (tmp_path / "cleaned").read_text() == "yes"  # the test's finally ran
+        pid = int((tmp_path / "pid").read_text())
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # the worker that ran it is gone
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
