@@ -466,7 +466,7 @@ def port_lane(value: str | None = None) -> tuple[int, int] | None:
 def worker_lane(index: int, count: int, outer: str | None = None) -> str:
     """The lane of worker ``index`` of ``count`` (a replacement worker's index wraps), nested
     in ``outer`` (a lane the whole session was given) so that sessions stay apart too."""
-    k, n = port_lane(outer) or (0, 1)
+    k, n = (port_lane(outer) if outer else None) or (0, 1)
     return f"{k + n * (index % count)}/{n * count}"
 
 

@@ -4,8 +4,9 @@
 
 Most of the suite is CPU-bound (lockstep flights, unit tests) and does not care how long it
 takes or what runs beside it: it runs first, spread over the machine's cores by pytest-xdist
-(``-n CORES --dist worksteal``; each worker picks its free ports in a lane of its own,
-``tests/conftest.py``). The tests marked ``realtime`` assert on wall-clock time (a stack in
+(``-n CORES --dist loadgroup``: a module whose module-scoped flights are shared by its tests
+is one ``xdist_group``, flown once on one worker; each worker picks its free ports in a lane of
+its own, ``tests/conftest.py``). The tests marked ``realtime`` assert on wall-clock time (a stack in
 real time, a stock client, a timeout, pacing) and spend most of their time waiting: they run
 after, in one plain session with the machine to themselves, as on a quiet machine. (Run beside
 the CPU-bound tests, even with those at a lower priority, they were starved now and then on a
@@ -116,7 +117,7 @@ def command(args: Args, realtime: bool, n: int) -> list[str]:
     cmd = [sys.executable, "-m", "pytest", "-q", *([] if args.paths else ["tests"]),
            "-m", marks]
     if not realtime and n > 1:
-        cmd += ["-n", str(n), "--dist", args.dist or "worksteal"]
+        cmd += ["-n", str(n), "--dist", args.dist or "loadgroup"]
     if args.basetemp is not None:
         cmd.append(f"--basetemp={Path(args.basetemp) / ('realtime' if realtime else 'cpu')}")
     return [*cmd, *args.rest]

@@ -24,6 +24,9 @@ from qball_common.link import mavlink
 from sim_vehicle.simulator import Simulator
 from sim_vehicle.types import ActuatorCommand
 
+# its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)
+pytestmark = pytest.mark.xdist_group("test_failsafe_mutants")
+
 HOME = (3.0, -2.0)
 
 

@@ -25,6 +25,9 @@ import pytest
 from groundstation.campaign.spec import load_spec
 from qball_common.link import free_port
 
+# its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)
+pytestmark = pytest.mark.xdist_group("test_campaign")
+
 DATA = Path(__file__).resolve().parent / "campaign_data"
 SMALL = DATA / "small.toml"
 BIN = Path(sys.executable).parent

@@ -28,6 +28,9 @@ import pytest
 from groundstation.metrics import FlightArrays, load_flight
 from groundstation.scenario import RunOptions, run_scenario, scenario_dir
 
+# its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)
+pytestmark = pytest.mark.xdist_group("test_envelope")
+
 LIMIT_DEG = 15.0
 _flights: dict[str, tuple[dict, FlightArrays]] = {}
 

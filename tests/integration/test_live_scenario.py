@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 import groundstation
 from groundstation.logio import log_info
 from qball_common.link import free_port
@@ -18,6 +20,9 @@ from qball_common.link import free_port
 sys.path.insert(0, str(Path(__file__).parents[1] / "unit"))
 from test_scene_live import _client_messages  # noqa: E402
 
+# the client must connect and subscribe while a lockstep flight of a few seconds of wall time
+# flies: run apart (tools/run_tests.py); beside the parallel session it once connected too late
+pytestmark = pytest.mark.realtime
 WANT = {"/mavlink/1/1/LOCAL_POSITION_NED", "/tf", "/scene/trail", "/scene/mission",
         "/scene/fence", "/reference/pose"}
 

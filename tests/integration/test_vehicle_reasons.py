@@ -14,6 +14,9 @@ from test_gcs_stack import Stack, gcs, observer, pump_until, relax_sim_timeout
 from groundstation.client import GroundClient
 from qball_common.ids import SIM_COMPID
 
+# its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)
+pytestmark = pytest.mark.xdist_group("test_vehicle_reasons")
+
 
 @pytest.fixture(scope="module")
 def flying() -> Iterator[tuple[Stack, GroundClient]]:

@@ -24,6 +24,9 @@ from groundstation.metrics import compute_metrics, flight_from_messages, load_fl
 from groundstation.schemas import message_to_json
 from qball_common.link import mavlink
 
+# its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)
+pytestmark = pytest.mark.xdist_group("test_ground_fast_metrics")
+
 T0_NS = 1_700_000_000_000_000_000
 
 

@@ -127,7 +127,9 @@ def test_lane_probe(i: int) -> None:
 
 def test_each_xdist_worker_gets_its_lane(tmp_path: Path) -> None:
     """tests/conftest.py gives each worker its own lane (a session of 2 workers here)."""
-    env = {k: v for k, v in os.environ.items() if k != PORT_LANE_ENV}
+    # a session of its own: none of this one's lane or xdist worker identity
+    env = {k: v for k, v in os.environ.items()
+           if k != PORT_LANE_ENV and not k.startswith("PYTEST_XDIST")}
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                           "-n", "2", "tests/unit/test_port_lane.py", "-k", "lane_probe"],
                          env={**env, "QBALL_LANE_PROBE_OUT": str(tmp_path)}, cwd=ROOT,

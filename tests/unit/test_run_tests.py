@@ -67,7 +67,7 @@ def test_the_two_command_lines() -> None:
     first, second = rt.command(a, False, 2), rt.command(a, True, 1)
     assert first[first.index("-m", 3) + 1] == "(not realtime) and (not slow)"
     assert second[second.index("-m", 3) + 1] == "(realtime) and (not slow)"
-    assert first[first.index("-n") + 1] == "2" and "worksteal" in first
+    assert first[first.index("-n") + 1] == "2" and "loadgroup" in first
     assert "-n" not in second  # the real-time session never has workers
     assert "--basetemp=/tmp/bt/cpu" in first and "--basetemp=/tmp/bt/realtime" in second
     assert "tests" in first and first[-3:] == ["-x", "-p", "no:cacheprovider"]
