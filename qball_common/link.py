@@ -441,8 +441,8 @@ class UdpLink:
 # bind(0) pick cannot be filtered into lanes: it gives TCP odd-numbered ports).
 PORT_LANE_ENV = "QBALL_PORT_LANE"
 LANE_PORTS = range(10240, 32768)
-_MAX_LANES = len(LANE_PORTS) // 64  # at least 64 ports a lane
 _RECENT = 64  # ports this process handed out lately and does not hand out again
+_MAX_LANES = len(LANE_PORTS) // (2 * _RECENT)  # a lane keeps twice that many ports
 _recent: list[int] = []
 
 
@@ -467,7 +467,9 @@ def worker_lane(index: int, count: int, outer: str | None = None) -> str:
     """The lane of worker ``index`` of ``count`` (a replacement worker's index wraps), nested
     in ``outer`` (a lane the whole session was given) so that sessions stay apart too."""
     k, n = (port_lane(outer) if outer else None) or (0, 1)
-    return f"{k + n * (index % count)}/{n * count}"
+    lane = f"{k + n * (index % count)}/{n * count}"
+    port_lane(lane)  # too many lanes for LANE_PORTS: said here, not at the first pick
+    return lane
 
 
 def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:

@@ -21,10 +21,12 @@ if TYPE_CHECKING:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    worker = os.environ.get("PYTEST_XDIST_WORKER")  # "gw0", "gw1", ... in a worker only
-    count = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
-    if worker and count:  # nested in a lane the session was given, if any
-        os.environ[PORT_LANE_ENV] = worker_lane(int(worker[2:]), int(count),
+    # an xdist worker only (a session started from inside a worker inherits its environment,
+    # so the variables alone would make that session's controller take a lane too)
+    worker = getattr(config, "workerinput", None)
+    if worker is not None:  # nested in a lane the session was given, if any
+        os.environ[PORT_LANE_ENV] = worker_lane(int(worker["workerid"][2:]),
+                                                int(worker["workercount"]),
                                                 os.environ.get(PORT_LANE_ENV))
 
 

@@ -17,17 +17,18 @@ Arguments go to both sessions, except:
 - ``-m EXPR`` narrows each session's own selection: ``(not realtime) and (EXPR)``, then
   ``realtime and (EXPR)``;
 - ``-n N`` / ``--numprocesses`` and ``--dist`` set the first session's workers
-  (``QBALL_TEST_WORKERS=N`` too; 1: no xdist); the real-time session never has workers;
+  (``QBALL_TEST_WORKERS=N`` too; 1 or ``-p no:xdist``: no xdist); the real-time session never
+  has workers;
 - ``--basetemp DIR`` gives each session a directory of its own (``DIR/cpu``, ``DIR/realtime``;
-  pytest empties its basetemp when a session starts);
+  pytest empties its basetemp when a session starts; DIR relative to the caller's directory);
 - test paths (``tests/unit/test_x.py[::name]``) replace ``tests``.
 
 The exit status is the first session's unless it is 0 or 5 ("no tests collected"), then the
 second's; 5 only when neither session collected a test (a marker typo must not pass). The
 real-time session is skipped after an interrupted run, a usage error, or a failure with ``-x``
-/ ``--maxfail``. Ctrl-C or SIGTERM is passed to the running session as SIGINT (pytest then
-ends its tests' processes in their ``finally``), and the session is killed only if it has not
-ended 60 s later.
+/ ``--maxfail``; an interrupted run never exits 0. Ctrl-C or SIGTERM is passed to the running
+session as SIGINT (pytest then ends its tests' processes in their ``finally``), and the session
+is killed only if it has not ended 60 s later.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ MARK = "realtime"
 WORKERS_ENV = "QBALL_TEST_WORKERS"
 GRACE_S = 60.0  # an interrupted session's time to end its tests' processes
 NO_TESTS = 5  # pytest's exit status when nothing was collected
+INTERRUPTED = 2  # pytest's exit status of an interrupted session
 _STOP_AFTER_FIRST = {2, 3, 4}  # interrupted, internal error, usage error
 _VALUED = {"-m": "marks", "-n": "workers", "--numprocesses": "workers", "--dist": "dist",
            "--basetemp": "basetemp"}
@@ -62,6 +64,7 @@ class Args:
     basetemp: str | None = None
     paths: bool = False
     exitfirst: bool = False
+    no_xdist: bool = False
 
 
 def parse(argv: list[str]) -> Args:
@@ -74,14 +77,16 @@ def parse(argv: list[str]) -> Args:
         if a.startswith("--") and "=" in a:
             name, value = a.split("=", 1)
         elif a[:2] in ("-m", "-n") and len(a) > 2:
-            name, value = a[:2], a[2:]
+            name, value = a[:2], a[2:].removeprefix("=")
         if name in _VALUED:
             if value is None:
                 value = next(it, None)
                 if value is None:
                     raise SystemExit(f"run_tests: {name} needs a value")
-            setattr(out, _VALUED[name], value)
+            setattr(out, _VALUED[name], value or None)  # -m "": no filter, as in pytest
             continue
+        if a in ("no:xdist", "-pno:xdist"):
+            out.no_xdist = True
         if a in ("-x", "--exitfirst") or a.startswith("--maxfail"):
             out.exitfirst = True
         if not a.startswith("-") and (ROOT / a.split("::")[0]).exists():
@@ -91,7 +96,10 @@ def parse(argv: list[str]) -> Args:
 
 
 def workers(args: Args) -> int:
-    """The first session's worker count: ``-n``, else ``QBALL_TEST_WORKERS``, else the cores."""
+    """The first session's worker count: ``-n``, else ``QBALL_TEST_WORKERS``, else the cores
+    (1 with ``-p no:xdist``)."""
+    if args.no_xdist:
+        return 1
     raw = args.workers if args.workers is not None else os.environ.get(WORKERS_ENV)
     if raw:
         if raw == "auto":
@@ -118,8 +126,10 @@ def command(args: Args, realtime: bool, n: int) -> list[str]:
            "-m", marks]
     if not realtime and n > 1:
         cmd += ["-n", str(n), "--dist", args.dist or "loadgroup"]
-    if args.basetemp is not None:
-        cmd.append(f"--basetemp={Path(args.basetemp) / ('realtime' if realtime else 'cpu')}")
+    if args.basetemp is not None:  # the caller's relative path; pytest makes only the last part
+        base = Path(os.getcwd(), args.basetemp)
+        base.mkdir(parents=True, exist_ok=True)
+        cmd.append(f"--basetemp={base / ('realtime' if realtime else 'cpu')}")
     return [*cmd, *args.rest]
 
 
@@ -134,23 +144,37 @@ class Session:
 
     def _forward(self, signum: int, _frame: FrameType | None) -> None:
         Session.interrupted = True
+        self._signal(signal.SIGINT)
+
+    def _signal(self, sig: int) -> None:
         if self.proc is not None and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:  # it ended meanwhile
+                pass
 
     def run(self, cmd: list[str]) -> int:
         before = {s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             self.proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL,
                                          start_new_session=True)
+            if Session.interrupted:  # a signal came while it was starting
+                self._signal(signal.SIGINT)
+            deadline: float | None = None
             while True:
                 try:
-                    return self.proc.wait(GRACE_S if Session.interrupted else None)
-                except subprocess.TimeoutExpired:  # interrupted and still running
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                    return self.proc.wait()
+                    return self.proc.wait(0.5)
+                except subprocess.TimeoutExpired:
+                    if not Session.interrupted:
+                        continue
+                    if deadline is None:
+                        deadline = time.monotonic() + GRACE_S
+                    elif time.monotonic() >= deadline:  # interrupted and still running
+                        self._signal(signal.SIGKILL)
+                        return self.proc.wait()
         finally:
             if self.proc is not None and self.proc.poll() is None:  # an error here: no orphan
-                os.killpg(self.proc.pid, signal.SIGKILL)
+                self._signal(signal.SIGKILL)
                 self.proc.wait()
             for s, h in before.items():
                 signal.signal(s, h)
@@ -177,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     if Session.interrupted or rest_rc in _STOP_AFTER_FIRST or (args.exitfirst and rest_rc == 1):
         print(f"\nrun_tests: not {MARK}: exit {rest_rc} in {rest_s:.0f} s; the '{MARK}' "
               "session not run", flush=True)
+        if Session.interrupted and rest_rc in (0, NO_TESTS):
+            return INTERRUPTED  # never a pass with the real-time tests unrun
         return result(rest_rc, None)
     print(f"\n----- the '{MARK}' session -----", flush=True)
     rt_rc = Session().run(command(args, True, 1))

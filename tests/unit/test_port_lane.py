@@ -23,6 +23,14 @@ from qball_common.link import (
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _small_lane(k: int) -> str:
+    """Lane ``k`` of the finest split (128 ports), inside this worker's own lane if it has one
+    (so a test holding or picking every port of it never touches another worker's ports)."""
+    outer = os.environ.get(PORT_LANE_ENV)
+    n = port_lane(outer)[1] if outer else 1  # type: ignore[index]
+    return worker_lane(k, link._MAX_LANES // n, outer)
+
+
 @pytest.fixture(autouse=True)
 def _fresh_memory(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(link, "_recent", [])  # what this process handed out: per test
@@ -37,36 +45,40 @@ def test_ports_stay_in_their_lane(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_two_picks_before_either_is_bound_differ(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A caller takes two ports, then its children bind them: never the same one twice."""
-    monkeypatch.setenv(PORT_LANE_ENV, "5/352")  # 64 ports: a repeat would come up at once
+    """A caller takes two ports, then its children bind them: never the same one twice, and
+    a lane of the finest split still has ports after the memory is full."""
+    monkeypatch.setenv(PORT_LANE_ENV, _small_lane(5))  # 128 ports: repeats would come up
     picks = [free_udp_port() for _ in range(64)]
     assert len(set(picks)) == 64
+    assert all(free_udp_port() not in picks[-64:] for _ in range(3))
 
 
 def test_a_taken_port_is_never_given(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every port of a lane but one is held: that one comes back; then none is left."""
-    monkeypatch.setenv(PORT_LANE_ENV, "0/352")  # 64 ports: 10240, 10592, ...
+    lane_s = _small_lane(0)
+    monkeypatch.setenv(PORT_LANE_ENV, lane_s)  # 128 ports
+    k, n = port_lane(lane_s)  # type: ignore[misc]
     held: list[socket.socket] = []
 
     def hold(port: int) -> bool:
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         try:
             s.bind(("127.0.0.1", port))
-        except OSError:  # taken by someone else: held all the same
+        except OSError:  # taken by someone else (then not among the free ones)
             s.close()
             return False
         held.append(s)
         return True
 
     try:
-        lane = [p for p in LANE_PORTS if p % 352 == 0]
+        lane = [p for p in LANE_PORTS if p % n == k]
         free = [p for p in lane if hold(p)]
         assert free, "every port of the lane is taken on this machine"
         held.pop(0).close()  # free[0] is the one left free
         assert free_port(socket.SOCK_STREAM) == free[0]
         link._recent.clear()  # another process: it may have the same one
         assert free_port(socket.SOCK_STREAM) == free[0]
-        with pytest.raises(OSError, match="no free port in lane 0/352"):
+        with pytest.raises(OSError, match=f"no free port in lane {k}/{n}"):
             free_port(socket.SOCK_STREAM)  # free[0] was just handed out here
     finally:
         for s in held:
@@ -96,7 +108,7 @@ def test_an_error_other_than_in_use_is_raised_at_once(monkeypatch: pytest.Monkey
     assert "no free port" not in str(err.value)
 
 
-@pytest.mark.parametrize("bad", ["2/2", "-1/2", "1", "a/b", "0/0", "1/2/3", "0/353"])
+@pytest.mark.parametrize("bad", ["2/2", "-1/2", "1", "a/b", "0/0", "1/2/3", "0/177"])
 def test_malformed_lane_names_the_variable(bad: str) -> None:
     with pytest.raises(ValueError, match=PORT_LANE_ENV):
         port_lane(bad)
@@ -104,7 +116,7 @@ def test_malformed_lane_names_the_variable(bad: str) -> None:
 
 def test_lane_values() -> None:
     assert port_lane("0/2") == (0, 2)
-    assert port_lane("1/352") == (1, 352)
+    assert port_lane("1/176") == (1, 176)
 
 
 def test_worker_lanes_are_disjoint_wrap_and_nest() -> None:
@@ -114,6 +126,8 @@ def test_worker_lanes_are_disjoint_wrap_and_nest() -> None:
     inner = [worker_lane(i, 2, "1/3") for i in range(2)]
     assert inner == ["1/6", "4/6"]
     assert all(int(lane.split("/")[0]) % 3 == 1 for lane in inner)
+    with pytest.raises(ValueError, match=PORT_LANE_ENV):  # too fine a split: said at once
+        worker_lane(0, 100, "1/2")
 
 
 @pytest.mark.parametrize("i", range(6))

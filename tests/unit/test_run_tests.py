@@ -85,8 +85,9 @@ def test_sleep_probe(i: int) -> None:
     if out is None:
         pytest.skip("the probe of test_sigterm_ends_the_session_through_its_finally")
     d = Path(out)
-    (d / "pid").write_text(str(os.getpid()))
     try:
+        (d / "pid.tmp").write_text(str(os.getpid()))
+        (d / "pid.tmp").rename(d / "pid")  # whole when it appears
         time.sleep(120)
     finally:
         (d / "cleaned").write_text("yes")
@@ -105,11 +106,47 @@ def test_sigterm_ends_the_session_through_its_finally(tmp_path: Path) -> None:
         assert (tmp_path / "pid").exists(), "the probe never started"
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=60)
-        assert rc != 0  # interrupted
+        assert rc == 2  # interrupted (pytest's status), the real-time session not run
         assert (tmp_path / "cleaned").read_text() == "yes"  # the test's finally ran
         pid = int((tmp_path / "pid").read_text())
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)  # the worker that ran it is gone
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_no_xdist_basetemp_and_marks_edge_cases(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                               ) -> None:
+    assert rt.workers(rt.parse(["-p", "no:xdist"])) == 1  # no -n for a pytest without xdist
+    assert rt.parse(["-m", ""]).marks is None and rt.parse(["-m=slow"]).marks == "slow"
+    monkeypatch.chdir(tmp_path)
+    cmd = rt.command(rt.parse(["--basetemp", "new/bt"]), True, 1)  # relative, not yet there
+    assert f"--basetemp={tmp_path / 'new' / 'bt' / 'realtime'}" in cmd
+    assert (tmp_path / "new" / "bt").is_dir()  # pytest makes only the last part itself
+
+
+def test_a_session_that_ignores_the_interrupt_is_killed_after_the_grace(tmp_path: Path) -> None:
+    """SIGTERM to run_tests while its session ignores SIGINT: killed GRACE_S later, not never."""
+    script = tmp_path / "grace.py"
+    script.write_text(
+        "import sys, runpy\n"
+        f"mod = runpy.run_path({str(SCRIPT)!r}, run_name='run_tests_grace')\n"
+        "S = mod['Session']\n"
+        "mod['GRACE_S'] = 1.0\n"
+        "S.run.__globals__['GRACE_S'] = 1.0\n"
+        "rc = S().run([sys.executable, '-c', 'import signal, time; "
+        "signal.signal(signal.SIGINT, signal.SIG_IGN); print(1, flush=True); time.sleep(30)'])\n"
+        "print('rc', rc, flush=True)\n")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "1"  # started
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+        assert f"rc {-signal.SIGKILL}" in out  # the session was killed
+        assert time.monotonic() - t0 < 8  # about GRACE_S, far from the child's 30 s
     finally:
         if proc.poll() is None:
             proc.kill()
