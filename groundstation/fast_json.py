@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import operator
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 from qball_common.mavlink_internals import layout, message_class
 
@@ -24,6 +24,7 @@ _ascii_json = json.encoder.encode_basestring_ascii  # what json.dumps uses for s
 # (format, values getter, floats getter, char slots) per message id; None = no fast path
 _JsonPlan = tuple[str, Callable[[Any], Any], Callable[[Any], Any] | None, tuple[int, ...]]
 _json_plans: dict[int, _JsonPlan | None] = {}
+_P = TypeVar("_P")
 
 
 def _getter(idx: list[int]) -> Callable[[Any], Any] | None:
@@ -45,13 +46,17 @@ def _fields_layout(msgid: int) -> tuple[Any, dict[str, str], dict[str, int]] | N
             dict(zip(lay.wire_fields, lay.wire_lengths, strict=True)))
 
 
-def _json_plan(msgid: int) -> _JsonPlan | None:
-    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
+def _cached_plan(cache: dict[int, _P | None], build: Callable[[Any, dict[str, str],
+                 dict[str, int]], _P], msgid: int) -> _P | None:
+    """The plan of ``msgid`` in ``cache``, built from its layout the first time (None, kept
+    too, for an id the dialect does not know)."""
     found = _fields_layout(msgid)
-    if found is None:
-        _json_plans[msgid] = None
-        return None
-    lay, types, lengths = found
+    plan = cache[msgid] = None if found is None else build(*found)
+    return plan
+
+
+def _json_plan(lay: Any, types: dict[str, str], lengths: dict[str, int]) -> _JsonPlan:
+    """A %-format that prints the JSON of :func:`message_to_json` from wire-order values."""
     parts: list[str] = []
     perm: list[int] = []
     floats: list[int] = []
@@ -72,9 +77,7 @@ def _json_plan(msgid: int) -> _JsonPlan | None:
         parts.append(f'"{name}":' + ("[" + ",".join([spec] * n) + "]" if n else spec))
     values = _getter(perm)
     assert values is not None  # every common-dialect message has a field
-    plan = ("{" + ",".join(parts) + "}", values, _getter(floats), tuple(chars))
-    _json_plans[msgid] = plan
-    return plan
+    return "{" + ",".join(parts) + "}", values, _getter(floats), tuple(chars)
 
 
 def wire_json(msgid: int, wire: tuple[Any, ...] | None) -> bytes | None:
@@ -85,7 +88,8 @@ def wire_json(msgid: int, wire: tuple[Any, ...] | None) -> bytes | None:
     None when the message needs the general encoder: no wire values, a non-finite float
     (``null`` plus ``_raw``), a ``char`` field that is not UTF-8, or an unknown id.
     """
-    plan = _json_plans[msgid] if msgid in _json_plans else _json_plan(msgid)
+    plan = (_json_plans[msgid] if msgid in _json_plans
+            else _cached_plan(_json_plans, _json_plan, msgid))
     if plan is None or wire is None:
         return None
     fmt, values, floats, chars = plan
@@ -109,12 +113,7 @@ _FieldsPlan = tuple[tuple[tuple[str, int, int, bool], ...], Callable[[Any], Any]
 _fields_plans: dict[int, _FieldsPlan | None] = {}
 
 
-def _fields_plan(msgid: int) -> _FieldsPlan | None:
-    found = _fields_layout(msgid)
-    if found is None:
-        _fields_plans[msgid] = None
-        return None
-    lay, types, lengths = found
+def _fields_plan(lay: Any, types: dict[str, str], lengths: dict[str, int]) -> _FieldsPlan:
     fields: list[tuple[str, int, int, bool]] = []
     floats: list[int] = []
     for name in lay.fields:  # message_to_dict's key order, as wire_json writes them
@@ -125,15 +124,14 @@ def _fields_plan(msgid: int) -> _FieldsPlan | None:
         if ftype in _FLOAT_TYPES:
             floats.extend(range(pos, pos + n) if n else [pos])
         fields.append((name, pos, n, False))
-    plan = (tuple(fields), _getter(floats))
-    _fields_plans[msgid] = plan
-    return plan
+    return tuple(fields), _getter(floats)
 
 
 def wire_fields(msgid: int, wire: tuple[Any, ...] | None) -> dict[str, Any] | None:
     """``json.loads(wire_json(msgid, wire))``, built from the wire values without the JSON text;
     None exactly where :func:`wire_json` is None (the general encoder's cases)."""
-    plan = _fields_plans[msgid] if msgid in _fields_plans else _fields_plan(msgid)
+    plan = (_fields_plans[msgid] if msgid in _fields_plans
+            else _cached_plan(_fields_plans, _fields_plan, msgid))
     if plan is None or wire is None:
         return None
     fields, floats = plan
