@@ -130,22 +130,13 @@ def test_worker_lanes_are_disjoint_wrap_and_nest() -> None:
         worker_lane(0, 100, "1/2")
 
 
-@pytest.mark.parametrize("i", range(6))
-def test_lane_probe(i: int) -> None:
-    """Run by the next test only (in an xdist session of its own): writes this worker's lane."""
-    out = os.environ.get("QBALL_LANE_PROBE_OUT")
-    if out is None:
-        pytest.skip("the lane probe of test_each_xdist_worker_gets_its_lane")
-    (Path(out) / os.environ["PYTEST_XDIST_WORKER"]).write_text(os.environ[PORT_LANE_ENV])
-
-
 def test_each_xdist_worker_gets_its_lane(tmp_path: Path) -> None:
     """tests/conftest.py gives each worker its own lane (a session of 2 workers here)."""
     # a session of its own: none of this one's lane or xdist worker identity
     env = {k: v for k, v in os.environ.items()
            if k != PORT_LANE_ENV and not k.startswith("PYTEST_XDIST")}
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                          "-n", "2", "tests/unit/test_port_lane.py", "-k", "lane_probe"],
+                          "-n", "2", "tests/unit/probes/probe_lane.py"],
                          env={**env, "QBALL_LANE_PROBE_OUT": str(tmp_path)}, cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]

@@ -78,25 +78,9 @@ def test_the_two_command_lines() -> None:
     assert "-n" not in rt.command(rt.parse([]), False, 1)  # one worker: plain pytest
 
 
-@pytest.mark.parametrize("i", [0])
-def test_sleep_probe(i: int) -> None:
-    """Run by the next test only: sleeps until interrupted, then says it cleaned up."""
-    out = os.environ.get("QBALL_SLEEP_PROBE_OUT")
-    if out is None:
-        pytest.skip("the probe of test_sigterm_ends_the_session_through_its_finally")
-    d = Path(out)
-    try:
-        (d / "pid.tmp").write_text(str(os.getpid()))
-        (d / "pid.tmp").rename(d / "pid")  # whole when it appears
-        time.sleep(120)
-    finally:
-        (d / "cleaned").write_text("yes")
-
-
 def test_sigterm_ends_the_session_through_its_finally(tmp_path: Path) -> None:
-    proc = subprocess.Popen([sys.executable, str(SCRIPT), "tests/unit/test_run_tests.py", "-k",
-                             "sleep_probe"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "tests/unit/probes/probe_sleep.py"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "QBALL_SLEEP_PROBE_OUT": str(tmp_path),
                                  "QBALL_TEST_WORKERS": "2"})
     try:
