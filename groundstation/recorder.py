@@ -85,14 +85,22 @@ def _stringify(meta: dict[str, Any], name: str) -> dict[str, str]:
     }
 
 
+def channel_key(msg: Any, name: str) -> tuple[Any, ...]:
+    """(sysid, compid, name[, value name]) of message ``msg`` of type ``name``: its channel."""
+    src = (msg.get_srcSystem(), msg.get_srcComponent(), name)
+    return (*src, str(msg.name)) if name in _NAMED else src
+
+
+def key_topic(key: tuple[Any, ...]) -> str:
+    """The topic of channel ``key``: ``/mavlink/SYSID/COMPID/NAME[/VALUE_NAME]``."""
+    return "/mavlink/" + "/".join(map(str, key))
+
+
 def message_topic(msg: Any) -> tuple[tuple[Any, ...], str, str]:
     """(channel key, topic, message name) of one MAVLink message, as the recorder files it."""
     name = msg.get_type()
-    sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-    if name in _NAMED:
-        vname = str(msg.name)
-        return (sysid, compid, name, vname), f"/mavlink/{sysid}/{compid}/{name}/{vname}", name
-    return (sysid, compid, name), f"/mavlink/{sysid}/{compid}/{name}", name
+    key = channel_key(msg, name)
+    return key, key_topic(key), name
 
 
 def message_json(msg: Any, fast: bool = True) -> bytes:
@@ -143,11 +151,10 @@ class MemoryRecorder:
             if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
                 self.unrecorded += 1  # what McapRecorder cannot encode either
                 return True
-            src = (msg.get_srcSystem(), msg.get_srcComponent(), name)
-            key = (*src, str(msg.name)) if name in _NAMED else src
+            key = channel_key(msg, name)
             wanted = self._wanted.get(key, "")
             if wanted == "":  # a new channel: its topic, and whether it is selected
-                topic = message_topic(msg)[1]
+                topic = key_topic(key)
                 wanted = self._wanted[key] = topic if self._where(topic) else None
             fields = None
             if wanted is not None:  # the JSON's fields straight from the wire values, or the JSON
