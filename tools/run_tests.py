@@ -101,18 +101,12 @@ def workers(args: Args) -> int:
     if args.no_xdist:
         return 1
     raw = args.workers if args.workers is not None else os.environ.get(WORKERS_ENV)
-    if raw:
-        if raw == "auto":
-            raw = ""
-        else:
-            try:
-                n = int(raw)
-            except ValueError:
-                n = 0
-            if n < 1:
-                what = "-n" if args.workers is not None else WORKERS_ENV
-                raise SystemExit(f"run_tests: {what}={raw!r}: expected a whole number >= 1")
-            return n
+    if raw and raw != "auto":  # "auto" (xdist's word), like nothing: the cores
+        n = int(raw) if raw.lstrip("-").isdigit() else 0
+        if n < 1:
+            what = "-n" if args.workers is not None else WORKERS_ENV
+            raise SystemExit(f"run_tests: {what}={raw!r}: expected a whole number >= 1")
+        return n
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, cores or 1)
 
