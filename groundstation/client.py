@@ -5,7 +5,9 @@ and the ``*_protocol`` modules): it owns the :class:`~qball_common.link.UdpLink`
 dispatches *every* received message into :class:`~groundstation.status.TelemetryState`, the
 ``on_message`` listeners and the running transaction, sends the ground heartbeat at 1 Hz and
 runs periodic tasks (setpoint streams). Plain datagrams are decoded by the stack's frame codec
-(:class:`qball_common.mavraw.FrameDecoder`). The protocol names are importable from here too.
+(:class:`qball_common.mavraw.FrameDecoder`) into :class:`~qball_common.mavraw.WireMessage` s,
+which read as pymavlink's messages and build one only when read beyond their header and fields.
+The protocol names are importable from here too.
 """
 
 from __future__ import annotations
@@ -102,9 +104,11 @@ class GroundClient:
     heartbeat_period_s : float
         Ground heartbeat period (the autopilot's ground-link failsafe watches it); 0 = none.
     fast_decode : bool
-        Decode plain datagrams from the current peer with :class:`FrameDecoder` (the same
-        messages as the link's pymavlink parser, at a fraction of the CPU); anything else,
-        and every datagram on a signed link, still goes through :meth:`UdpLink.decode`.
+        Decode plain datagrams from the current peer with :meth:`FrameDecoder.decode_lazy`
+        (the same messages as the link's pymavlink parser, as :class:`WireMessage` s, at a
+        fraction of the CPU: most of a flight's messages are only counted and filed by their
+        header); anything else, and every datagram on a signed link, still goes through
+        :meth:`UdpLink.decode`.
 
     ``on_message`` is a list of ``fn(msg, rx_time_ns)`` called for every message received
     (``rx_time_ns`` from ``time.time_ns()``, the MCAP log time); ``state`` holds the latest
@@ -221,7 +225,8 @@ class GroundClient:
         ground-link failsafe.
 
         With the fast decoder, a datagram from the current peer on an unsigned link is split
-        and decoded by :class:`FrameDecoder`; everything else goes to the link's parser, which
+        and decoded by :class:`FrameDecoder` (CRCs checked, payloads unpacked when read);
+        everything else goes to the link's parser, which
         also counts bad input and adopts a new peer.
         """
         link, dec = self.link, self.decoder
@@ -230,7 +235,7 @@ class GroundClient:
         out: list[Any] = []
         stats = link.stats
         for data in link.recv_datagrams(POLL_DATAGRAMS):
-            msgs = dec.decode(data) if link.last_rx_addr == link.peer else None
+            msgs = dec.decode_lazy(data) if link.last_rx_addr == link.peer else None
             if msgs is None:
                 out.extend(link.decode(data))
             else:

@@ -66,11 +66,14 @@ class TelemetryState:
     statustext: list[tuple[float, int, str]] = dataclasses.field(default_factory=list)
 
     def update(self, msg: Any, now_s: float) -> None:
-        key_src = (msg.get_srcSystem(), msg.get_srcComponent())
-        name = msg.get_type()
-        self.latest[(*key_src, name)] = msg
-        self.rx_time_s[(*key_src, name)] = now_s
-        self.links.setdefault(key_src, LinkQuality()).observe(msg.get_seq())
+        sysid, compid, name = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+        key = (sysid, compid, name)
+        self.latest[key] = msg
+        self.rx_time_s[key] = now_s
+        link = self.links.get((sysid, compid))
+        if link is None:
+            link = self.links[(sysid, compid)] = LinkQuality()
+        link.observe(msg.get_seq())
         self.messages += 1
         if self.first_rx_s is None:
             self.first_rx_s = now_s

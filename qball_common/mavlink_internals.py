@@ -9,6 +9,9 @@ fails with the pymavlink version when one no longer holds):
   (constructor order), ``ordered_fieldnames`` / ``array_lengths`` (wire order, 0 = scalar),
   ``orders`` and ``lengths``; the dialect's ``mavlink_map`` (id -> class);
 - beside each ``char[n]`` field ``f`` a message keeps ``_f_raw``, the bytes that ``pack`` packs;
+- a constructor makes a ``char[n]`` field's text of its bytes up to the first NUL, decoded as
+  ASCII with undecodable bytes replaced (what a :class:`~qball_common.mavraw.WireMessage`'s
+  field reads without building the message);
 - the private state ``MAVLink.decode`` leaves on a parsed message (``_msgbuf``, ``_payload``,
   ``_crc`` and the ``_header`` fields), which :func:`adopt_frame` writes the same way.
 
@@ -141,8 +144,9 @@ def problems() -> list[str]:
 
     Checks every common-dialect class's layout attributes, and on a few messages (scalars,
     arrays, a ``char[n]`` with non-UTF-8 bytes, extension fields) that the frame decoder builds
-    the message ``MAVLink.parse_buffer`` builds, private state included, and that ``_f_raw``
-    holds each char field's wire bytes.
+    the message ``MAVLink.parse_buffer`` builds, private state included, that ``_f_raw``
+    holds each char field's wire bytes, and that a :class:`~qball_common.mavraw.WireMessage`
+    reads each field (a char field's text too) as the parsed message has it.
     """
     from qball_common.mavraw import FrameDecoder  # (mavraw imports this module)
 
@@ -198,4 +202,8 @@ def problems() -> list[str]:
         for f, t in zip(got.fieldnames, got.fieldtypes, strict=True):
             if t == "char" and char_bytes(got, f) != bytes(getattr(sample, char_attr(f))):
                 out.append(f"{name}: {char_attr(f)} does not hold the wire bytes")
+        lazy = FrameDecoder().decode_lazy(frame)
+        fields = list(got.fieldnames)
+        if not lazy or [getattr(lazy[0], f) for f in fields] != [getattr(got, f) for f in fields]:
+            out.append(f"{name}: a WireMessage's fields read otherwise than the parsed message's")
     return out

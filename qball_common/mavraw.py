@@ -20,10 +20,17 @@ from typing import Any, NamedTuple
 
 from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
-from qball_common.mavlink_internals import MESSAGE_CLASSES, Layout, adopt_frame, char_attr, layout
+from qball_common.mavlink_internals import (
+    MESSAGE_CLASSES,
+    WIRE_ATTR,
+    Layout,
+    adopt_frame,
+    char_attr,
+    layout,
+)
 
-__all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "RawFrame", "crc_ok", "field_index",
-           "mcrf4xx", "one_payload", "payload_fields", "split_frames"]
+__all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "RawFrame", "WireMessage", "crc_ok",
+           "field_index", "mcrf4xx", "one_payload", "payload_fields", "split_frames"]
 
 HEADER_LEN = 10
 STX = 0xFD
@@ -213,9 +220,6 @@ class FastEncoder:
 
 # --- decoding into message objects -----------------------------------------------------------
 
-_Plan = tuple[Any, Any, int, Callable[[tuple[Any, ...]], Any]]
-
-
 def _arg_builder(lay: Layout) -> Callable[[tuple[Any, ...]], Any]:
     """Wire-order unpacked values -> constructor arguments, as pymavlink's decode builds them.
 
@@ -254,59 +258,178 @@ def _arg_builder(lay: Layout) -> Callable[[tuple[Any, ...]], Any]:
     return build
 
 
+class _Kind:
+    """What the decoder knows of one message id: its class, how to unpack and build it, and
+    the :class:`WireMessage` subclass whose properties read its fields."""
+
+    __slots__ = ("cls", "msgid", "name", "crc_extra", "unpacker", "size", "build", "wire_cls")
+
+    def __init__(self, cls: Any) -> None:
+        lay = layout(cls)
+        self.cls, self.msgid, self.name = cls, lay.msgid, lay.name
+        self.crc_extra = bytes((lay.crc_extra,))
+        self.unpacker, self.size, self.build = lay.unpacker, lay.unpacker.size, _arg_builder(lay)
+        types = dict(zip(lay.fields, lay.types, strict=True))
+        props = {f: _field_property(lay.wire_pos[f], n, types[f] == "char")
+                 for f, n in zip(lay.wire_fields, lay.wire_lengths, strict=True)}
+        self.wire_cls: type[WireMessage] = type(
+            f"Wire_{lay.name}", (WireMessage,), {"__slots__": (), **props})
+
+
+def _field_property(pos: int, n: int, char: bool) -> property:
+    """A field of a :class:`WireMessage` read from its unpacked payload as pymavlink's message
+    has it: a ``char[n]`` as its text, a numeric array as a list, a scalar as itself."""
+    if char:
+        return property(lambda m: _char_text(m.payload_values()[pos]))
+    if n:
+        return property(lambda m: list(m.payload_values()[pos:pos + n]))
+    return property(lambda m: m.payload_values()[pos])
+
+
+def _char_text(raw: bytes) -> str:
+    """A ``char[n]`` field's text as pymavlink's constructors make it (up to the first NUL,
+    ASCII, undecodable bytes replaced); ``problems`` checks it against pymavlink."""
+    return raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+
+class WireMessage:
+    """A received message kept as its frame, for a reader that needs little of most messages.
+
+    The header (type, id, source, sequence) is read at once; the payload is unpacked the first
+    time a field or :data:`~qball_common.mavlink_internals.WIRE_ATTR` is read; a field reads as
+    the pymavlink message has it (a ``char[n]`` as its text, an array as a list); anything else
+    (``to_dict``, ``_name_raw``, ``get_header``, private state) builds the pymavlink message
+    ``MAVLink.decode`` builds (:meth:`message`, once) and reads it there. The ground station's
+    client decodes every datagram of the lockstep stack into these: a campaign run's ground
+    reads the header of its 42k messages and the fields of the half its metrics keep.
+    """
+
+    __slots__ = ("_kind", "_data", "_start", "_end", "_seq", "_sys", "_comp", "_wire", "_msg")
+
+    def __init__(self, kind: _Kind, data: bytes, start: int, end: int, sysid: int,
+                 compid: int) -> None:
+        self._kind, self._data, self._start, self._end = kind, data, start, end
+        self._seq, self._sys, self._comp = data[start + 4], sysid, compid
+        self._wire: tuple[Any, ...] | None = None
+        self._msg: Any = None
+
+    def get_type(self) -> str:
+        return self._kind.name
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self._kind.msgid
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._sys
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._comp
+
+    def get_seq(self) -> int:
+        return self._seq
+
+    def payload_values(self) -> tuple[Any, ...]:
+        """The payload unpacked in wire order (unpacked once; also :data:`~qball_common.
+        mavlink_internals.WIRE_ATTR`, as on a message :meth:`FrameDecoder.decode` built)."""
+        wire = self._wire
+        if wire is None:
+            kind, data, i = self._kind, self._data, self._start
+            mlen = data[i + 1]
+            if mlen >= kind.size:
+                wire = kind.unpacker.unpack_from(data, i + HEADER_LEN)
+            else:  # MAVLink 2 trailing-zero truncation
+                wire = kind.unpacker.unpack(data[i + HEADER_LEN:i + HEADER_LEN + mlen]
+                                            + bytes(kind.size - mlen))
+            self._wire = wire
+        return wire
+
+    def message(self) -> Any:
+        """The pymavlink message of this frame, as ``MAVLink.decode`` builds it (built once)."""
+        m = self._msg
+        if m is None:
+            kind, wire = self._kind, self.payload_values()
+            m = kind.cls(*kind.build(wire))
+            adopt_frame(m, self._data, self._start, self._end, wire)
+            self._msg = m
+        return m
+
+    def __getattr__(self, name: str) -> Any:  # not a field (those are properties): the message's
+        return getattr(self.message(), name)
+
+    def __eq__(self, other: object) -> bool:
+        return self.message() == (other.message() if isinstance(other, WireMessage) else other)
+
+    __hash__ = None  # type: ignore[assignment]  # as pymavlink's messages (they define __eq__)
+
+    def __str__(self) -> str:
+        return str(self.message())
+
+    def __repr__(self) -> str:
+        return repr(self.message())
+
+
+setattr(WireMessage, WIRE_ATTR, property(WireMessage.payload_values))  # what wire_values reads
+
+
 class FrameDecoder:
-    """Datagram -> pymavlink message objects without pymavlink's byte-by-byte parser.
+    """Datagram -> messages without pymavlink's byte-by-byte parser.
 
     Handles a datagram made only of unsigned MAVLink 2 frames of known ids with good CRCs
     (what the stack sends); :meth:`decode` returns None for anything else (MAVLink 1, signed,
     unknown id, bad CRC, truncated, stray bytes), and the caller hands that datagram to the
-    full parser, which counts what is bad. A message is built as pymavlink's ``decode`` builds
-    it (same constructor arguments and private state, :func:`~qball_common.mavlink_internals.
-    adopt_frame`) and also carries its payload unpacked in wire order (``wire_values``), which
-    the recorder turns into JSON without reading the attributes back.
+    full parser, which counts what is bad. :meth:`decode` builds each message as pymavlink's
+    ``decode`` builds it (same constructor arguments and private state, :func:`~qball_common.
+    mavlink_internals.adopt_frame`), carrying its payload unpacked in wire order
+    (``wire_values``), which the recorder turns into JSON without reading the attributes back;
+    :meth:`decode_lazy` gives :class:`WireMessage` s, which build that message only when read
+    beyond their header and fields.
     """
 
     def __init__(self) -> None:
-        self._plans: dict[int, _Plan | None] = {}
+        self._kinds: dict[int, _Kind | None] = {}
         self.decoded = 0
         self.refused = 0
 
-    def _plan(self, msgid: int) -> _Plan | None:
+    def _kind(self, msgid: int) -> _Kind | None:
         cls = _MAP.get(msgid)
-        plan = None
-        if cls is not None:
-            lay = layout(cls)
-            plan = (cls, lay.unpacker, lay.unpacker.size, _arg_builder(lay))
-        self._plans[msgid] = plan
-        return plan
+        kind = self._kinds[msgid] = None if cls is None else _Kind(cls)
+        return kind
 
-    def decode(self, data: bytes) -> list[Any] | None:
-        """The messages of ``data``, or None when it needs the full parser."""
-        frames = split_frames(data)
-        if not frames:
-            self.refused += 1
-            return None
-        out: list[Any] = []
-        plans = self._plans
-        try:
-            for fr in frames:
-                plan = plans[fr.msgid] if fr.msgid in plans else self._plan(fr.msgid)
-                if plan is None or not crc_ok(data, fr):
-                    self.refused += 1
-                    return None
-                cls, unpacker, size, build = plan
-                i = fr.start
-                mlen = data[i + 1]
-                if mlen >= size:
-                    t = unpacker.unpack_from(data, i + HEADER_LEN)
-                else:  # MAVLink 2 trailing-zero truncation
-                    t = unpacker.unpack(data[i + HEADER_LEN:i + HEADER_LEN + mlen]
-                                        + bytes(size - mlen))
-                m = cls(*build(t))
-                adopt_frame(m, data, i, fr.end, t)
-                out.append(m)
-        except Exception:  # a value a constructor refuses: let the full parser judge it
+    def decode_lazy(self, data: bytes) -> list[WireMessage] | None:
+        """The messages of ``data`` as :class:`WireMessage` s (CRCs checked, payloads not yet
+        unpacked), or None when it needs the full parser (as :func:`split_frames` and
+        :func:`crc_ok` judge a datagram, in one pass without the frame tuples)."""
+        out: list[WireMessage] = []
+        kinds, n, i = self._kinds, len(data), 0
+        addr, crc, mcrf = _ADDR.unpack_from, _CRC.unpack_from, _mcrf4xx
+        while i < n:
+            if n - i < HEADER_LEN + 2 or data[i] != STX or data[i + 2] != 0:
+                break
+            end = i + HEADER_LEN + data[i + 1] + 2
+            if end > n:
+                break
+            sysid, compid, id_lo, id_hi = addr(data, i + 5)
+            msgid = id_lo | id_hi << 16
+            kind = kinds[msgid] if msgid in kinds else self._kind(msgid)
+            if kind is None or mcrf(data[i + 1:end - 2] + kind.crc_extra) != crc(data, end - 2)[0]:
+                break
+            out.append(kind.wire_cls(kind, data, i, end, sysid, compid))
+            i = end
+        if i < n or not out:
             self.refused += 1
             return None
         self.decoded += len(out)
         return out
+
+    def decode(self, data: bytes) -> list[Any] | None:
+        """The messages of ``data`` as pymavlink objects, or None when it needs the full
+        parser."""
+        msgs = self.decode_lazy(data)
+        if msgs is None:
+            return None
+        try:
+            return [m.message() for m in msgs]
+        except Exception:  # a value a constructor refuses: let the full parser judge it
+            self.decoded -= len(msgs)
+            self.refused += 1
+            return None

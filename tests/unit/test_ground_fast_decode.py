@@ -1,5 +1,9 @@
 """Live fast path: FrameDecoder + wire_json give what pymavlink's parser + message_to_json give.
 
+``decode`` builds pymavlink messages; ``decode_lazy`` gives WireMessages (what the ground
+station's client reads), whose header and fields read as the parsed message's without building
+it, and which build the same message for anything else.
+
 The reference is pymavlink's own ``parse_buffer`` and the schemas module's general encoder,
 on every message id of the common dialect with seeded random field values (NaN, Inf and
 non-UTF-8 text included), and on a recording's traffic re-encoded frame by frame.
@@ -25,6 +29,7 @@ from groundstation.recorder import McapRecorder, wire_json
 from groundstation.schemas import encode_frame, json_to_message, message_to_json
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from qball_common.mavlink_internals import WIRE_ATTR, wire_values
+from qball_common.mavraw import WireMessage
 
 _INT = {"uint8_t": (0, 255), "uint8_t_mavlink_version": (0, 255), "int8_t": (-128, 127),
         "uint16_t": (0, 65535), "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1),
@@ -131,13 +136,91 @@ def test_every_message_id_decodes_like_pymavlink(special: bool) -> None:
         assert n_fast_json == len(frames)
 
 
-def test_datagram_of_several_frames() -> None:
+def _same_fields(lazy: WireMessage, ref: Any) -> None:
+    """The header and every field of ``lazy`` read as ``ref`` has them, the message unbuilt."""
+    assert isinstance(lazy, WireMessage)
+    assert (lazy.get_type(), lazy.get_msgId(), lazy.get_srcSystem(), lazy.get_srcComponent(),
+            lazy.get_seq()) == (ref.get_type(), ref.get_msgId(), ref.get_srcSystem(),
+                                ref.get_srcComponent(), ref.get_seq())
+    for name in ref.get_fieldnames():
+        a, b = getattr(lazy, name), getattr(ref, name)
+        if isinstance(b, float) and math.isnan(b):
+            assert isinstance(a, float) and math.isnan(a), name
+        elif isinstance(b, list):
+            assert type(a) is list and np.array_equal(np.asarray(a), np.asarray(b),
+                                                      equal_nan=True), name
+        else:
+            assert a == b and type(a) is type(b), name
+    assert lazy._msg is None  # noqa: SLF001 - nothing above built the message
+
+
+@pytest.mark.parametrize("special", [False, True])
+def test_every_message_id_reads_lazily_like_pymavlink(special: bool) -> None:
+    frames = _frames(22 if special else 8, special)
+    dec = FrameDecoder()
+    for frame in frames:
+        ref = _reference(frame)[0]
+        got = dec.decode_lazy(frame)
+        assert got is not None and len(got) == 1
+        lazy = got[0]
+        _same_fields(lazy, ref)
+        eager = FrameDecoder().decode(frame)
+        assert eager is not None
+        assert repr(wire_values(lazy)) == repr(wire_values(eager[0]))  # the recorder's input (NaN)
+        assert lazy._msg is None  # noqa: SLF001 - the payload alone, no message yet
+        # anything beyond the header and the fields: the message MAVLink.decode builds
+        assert lazy.get_header().seq == ref.get_header().seq
+        _same(lazy.message(), ref)
+        assert lazy.message() is lazy.message()  # built once
+        assert message_to_json(lazy) == message_to_json(ref)
+    assert dec.decoded == len(frames)
+
+
+def test_a_wire_message_stands_for_its_message() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
+    ref = mavlink.MAVLink_named_value_float_message(1234, b"QP_US", 2.5)
+    frame = bytes(ref.pack(mav))
+    got = FrameDecoder().decode_lazy(frame)
+    assert got is not None and len(got) == 1
+    lazy = got[0]
+    parsed = _reference(frame)[0]
+    assert lazy.name == "QP_US" and lazy.value == 2.5 and lazy.time_boot_ms == 1234
+    assert lazy == parsed and parsed == lazy.message()
+    assert str(lazy) == str(parsed) and repr(lazy) == repr(lazy.message())
+    assert lazy.to_dict() == parsed.to_dict()
+    assert lazy._name_raw == b"QP_US"  # noqa: SLF001 - what pack packs
+    assert bytes(lazy.get_msgbuf()) == frame
+    with pytest.raises(AttributeError):
+        _ = lazy.no_such_field
+    with pytest.raises(TypeError):
+        hash(lazy)  # as pymavlink's messages: they define equality, not a hash
+
+
+def test_a_truncated_payload_reads_its_trailing_zeros() -> None:
+    """MAVLink 2 drops a payload's trailing zero bytes; the fields read them back as zeros."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(mavlink.MAVLink_attitude_message(77, 0.5, 0, 0, 0, 0, 0).pack(mav))
+    assert frame[1] < mavlink.MAVLink_attitude_message.unpacker.size  # it was truncated
+    got = FrameDecoder().decode_lazy(frame)
+    ref = _reference(frame)[0]
+    assert got is not None and len(got) == 1
+    lazy = got[0]
+    _same_fields(lazy, ref)
+    assert (lazy.roll, lazy.yawspeed) == (0.5, 0.0)
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_datagram_of_several_frames(lazy: bool) -> None:
     frames = _frames(3, False, per_id=1)[:40]
     data = b"".join(frames)
-    got = FrameDecoder().decode(data)
+    dec = FrameDecoder()
+    got = dec.decode_lazy(data) if lazy else dec.decode(data)
     ref = _reference(data)
     assert got is not None and len(got) == len(ref) == 40
     for a, b in zip(got, ref, strict=True):
+        if lazy:
+            _same_fields(a, b)
+            a = a.message()
         _same(a, b)
 
 
@@ -152,13 +235,15 @@ def test_unusual_input_goes_to_the_full_parser() -> None:
     signed = bytearray(good)
     signed[2] = 1
     signed += bytes(13)
-    dec = FrameDecoder()
     cases = [good[:-3], bad_crc, bytes(unknown), v1, bytes(signed), b"garbage!" * 3, b"",
              good + b"\x00", good + bad_crc]
-    for data in cases:
-        assert dec.decode(data) is None, data
-    assert dec.refused == len(cases) and dec.decoded == 0
-    assert dec.decode(good) is not None and dec.decoded == 1
+    for lazy in (False, True):
+        dec = FrameDecoder()
+        decode = dec.decode_lazy if lazy else dec.decode
+        for data in cases:
+            assert decode(data) is None, (lazy, data)
+        assert dec.refused == len(cases) and dec.decoded == 0
+        assert decode(good) is not None and dec.decoded == 1
 
 
 def test_client_counts_and_drops_bad_input_as_the_link_does() -> None:
@@ -229,18 +314,19 @@ def test_recorded_traffic_round_trip_gives_the_same_mcap() -> None:
         msg = json_to_message(parts[4], json.loads(data))
         frames.append((encode_frame(msg, int(parts[2]), int(parts[3]), seq), log))
     outs = []
-    for fast in (True, False):
+    for fast, lazy in ((True, False), (True, True), (False, False)):
         buf = io.BytesIO()
         dec = FrameDecoder()
         with McapRecorder(buf, fast=fast) as rec:
             for frame, log in frames:
-                msgs = dec.decode(frame) if fast else _reference(frame)
+                msgs = ((dec.decode_lazy(frame) if lazy else dec.decode(frame)) if fast
+                        else _reference(frame))
                 assert msgs is not None and len(msgs) == 1
                 rec.record(msgs[0], log)
         buf.seek(0)
         outs.append([(c.topic, m.log_time, m.sequence, m.data) for _s, c, m in
                      make_reader(buf).iter_messages(log_time_order=False)])
-    assert outs[0] == outs[1]
+    assert outs[0] == outs[1] == outs[2]
     assert len(outs[0]) > len(rows) and [r for r in outs[0] if r[0].startswith("/mavlink")] == rows
 
 

@@ -40,6 +40,20 @@ def test_a_changed_class_layout_is_reported(monkeypatch: pytest.MonkeyPatch) -> 
     assert any("ATTITUDE" in p for p in found), found
 
 
+def test_a_changed_text_decoding_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A release that decoded char fields otherwise (here: UTF-8, dropping bad bytes) than
+    the WireMessage reads them."""
+    init = mavlink.MAVLink_statustext_message.__init__
+
+    def utf8_text(self: object, severity: int, text: bytes, *rest: object) -> None:
+        init(self, severity, text, *rest)
+        self.text = text.split(b"\x00", 1)[0].decode("utf-8", errors="ignore")  # type: ignore[attr-defined]
+
+    monkeypatch.setattr(mavlink.MAVLink_statustext_message, "__init__", utf8_text)
+    found = mi.problems()
+    assert any("STATUSTEXT" in p and "WireMessage" in p for p in found), found
+
+
 def test_layout_positions_match_the_unpacked_payload() -> None:
     lay = mi.layout(mavlink.MAVLink_hil_sensor_message)
     assert lay.wire_fields[0] == "time_usec" and lay.wire_pos["time_usec"] == 0
