@@ -4,9 +4,13 @@ Traffic is a recording's own: every ``/mavlink/`` message of an MCAP re-encoded 
 frame (original ids, seq and payload, as ``gcs replay`` sends it), one frame per datagram.
 Rows, each the best of ``--repeat`` passes (s per message, us), old and new side by side:
 
-- decode: ``MAVLink.parse_buffer`` (what ``UdpLink.decode`` runs) vs ``FrameDecoder.decode``
+- decode: ``MAVLink.parse_buffer`` (what ``UdpLink.decode`` runs) vs
+  ``FrameDecoder.decode_lazy`` (what the ground station's client runs: WireMessages)
 - json: ``message_to_json`` vs ``wire_json`` (falls back to the general encoder when needed)
 - record: decode + ``McapRecorder`` (derived channels on, into memory) until ``finish``
+- no-record ground: decode + ``TelemetryState.update`` + ``MemoryRecorder.record`` (a campaign
+  run's ground without ``--keep-logs``), ``FrameDecoder.decode`` (pymavlink messages, the
+  client's decoder until the WireMessages) vs ``decode_lazy``
 - post-flight: ``flight_from_messages`` over a full mcap-reader read vs ``load_flight``
 
 The new JSON is checked byte-equal to the old for every message before timing.
@@ -29,9 +33,10 @@ from typing import Any
 from mcap.reader import make_reader
 
 from groundstation.client import FrameDecoder
-from groundstation.metrics import flight_from_messages, load_flight
-from groundstation.recorder import McapRecorder, wire_json
+from groundstation.metrics import flight_from_messages, load_flight, wanted_topic
+from groundstation.recorder import McapRecorder, MemoryRecorder, wire_json
 from groundstation.schemas import SchemaError, encode_frame, json_to_message, message_to_json
+from groundstation.status import TelemetryState
 from qball_common.link import mavlink
 from qball_common.mavlink_internals import wire_values
 
@@ -86,11 +91,12 @@ def main() -> None:
             out.extend(mav.parse_buffer(d) or [])
         return out
 
-    def new_decode() -> list[Any]:
+    def new_decode(lazy: bool = True) -> list[Any]:
         dec = FrameDecoder()
+        decode = dec.decode_lazy if lazy else dec.decode
         out: list[Any] = []
         for d in datagrams:
-            out.extend(dec.decode(d) or [])
+            out.extend(decode(d) or [])
         return out
 
     old_msgs, new_msgs = old_decode(), new_decode()
@@ -119,6 +125,15 @@ def main() -> None:
                     rec.record(m, log)
         return run
 
+    def no_record(lazy: bool) -> Callable[[], None]:
+        def run() -> None:
+            msgs = new_decode(lazy)
+            state, memory = TelemetryState(), MemoryRecorder(wanted_topic).start()
+            for m, (_f, log) in zip(msgs, frames, strict=True):
+                state.update(m, 0.0)
+                memory.record(m, log)
+        return run
+
     def old_post() -> None:
         with open(path, "rb") as f:
             rows = [(c.topic, m.log_time, m.sequence, json.loads(m.data)) for _s, c, m in
@@ -129,6 +144,7 @@ def main() -> None:
         ("decode", old_decode, new_decode, n),
         ("json", old_json, new_json, n),
         ("decode+record", record(old_decode, False), record(new_decode, True), n),
+        ("no-record ground", no_record(False), no_record(True), n),
         ("post-flight load", old_post, lambda: load_flight(path), n),
     ]
     print(f"{path.name}: {n} MAVLink messages, {fast_json} ({100 * fast_json / n:.1f} %) "
