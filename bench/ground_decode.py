@@ -140,7 +140,7 @@ def main() -> None:
                     make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)]
         flight_from_messages(rows)
 
-    rows = [
+    rows: list[tuple[str, Callable[[], object], Callable[[], object], int]] = [
         ("decode", old_decode, new_decode, n),
         ("json", old_json, new_json, n),
         ("decode+record", record(old_decode, False), record(new_decode, True), n),
