@@ -66,9 +66,10 @@ class _MissionTransaction(Transaction):
         self.tries = 0
 
     def _ours(self, msg: Any) -> bool:
-        """``msg`` is from the target, about our mission type, and the exchange is running."""
-        return not self.done and self._from_target(msg) and (
-            getattr(msg, "mission_type", 0) == self.mission_type)
+        """``msg`` is a MISSION_* message from the target about our mission type, and the
+        exchange is running (the type first: the flight's other messages are not read)."""
+        return not self.done and msg.get_type().startswith("MISSION_") and (
+            self._from_target(msg)) and getattr(msg, "mission_type", 0) == self.mission_type
 
 
 class MissionUploadTransaction(_MissionTransaction):

@@ -168,7 +168,9 @@ def problems() -> list[str]:
     mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=9)
     samples = [
         mavlink.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
-        mavlink.MAVLink_statustext_message(4, b"sample \xff text", 3, 1),
+        # not ASCII (a valid UTF-8 letter, a stray byte) and text after a NUL: decoded as
+        # ASCII with replacement and cut at the first NUL, as a WireMessage reads it
+        mavlink.MAVLink_statustext_message(4, b"caf\xc3\xa9 \xff text\x00tail", 3, 1),
         mavlink.MAVLink_hil_actuator_controls_message(5, [0.5] * 16, 129, 1),
         mavlink.MAVLink_param_value_message(b"SIM_MASS", 1.5, 9, 20, 3),
     ]

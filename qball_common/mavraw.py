@@ -204,6 +204,8 @@ class FastEncoder:
         char_attr`, what pymavlink packs), so the bytes are pymavlink's for any content. The
         fields are read in wire order by one getter (no constructor-order tuple between).
         """
+        if isinstance(msg, WireMessage):  # a received message sent on: its pymavlink message
+            msg = msg.message()
         cls = type(msg)
         plan = self._getters.get(cls)
         if plan is None:
@@ -301,7 +303,15 @@ class WireMessage:
     (``to_dict``, ``_name_raw``, ``get_header``, private state) builds the pymavlink message
     ``MAVLink.decode`` builds (:meth:`message`, once) and reads it there. The ground station's
     client decodes every datagram of the lockstep stack into these: a campaign run's ground
-    reads the header of its 42k messages and the fields of the half its metrics keep.
+    files its 42k messages by their header and reads the fields of those its metrics keep.
+
+    Where it is not a pymavlink message: it is no instance of a pymavlink class (its class
+    attributes, ``msgname`` or ``fieldnames``, are the message's: :meth:`message`); its fields
+    are read-only; ``wire_message == parsed`` holds but pymavlink's ``parsed == wire_message``
+    does not (compare :meth:`message`); it does not pickle (copy does). A value a constructor
+    refuses would raise when the message is built, not when the frame is decoded (pymavlink
+    2.4.50's constructors only assign; :meth:`FrameDecoder.decode` builds at once and hands such
+    a datagram to the full parser).
     """
 
     __slots__ = ("_kind", "_data", "_start", "_end", "_seq", "_sys", "_comp", "_wire", "_msg")
@@ -354,6 +364,8 @@ class WireMessage:
         return m
 
     def __getattr__(self, name: str) -> Any:  # not a field (those are properties): the message's
+        if name.startswith("__") or name in _WIRE_SLOTS:  # copy's probes, an unset slot
+            raise AttributeError(name)
         return getattr(self.message(), name)
 
     def __eq__(self, other: object) -> bool:
@@ -369,6 +381,7 @@ class WireMessage:
 
 
 setattr(WireMessage, WIRE_ATTR, property(WireMessage.payload_values))  # what wire_values reads
+_WIRE_SLOTS = frozenset(WireMessage.__slots__)
 
 
 class FrameDecoder:

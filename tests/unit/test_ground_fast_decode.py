@@ -11,6 +11,7 @@ non-UTF-8 text included), and on a recording's traffic re-encoded frame by frame
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import math
@@ -29,7 +30,7 @@ from groundstation.recorder import McapRecorder, wire_json
 from groundstation.schemas import encode_frame, json_to_message, message_to_json
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from qball_common.mavlink_internals import WIRE_ATTR, wire_values
-from qball_common.mavraw import WireMessage
+from qball_common.mavraw import FastEncoder, WireMessage, mcrf4xx
 
 _INT = {"uint8_t": (0, 255), "uint8_t_mavlink_version": (0, 255), "int8_t": (-128, 127),
         "uint16_t": (0, 65535), "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1),
@@ -333,3 +334,64 @@ def test_recorded_traffic_round_trip_gives_the_same_mcap() -> None:
 def test_wire_json_refuses_unknown_id() -> None:
     assert wire_json(60001, (1, 2)) is None
     assert struct.calcsize("<f") == 4
+
+
+def test_a_wire_message_copies_compares_and_sends_as_its_message() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
+    frame = bytes(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+    other = bytes(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.4, 0, 0, 0).pack(mav))
+    dec = FrameDecoder()
+    a, b = (dec.decode_lazy(f) for f in (frame, other))
+    assert a is not None and b is not None
+    assert a[0] != b[0] and not a[0] == b[0]  # noqa: SIM201 - both operators, one answer
+    assert a[0] == dec.decode_lazy(frame)[0]  # type: ignore[index]
+    c = copy.copy(a[0])
+    assert (c.yaw, c.get_seq()) == (a[0].yaw, a[0].get_seq()) and c == a[0]
+    # sent on (an unsigned link's encoder): the same bytes, its own sequence number
+    enc = FastEncoder(mavlink.MAVLink(None, srcSystem=3, srcComponent=4))
+    assert enc.encode_msg(a[0]) == frame
+
+
+def test_a_refused_constructor_sends_the_datagram_to_the_full_parser(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A release whose constructor refused a value: decode hands the datagram on (None); the
+    lazy message raises when it is built, and its fields still read."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+
+    def refuse(self: object, *args: object) -> None:
+        raise ValueError("roll out of range")
+
+    monkeypatch.setattr(mavlink.MAVLink_attitude_message, "__init__", refuse)
+    dec = FrameDecoder()
+    assert dec.decode(frame) is None and dec.refused == 1 and dec.decoded == 0
+    lazy = dec.decode_lazy(frame)
+    assert lazy is not None and abs(lazy[0].roll - 0.1) < 1e-6
+    with pytest.raises(ValueError, match="out of range"):
+        lazy[0].to_dict()
+
+
+def test_a_signed_frame_goes_to_the_full_parser() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.signing.secret_key = bytes(range(32))
+    mav.signing.sign_outgoing = True
+    frame = bytes(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+    assert frame[2] & 1 and len(frame) == 10 + frame[1] + 2 + 13  # a real signature
+    dec = FrameDecoder()
+    assert dec.decode_lazy(frame) is None and dec.decode(frame) is None and dec.refused == 2
+
+
+def test_a_payload_longer_than_the_class_reads_its_known_fields() -> None:
+    """A newer sender's extension fields: the fields this dialect knows read as pymavlink's
+    parser reads them."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    base = bytes(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(mav))
+    payload = base[10:-2] + b"\x01\x02\x03"
+    head = bytes([0xFD, len(payload)]) + base[2:10]
+    crc = mcrf4xx(head[1:] + payload + bytes([mavlink.MAVLink_attitude_message.crc_extra]))
+    frame = head + payload + struct.pack("<H", crc)
+    ref = _reference(frame)
+    assert len(ref) == 1 and ref[0].get_type() == "ATTITUDE"
+    got = FrameDecoder().decode_lazy(frame)
+    assert got is not None and len(got) == 1
+    _same_fields(got[0], ref[0])
