@@ -7,6 +7,7 @@ puts both children on one core (:func:`cpu_plan`) and its own threads on the oth
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import time
@@ -19,7 +20,34 @@ from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: us
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
 
 __all__ = ["SINGLE_THREAD_ENV", "Children", "Terminated", "child_env", "cpu_plan",
-           "end_processes", "raise_on_sigterm", "restore_thread_affinity", "set_thread_affinity"]
+           "end_processes", "raise_on_sigterm", "restore_thread_affinity", "set_thread_affinity",
+           "wait_exit"]
+
+
+def wait_exit(p: subprocess.Popen[Any], timeout_s: float) -> bool:
+    """Wait up to ``timeout_s`` for ``p`` to end; True once it has ended (and is reaped).
+
+    Blocks on a pidfd (Linux 5.3+), so an exit is seen when it happens: ``Popen.wait(timeout)``
+    polls with sleeps that grow to 50 ms, about 25 ms lost on every process a flight ends, with
+    a core idle meanwhile when flights fly side by side. Elsewhere, ``Popen.wait``.
+    """
+    if p.poll() is not None:
+        return True
+    try:
+        fd = os.pidfd_open(p.pid)
+    except (AttributeError, OSError):  # no pidfd here
+        try:
+            p.wait(timeout=max(0.0, timeout_s))
+        except subprocess.TimeoutExpired:
+            return False
+        return True
+    try:
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)  # readable once it has exited
+        poller.poll(max(0.0, timeout_s) * 1000.0)
+    finally:
+        os.close(fd)
+    return p.poll() is not None
 
 
 def end_processes(procs: Iterable[subprocess.Popen[bytes]], grace_s: float = 3.0) -> None:
@@ -31,9 +59,7 @@ def end_processes(procs: Iterable[subprocess.Popen[bytes]], grace_s: float = 3.0
             p.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + grace_s
     for p in procs:
-        try:
-            p.wait(timeout=max(0.05, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
+        if not wait_exit(p, max(0.05, deadline - time.monotonic())):
             p.kill()
             p.wait(timeout=3.0)
 

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from qball_common.cli_args import add_clock_mode
 from qball_common.link import PortInUseError, endpoint_arg
+from qball_common.quick_exit import quick_exit
 
 
 def _positive(text: str) -> float:
@@ -61,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _Stopped(BaseException):
+    """SIGTERM or SIGINT while the loop runs (a BaseException: no handler of bad input takes it)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from sim_vehicle.hil import HilConfig, HilServer
@@ -76,10 +81,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sim-vehicle: error: {exc}", file=sys.stderr)
         return 2
     stopping = False
+    running = False  # in server.run: a stop signal leaves the loop at once
 
     def _stop(signum: int, _frame: object) -> None:
         nonlocal stopping
         stopping = True
+        if running:
+            # out of the loop's wait now: Python retries an interrupted poll for the rest of
+            # its timeout (up to 0.1 s) when the handler returns, and a runner ending its
+            # flight waits for this process meanwhile
+            raise _Stopped
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
@@ -95,12 +106,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"sim-vehicle: {mode} on {args.link}, {config.rate_hz:g} Hz, seed {config.seed}",
           file=sys.stderr, flush=True)
     try:
+        running = True
         server.run(lambda: stopping)
+    except _Stopped:
+        pass
     finally:
+        running = False
         server.link.close()
     print(f"sim-vehicle: stopped at t={server.sim.t_s:.2f} s, {server.stats}", file=sys.stderr)
     return 0
 
 
+def run() -> None:
+    """The ``sim-vehicle`` program: :func:`main`, then the process ends without the
+    interpreter's teardown (:mod:`qball_common.quick_exit`)."""
+    quick_exit(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

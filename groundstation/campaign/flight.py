@@ -80,4 +80,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from qball_common.quick_exit import quick_exit
+
+    quick_exit(main())  # OUT is written and closed: no teardown to wait for

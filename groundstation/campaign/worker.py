@@ -38,7 +38,7 @@ from typing import Any
 from groundstation.campaign.flight import json_safe
 from groundstation.campaign.params import is_sim_param
 from groundstation.campaign.tomlw import dumps
-from groundstation.launch import child_env, end_processes
+from groundstation.launch import child_env, end_processes, wait_exit
 from groundstation.scenario import METRIC_KEYS, scenario_dir
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "qball-campaign-cpus"
@@ -249,9 +249,7 @@ def fly_in_process(request: dict[str, Any], scratch: Path,
             env=child_env())
     hung = False
     try:
-        p.wait(timeout=guard_s)
-    except subprocess.TimeoutExpired:
-        hung = True
+        hung = not wait_exit(p, guard_s)
     finally:
         end_processes([p], grace_s=15.0)
         with contextlib.suppress(ProcessLookupError, PermissionError):

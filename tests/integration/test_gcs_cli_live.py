@@ -224,8 +224,10 @@ def test_fly_by_hand_while_recording(stack: tuple[Stack, GroundClient], tmp_path
     assert rec.returncode == 0, rec_err
     assert rec_out.strip().splitlines()[-1].startswith("record: ")
     # Recorder gone: no heartbeat from any ground station -> LAND after FS_GCS_TMO_S.
-    pump_until(obs, lambda: obs.heartbeat().custom_mode == MODES["LAND"], 6.0, "failsafe LAND")
-    assert any("ground link lost -> LAND" in t for _, _, t in obs.state.statustext)
+    # (its text goes out after the tick's heartbeat, and may be in the tick's next datagram)
+    pump_until(obs, lambda: obs.heartbeat().custom_mode == MODES["LAND"] and any(
+        "ground link lost -> LAND" in t for _, _, t in obs.state.statustext), 6.0,
+        "failsafe LAND and its text")
     # The recording is finished (CRC-valid), holds the CLI's commands' ACKs (sent to every ground
     # link) and no failsafe, and the parameters of both components as metadata.
     acks: list[dict[str, Any]] = []

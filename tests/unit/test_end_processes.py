@@ -1,7 +1,9 @@
-"""groundstation.launch.end_processes: what every runner and harness ends its children with."""
+"""groundstation.launch.end_processes (what every runner and harness ends its children with)
+and wait_exit (what it and the campaign worker wait with)."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -9,7 +11,7 @@ import time
 
 import pytest
 
-from groundstation.launch import end_processes
+from groundstation.launch import end_processes, wait_exit
 
 pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
 
@@ -47,3 +49,27 @@ def test_already_ended_processes_are_left_as_they_ended() -> None:
     done.wait()
     end_processes([done])
     assert done.returncode == 7
+
+
+@pytest.mark.parametrize("pidfd", [True, False])
+def test_wait_exit_tells_ended_from_running(pidfd: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Both ways of waiting (a pidfd, and Popen.wait where there is none) give the same
+    answers: True for a process that ends (reaped, its status kept), False for one still
+    running when the wait is over."""
+    if not pidfd:
+        monkeypatch.delattr(os, "pidfd_open", raising=False)
+    elif not hasattr(os, "pidfd_open"):
+        pytest.skip("no os.pidfd_open on this platform")
+    sleeper = _start(_READY_THEN_SLEEP)
+    quick = subprocess.Popen([PY, "-c", "raise SystemExit(3)"])
+    try:
+        assert wait_exit(quick, 30.0) and quick.returncode == 3
+        assert wait_exit(quick, 0.0)  # already reaped: at once
+        assert not wait_exit(sleeper, 0.2) and sleeper.returncode is None
+        sleeper.send_signal(signal.SIGTERM)
+        assert wait_exit(sleeper, 30.0) and sleeper.returncode == -signal.SIGTERM
+    finally:
+        for p in (sleeper, quick):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
