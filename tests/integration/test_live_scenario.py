@@ -25,6 +25,10 @@ from test_scene_live import _client_messages  # noqa: E402
 pytestmark = pytest.mark.realtime
 WANT = {"/mavlink/1/1/LOCAL_POSITION_NED", "/tf", "/scene/trail", "/scene/mission",
         "/scene/fence", "/reference/pose"}
+# The mission and the fence go out at the start and again every 2 s of wall time: a channel's
+# first message advertises it, and the client, subscribing then, may have only the repeats of
+# a flight of 3 s of wall time (it once got one mission). The streams: at least two each.
+LEAST = {"/scene/mission": 1, "/scene/fence": 1}
 
 
 
@@ -40,7 +44,7 @@ def test_square_live(tmp_path: Path) -> None:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
             try:
-                got = _client_messages(port, WANT, 20.0)
+                got = _client_messages(port, WANT, 20.0, LEAST)
                 break
             except OSError:  # not serving yet
                 time.sleep(0.2)
@@ -51,7 +55,7 @@ def test_square_live(tmp_path: Path) -> None:
             proc.wait()
     assert proc.returncode == 0, err[-3000:]
     assert f"live: Foxglove WebSocket on ws://127.0.0.1:{port}" in err
-    missing = [t for t in WANT if len(got.get(t, [])) < 2]
+    missing = [t for t in WANT if len(got.get(t, [])) < LEAST.get(t, 2)]
     assert not missing, (missing, {t: len(v) for t, v in got.items()})
     assert {m["child_frame_id"] for m in got["/tf"]} <= {"base_link", "truth"}
     assert "time_boot_ms" in got["/mavlink/1/1/LOCAL_POSITION_NED"][0]

@@ -118,8 +118,11 @@ def test_recorder_derivers_and_taps() -> None:
     assert len(buf.getvalue()) > 1000
 
 
-def _client_messages(port: int, want: set[str], seconds: float) -> dict[str, list[dict]]:
-    """Subscribe to ``want`` as a Foxglove client would and decode what arrives."""
+def _client_messages(port: int, want: set[str], seconds: float,
+                     least: dict[str, int] | None = None) -> dict[str, list[dict]]:
+    """Subscribe to ``want`` as a Foxglove client would and decode what arrives, until each
+    topic has ``least[topic]`` messages (default 2) or ``seconds`` have passed."""
+    need = {t: 2 for t in want} | (least or {})
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
     from websockets.typing import Subprotocol
@@ -131,7 +134,7 @@ def _client_messages(port: int, want: set[str], seconds: float) -> dict[str, lis
                  open_timeout=5) as ws:
         assert ws.subprotocol == "foxglove.sdk.v1"
         subs: dict[int, str] = {}
-        while time.monotonic() < deadline and any(len(got.get(t, [])) < 2 for t in want):
+        while time.monotonic() < deadline and any(len(got.get(t, [])) < need[t] for t in want):
             try:
                 m = ws.recv(timeout=0.5)
             except TimeoutError:
