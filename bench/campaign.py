@@ -8,7 +8,9 @@ workers, alternating when ``--repeat`` > 1 so machine load hits both alike. Runs
 count from the first submission to the last result (the cluster's start-up is shown apart);
 the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machine). Each
 run's ``cpu_s`` (its ground, emulator and autopilot, start-up included) gives the bound the
-CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run).
+CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run), and where a
+run of 2 workers spends its core beyond 1 worker's wall per run (the CPU one worker runs beside
+its chain, the idle time in a run and between runs).
 ``--placement kernel`` leaves the flights' processes to the operating system instead of giving
 each flight its own core (the campaign's default, ``shares``). At the end, one flight of the
 scenario through the whole stack (as a campaign run flies it, no MCAP) and the same flight in
@@ -104,6 +106,14 @@ def main() -> int:
     wall1 = statistics.median(r["run_s"] for r in rows[1])
     print(f"CPU bound on the ratio: {n_cores} cores x {wall1:.2f} s (1 worker's wall per run) / "
           f"{cpu2:.2f} CPU s (2 workers' per run) = {n_cores * wall1 / cpu2:.2f}x")
+    # where the ratio goes: a run of 2 workers takes its core for 1 worker's wall per run, plus
+    # the CPU one worker spends beside its chain on the other core (the ground, the second
+    # child's imports), plus the time its core idles in the run and between two runs
+    wall2 = statistics.median(r["run_s"] for r in rows[2])
+    slot2 = statistics.median(2 * r["flight_wall"] / r["flights"] for r in rows[2])
+    print(f"2 workers: a run holds its core {slot2:.2f} s = {wall1:.2f} s (1 worker's wall per "
+          f"run) + {cpu2 - wall1:.2f} CPU s (what 1 worker runs beside its chain) + "
+          f"{wall2 - cpu2:.2f} s idle in the run + {slot2 - wall2:.2f} s between runs")
     if not args.no_stack_speed:
         # one flight of the scenario as a campaign run flies it (no MCAP), then the same flight
         # in one process (bench/inprocess.py): what the sockets and processes cost, this run
