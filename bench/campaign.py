@@ -10,7 +10,7 @@ the ratio 2 workers / 1 worker is the speed-up (target >= 1.7x on a 2-core machi
 run's ``cpu_s`` (its ground, emulator and autopilot, start-up included) gives the bound the
 CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run), and where a
 run of 2 workers spends its core beyond 1 worker's wall per run (the CPU one worker runs beside
-its chain, the idle time in a run and between runs).
+its chain, the time of a run outside its processes' CPU, the time between runs).
 ``--placement kernel`` leaves the flights' processes to the operating system instead of giving
 each flight its own core (the campaign's default, ``shares``). At the end, one flight of the
 scenario through the whole stack (as a campaign run flies it, no MCAP) and the same flight in
@@ -108,12 +108,15 @@ def main() -> int:
           f"{cpu2:.2f} CPU s (2 workers' per run) = {n_cores * wall1 / cpu2:.2f}x")
     # where the ratio goes: a run of 2 workers takes its core for 1 worker's wall per run, plus
     # the CPU one worker spends beside its chain on the other core (the ground, the second
-    # child's imports), plus the time its core idles in the run and between two runs
+    # child's imports), plus the time of the run its processes' CPU does not cover (a flight
+    # process alone on a core idles ~0.01 s: this is mostly the Dask worker's and scheduler's
+    # own CPU on the same cores, and the task's file work), plus the time between two runs
     wall2 = statistics.median(r["run_s"] for r in rows[2])
     slot2 = statistics.median(2 * r["flight_wall"] / r["flights"] for r in rows[2])
     print(f"2 workers: a run holds its core {slot2:.2f} s = {wall1:.2f} s (1 worker's wall per "
           f"run) + {cpu2 - wall1:.2f} CPU s (what 1 worker runs beside its chain) + "
-          f"{wall2 - cpu2:.2f} s idle in the run + {slot2 - wall2:.2f} s between runs")
+          f"{wall2 - cpu2:.2f} s of the run outside its processes' CPU (Dask's own work "
+          f"beside it, the task's files) + {slot2 - wall2:.2f} s between runs")
     if not args.no_stack_speed:
         # one flight of the scenario as a campaign run flies it (no MCAP), then the same flight
         # in one process (bench/inprocess.py): what the sockets and processes cost, this run
