@@ -264,13 +264,11 @@ class _Kind:
     """What the decoder knows of one message id: its class, how to unpack and build it, and
     the :class:`WireMessage` subclass whose properties read its fields."""
 
-    __slots__ = ("cls", "msgid", "name", "crc_extra", "unpacker", "size", "build", "wire_cls")
+    __slots__ = ("cls", "msgid", "name", "build", "wire_cls")
 
     def __init__(self, cls: Any) -> None:
         lay = layout(cls)
-        self.cls, self.msgid, self.name = cls, lay.msgid, lay.name
-        self.crc_extra = bytes((lay.crc_extra,))
-        self.unpacker, self.size, self.build = lay.unpacker, lay.unpacker.size, _arg_builder(lay)
+        self.cls, self.msgid, self.name, self.build = cls, lay.msgid, lay.name, _arg_builder(lay)
         types = dict(zip(lay.fields, lay.types, strict=True))
         props = {f: _field_property(lay.wire_pos[f], n, types[f] == "char")
                  for f, n in zip(lay.wire_fields, lay.wire_lengths, strict=True)}
@@ -314,12 +312,10 @@ class WireMessage:
     a datagram to the full parser).
     """
 
-    __slots__ = ("_kind", "_data", "_start", "_end", "_seq", "_sys", "_comp", "_wire", "_msg")
+    __slots__ = ("_kind", "_data", "_frame", "_wire", "_msg")
 
-    def __init__(self, kind: _Kind, data: bytes, start: int, end: int, sysid: int,
-                 compid: int) -> None:
-        self._kind, self._data, self._start, self._end = kind, data, start, end
-        self._seq, self._sys, self._comp = data[start + 4], sysid, compid
+    def __init__(self, kind: _Kind, data: bytes, frame: RawFrame) -> None:
+        self._kind, self._data, self._frame = kind, data, frame
         self._wire: tuple[Any, ...] | None = None
         self._msg: Any = None
 
@@ -330,36 +326,29 @@ class WireMessage:
         return self._kind.msgid
 
     def get_srcSystem(self) -> int:  # noqa: N802
-        return self._sys
+        return self._frame.sysid
 
     def get_srcComponent(self) -> int:  # noqa: N802
-        return self._comp
+        return self._frame.compid
 
     def get_seq(self) -> int:
-        return self._seq
+        return self._data[self._frame.start + 4]
 
     def payload_values(self) -> tuple[Any, ...]:
         """The payload unpacked in wire order (unpacked once; also :data:`~qball_common.
         mavlink_internals.WIRE_ATTR`, as on a message :meth:`FrameDecoder.decode` built)."""
         wire = self._wire
         if wire is None:
-            kind, data, i = self._kind, self._data, self._start
-            mlen = data[i + 1]
-            if mlen >= kind.size:
-                wire = kind.unpacker.unpack_from(data, i + HEADER_LEN)
-            else:  # MAVLink 2 trailing-zero truncation
-                wire = kind.unpacker.unpack(data[i + HEADER_LEN:i + HEADER_LEN + mlen]
-                                            + bytes(kind.size - mlen))
-            self._wire = wire
+            wire = self._wire = payload_fields(self._data, self._frame)
         return wire
 
     def message(self) -> Any:
         """The pymavlink message of this frame, as ``MAVLink.decode`` builds it (built once)."""
         m = self._msg
         if m is None:
-            kind, wire = self._kind, self.payload_values()
+            kind, fr, wire = self._kind, self._frame, self.payload_values()
             m = kind.cls(*kind.build(wire))
-            adopt_frame(m, self._data, self._start, self._end, wire)
+            adopt_frame(m, self._data, fr.start, fr.end, wire)
             self._msg = m
         return m
 
@@ -410,27 +399,19 @@ class FrameDecoder:
 
     def decode_lazy(self, data: bytes) -> list[WireMessage] | None:
         """The messages of ``data`` as :class:`WireMessage` s (CRCs checked, payloads not yet
-        unpacked), or None when it needs the full parser (as :func:`split_frames` and
-        :func:`crc_ok` judge a datagram, in one pass without the frame tuples)."""
-        out: list[WireMessage] = []
-        kinds, n, i = self._kinds, len(data), 0
-        addr, crc, mcrf = _ADDR.unpack_from, _CRC.unpack_from, _mcrf4xx
-        while i < n:
-            if n - i < HEADER_LEN + 2 or data[i] != STX or data[i + 2] != 0:
-                break
-            end = i + HEADER_LEN + data[i + 1] + 2
-            if end > n:
-                break
-            sysid, compid, id_lo, id_hi = addr(data, i + 5)
-            msgid = id_lo | id_hi << 16
-            kind = kinds[msgid] if msgid in kinds else self._kind(msgid)
-            if kind is None or mcrf(data[i + 1:end - 2] + kind.crc_extra) != crc(data, end - 2)[0]:
-                break
-            out.append(kind.wire_cls(kind, data, i, end, sysid, compid))
-            i = end
-        if i < n or not out:
+        unpacked), or None when it needs the full parser."""
+        frames = split_frames(data)
+        if not frames:
             self.refused += 1
             return None
+        out: list[WireMessage] = []
+        kinds = self._kinds
+        for fr in frames:
+            kind = kinds[fr.msgid] if fr.msgid in kinds else self._kind(fr.msgid)
+            if kind is None or not crc_ok(data, fr):
+                self.refused += 1
+                return None
+            out.append(kind.wire_cls(kind, data, fr))
         self.decoded += len(out)
         return out
 
