@@ -58,8 +58,8 @@ def test_wait_exit_tells_ended_from_running(pidfd: bool, monkeypatch: pytest.Mon
     running when the wait is over."""
     if not pidfd:
         monkeypatch.delattr(os, "pidfd_open", raising=False)
-    elif not hasattr(os, "pidfd_open"):
-        pytest.skip("no os.pidfd_open on this platform")
+    else:  # Linux 5.3+ and Python 3.9+, as the runner's machines (Debian)
+        assert hasattr(os, "pidfd_open")
     sleeper = _start(_READY_THEN_SLEEP)
     quick = subprocess.Popen([PY, "-c", "raise SystemExit(3)"])
     try:
