@@ -56,7 +56,7 @@ def test_square_live(tmp_path: Path) -> None:
     assert proc.returncode == 0, err[-3000:]
     assert f"live: Foxglove WebSocket on ws://127.0.0.1:{port}" in err
     missing = [t for t in WANT if len(got.get(t, [])) < LEAST.get(t, 2)]
-    assert not missing, (missing, {t: len(v) for t, v in got.items()})
+    assert not missing, (missing, {t: len(v) for t, v in got.items()}, got.get("_status"))
     assert {m["child_frame_id"] for m in got["/tf"]} <= {"base_link", "truth"}
     assert "time_boot_ms" in got["/mavlink/1/1/LOCAL_POSITION_NED"][0]
     assert got["/scene/mission"][-1]["entities"][0]["texts"][0]["text"] == "WP1"

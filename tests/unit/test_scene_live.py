@@ -118,6 +118,9 @@ def test_recorder_derivers_and_taps() -> None:
     assert len(buf.getvalue()) > 1000
 
 
+_RETRY_ID = 1 << 20  # subscription ids of the second asking (the first: the channel's id)
+
+
 def _client_messages(port: int, want: set[str], seconds: float,
                      least: dict[str, int] | None = None) -> dict[str, list[dict]]:
     """Subscribe to ``want`` as a Foxglove client would and decode what arrives, until each
@@ -145,6 +148,15 @@ def _client_messages(port: int, want: set[str], seconds: float,
                 op = json.loads(m)
                 if op["op"] == "status":  # the server's complaints, shown if a check fails
                     got.setdefault("_status", []).append(op)
+                    # a subscription the server refused (made as the channel was advertised)
+                    # is asked for once more, as a client would: channels with nothing yet
+                    again = [(cid, t) for cid, t in list(subs.items())
+                             if cid < _RETRY_ID and not got.get(t) and cid + _RETRY_ID not in subs]
+                    for cid, t in again:
+                        subs[cid + _RETRY_ID] = t
+                    if again:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": cid + _RETRY_ID, "channelId": cid} for cid, _t in again]}))
                 elif op["op"] == "advertise":
                     # a channel advertised twice (on connect and as it is made) is subscribed once
                     new = [c for c in op["channels"] if c["topic"] in want and c["id"] not in subs]
