@@ -22,9 +22,13 @@ def test_guided_square_each_corner_within_5_cm_within_10_s(stack: Stack) -> None
     stack.takeoff(ALT_M, settle_s=3.0)
     reach_s = []
     for n, e in CORNERS:
+        first = len(stack.sp_sent)
         stack.stream_setpoint(n, e, ALT_M)  # 10 Hz wall: above the 2 Hz minimum
-        t0 = stack.vt_s
-        stack.spin_vt(CORNER_S)
+        # The corner's 10 s count from the set-point the autopilot applies: the first corner's
+        # stream starts with its second set-point (the 2 Hz rule), 0.1 s of wall time that is
+        # 2-5 s of vehicle time in lockstep; the later corners continue the stream.
+        t0 = stack.wait_setpoint_applied(first)
+        stack.spin_vt(t0 + CORNER_S - stack.vt_s)
         stack.stop_setpoints()
         inside = [t for t, tn, te, ta in stack.truth_between(t0, t0 + CORNER_S)
                   if math.dist((tn, te, ta), (n, e, ALT_M)) < TOL_M]

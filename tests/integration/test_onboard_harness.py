@@ -29,6 +29,7 @@ from test_gcs_stack import SIM_TIMEOUT_S
 
 from groundstation.client import GroundClient
 from groundstation.launch import end_processes
+from onboard.guidance import MIN_STREAM_HZ
 from qball_common.ids import MODE_NAMES, MODES, SIM_COMPID
 from qball_common.link import UdpLink, free_udp_port, mavlink
 
@@ -79,6 +80,7 @@ class Stack:
         self.link = UdpLink(f"udpin:127.0.0.1:{self.gcs_port}", 255, 190)
         self.client: GroundClient | None = None
         self.vt_s = -1.0  # vehicle time of the latest truth frame
+        self.sp_sent: list[tuple[float, float]] = []  # every set-point sent: (wall, vt)
         self.truth: list[tuple[float, float, float, float]] = []  # (t_s, north, east, alt)
         self.est: list[tuple[float, float, float, float]] = []
         self.heartbeats: list[Rx] = []
@@ -241,10 +243,33 @@ class Stack:
         self.sp_sent_wall: list[float] = []
 
         def _send() -> None:
-            self.sp_sent_wall.append(time.monotonic())
+            now = time.monotonic()
+            self.sp_sent_wall.append(now)
+            self.sp_sent.append((now, self.vt_s))
             client.send_position_target(north_m, east_m, alt_m)
 
         client.add_periodic("setpoint", period_s, _send)
+
+    def setpoint_applied_vt(self, first: int) -> float | None:
+        """Vehicle time of the first set-point sent at or after ``sp_sent[first]`` that the
+        autopilot applies: one sent within 0.5 s of wall time of the one before it (the 2 Hz
+        stream rule, ``guidance.setpoint``); None while there is none. In lockstep the first
+        set-point of a new stream waits for the second, a stream period of wall time that is
+        seconds of vehicle time at 20x."""
+        for k in range(max(first, 1), len(self.sp_sent)):
+            if self.sp_sent[k][0] - self.sp_sent[k - 1][0] <= 1.0 / MIN_STREAM_HZ:
+                return self.sp_sent[k][1]
+        return None
+
+    def wait_setpoint_applied(self, first: int, wall_timeout_s: float = 5.0) -> float:
+        """Pump until a set-point from ``sp_sent[first]`` on is applied; its vehicle time."""
+        if not self.spin_until(lambda: self.setpoint_applied_vt(first) is not None,
+                               wall_timeout_s=wall_timeout_s):
+            raise AssertionError(f"no set-point stream in {wall_timeout_s} s: "
+                                 f"{self.sp_sent[first:]}")
+        vt = self.setpoint_applied_vt(first)
+        assert vt is not None
+        return vt
 
     def stop_setpoints(self) -> None:
         assert self.client is not None
