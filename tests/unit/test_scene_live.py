@@ -134,7 +134,7 @@ def _client_messages(port: int, want: set[str], seconds: float,
     deadline = time.monotonic() + seconds
 
     with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
-                 open_timeout=5) as ws:
+                 open_timeout=5, close_timeout=1) as ws:
         assert ws.subprotocol == "foxglove.sdk.v1"
         subs: dict[int, str] = {}
         while time.monotonic() < deadline and any(len(got.get(t, [])) < need[t] for t in want):
