@@ -15,6 +15,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from groundstation.forking import ForkedProcess, can_fork, entry_of, fork_program
 from groundstation.scenario_config import ScenarioError
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
@@ -23,8 +24,10 @@ __all__ = ["SINGLE_THREAD_ENV", "Children", "Terminated", "child_env", "cpu_plan
            "end_processes", "raise_on_sigterm", "restore_thread_affinity", "set_thread_affinity",
            "wait_exit"]
 
+Process = subprocess.Popen[Any] | ForkedProcess  # a child: spawned, or forked (forking)
 
-def wait_exit(p: subprocess.Popen[Any], timeout_s: float) -> bool:
+
+def wait_exit(p: Process, timeout_s: float) -> bool:
     """Wait up to ``timeout_s`` for ``p`` to end; True once it has ended (and is reaped).
 
     Blocks on a pidfd (Linux 5.3+), so an exit is seen when it happens: ``Popen.wait(timeout)``
@@ -50,7 +53,7 @@ def wait_exit(p: subprocess.Popen[Any], timeout_s: float) -> bool:
     return p.poll() is not None
 
 
-def end_processes(procs: Iterable[subprocess.Popen[bytes]], grace_s: float = 3.0) -> None:
+def end_processes(procs: Iterable[Process], grace_s: float = 3.0) -> None:
     """SIGTERM every process still running (so each ends cleanly: onboard writes its logs),
     then SIGKILL whatever has not ended ``grace_s`` after the signals (one shared deadline)."""
     procs = list(procs)
@@ -119,12 +122,18 @@ def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
 
 
 class Children:
-    """The two child processes; ended in ``close()`` whatever happened."""
+    """The two child processes; ended in ``close()`` whatever happened.
 
-    def __init__(self, log_dir: Path) -> None:
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+    ``fork``: a program this process has imported (:mod:`groundstation.forking`) is forked
+    instead of spawned, while the process has one thread; :attr:`launched` says which.
+    """
+
+    def __init__(self, log_dir: Path, fork: bool = False) -> None:
+        self.procs: dict[str, Process] = {}
         self.logs: dict[str, Path] = {}
         self.log_dir = log_dir
+        self.fork = fork
+        self.launched: dict[str, str] = {}  # name -> "forked" or "spawned"
 
     def pin(self, cpus: set[int]) -> None:
         """Put every child on ``cpus`` (a child that already died is left to dead())."""
@@ -137,6 +146,12 @@ class Children:
     def start(self, name: str, argv: list[str]) -> None:
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
+        entry = entry_of(argv) if self.fork else None
+        if entry is not None and can_fork(entry[0]):
+            self.procs[name] = fork_program(entry[0], entry[1], log)
+            self.launched[name] = "forked"
+            return
+        self.launched[name] = "spawned"
         with open(log, "wb") as f:
             self.procs[name] = subprocess.Popen(
                 argv,

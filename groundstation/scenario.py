@@ -156,6 +156,9 @@ class RunOptions:
     live_port: int | None = None  # serve the recording to Foxglove on this port (0 = any free)
     # False: no MCAP; the metrics from the same rows kept in memory (recorder.MemoryRecorder)
     record: bool = True
+    # fork sim-vehicle and onboard from this process when it has them imported and one thread
+    # (a campaign's flight process, forked from groundstation.campaign.zygote); else spawn
+    fork_children: bool = False
 
 
 def _vehicle_time_s(client: GroundClient) -> float:
@@ -272,7 +275,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},
     }
-    children = Children(work)
+    children = Children(work, fork=opts.fork_children)
     plan = cpu_plan() if opts.pin_cpus and not opts.realtime else None
     affinity_before: dict[int, set[int]] = {}
     if plan is not None:
@@ -299,11 +302,11 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     term_before = raise_on_sigterm()
     try:
         link.open()
-        recorder.start()
         client = GroundClient(link, timeout_s=0.5, retries=6)
         client.add_listener(recorder.record)
         children.start("sim-vehicle", sim_argv)
         children.start("onboard", onb_argv)
+        recorder.start()  # after the children: its writer thread would keep them from a fork
         say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
         try:
             client.wait_heartbeat(10.0)
@@ -422,6 +425,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "wall_time_s": wall_s,
             "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
             "mcap_path": None if memory is not None else str(mcap_path),
+            "children": dict(children.launched),  # name -> "forked" or "spawned"
         }
     )
     if opts.report:

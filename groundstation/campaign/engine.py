@@ -198,7 +198,7 @@ def failed_record(run: RunSpec, task: FlightTask, reason: str) -> dict[str, Any]
         "solver": run.solver, "seed": run.seed, "sample": run.sample,
         "params": run.params_dict, "status": "failed", "reason": reason, "worker": None,
         "attempt": task.attempt, "cpus": None, "wall_time_s": None, "cpu_s": None,
-        "metrics": None, "mcap": None,
+        "metrics": None, "mcap": None, "launch": None,
     }
 
 

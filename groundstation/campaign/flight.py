@@ -9,9 +9,11 @@ ground for seconds, until the autopilot's ground-link failsafe landed the vehicl
 REQ is a JSON object: ``scenario`` (a scenario file), ``controller``, ``solver``, ``seed``,
 ``out_dir``, ``pin`` (the runner's CPU plan within the cores this process inherits),
 ``timeout_s`` (the wall timeout, or null for the runner's own) and ``record`` (default true;
-false: no MCAP, the metrics from the same rows kept in memory). OUT receives ``status`` (``ok``,
-``invalid`` or ``failed``), ``reason`` and ``result`` (the runner's result dict, JSON-safe, or
-null when nothing flew). Exit 0 once OUT is written, whatever the flight did.
+false: no MCAP, the metrics from the same rows kept in memory) and ``fork`` (default false:
+fork the emulator and the autopilot when this process has them imported, as a process forked
+from :mod:`groundstation.campaign.zygote` has; :mod:`groundstation.forking`). OUT receives
+``status`` (``ok``, ``invalid`` or ``failed``), ``reason`` and ``result`` (the runner's result
+dict, JSON-safe, or null when nothing flew). Exit 0 once OUT is written, whatever the flight did.
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     opts = RunOptions(controller=req["controller"], solver=req["solver"], seed=int(req["seed"]),
                       out_dir=Path(req["out_dir"]), report=False, progress=None,
                       pin_cpus=bool(req["pin"]), wall_timeout_s=req["timeout_s"],
-                      record=bool(req.get("record", True)))
+                      record=bool(req.get("record", True)),
+                      fork_children=bool(req.get("fork", False)))
     try:
         status, reason, result = fly_here(req["scenario"], opts)
     except Exception as exc:  # noqa: BLE001 - told to the campaign, never lost

@@ -29,6 +29,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import tomllib
 from collections.abc import Iterator
@@ -38,6 +39,7 @@ from typing import Any
 from groundstation.campaign.flight import json_safe
 from groundstation.campaign.params import is_sim_param
 from groundstation.campaign.tomlw import dumps
+from groundstation.campaign.zygote import Zygote, ZygoteError
 from groundstation.launch import child_env, end_processes, wait_exit
 from groundstation.scenario import METRIC_KEYS, scenario_dir
 
@@ -174,6 +176,9 @@ def fly(task: FlightTask) -> dict[str, Any]:
         "cpu_s": None,
         "metrics": None,
         "mcap": None,
+        # how each process started: {"flight": "forked" or "spawned", "sim-vehicle": ...,
+        # "onboard": ...} (groundstation.campaign.zygote)
+        "launch": None,
     }
     campaign = Path(task.out_dir)
     run_dir = campaign / "runs" / task.run_id
@@ -193,8 +198,19 @@ def fly(task: FlightTask) -> dict[str, Any]:
                        # a log nobody keeps is not written: the metrics from memory
                        "record": task.keep_logs}
             c0 = _children_cpu_s()
-            record["status"], record["reason"], result = fly_in_process(request, scratch)
-            if _worker_threads() == 1:  # else other tasks' flights are in the difference too
+            fork = forking()
+            launch: dict[str, str] = {"flight": "forked" if fork else "spawned"}
+            try:
+                record["status"], record["reason"], result, cpu_s = fly_in_process(
+                    request, scratch, fork=fork)
+            except ZygoteError as exc:  # the launcher failed: this attempt spawns instead
+                launch = {"flight": "spawned", "launcher": f"failed: {exc}"}
+                record["status"], record["reason"], result, cpu_s = fly_in_process(
+                    request, scratch)
+            record["launch"] = {**launch, **((result or {}).get("children") or {})}
+            if cpu_s is not None:
+                record["cpu_s"] = cpu_s
+            elif _worker_threads() == 1:  # else other tasks' flights are in the difference too
                 record["cpu_s"] = _children_cpu_s() - c0
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"
@@ -229,37 +245,75 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def fly_in_process(request: dict[str, Any], scratch: Path,
-                   guard_s: float | None = None) -> tuple[str, str, dict[str, Any] | None]:
-    """(status, reason, result) of one flight flown by a process of its own
-    (:mod:`groundstation.campaign.flight`), which inherits this thread's cores. It is ended
-    with its children whatever happens here (SIGTERM, so the runner ends the emulator and the
-    autopilot itself, then SIGKILL to its process group); ``guard_s`` (default: the flight's
-    wall timeout + 60 s, or 30 min) bounds a process that never ends."""
+# "0": spawn every flight process and its children (a new interpreter each, as before the
+# launcher); else fork them from this thread's launcher (groundstation.campaign.zygote)
+FORK_ENV = "QBALL_CAMPAIGN_FORK"
+_launchers = threading.local()  # a worker thread's Zygote, kept across its tasks
+
+
+def forking() -> bool:
+    """Whether flights are forked from a launcher (:data:`FORK_ENV` is not "0")."""
+    return os.environ.get(FORK_ENV, "1") != "0" and hasattr(os, "fork")
+
+
+def _launcher() -> Zygote:
+    z: Zygote | None = getattr(_launchers, "zygote", None)
+    if z is None:
+        z = Zygote(Path(tempfile.gettempdir()) / f"qball-campaign-launcher-{os.getpid()}.log")
+        _launchers.zygote = z
+    return z
+
+
+def close_launcher() -> None:
+    """End this thread's launcher, if it has one (the next forked flight starts another)."""
+    z: Zygote | None = getattr(_launchers, "zygote", None)
+    if z is not None:
+        z.close()
+        _launchers.zygote = None
+
+
+def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None = None,
+                   fork: bool = False) -> tuple[str, str, dict[str, Any] | None, float | None]:
+    """(status, reason, result, CPU s or None) of one flight flown by a process of its own
+    (:mod:`groundstation.campaign.flight`) on this thread's cores. It is ended with its
+    children whatever happens here (SIGTERM, so the runner ends the emulator and the autopilot
+    itself, then SIGKILL to its process group); ``guard_s`` (default: the flight's wall
+    timeout + 60 s, or 30 min) bounds a process that never ends.
+
+    ``fork``: the flight process is forked from this thread's launcher and forks its own
+    children (:mod:`groundstation.campaign.zygote`); the CPU s are the flight's and its
+    children's, as the launcher waited for it. Else it is spawned (the CPU is None: the caller
+    measures it)."""
     req_path, out_path, log_path = (scratch / "flight-request.json",
                                     scratch / "flight-outcome.json", scratch / "flight.log")
-    req_path.write_text(json.dumps(request))
+    req_path.write_text(json.dumps({**request, "fork": fork}))
     if guard_s is None:
         timeout = request.get("timeout_s")
         guard_s = float(timeout) + 60.0 if timeout else 1800.0
-    with open(log_path, "wb") as log:
-        p = subprocess.Popen(
-            [sys.executable, "-m", "groundstation.campaign.flight", str(req_path),
-             str(out_path)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-            env=child_env())
-    hung = False
-    try:
-        hung = not wait_exit(p, guard_s)
-    finally:
-        end_processes([p], grace_s=15.0)
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, signal.SIGKILL)  # what a killed runner left behind
+    cpu_s: float | None = None
+    if fork:
+        code, cpu_s, hung = _launcher().fly([str(req_path), str(out_path)], log_path,
+                                            set(os.sched_getaffinity(0)), guard_s)
+    else:
+        with open(log_path, "wb") as log:
+            p = subprocess.Popen(
+                [sys.executable, "-m", "groundstation.campaign.flight", str(req_path),
+                 str(out_path)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                env=child_env())
+        hung = False
+        try:
+            hung = not wait_exit(p, guard_s)
+        finally:
+            end_processes([p], grace_s=15.0)
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)  # what a killed runner left behind
+        code = p.returncode
     late = f"the flight process gave no outcome in {guard_s:.0f} s"
     if out_path.exists():  # also after the SIGTERM of a hung one: the runner tells what it had
         outcome = json.loads(out_path.read_text())
         if hung:
-            return "failed", f"{late}; then {outcome['reason']}", outcome["result"]
-        return str(outcome["status"]), str(outcome["reason"]), outcome["result"]
+            return "failed", f"{late}; then {outcome['reason']}", outcome["result"], cpu_s
+        return str(outcome["status"]), str(outcome["reason"]), outcome["result"], cpu_s
     tail = " | ".join(log_path.read_text(errors="replace").strip().splitlines()[-3:])
-    why = late if hung else f"the flight process exited {p.returncode} with no outcome"
-    return "failed", why + (f": {tail}" if tail else ""), None
+    why = late if hung else f"the flight process exited {code} with no outcome"
+    return "failed", why + (f": {tail}" if tail else ""), None, cpu_s

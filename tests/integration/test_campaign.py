@@ -3,7 +3,8 @@
 The small campaign (2 short scenarios x 2 controllers x 2 seeds, the plant's mass dispersed)
 flies on a LocalCluster of 2 workers, then again through ``--scheduler`` against a
 ``dask scheduler`` + ``dask worker`` started here on free loopback ports; the two must agree
-run id by run id (determinism).
+run id by run id (determinism), the first's processes forked from each worker's launcher and
+the second's spawned (``QBALL_CAMPAIGN_FORK=0``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from groundstation.campaign.worker import FORK_ENV
 from groundstation.campaign.spec import load_spec
 from qball_common.link import free_port
 
@@ -83,6 +85,9 @@ def test_small_campaign_on_a_local_cluster(local_run: tuple[Path, Any]) -> None:
         # three Python processes started and flown: well over half a CPU second, and counted
         assert 0.5 < rec["cpu_s"] < 10 * rec["wall_time_s"]
         assert (out / rec["mcap"]).is_file() and rec["mcap"].startswith(f"runs/{p.run_id}/")
+        # forked from each worker's launcher, the flight process and its two children
+        assert rec["launch"] == {"flight": "forked", "sim-vehicle": "forked",
+                                 "onboard": "forked"}, rec["launch"]
     workers = {rec["worker"] for rec in recs.values()}
     assert len(workers) == 2  # both workers flew
     s = json.loads((out / "summary.json").read_text())
@@ -174,7 +179,10 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
                 [str(BIN / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
                  "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
                 stderr=subprocess.STDOUT, start_new_session=True,
-                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}))
+                # spawned flights here, forked ones in local_run: the determinism test below
+                # compares the two launches sample for sample
+                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+                     FORK_ENV: "0"}))
         from distributed import Client
 
         deadline = time.monotonic() + 60
@@ -235,6 +243,8 @@ def test_same_campaign_through_a_scheduler_and_deterministic(
     assert set(a) == set(b)
     assert all(rec["status"] == "ok" for rec in b.values())
     assert len({rec["worker"] for rec in b.values()}) == 2
+    assert all(rec["launch"] == {"flight": "spawned", "sim-vehicle": "spawned",
+                                 "onboard": "spawned"} for rec in b.values())
     for rid in a:
         # the flight itself: sample for sample where both recordings hold one
         assert_same_flight(out / a[rid]["mcap"], other / b[rid]["mcap"])

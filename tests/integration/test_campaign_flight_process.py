@@ -1,6 +1,7 @@
 """A campaign flight in a process of its own (groundstation.campaign.flight, worker.fly_in_process):
 what comes back when the process cannot fly, fails, or never ends, and that nothing of it is
-left running afterwards."""
+left running afterwards; each spawned, and forked from the launcher
+(groundstation.campaign.zygote)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,17 @@ from pathlib import Path
 import psutil
 import pytest
 
-from groundstation.campaign.worker import fly_in_process
+from groundstation.campaign.worker import close_launcher, fly_in_process
+
+LAUNCH = pytest.mark.parametrize("fork", [False, True], ids=["spawn", "fork"])
+
+
+@pytest.fixture(autouse=True)
+def _fresh_launcher() -> object:
+    """A launcher of this test's own (started with its environment), ended after it."""
+    close_launcher()
+    yield
+    close_launcher()
 
 
 def _request(tmp_path: Path, scenario: str, **kw: object) -> dict[str, object]:
@@ -22,45 +33,57 @@ def _request(tmp_path: Path, scenario: str, **kw: object) -> dict[str, object]:
 
 def _ours(mark: str) -> list[psutil.Process]:
     """The processes alive with ``QBALL_TEST_MARK=mark`` in their environment (inherited from
-    this test: the flight process and its emulator and autopilot), zombies aside."""
+    this test: the flight process and its emulator and autopilot), zombies and the launcher
+    (kept for the thread's next flight) aside."""
     out = []
     for p in psutil.process_iter():
         try:
             if p.pid != os.getpid() and p.environ().get("QBALL_TEST_MARK") == mark \
-                    and p.status() != psutil.STATUS_ZOMBIE:
+                    and p.status() != psutil.STATUS_ZOMBIE and p.name() != "qball-launcher":
                 out.append(p)
         except psutil.Error:  # ended meanwhile, or not ours to read
             continue
     return out
 
 
-def test_an_unknown_scenario_is_a_failed_run_with_the_runners_reason(tmp_path: Path) -> None:
-    status, reason, result = fly_in_process(_request(tmp_path, "no-such-scenario"), tmp_path)
+@LAUNCH
+def test_an_unknown_scenario_is_a_failed_run_with_the_runners_reason(tmp_path: Path,
+                                                                    fork: bool) -> None:
+    status, reason, result, cpu_s = fly_in_process(_request(tmp_path, "no-such-scenario"),
+                                                   tmp_path, fork=fork)
+    assert (cpu_s is not None) == fork
     assert status == "failed" and result is None
     assert "no-such-scenario" in reason, reason
 
 
+@LAUNCH
 def test_a_process_that_dies_without_an_outcome_says_so_with_its_last_lines(
-        tmp_path: Path) -> None:
+        tmp_path: Path, fork: bool) -> None:
     req = _request(tmp_path, "square")
     del req["controller"]  # the process cannot even read its request
-    status, reason, result = fly_in_process(req, tmp_path)
+    status, reason, result, _cpu = fly_in_process(req, tmp_path, fork=fork)
     assert status == "failed" and result is None
     assert reason.startswith("the flight process exited 1 with no outcome: "), reason
     assert "KeyError: 'controller'" in reason
 
 
+@LAUNCH
 def test_a_flight_past_its_guard_is_ended_with_its_children(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fork: bool) -> None:
     mark = uuid.uuid4().hex
     monkeypatch.setenv("QBALL_TEST_MARK", mark)
+    # mid-flight: a spawned flight process is still importing at 1 s, a forked one flies the
+    # whole square in under 3 s of wall time
+    guard_s = 1.0 if fork else 3.0
     start = time.monotonic()
-    status, reason, result = fly_in_process(_request(tmp_path, "square"), tmp_path, guard_s=3.0)
+    status, reason, result, _cpu = fly_in_process(_request(tmp_path, "square"), tmp_path,
+                                                  guard_s=guard_s, fork=fork)
     assert status == "failed"
     # the runner ends cleanly on the SIGTERM and tells what it had
-    assert reason.startswith("the flight process gave no outcome in 3 s; then terminated"), reason
+    assert reason.startswith(f"the flight process gave no outcome in {guard_s:.0f} s; then "
+                             "terminated"), reason
     assert result is None  # no metrics from a flight cut short (its MCAP is kept)
-    assert time.monotonic() - start < 3.0 + 20.0  # the guard, then at most the grace to end
+    assert time.monotonic() - start < guard_s + 20.0  # the guard, then at most the grace
     deadline = time.monotonic() + 5.0
     while _ours(mark) and time.monotonic() < deadline:
         time.sleep(0.1)

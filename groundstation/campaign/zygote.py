@@ -1,0 +1,197 @@
+"""A campaign worker's launcher of flight processes: ``python -m groundstation.campaign.zygote``.
+
+It imports a flight's code once (the runner, the recorder, the metrics, and the emulator's and
+the autopilot's programs: :data:`PRELOAD`) and forks each flight process from there
+(:mod:`groundstation.forking`); a flight process forked so forks its emulator and autopilot
+in turn. A run then starts no interpreter and imports nothing again: about 0.8 s of CPU less a
+run (0.3 s for the flight process, 0.2-0.3 s for each child, with one BLAS thread each).
+
+Each child is still a process of its own: the flight process (its own session, its log, the
+request and outcome files of :mod:`groundstation.campaign.flight`) runs ``flight.main`` as
+``python -m groundstation.campaign.flight REQ OUT`` would.
+
+The protocol, one JSON object a line, one flight at a time:
+
+- stdin: ``{"args": [REQ, OUT], "log": LOG, "cpus": [CORE, ...] or null}``;
+- stdout: ``{"pid": PID}`` once the flight process runs, then ``{"pid": PID, "exit": CODE,
+  "cpu_s": S}`` when it has ended (``os.wait4``: its CPU and that of the children it waited
+  for, the emulator and the autopilot), or ``{"error": TEXT}`` for a request it cannot take.
+
+The worker starts it with :func:`groundstation.launch.child_env` (one BLAS thread: the
+children inherit it). End of stdin ends it. It has one thread (the forks need it), and it
+waits for each flight process itself (``os.wait4``), which gives the flight's CPU.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from groundstation.forking import can_fork, child_main, set_process_name
+
+__all__ = ["FLIGHT", "PRELOAD", "Zygote", "ZygoteError", "main"]
+
+FLIGHT = "groundstation.campaign.flight"
+# what a flight imports by its end (the default controllers and solver); the others
+# (scipy.signal for the observer design, osqp) are imported by the child that needs them
+PRELOAD = (
+    FLIGHT, "groundstation.scenario", "groundstation.live", "groundstation.scene",
+    "groundstation.recorder", "groundstation.metrics", "groundstation.validation", "numpy.ma",
+    "encodings.idna", "sim_vehicle.__main__", "sim_vehicle.hil", "onboard.process",
+    "onboard.control.mpc", "onboard.control.efficient", "onboard.control.pid",
+    "onboard.control.lqr", "onboard.control.baselines_config", "onboard.control.models",
+)
+
+
+def _reply(obj: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def _fly(req: dict[str, Any]) -> None:
+    args = [str(a) for a in req["args"]]
+    log = Path(str(req["log"]))
+    cpus = set(int(c) for c in req["cpus"]) if req.get("cpus") else None
+    if not can_fork(FLIGHT):
+        _reply({"error": "cannot fork here (more than one thread)"})
+        return
+    sys.stdout.flush()
+    pid = os.fork()
+    if pid == 0:
+        child_main(FLIGHT, args, log, cpus)
+    _reply({"pid": pid})
+    _, status, usage = os.wait4(pid, 0)
+    _reply({"pid": pid, "exit": os.waitstatus_to_exitcode(status),
+            "cpu_s": usage.ru_utime + usage.ru_stime})
+
+
+def main() -> int:
+    set_process_name("qball-launcher")
+    for name in PRELOAD:
+        importlib.import_module(name)
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        try:
+            req = json.loads(line)
+            if not isinstance(req, dict) or not isinstance(req.get("args"), list) \
+                    or "log" not in req:
+                raise ValueError("want {'args': [...], 'log': PATH, 'cpus': [...] or null}")
+        except ValueError as exc:
+            _reply({"error": f"bad request: {exc}"})
+            continue
+        _fly(req)
+    return 0
+
+
+
+class ZygoteError(RuntimeError):
+    """The launcher could not start, refused the request or stopped answering."""
+
+
+class Zygote:
+    """A worker thread's launcher: the process started on first use, one flight at a time.
+
+    ``fly`` sends a request and waits for the flight process's end, ending a flight that
+    outlives ``guard_s`` as the worker ends a spawned one (SIGTERM to its process group, so the
+    runner ends its children and tells what it had, then SIGKILL).
+    """
+
+    START_S = 60.0  # the first answer: the launcher's imports (about 0.5 s here), then a fork
+
+    def __init__(self, log_path: Path) -> None:
+        self.log_path = log_path
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._buf = b""
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def start(self) -> None:
+        from groundstation.launch import child_env
+
+        with open(self.log_path, "ab") as log:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "groundstation.campaign.zygote"], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=log, start_new_session=True, env=child_env())
+        self._buf = b""
+
+    def _answer(self, timeout_s: float) -> dict[str, Any] | None:
+        assert self.proc is not None and self.proc.stdout is not None
+        fd = self.proc.stdout.fileno()
+        deadline = time.monotonic() + timeout_s
+        while b"\n" not in self._buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([fd], [], [], left)[0]:
+                return None
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                raise ZygoteError(f"the launcher ended (exit {self.proc.wait()}): "
+                                  f"{self.log_path}")
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        answer: dict[str, Any] = json.loads(line)
+        return answer
+
+    def fly(self, args: list[str], log: Path, cpus: set[int] | None,
+            guard_s: float) -> tuple[int, float, bool]:
+        """(exit code, CPU s of the flight and its children, whether it outlived ``guard_s``)."""
+        if not self.alive():
+            self.start()
+        assert self.proc is not None and self.proc.stdin is not None
+        req = {"args": args, "log": str(log), "cpus": sorted(cpus) if cpus else None}
+        try:
+            self.proc.stdin.write((json.dumps(req) + "\n").encode())
+            self.proc.stdin.flush()
+        except OSError as exc:
+            raise ZygoteError(f"the launcher is gone: {exc}") from exc
+        first = self._answer(self.START_S)
+        if first is None or "pid" not in first:
+            self.close()
+            raise ZygoteError(f"the launcher did not fork: {first or 'no answer'}")
+        pid = int(first["pid"])
+        done = self._answer(guard_s)
+        hung = done is None
+        for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+            if done is not None:
+                break
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(pid, sig)
+            done = self._answer(wait_s)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pid, signal.SIGKILL)  # what a killed runner left behind
+        if done is None:
+            self.close()
+            raise ZygoteError(f"the launcher did not see flight process {pid} end")
+        return int(done["exit"]), float(done["cpu_s"]), hung
+
+    def close(self) -> None:
+        """End the launcher (end of stdin, then SIGKILL). Idempotent."""
+        p, self.proc = self.proc, None
+        if p is None:
+            return
+        with contextlib.suppress(OSError):
+            if p.stdin is not None:
+                p.stdin.close()
+        try:
+            p.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        if p.stdout is not None:
+            p.stdout.close()
+
+
+if __name__ == "__main__":
+    from qball_common.quick_exit import quick_exit
+
+    quick_exit(main())
