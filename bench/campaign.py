@@ -1,6 +1,7 @@
 """Campaign throughput: runs per minute with 1 and with 2 Dask workers, side by side.
 
     python bench/campaign.py [--scenario square] [--runs 8] [--repeat 1] [--placement shares]
+                             [--launch both]
 
 The same runs (``--scenario`` with mpc and pid, ``--runs / 2`` seeds, the plant's mass
 dispersed as in ``smoke.toml``) fly as a campaign on a LocalCluster of 1 worker and of 2
@@ -11,6 +12,10 @@ run's ``cpu_s`` (its ground, emulator and autopilot, start-up included) gives th
 CPU puts on that ratio: cores x (1 worker's wall per run) / (2 workers' CPU per run), and where a
 run of 2 workers spends its core beyond 1 worker's wall per run (the CPU one worker runs beside
 its chain, the time of a run outside its processes' CPU, the time between runs).
+``--launch both`` (the default) flies each worker count twice, side by side: with every
+process spawned (``QBALL_CAMPAIGN_FORK=0``: a new interpreter that imports everything) and
+forked from each worker's launcher (the campaign's default,
+:mod:`groundstation.campaign.zygote`), and gives the ratio fork / spawn per worker count.
 ``--placement kernel`` leaves the flights' processes to the operating system instead of giving
 each flight its own core (the campaign's default, ``shares``). At the end, one flight of the
 scenario through the whole stack (as a campaign run flies it, no MCAP) and the same flight in
@@ -32,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from groundstation.campaign.engine import read_results, run_campaign  # noqa: E402
 from groundstation.campaign.spec import parse_spec  # noqa: E402
+from groundstation.campaign.worker import FORK_ENV  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stack_speed import ROOT, _run_inprocess, _run_tree  # noqa: E402
@@ -45,6 +51,9 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=8, help="flights per campaign (even)")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--placement", choices=("shares", "kernel"), default="shares")
+    ap.add_argument("--launch", choices=("fork", "spawn", "both"), default="both",
+                    help="processes forked from each worker's launcher (a campaign's default), "
+                         "spawned (QBALL_CAMPAIGN_FORK=0), or both side by side")
     ap.add_argument("--no-stack-speed", action="store_true",
                     help="skip the stack's speed beside the in-process flight")
     args = ap.parse_args()
@@ -57,20 +66,25 @@ def main() -> int:
     print(f"campaign throughput: {args.scenario} x (mpc, pid) x {seeds} seeds = "
           f"{2 * seeds} flights per campaign, {cores} cores, placement {args.placement}, "
           f"load average {os.getloadavg()[0]:.1f}")
-    rows: dict[int, list[dict[str, float]]] = {1: [], 2: []}
+    launches = ("spawn", "fork") if args.launch == "both" else (args.launch,)
+    table: dict[str, dict[int, list[dict[str, float]]]] = {la: {1: [], 2: []} for la in launches}
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
         for rep in range(args.repeat):
-            for workers in (1, 2):
-                out = Path(tmp) / f"w{workers}-{rep}"
+            for launch, workers in ((la, w) for la in launches for w in (1, 2)):
+                os.environ[FORK_ENV] = "1" if launch == "fork" else "0"  # the workers inherit it
+                out = Path(tmp) / f"{launch}-w{workers}-{rep}"
                 o = run_campaign(spec, out, workers=workers, placement=args.placement,
                                  say=lambda s: None)
                 recs = read_results(out / "results.jsonl")
                 ok = sum(r["status"] == "ok" for r in recs)
+                want = "forked" if launch == "fork" else "spawned"
                 for r in recs:
                     if r["status"] != "ok":  # say why: under load a flight can fail
-                        print(f"  {workers} worker(s): {r['status']} {r['controller']} seed "
-                              f"{r['seed']}: {r['reason'][:300]}")
-                rows[workers].append({
+                        print(f"  {launch}, {workers} worker(s): {r['status']} "
+                              f"{r['controller']} seed {r['seed']}: {r['reason'][:300]}")
+                    elif set((r.get("launch") or {}).values()) != {want}:
+                        print(f"  {launch}: a run started as {r.get('launch')}")
+                table[launch][workers].append({
                     "flights": o.flown, "ok": ok, "wall": o.wall_time_s,
                     "startup": o.wall_time_s - o.flight_wall_s, "flight_wall": o.flight_wall_s,
                     "rpm": 60.0 * o.flown / o.flight_wall_s,
@@ -80,14 +94,39 @@ def main() -> int:
                                               if r.get("cpu_s") is not None] or [math.nan]),
                 })
     print()
-    print("| workers | flights | ok | campaign wall s | cluster start-up s | flying wall s "
-          "| runs/min | mean run wall s | mean run CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for workers, rs in rows.items():
-        for r in rs:
-            print(f"| {workers} | {r['flights']:.0f} | {r['ok']:.0f} | {r['wall']:.1f} | "
-                  f"{r['startup']:.1f} | {r['flight_wall']:.1f} | {r['rpm']:.1f} | "
-                  f"{r['run_s']:.2f} | {r['cpu_s']:.2f} |")
+    print("| launch | workers | flights | ok | campaign wall s | cluster start-up s "
+          "| flying wall s | runs/min | mean run wall s | mean run CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for launch, rows in table.items():
+        for workers, rs in rows.items():
+            for r in rs:
+                print(f"| {launch} | {workers} | {r['flights']:.0f} | {r['ok']:.0f} | "
+                      f"{r['wall']:.1f} | {r['startup']:.1f} | {r['flight_wall']:.1f} | "
+                      f"{r['rpm']:.1f} | {r['run_s']:.2f} | {r['cpu_s']:.2f} |")
+    if len(launches) == 2:
+        print()
+        for workers in (1, 2):
+            f, sp = (statistics.median(r["rpm"] for r in table[la][workers])
+                     for la in ("fork", "spawn"))
+            print(f"{workers} worker(s): fork {f:.1f} runs/min, spawn {sp:.1f}: {f / sp:.2f}x")
+    for launch, rows in table.items():
+        print()
+        print(f"{launch}:")
+        _ratio(rows, cores or 1)
+    if not args.no_stack_speed:
+        # one flight of the scenario as a campaign run flies it (no MCAP), then the same flight
+        # in one process (bench/inprocess.py): what the sockets and processes cost, this run
+        stack = _run_tree(ROOT, args.scenario, no_record=True)
+        inproc = _run_inprocess(args.scenario)
+        print(f"whole stack, flight alone: {stack['flight_x']:.1f}x real time; in process "
+              f"(physics + autopilot, no sockets): {inproc['x_realtime']:.1f}x; the stack flies "
+              f"at {stack['flight_x'] / inproc['x_realtime']:.2f} of the in-process speed "
+              "(bench/stack_speed.py: several runs and the per-frame budget)")
+    return 0
+
+
+def _ratio(rows: dict[int, list[dict[str, float]]], n_cores: int) -> None:
+    """One launch's 2 / 1 workers ratio, the bound its CPU puts on it, where a run's core goes."""
     rpm1 = statistics.median(r["rpm"] for r in rows[1])
     rpm2 = statistics.median(r["rpm"] for r in rows[2])
     ratio = rpm2 / rpm1
@@ -97,7 +136,6 @@ def main() -> int:
     # what the CPU allows: n workers fly at most cores / (CPU per run) runs a second, whatever
     # their number; one worker flies a run per its wall time (its CPU per run is higher: the
     # chain and its ground hand off across cores)
-    n_cores = cores or 1
     for workers in (1, 2):
         cpu = statistics.median(r["cpu_s"] for r in rows[workers])
         print(f"{workers} worker(s): {cpu:.2f} CPU s per run, so at most "
@@ -117,16 +155,6 @@ def main() -> int:
           f"run) + {cpu2 - wall1:.2f} CPU s (what 1 worker runs beside its chain) + "
           f"{wall2 - cpu2:.2f} s of the run outside its processes' CPU (Dask's own work "
           f"beside it, the task's files) + {slot2 - wall2:.2f} s between runs")
-    if not args.no_stack_speed:
-        # one flight of the scenario as a campaign run flies it (no MCAP), then the same flight
-        # in one process (bench/inprocess.py): what the sockets and processes cost, this run
-        stack = _run_tree(ROOT, args.scenario, no_record=True)
-        inproc = _run_inprocess(args.scenario)
-        print(f"whole stack, flight alone: {stack['flight_x']:.1f}x real time; in process "
-              f"(physics + autopilot, no sockets): {inproc['x_realtime']:.1f}x; the stack flies "
-              f"at {stack['flight_x'] / inproc['x_realtime']:.2f} of the in-process speed "
-              "(bench/stack_speed.py: several runs and the per-frame budget)")
-    return 0
 
 
 if __name__ == "__main__":

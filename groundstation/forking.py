@@ -31,6 +31,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
@@ -146,13 +147,19 @@ class ForkedProcess:
             except ChildProcessError:
                 self.returncode = -1
             return self.returncode
-        fd = os.pidfd_open(self.pid)
         try:
-            poller = select.poll()
-            poller.register(fd, select.POLLIN)  # readable once it has exited
-            poller.poll(max(0.0, timeout) * 1000.0)
-        finally:
-            os.close(fd)
+            fd = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):  # no pidfd here: poll
+            end = time.monotonic() + timeout
+            while self.poll() is None and time.monotonic() < end:
+                time.sleep(0.005)
+        else:
+            try:
+                poller = select.poll()
+                poller.register(fd, select.POLLIN)  # readable once it has exited
+                poller.poll(max(0.0, timeout) * 1000.0)
+            finally:
+                os.close(fd)
         code = self.poll()
         if code is None:
             raise subprocess.TimeoutExpired(self.args, timeout)

@@ -35,7 +35,7 @@ from typing import Any
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
-from groundstation.campaign.worker import FlightTask, fly
+from groundstation.campaign.worker import FlightTask, close_launchers, fly
 
 RESULTS = "results.jsonl"
 PROFILE_KEY = "distributed.worker.profile.enabled"
@@ -315,5 +315,7 @@ def run_campaign(
                     + f"| ok {counts['ok']} invalid {counts['invalid']} "
                     f"failed {counts['failed']} | {_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)}")
         flight_wall = time.monotonic() - t_submit
+        with contextlib.suppress(Exception):  # the workers' launchers: idle in a cluster kept
+            client.run(close_launchers)
     return CampaignOutcome(len(runs), skipped, n_done, dict(counts), time.monotonic() - t0,
                            n_workers, dashboard, flight_wall)

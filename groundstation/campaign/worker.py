@@ -249,6 +249,8 @@ def _children_cpu_s() -> float:
 # launcher); else fork them from this thread's launcher (groundstation.campaign.zygote)
 FORK_ENV = "QBALL_CAMPAIGN_FORK"
 _launchers = threading.local()  # a worker thread's Zygote, kept across its tasks
+_every_launcher: list[Zygote] = []  # this process's, for close_launchers
+_every_lock = threading.Lock()
 
 
 def forking() -> bool:
@@ -261,15 +263,19 @@ def _launcher() -> Zygote:
     if z is None:
         z = Zygote(Path(tempfile.gettempdir()) / f"qball-campaign-launcher-{os.getpid()}.log")
         _launchers.zygote = z
+        with _every_lock:
+            _every_launcher.append(z)
     return z
 
 
-def close_launcher() -> None:
-    """End this thread's launcher, if it has one (the next forked flight starts another)."""
-    z: Zygote | None = getattr(_launchers, "zygote", None)
-    if z is not None:
-        z.close()
-        _launchers.zygote = None
+def close_launchers() -> int:
+    """End this process's launchers (between flights: a campaign's end, a test's); the next
+    forked flight of a thread starts its launcher again. The number ended."""
+    with _every_lock:
+        ended = [z for z in _every_launcher if z.alive()]
+        for z in _every_launcher:
+            z.close()
+    return len(ended)
 
 
 def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None = None,

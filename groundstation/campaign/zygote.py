@@ -107,6 +107,7 @@ class Zygote:
     """
 
     START_S = 60.0  # the first answer: the launcher's imports (about 0.5 s here), then a fork
+    COMMAND = ("-m", "groundstation.campaign.zygote")  # after sys.executable
 
     def __init__(self, log_path: Path) -> None:
         self.log_path = log_path
@@ -121,7 +122,7 @@ class Zygote:
 
         with open(self.log_path, "ab") as log:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "groundstation.campaign.zygote"], stdin=subprocess.PIPE,
+                [sys.executable, *self.COMMAND], stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, stderr=log, start_new_session=True, env=child_env())
         self._buf = b""
 

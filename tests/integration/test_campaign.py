@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation.campaign.worker import FORK_ENV
 from groundstation.campaign.spec import load_spec
+from groundstation.campaign.worker import FORK_ENV
 from qball_common.link import free_port
 
 # its module-scoped flights are flown once: all of its tests on one xdist worker (loadgroup)

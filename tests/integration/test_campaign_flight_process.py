@@ -13,7 +13,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from groundstation.campaign.worker import close_launcher, fly_in_process
+from groundstation.campaign.worker import FlightTask, close_launchers, fly, fly_in_process
+from groundstation.campaign.zygote import Zygote
 
 LAUNCH = pytest.mark.parametrize("fork", [False, True], ids=["spawn", "fork"])
 
@@ -21,9 +22,9 @@ LAUNCH = pytest.mark.parametrize("fork", [False, True], ids=["spawn", "fork"])
 @pytest.fixture(autouse=True)
 def _fresh_launcher() -> object:
     """A launcher of this test's own (started with its environment), ended after it."""
-    close_launcher()
+    close_launchers()
     yield
-    close_launcher()
+    close_launchers()
 
 
 def _request(tmp_path: Path, scenario: str, **kw: object) -> dict[str, object]:
@@ -88,3 +89,28 @@ def test_a_flight_past_its_guard_is_ended_with_its_children(
     while _ours(mark) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _ours(mark), [p.cmdline() for p in _ours(mark)]
+
+
+def test_close_launchers_ends_the_kept_launcher(tmp_path: Path) -> None:
+    fly_in_process(_request(tmp_path, "no-such-scenario"), tmp_path, fork=True)
+    kept = [p for p in psutil.Process().children() if p.name() == "qball-launcher"]
+    assert len(kept) == 1  # kept for this thread's next flight
+    assert close_launchers() == 1
+    assert not kept[0].is_running() or kept[0].status() == psutil.STATUS_ZOMBIE
+    assert close_launchers() == 0
+    # and the next forked flight starts one again
+    status, reason, _result, cpu_s = fly_in_process(_request(tmp_path, "no-such-scenario"),
+                                                    tmp_path, fork=True)
+    assert status == "failed" and "no-such-scenario" in reason and cpu_s is not None
+
+
+def test_a_launcher_that_fails_is_told_and_the_attempt_spawns(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(Zygote, "COMMAND", ("-c", "import sys; sys.exit(3)"))
+    data = Path(__file__).resolve().parent / "campaign_data"
+    task = FlightTask("t1", "hover-short", str(data / "hover-short.toml"), "pid", "auto", 1, 0,
+                      (("MDL_MASS_KG", 25.0),), str(tmp_path))  # refused: a quick failed run
+    rec = fly(task)
+    assert rec["launch"]["flight"] == "spawned"
+    assert rec["launch"]["launcher"].startswith("failed: the launcher ended (exit 3)"), rec
+    assert rec["status"] == "failed" and "MDL_MASS_KG" in rec["reason"], rec["reason"]
