@@ -269,13 +269,11 @@ def _launcher() -> Zygote:
 
 
 def close_launchers() -> int:
-    """End this process's launchers (between flights: a campaign's end, a test's); the next
-    forked flight of a thread starts its launcher again. The number ended."""
+    """End this process's idle launchers (a campaign's end, a test's; a flight flying from one,
+    another campaign's on the same worker, keeps it); a thread's next forked flight starts its
+    launcher again. The number ended."""
     with _every_lock:
-        ended = [z for z in _every_launcher if z.alive()]
-        for z in _every_launcher:
-            z.close()
-    return len(ended)
+        return sum(z.close_idle() for z in _every_launcher)
 
 
 def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None = None,

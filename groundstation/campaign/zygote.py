@@ -32,6 +32,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -113,6 +114,7 @@ class Zygote:
         self.log_path = log_path
         self.proc: subprocess.Popen[bytes] | None = None
         self._buf = b""
+        self.busy = threading.Lock()  # held while a flight flies (close_idle leaves it)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -146,6 +148,11 @@ class Zygote:
     def fly(self, args: list[str], log: Path, cpus: set[int] | None,
             guard_s: float) -> tuple[int, float, bool]:
         """(exit code, CPU s of the flight and its children, whether it outlived ``guard_s``)."""
+        with self.busy:
+            return self._fly(args, log, cpus, guard_s)
+
+    def _fly(self, args: list[str], log: Path, cpus: set[int] | None,
+             guard_s: float) -> tuple[int, float, bool]:
         if not self.alive():
             self.start()
         assert self.proc is not None and self.proc.stdin is not None
@@ -174,6 +181,18 @@ class Zygote:
             self.close()
             raise ZygoteError(f"the launcher did not see flight process {pid} end")
         return int(done["exit"]), float(done["cpu_s"]), hung
+
+    def close_idle(self) -> bool:
+        """End the launcher unless a flight is flying from it; True if it was running and is
+        ended (another campaign's flight on the same worker keeps its launcher)."""
+        if not self.busy.acquire(blocking=False):
+            return False
+        try:
+            was = self.alive()
+            self.close()
+            return was
+        finally:
+            self.busy.release()
 
     def close(self) -> None:
         """End the launcher (end of stdin, then SIGKILL). Idempotent."""

@@ -13,6 +13,7 @@ from pathlib import Path
 import psutil
 import pytest
 
+from groundstation.campaign import worker
 from groundstation.campaign.worker import FlightTask, close_launchers, fly, fly_in_process
 from groundstation.campaign.zygote import Zygote
 
@@ -114,3 +115,13 @@ def test_a_launcher_that_fails_is_told_and_the_attempt_spawns(
     assert rec["launch"]["flight"] == "spawned"
     assert rec["launch"]["launcher"].startswith("failed: the launcher ended (exit 3)"), rec
     assert rec["status"] == "failed" and "MDL_MASS_KG" in rec["reason"], rec["reason"]
+
+
+def test_a_launcher_flying_is_not_closed(tmp_path: Path) -> None:
+    """Two campaigns on one cluster: the end of one leaves the other's flights their launcher."""
+    fly_in_process(_request(tmp_path, "no-such-scenario"), tmp_path, fork=True)
+    z = worker._launcher()  # this thread's, as fly_in_process used it
+    with z.busy:  # as while a flight flies from it
+        assert close_launchers() == 0
+        assert z.alive()
+    assert close_launchers() == 1 and not z.alive()
