@@ -159,6 +159,9 @@ class RunOptions:
     # fork sim-vehicle and onboard from this process when it has them imported and one thread
     # (a campaign's flight process, forked from groundstation.campaign.zygote); else spawn
     fork_children: bool = False
+    # filled with how each child started, name -> "forked" or "spawned" (the result holds
+    # the metrics only)
+    launched: dict[str, str] | None = None
 
 
 def _vehicle_time_s(client: GroundClient) -> float:
@@ -306,6 +309,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         client.add_listener(recorder.record)
         children.start("sim-vehicle", sim_argv)
         children.start("onboard", onb_argv)
+        if opts.launched is not None:
+            opts.launched.update(children.launched)
         recorder.start()  # after the children: its writer thread would keep them from a fork
         say(f"{sc.name}: started sim-vehicle and onboard on 127.0.0.1:{sim_port}/{gcs_port}")
         try:
@@ -425,7 +430,6 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "wall_time_s": wall_s,
             "speed_x_realtime": (sim_time / wall_s) if wall_s > 0 else None,
             "mcap_path": None if memory is not None else str(mcap_path),
-            "children": dict(children.launched),  # name -> "forked" or "spawned"
         }
     )
     if opts.report:

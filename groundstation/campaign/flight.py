@@ -8,12 +8,14 @@ ground for seconds, until the autopilot's ground-link failsafe landed the vehicl
 
 REQ is a JSON object: ``scenario`` (a scenario file), ``controller``, ``solver``, ``seed``,
 ``out_dir``, ``pin`` (the runner's CPU plan within the cores this process inherits),
-``timeout_s`` (the wall timeout, or null for the runner's own) and ``record`` (default true;
+``timeout_s`` (the wall timeout, or null for the runner's own), ``record`` (default true;
 false: no MCAP, the metrics from the same rows kept in memory) and ``fork`` (default false:
 fork the emulator and the autopilot when this process has them imported, as a process forked
 from :mod:`groundstation.campaign.zygote` has; :mod:`groundstation.forking`). OUT receives
-``status`` (``ok``, ``invalid`` or ``failed``), ``reason`` and ``result`` (the runner's result
-dict, JSON-safe, or null when nothing flew). Exit 0 once OUT is written, whatever the flight did.
+``status`` (``ok``, ``invalid`` or ``failed``), ``reason``, ``result`` (the runner's result
+dict, JSON-safe, or null when nothing flew) and ``children`` (how the emulator and the
+autopilot started: ``{"sim-vehicle": "forked", ...}``, empty when they did not). Exit 0
+once OUT is written, whatever the flight did.
 """
 
 from __future__ import annotations
@@ -72,13 +74,14 @@ def main(argv: list[str] | None = None) -> int:
                       out_dir=Path(req["out_dir"]), report=False, progress=None,
                       pin_cpus=bool(req["pin"]), wall_timeout_s=req["timeout_s"],
                       record=bool(req.get("record", True)),
-                      fork_children=bool(req.get("fork", False)))
+                      fork_children=bool(req.get("fork", False)), launched={})
     try:
         status, reason, result = fly_here(req["scenario"], opts)
     except Exception as exc:  # noqa: BLE001 - told to the campaign, never lost
         status, reason, result = "failed", f"{type(exc).__name__}: {exc}", None
     Path(args[1]).write_text(json.dumps(
-        {"status": status, "reason": reason, "result": json_safe(result)}))
+        {"status": status, "reason": reason, "result": json_safe(result),
+         "children": opts.launched}))
     return 0
 
 

@@ -34,7 +34,7 @@ import time
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from groundstation.campaign.flight import json_safe
 from groundstation.campaign.params import is_sim_param
@@ -201,15 +201,15 @@ def fly(task: FlightTask) -> dict[str, Any]:
             fork = forking()
             launch: dict[str, str] = {"flight": "forked" if fork else "spawned"}
             try:
-                record["status"], record["reason"], result, cpu_s = fly_in_process(
-                    request, scratch, fork=fork)
+                outcome = fly_in_process(request, scratch, fork=fork)
             except ZygoteError as exc:  # the launcher failed: this attempt spawns instead
                 launch = {"flight": "spawned", "launcher": f"failed: {exc}"}
-                record["status"], record["reason"], result, cpu_s = fly_in_process(
-                    request, scratch)
-            record["launch"] = {**launch, **((result or {}).get("children") or {})}
-            if cpu_s is not None:
-                record["cpu_s"] = cpu_s
+                outcome = fly_in_process(request, scratch)
+            record["status"], record["reason"], result = (outcome.status, outcome.reason,
+                                                          outcome.result)
+            record["launch"] = {**launch, **outcome.children}
+            if outcome.cpu_s is not None:
+                record["cpu_s"] = outcome.cpu_s
             elif _worker_threads() == 1:  # else other tasks' flights are in the difference too
                 record["cpu_s"] = _children_cpu_s() - c0
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
@@ -276,9 +276,19 @@ def close_launchers() -> int:
         return sum(z.close_idle() for z in _every_launcher)
 
 
+class FlightOutcome(NamedTuple):
+    """What a flight process tells of its flight (:func:`fly_in_process`)."""
+
+    status: str  # ok, invalid or failed
+    reason: str
+    result: dict[str, Any] | None  # the runner's result (the metrics), None if none
+    cpu_s: float | None  # the flight's and its children's, when the launcher waited for it
+    children: dict[str, str]  # how the emulator and the autopilot started
+
+
 def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None = None,
-                   fork: bool = False) -> tuple[str, str, dict[str, Any] | None, float | None]:
-    """(status, reason, result, CPU s or None) of one flight flown by a process of its own
+                   fork: bool = False) -> FlightOutcome:
+    """The outcome of one flight flown by a process of its own
     (:mod:`groundstation.campaign.flight`) on this thread's cores. It is ended with its
     children whatever happens here (SIGTERM, so the runner ends the emulator and the autopilot
     itself, then SIGKILL to its process group); ``guard_s`` (default: the flight's wall
@@ -315,9 +325,12 @@ def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None
     late = f"the flight process gave no outcome in {guard_s:.0f} s"
     if out_path.exists():  # also after the SIGTERM of a hung one: the runner tells what it had
         outcome = json.loads(out_path.read_text())
+        children = dict(outcome.get("children") or {})
         if hung:
-            return "failed", f"{late}; then {outcome['reason']}", outcome["result"], cpu_s
-        return str(outcome["status"]), str(outcome["reason"]), outcome["result"], cpu_s
+            return FlightOutcome("failed", f"{late}; then {outcome['reason']}",
+                                 outcome["result"], cpu_s, children)
+        return FlightOutcome(str(outcome["status"]), str(outcome["reason"]), outcome["result"],
+                             cpu_s, children)
     tail = " | ".join(log_path.read_text(errors="replace").strip().splitlines()[-3:])
     why = late if hung else f"the flight process exited {code} with no outcome"
-    return "failed", why + (f": {tail}" if tail else ""), None, cpu_s
+    return FlightOutcome("failed", why + (f": {tail}" if tail else ""), None, cpu_s, {})

@@ -51,9 +51,9 @@ def _ours(mark: str) -> list[psutil.Process]:
 @LAUNCH
 def test_an_unknown_scenario_is_a_failed_run_with_the_runners_reason(tmp_path: Path,
                                                                     fork: bool) -> None:
-    status, reason, result, cpu_s = fly_in_process(_request(tmp_path, "no-such-scenario"),
-                                                   tmp_path, fork=fork)
-    assert (cpu_s is not None) == fork
+    status, reason, result, cpu_s, children = fly_in_process(
+        _request(tmp_path, "no-such-scenario"), tmp_path, fork=fork)
+    assert (cpu_s is not None) == fork and children == {}  # none started
     assert status == "failed" and result is None
     assert "no-such-scenario" in reason, reason
 
@@ -63,7 +63,7 @@ def test_a_process_that_dies_without_an_outcome_says_so_with_its_last_lines(
         tmp_path: Path, fork: bool) -> None:
     req = _request(tmp_path, "square")
     del req["controller"]  # the process cannot even read its request
-    status, reason, result, _cpu = fly_in_process(req, tmp_path, fork=fork)
+    status, reason, result, _cpu, _children = fly_in_process(req, tmp_path, fork=fork)
     assert status == "failed" and result is None
     assert reason.startswith("the flight process exited 1 with no outcome: "), reason
     assert "KeyError: 'controller'" in reason
@@ -78,13 +78,15 @@ def test_a_flight_past_its_guard_is_ended_with_its_children(
     # whole square in under 3 s of wall time
     guard_s = 1.0 if fork else 3.0
     start = time.monotonic()
-    status, reason, result, _cpu = fly_in_process(_request(tmp_path, "square"), tmp_path,
-                                                  guard_s=guard_s, fork=fork)
+    status, reason, result, _cpu, children = fly_in_process(
+        _request(tmp_path, "square"), tmp_path, guard_s=guard_s, fork=fork)
     assert status == "failed"
     # the runner ends cleanly on the SIGTERM and tells what it had
     assert reason.startswith(f"the flight process gave no outcome in {guard_s:.0f} s; then "
                              "terminated"), reason
     assert result is None  # no metrics from a flight cut short (its MCAP is kept)
+    how = "forked" if fork else "spawned"
+    assert children == {"sim-vehicle": how, "onboard": how}
     assert time.monotonic() - start < guard_s + 20.0  # the guard, then at most the grace
     deadline = time.monotonic() + 5.0
     while _ours(mark) and time.monotonic() < deadline:
@@ -100,8 +102,8 @@ def test_close_launchers_ends_the_kept_launcher(tmp_path: Path) -> None:
     assert not kept[0].is_running() or kept[0].status() == psutil.STATUS_ZOMBIE
     assert close_launchers() == 0
     # and the next forked flight starts one again
-    status, reason, _result, cpu_s = fly_in_process(_request(tmp_path, "no-such-scenario"),
-                                                    tmp_path, fork=True)
+    status, reason, _result, cpu_s, _children = fly_in_process(
+        _request(tmp_path, "no-such-scenario"), tmp_path, fork=True)
     assert status == "failed" and "no-such-scenario" in reason and cpu_s is not None
 
 
