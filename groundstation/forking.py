@@ -40,7 +40,7 @@ from typing import NoReturn
 from qball_common.quick_exit import quick_exit
 
 __all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "entry_of",
-           "fork_program", "set_process_name"]
+           "fork_program", "set_process_name", "wait_pidfd"]
 
 # ``python -m NAME`` -> (module, function) of the program's main(args) -> exit code
 ENTRIES: dict[str, tuple[str, str]] = {
@@ -118,6 +118,22 @@ def child_main(program: str, args: list[str], log_path: Path,
     quick_exit(code)
 
 
+def wait_pidfd(pid: int, timeout_s: float) -> bool:
+    """Block until process ``pid`` exits or ``timeout_s`` passes, on a pidfd (Linux 5.3+: the
+    exit is seen when it happens); False at once where there is no pidfd. Reaps nothing."""
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return False
+    try:
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)  # readable once it has exited
+        poller.poll(max(0.0, timeout_s) * 1000.0)
+    finally:
+        os.close(fd)
+    return True
+
+
 class ForkedProcess:
     """A forked child of this process, with what the runner uses of ``subprocess.Popen``."""
 
@@ -147,19 +163,10 @@ class ForkedProcess:
             except ChildProcessError:
                 self.returncode = -1
             return self.returncode
-        try:
-            fd = os.pidfd_open(self.pid)
-        except (AttributeError, OSError):  # no pidfd here: poll
+        if not wait_pidfd(self.pid, timeout):  # no pidfd here: poll
             end = time.monotonic() + timeout
             while self.poll() is None and time.monotonic() < end:
                 time.sleep(0.005)
-        else:
-            try:
-                poller = select.poll()
-                poller.register(fd, select.POLLIN)  # readable once it has exited
-                poller.poll(max(0.0, timeout) * 1000.0)
-            finally:
-                os.close(fd)
         code = self.poll()
         if code is None:
             raise subprocess.TimeoutExpired(self.args, timeout)

@@ -7,7 +7,6 @@ puts both children on one core (:func:`cpu_plan`) and its own threads on the oth
 from __future__ import annotations
 
 import os
-import select
 import signal
 import subprocess
 import time
@@ -15,7 +14,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from groundstation.forking import ForkedProcess, can_fork, entry_of, fork_program
+from groundstation.forking import ForkedProcess, can_fork, entry_of, fork_program, wait_pidfd
 from groundstation.scenario_config import ScenarioError
 from qball_common.constants import CONTROLLERS as CONTROLLERS  # re-exported: users' scripts
 from qball_common.constants import SOLVERS as SOLVERS  # take the names from here
@@ -36,20 +35,12 @@ def wait_exit(p: Process, timeout_s: float) -> bool:
     """
     if p.poll() is not None:
         return True
-    try:
-        fd = os.pidfd_open(p.pid)
-    except (AttributeError, OSError):  # no pidfd here
+    if not wait_pidfd(p.pid, timeout_s):  # no pidfd here
         try:
             p.wait(timeout=max(0.0, timeout_s))
         except subprocess.TimeoutExpired:
             return False
         return True
-    try:
-        poller = select.poll()
-        poller.register(fd, select.POLLIN)  # readable once it has exited
-        poller.poll(max(0.0, timeout_s) * 1000.0)
-    finally:
-        os.close(fd)
     return p.poll() is not None
 
 
