@@ -81,14 +81,14 @@ def worker(scenario: str, profile_dir: str | None,
     cpu: dict[str, float] = {}
     orig_start, orig_close = gs._Children.start, gs._Children.close
 
-    def start(self: Any, name: str, argv: list[str]) -> None:
+    def start(self: Any, name: str, argv: list[str], *rest: Any, **kw: Any) -> None:
         if profile_dir is not None:  # argv = [python, "-m", module, ...]
             argv = [argv[0], str(Path(__file__).resolve()), "--child-profile",
                     str(Path(profile_dir) / f"{name}.prof"), *argv[2:]]
         elif budget_dir is not None:
             argv = [argv[0], str(Path(__file__).resolve()), "--child-budget",
                     str(Path(budget_dir) / f"{name}.json"), name, *argv[2:]]
-        orig_start(self, name, argv)
+        orig_start(self, name, argv, *rest, **kw)  # (close_fds: a tree that forks)
 
     def close(self: Any) -> None:
         if budget_dir is not None:

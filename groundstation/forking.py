@@ -24,6 +24,7 @@ parent's is written twice. It never returns into the parent's code: it ends with
 from __future__ import annotations
 
 import atexit
+import contextlib
 import importlib
 import os
 import select
@@ -40,7 +41,7 @@ from typing import NoReturn
 from qball_common.quick_exit import quick_exit
 
 __all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "entry_of",
-           "fork_program", "set_process_name", "wait_pidfd"]
+           "fork_program", "set_process_name", "threads", "wait_pidfd"]
 
 # ``python -m NAME`` -> (module, function) of the program's main(args) -> exit code
 ENTRIES: dict[str, tuple[str, str]] = {
@@ -71,9 +72,17 @@ def entry_of(argv: Sequence[str]) -> tuple[str, list[str]] | None:
     return None
 
 
+def threads() -> int:
+    """This process's threads as the kernel counts them (a BLAS pool too), else Python's."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count()
+
+
 def can_fork(program: str) -> bool:
     """Whether this process may fork ``program``: one thread, and its module imported."""
-    return (hasattr(os, "fork") and threading.active_count() == 1
+    return (hasattr(os, "fork") and threads() == 1 and threading.active_count() == 1
             and ENTRIES[program][0] in sys.modules)
 
 
@@ -86,12 +95,17 @@ def _exit_code(exc: SystemExit) -> int:
     return 1
 
 
-def child_main(program: str, args: list[str], log_path: Path,
-               cpus: set[int] | None = None) -> NoReturn:
+def child_main(program: str, args: list[str], log_path: Path, cpus: set[int] | None = None,
+               close_fds: Sequence[int] = ()) -> NoReturn:
     """In a forked child: make it the program's own process, run ``main(args)``, end with its
-    code. Never returns."""
+    code. Never returns. ``close_fds``: the parent's descriptors the child must not hold (the
+    ground's socket: a child that outlived a killed runner would keep its port); their Python
+    objects stay referenced by the parent's frames, so nothing closes the numbers again."""
     code = 1
     try:
+        for fd in close_fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
         os.setsid()
         set_process_name(NAMES[program])
         for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
@@ -107,7 +121,7 @@ def child_main(program: str, args: list[str], log_path: Path,
         os.close(nul)
         if cpus:
             os.sched_setaffinity(0, cpus)
-        sys.argv = [program, *args]
+        sys.argv = [NAMES[program], *args]  # usage messages name the program
         module, function = ENTRIES[program]
         code = int(getattr(importlib.import_module(module), function)(args) or 0)
     except SystemExit as exc:
@@ -186,9 +200,10 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
 
-def fork_program(program: str, args: list[str], log_path: Path,
-                 cpus: set[int] | None = None) -> ForkedProcess:
-    """Fork ``program`` (``can_fork`` must hold) with ``args``; its log is ``log_path``."""
+def fork_program(program: str, args: list[str], log_path: Path, cpus: set[int] | None = None,
+                 close_fds: Sequence[int] = ()) -> ForkedProcess:
+    """Fork ``program`` (``can_fork`` must hold) with ``args``; its log is ``log_path``; the
+    child closes ``close_fds`` first."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
@@ -196,5 +211,5 @@ def fork_program(program: str, args: list[str], log_path: Path,
             pass
     pid = os.fork()
     if pid == 0:
-        child_main(program, args, log_path, cpus)
+        child_main(program, args, log_path, cpus, close_fds)
     return ForkedProcess(pid, [sys.executable, "-m", program, *args])

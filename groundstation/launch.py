@@ -10,7 +10,7 @@ import os
 import signal
 import subprocess
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -134,12 +134,14 @@ class Children:
             except OSError:
                 pass
 
-    def start(self, name: str, argv: list[str]) -> None:
+    def start(self, name: str, argv: list[str], close_fds: Sequence[int] = ()) -> None:
+        """Start ``argv`` as ``name``; a forked child closes ``close_fds`` (this process's own
+        descriptors it must not hold; a spawned one inherits none)."""
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
         entry = entry_of(argv) if self.fork else None
         if entry is not None and can_fork(entry[0]):
-            self.procs[name] = fork_program(entry[0], entry[1], log)
+            self.procs[name] = fork_program(entry[0], entry[1], log, close_fds=close_fds)
             self.launched[name] = "forked"
             return
         self.launched[name] = "spawned"

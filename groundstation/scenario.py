@@ -307,8 +307,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         link.open()
         client = GroundClient(link, timeout_s=0.5, retries=6)
         client.add_listener(recorder.record)
-        children.start("sim-vehicle", sim_argv)
-        children.start("onboard", onb_argv)
+        children.start("sim-vehicle", sim_argv, close_fds=[link.fileno()])
+        children.start("onboard", onb_argv, close_fds=[link.fileno()])
         if opts.launched is not None:
             opts.launched.update(children.launched)
         recorder.start()  # after the children: its writer thread would keep them from a fork

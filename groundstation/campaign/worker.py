@@ -200,10 +200,15 @@ def fly(task: FlightTask) -> dict[str, Any]:
             c0 = _children_cpu_s()
             fork = forking()
             launch: dict[str, str] = {"flight": "forked" if fork else "spawned"}
+            if fork and _launcher().broken:
+                fork = False
+                launch = {"flight": "spawned", "launcher": f"off after {Zygote.MAX_FAILURES} "
+                          f"failures on this thread (its log: {_launcher().log_path})"}
             try:
                 outcome = fly_in_process(request, scratch, fork=fork)
-            except ZygoteError as exc:  # the launcher failed: this attempt spawns instead
+            except ZygoteError as exc:  # no flight process ran: this attempt spawns instead
                 launch = {"flight": "spawned", "launcher": f"failed: {exc}"}
+                c0 = _children_cpu_s()  # the failed launcher's reaped flights are not this one
                 outcome = fly_in_process(request, scratch)
             record["status"], record["reason"], result = (outcome.status, outcome.reason,
                                                           outcome.result)
@@ -305,6 +310,7 @@ def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None
         timeout = request.get("timeout_s")
         guard_s = float(timeout) + 60.0 if timeout else 1800.0
     cpu_s: float | None = None
+    code: int | None
     if fork:
         code, cpu_s, hung = _launcher().fly([str(req_path), str(out_path)], log_path,
                                             set(os.sched_getaffinity(0)), guard_s)
@@ -332,5 +338,7 @@ def fly_in_process(request: dict[str, Any], scratch: Path, guard_s: float | None
         return FlightOutcome(str(outcome["status"]), str(outcome["reason"]), outcome["result"],
                              cpu_s, children)
     tail = " | ".join(log_path.read_text(errors="replace").strip().splitlines()[-3:])
-    why = late if hung else f"the flight process exited {code} with no outcome"
+    why = late if hung else (
+        f"the flight process exited {code} with no outcome" if code is not None else
+        "the flight process ended with no outcome (its launcher died meanwhile)")
     return FlightOutcome("failed", why + (f": {tail}" if tail else ""), None, cpu_s, {})

@@ -96,7 +96,8 @@ def main() -> int:
 
 
 class ZygoteError(RuntimeError):
-    """The launcher could not start, refused the request or stopped answering."""
+    """The launcher could not start a flight (it did not start, refused the request or stopped
+    answering before the flight process ran): nothing flew, so the attempt may spawn instead."""
 
 
 class Zygote:
@@ -104,17 +105,26 @@ class Zygote:
 
     ``fly`` sends a request and waits for the flight process's end, ending a flight that
     outlives ``guard_s`` as the worker ends a spawned one (SIGTERM to its process group, so the
-    runner ends its children and tells what it had, then SIGKILL).
+    runner ends its children and tells what it had, then SIGKILL). Once the flight process
+    runs, the flight is this attempt's whatever the launcher does: a launcher that dies then is
+    no reason to fly it again, its flight is waited for (a pidfd) and ended as any other.
+    After :data:`MAX_FAILURES` failures :attr:`broken` says to spawn instead.
     """
 
     START_S = 60.0  # the first answer: the launcher's imports (about 0.5 s here), then a fork
     COMMAND = ("-m", "groundstation.campaign.zygote")  # after sys.executable
+    MAX_FAILURES = 2
 
     def __init__(self, log_path: Path) -> None:
         self.log_path = log_path
         self.proc: subprocess.Popen[bytes] | None = None
         self._buf = b""
         self.busy = threading.Lock()  # held while a flight flies (close_idle leaves it)
+        self.failures = 0
+
+    @property
+    def broken(self) -> bool:
+        return self.failures >= self.MAX_FAILURES
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -129,12 +139,15 @@ class Zygote:
         self._buf = b""
 
     def _answer(self, timeout_s: float) -> dict[str, Any] | None:
+        """The launcher's next answer, None after ``timeout_s``; ZygoteError if it ended."""
         assert self.proc is not None and self.proc.stdout is not None
         fd = self.proc.stdout.fileno()
+        poller = select.poll()  # not select.select: a worker may hold fds past 1024
+        poller.register(fd, select.POLLIN)
         deadline = time.monotonic() + timeout_s
         while b"\n" not in self._buf:
             left = deadline - time.monotonic()
-            if left <= 0 or not select.select([fd], [], [], left)[0]:
+            if left <= 0 or not poller.poll(left * 1000.0):
                 return None
             chunk = os.read(fd, 65536)
             if not chunk:
@@ -146,13 +159,20 @@ class Zygote:
         return answer
 
     def fly(self, args: list[str], log: Path, cpus: set[int] | None,
-            guard_s: float) -> tuple[int, float, bool]:
-        """(exit code, CPU s of the flight and its children, whether it outlived ``guard_s``)."""
+            guard_s: float) -> tuple[int | None, float | None, bool]:
+        """(exit code, CPU s of the flight and its children, whether it outlived ``guard_s``);
+        the code and the CPU are None when the launcher did not see the flight end. Raises
+        ZygoteError when no flight process ran."""
         with self.busy:
-            return self._fly(args, log, cpus, guard_s)
+            try:
+                pid = self._start_flight(args, log, cpus)
+            except BaseException:
+                self.failures += 1
+                self.close()  # whatever it was doing: a new one for the next flight
+                raise
+            return self._wait_flight(pid, guard_s)
 
-    def _fly(self, args: list[str], log: Path, cpus: set[int] | None,
-             guard_s: float) -> tuple[int, float, bool]:
+    def _start_flight(self, args: list[str], log: Path, cpus: set[int] | None) -> int:
         if not self.alive():
             self.start()
         assert self.proc is not None and self.proc.stdin is not None
@@ -162,24 +182,36 @@ class Zygote:
             self.proc.stdin.flush()
         except OSError as exc:
             raise ZygoteError(f"the launcher is gone: {exc}") from exc
-        first = self._answer(self.START_S)
-        if first is None or "pid" not in first:
-            self.close()
+        try:
+            first = self._answer(self.START_S)
+        except ValueError as exc:  # not JSON
+            raise ZygoteError(f"the launcher said something else: {exc}") from exc
+        if first is None or not isinstance(first.get("pid"), int):
             raise ZygoteError(f"the launcher did not fork: {first or 'no answer'}")
-        pid = int(first["pid"])
-        done = self._answer(guard_s)
-        hung = done is None
-        for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
-            if done is not None:
-                break
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(pid, sig)
-            done = self._answer(wait_s)
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(pid, signal.SIGKILL)  # what a killed runner left behind
-        if done is None:
+        return int(first["pid"])
+
+    def _wait_flight(self, pid: int, guard_s: float) -> tuple[int | None, float | None, bool]:
+        """Wait for flight process ``pid``'s end (ending it past ``guard_s``)."""
+        done: dict[str, Any] | None = None
+        hung = False
+        try:
+            done = self._answer(guard_s)
+            hung = done is None
+            for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+                if done is not None:
+                    break
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(pid, sig)
+                done = self._answer(wait_s)
+        except (ZygoteError, ValueError):  # the launcher died (or garbled) mid-flight
+            self.failures += 1
             self.close()
-            raise ZygoteError(f"the launcher did not see flight process {pid} end")
+            hung = not _wait_orphan(pid, guard_s) or hung
+        if done is None or not isinstance(done.get("exit"), int):
+            if self.alive():  # it never saw the flight end: no answer of it is to be trusted
+                self.failures += 1
+                self.close()
+            return None, None, hung
         return int(done["exit"]), float(done["cpu_s"]), hung
 
     def close_idle(self) -> bool:
@@ -209,6 +241,40 @@ class Zygote:
             p.wait()
         if p.stdout is not None:
             p.stdout.close()
+
+
+def _wait_orphan(pid: int, guard_s: float) -> bool:
+    """Wait for a flight process whose launcher died (not this process's child: a pidfd) for
+    ``guard_s``, then end it as ``Zygote.fly`` does; True if it ended within ``guard_s``."""
+    from groundstation.forking import wait_pidfd
+
+    def gone() -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        try:  # a zombie (its parent died too, nobody reaped it yet) has ended
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+        except (OSError, IndexError):
+            return True
+
+    if not wait_pidfd(pid, guard_s):  # no pidfd: poll
+        end = time.monotonic() + guard_s
+        while not gone() and time.monotonic() < end:
+            time.sleep(0.05)
+    if gone():
+        return True
+    for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pid, sig)
+        end = time.monotonic() + wait_s
+        while not gone() and time.monotonic() < end:
+            time.sleep(0.05)
+        if gone():
+            break
+    return False
 
 
 if __name__ == "__main__":

@@ -82,8 +82,9 @@ def test_small_campaign_on_a_local_cluster(local_run: tuple[Path, Any]) -> None:
         assert rec["status"] == "ok", rec["reason"]
         assert rec["metrics"]["valid"] is True and rec["attempts"] == 1
         assert rec["wall_time_s"] > 0 and rec["worker"]
-        # three Python processes started and flown: well over half a CPU second, and counted
-        assert 0.5 < rec["cpu_s"] < 10 * rec["wall_time_s"]
+        # a flight process and its two children (forked: no imports; a short hover flies in
+        # about 0.6 CPU s), counted
+        assert 0.1 < rec["cpu_s"] < 10 * rec["wall_time_s"]
         assert (out / rec["mcap"]).is_file() and rec["mcap"].startswith(f"runs/{p.run_id}/")
         # forked from each worker's launcher, the flight process and its two children
         assert rec["launch"] == {"flight": "forked", "sim-vehicle": "forked",

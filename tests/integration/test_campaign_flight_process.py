@@ -6,6 +6,7 @@ left running afterwards; each spawned, and forked from the launcher
 from __future__ import annotations
 
 import os
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -109,7 +110,9 @@ def test_close_launchers_ends_the_kept_launcher(tmp_path: Path) -> None:
 
 def test_a_launcher_that_fails_is_told_and_the_attempt_spawns(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(Zygote, "COMMAND", ("-c", "import sys; sys.exit(3)"))
+    # a launcher that takes the request and ends without forking
+    monkeypatch.setattr(Zygote, "COMMAND", ("-c", "import sys; sys.stdin.readline(); "
+                                                  "sys.exit(3)"))
     data = Path(__file__).resolve().parent / "campaign_data"
     task = FlightTask("t1", "hover-short", str(data / "hover-short.toml"), "pid", "auto", 1, 0,
                       (("MDL_MASS_KG", 25.0),), str(tmp_path))  # refused: a quick failed run
@@ -127,3 +130,33 @@ def test_a_launcher_flying_is_not_closed(tmp_path: Path) -> None:
         assert close_launchers() == 0
         assert z.alive()
     assert close_launchers() == 1 and not z.alive()
+
+
+def test_a_launcher_dying_mid_flight_leaves_the_flight_its_attempt(tmp_path: Path) -> None:
+    """The flight process runs on (an orphan): it is waited for and its outcome read, and the
+    attempt does not fly it a second time."""
+    got: list[worker.FlightOutcome] = []
+
+    def fly_square() -> None:
+        got.append(fly_in_process(_request(tmp_path, "square"), tmp_path, fork=True))
+
+    t = threading.Thread(target=fly_square)
+    t.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        flights: list[psutil.Process] = []
+        while not flights and time.monotonic() < deadline:
+            launchers = [p for p in psutil.Process().children() if p.name() == "qball-launcher"]
+            flights = [c for la in launchers for c in la.children() if c.name() == "qball-flight"]
+            time.sleep(0.05)
+        assert flights, "no flight process"
+        time.sleep(0.5)  # flying
+        launchers[0].kill()
+    finally:
+        t.join(timeout=120)
+    assert not t.is_alive()
+    status, reason, result, cpu_s, children = got[0]
+    assert status == "ok", reason  # the orphan flew to its end and wrote its outcome
+    assert result is not None and result["valid"] is True
+    assert cpu_s is None  # nobody waited for it to tell
+    assert children == {"sim-vehicle": "forked", "onboard": "forked"}  # not flown again

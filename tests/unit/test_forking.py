@@ -13,6 +13,7 @@ import textwrap
 from pathlib import Path
 
 from groundstation.forking import entry_of
+from groundstation.launch import child_env
 
 SCRIPT = textwrap.dedent('''
     import atexit, json, os, signal, subprocess, sys, threading, time
@@ -36,7 +37,13 @@ SCRIPT = textwrap.dedent('''
         if what == "sleep":
             time.sleep(30)
         if what == "state":
+            try:
+                os.fstat(int(os.environ["PARENT_SOCKET_FD"]))
+                parent_socket = "open"
+            except OSError:
+                parent_socket = "closed"
             state = {"sigterm_default": signal.getsignal(signal.SIGTERM) == signal.SIG_DFL,
+                     "parent_socket": parent_socket,
                      "own_session": os.getsid(0) == os.getpid(),
                      "stdin": os.readlink("/proc/self/fd/0"),
                      "comm": Path("/proc/self/comm").read_text().strip(),
@@ -57,10 +64,17 @@ SCRIPT = textwrap.dedent('''
     sys.stdout.reconfigure(write_through=False, line_buffering=False)  # as without -u
     print("parent's unflushed line", end="")  # flushed before the fork: written once
 
-    out = {"can_fork": forking.can_fork("fake"), "pid": os.getpid()}
+    import socket
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the ground's, say
+    sock.bind(("127.0.0.1", 0))
+    os.environ["PARENT_SOCKET_FD"] = str(sock.fileno())
+    core = min(os.sched_getaffinity(0))
+    out = {"can_fork": forking.can_fork("fake"), "pid": os.getpid(), "core": core}
     for what in ("ok", "exit", "exitmsg", "raise", "state"):
-        p = forking.fork_program("fake", [what], work / f"{what}.log", cpus={0})
+        p = forking.fork_program("fake", [what], work / f"{what}.log", cpus={core},
+                                 close_fds=[sock.fileno()])
         out[what] = p.wait()
+    out["socket_kept_here"] = sock.getsockname()[1] > 0  # the parent's own is still open
     p = forking.fork_program("fake", ["sleep"], work / "sleep.log")
     try:
         p.wait(timeout=0.2)
@@ -92,8 +106,9 @@ SCRIPT = textwrap.dedent('''
 def _run(tmp_path: Path) -> tuple[dict[str, object], str]:
     script = tmp_path / "forks.py"
     script.write_text(SCRIPT)
+    # one BLAS thread, as the launcher's environment has it (a BLAS pool is a thread: no fork)
     r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
-                       text=True, timeout=60)
+                       text=True, timeout=60, env=child_env())
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout.strip().splitlines()[-1]), r.stdout
 
@@ -111,8 +126,10 @@ def test_a_forked_program_is_a_process_of_its_own(tmp_path: Path) -> None:
     raised = (tmp_path / "raise.log").read_text()
     assert "Traceback" in raised and "ValueError: bad thing" in raised
     state = json.loads((tmp_path / "state.json").read_text())
-    assert state == {"sigterm_default": True, "own_session": True, "stdin": "/dev/null",
-                     "comm": "fake-program", "cpus": [0], "argv": ["fake", "state"]}
+    assert state == {"sigterm_default": True, "parent_socket": "closed", "own_session": True,
+                     "stdin": "/dev/null", "comm": "fake-program", "cpus": [out["core"]],
+                     "argv": ["fake-program", "state"]}
+    assert out["socket_kept_here"] is True
     # the parent's atexit callback ran once, in the parent, in none of its six children
     assert (tmp_path / "parent-atexit").read_text().split() == [str(out["pid"])]
     # a running child: wait(timeout) raises, poll is None; SIGTERM ends it (-15)
@@ -125,6 +142,19 @@ def test_a_process_with_a_second_thread_spawns_instead(tmp_path: Path) -> None:
     assert out["with_a_thread"] == ["spawned", 0]
     assert out["alone"] == ["forked", 0]
     assert out["help"] is True
+
+
+def test_a_blas_thread_pool_is_a_thread(tmp_path: Path) -> None:
+    """numpy with OpenBLAS's pool of a thread per core: the process has more than one thread,
+    and a fork would copy none of them."""
+    code = ("import numpy; "
+            "import groundstation.forking as f, sim_vehicle.__main__; "
+            "print(f.threads(), f.can_fork('sim_vehicle'))")
+    env = {k: v for k, v in child_env().items() if k != "OPENBLAS_NUM_THREADS"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60, env={**env, "OPENBLAS_NUM_THREADS": "2"})
+    n, ok = r.stdout.split()
+    assert int(n) > 1 and ok == "False", r.stdout + r.stderr
 
 
 def test_entry_of_knows_only_the_programs_it_can_fork() -> None:
