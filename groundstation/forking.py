@@ -40,8 +40,8 @@ from typing import NoReturn
 
 from qball_common.quick_exit import quick_exit
 
-__all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "entry_of",
-           "fork_program", "set_process_name", "threads", "wait_pidfd"]
+__all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "die_with_parent",
+           "entry_of", "fork_program", "set_process_name", "threads", "wait_pidfd"]
 
 # ``python -m NAME`` -> (module, function) of the program's main(args) -> exit code
 ENTRIES: dict[str, tuple[str, str]] = {
@@ -95,12 +95,27 @@ def _exit_code(exc: SystemExit) -> int:
     return 1
 
 
+def die_with_parent(parent: int) -> None:
+    """SIGTERM to this process when its parent ends (Linux ``PR_SET_PDEATHSIG``), so a child
+    never outlives a runner killed with SIGKILL; if the parent has already ended, now."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: as a spawned child, it may outlive it
+        return
+    if os.getppid() != parent:  # it ended before the prctl
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def child_main(program: str, args: list[str], log_path: Path, cpus: set[int] | None = None,
-               close_fds: Sequence[int] = ()) -> NoReturn:
+               close_fds: Sequence[int] = (), parent: int | None = None) -> NoReturn:
     """In a forked child: make it the program's own process, run ``main(args)``, end with its
     code. Never returns. ``close_fds``: the parent's descriptors the child must not hold (the
     ground's socket: a child that outlived a killed runner would keep its port); their Python
-    objects stay referenced by the parent's frames, so nothing closes the numbers again."""
+    objects stay referenced by the parent's frames, so nothing closes the numbers again.
+    ``parent``: the child ends (SIGTERM, its own handler) when that process ends."""
     code = 1
     try:
         for fd in close_fds:
@@ -111,6 +126,8 @@ def child_main(program: str, args: list[str], log_path: Path, cpus: set[int] | N
         for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        if parent is not None:
+            die_with_parent(parent)
         atexit._clear()
         fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         os.dup2(fd, 1)
@@ -203,7 +220,8 @@ class ForkedProcess:
 def fork_program(program: str, args: list[str], log_path: Path, cpus: set[int] | None = None,
                  close_fds: Sequence[int] = ()) -> ForkedProcess:
     """Fork ``program`` (``can_fork`` must hold) with ``args``; its log is ``log_path``; the
-    child closes ``close_fds`` first."""
+    child closes ``close_fds`` first and ends when this process ends."""
+    parent = os.getpid()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
@@ -211,5 +229,5 @@ def fork_program(program: str, args: list[str], log_path: Path, cpus: set[int] |
             pass
     pid = os.fork()
     if pid == 0:
-        child_main(program, args, log_path, cpus, close_fds)
+        child_main(program, args, log_path, cpus, close_fds, parent)
     return ForkedProcess(pid, [sys.executable, "-m", program, *args])

@@ -14,7 +14,7 @@ and a viewer that joins mid-flight draws the mission at once.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 __all__ = ["DEFAULT_PORT", "LiveView", "RecorderExtras", "recorder_extras"]
@@ -43,8 +43,12 @@ class LiveView:
         self.logged = 0
         self.resent = 0
 
-    def start(self) -> LiveView:
-        """Start serving; OSError if the port cannot be had (e.g. taken)."""
+    def start(self, channels: Iterable[tuple[str, str, bytes]] = ()) -> LiveView:
+        """Start serving; OSError if the port cannot be had (e.g. taken). ``channels`` (topic,
+        schema name, schema) are made first, so every client gets them in its first
+        advertisement: a channel made while a client connects was refused to its subscription
+        ("Unknown channel ID", twice, for ``/scene/mission`` in a run of ``test_square_live``;
+        foxglove-sdk advertises a channel to a client before it records it for that client)."""
         import foxglove
         from foxglove.websocket import ServerListener
 
@@ -55,6 +59,8 @@ class LiveView:
                 view.on_subscribe(client, channel)
 
         self._context = foxglove.Context()
+        for topic, schema_name, schema in channels:
+            self._channel(topic, schema_name, schema)
         try:
             self._server = foxglove.start_server(name="qball-mpc gcs", host=self.host,
                                                  port=self.requested_port,
@@ -74,18 +80,20 @@ class LiveView:
     def __call__(self, topic: str, schema_name: str, schema: bytes, data: bytes,
                  log_time_ns: int) -> None:
         """Recorder tap: log ``data`` on ``topic`` (the channel is made on first use)."""
-        ch = self._channels.get(topic)
-        if ch is None:
-            import foxglove
-
-            ch = foxglove.Channel(topic, message_encoding="json", context=self._context,
-                                  schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
-                                                         data=schema))
-            self._channels[topic] = ch
+        ch = self._channels.get(topic) or self._channel(topic, schema_name, schema)
         ch.log(data, log_time=int(log_time_ns))
         self.logged += 1
         if topic.startswith(LATCHED_PREFIXES):
             self._latched[topic] = (data, int(log_time_ns))
+
+    def _channel(self, topic: str, schema_name: str, schema: bytes) -> Any:
+        import foxglove
+
+        ch = foxglove.Channel(topic, message_encoding="json", context=self._context,
+                              schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
+                                                     data=schema))
+        self._channels[topic] = ch
+        return ch
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         """Server listener: a new subscriber of a latched topic gets its last message."""
@@ -130,12 +138,12 @@ def recorder_extras(mission_wpl: str | None = None, live_port: int | None = None
                     say: Callable[[str], None] | None = None) -> RecorderExtras:
     """The scene channels always (mission from ``mission_wpl`` when given) and a live view on
     ``live_port`` when it is not None (0 = any free port); ``say`` gets the address line."""
-    from groundstation.scene import SceneDeriver, mission_from_wpl
+    from groundstation.scene import SceneDeriver, mission_from_wpl, scene_channels
 
     derivers: list[Any] = [SceneDeriver(mission_from_wpl(mission_wpl) if mission_wpl else None)]
     if live_port is None:
         return RecorderExtras(derivers, [])
-    view = LiveView(live_port).start()
+    view = LiveView(live_port).start(scene_channels())
     if say is not None:
         say(f"live: Foxglove WebSocket on ws://{view.host}:{view.port} "
             "(Foxglove: Open connection, Foxglove WebSocket)")

@@ -56,6 +56,15 @@ def _pose_schema() -> bytes:
     return json.dumps(FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"]).encode()
 
 
+def scene_channels() -> list[tuple[str, str, bytes]]:
+    """(topic, schema name, schema) of every channel :class:`SceneDeriver` writes (a live view
+    makes them before its first client: ``groundstation.live``)."""
+    scene = scene_schema_bytes()
+    return [("/scene/mission", SCENE_SCHEMA_NAME, scene),
+            ("/scene/fence", SCENE_SCHEMA_NAME, scene), ("/scene/trail", SCENE_SCHEMA_NAME, scene),
+            ("/reference/pose", "foxglove.PoseInFrame", _pose_schema())]
+
+
 def _time(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 

@@ -215,7 +215,9 @@ def fly(task: FlightTask) -> dict[str, Any]:
             record["launch"] = {**launch, **outcome.children}
             if outcome.cpu_s is not None:
                 record["cpu_s"] = outcome.cpu_s
-            elif _worker_threads() == 1:  # else other tasks' flights are in the difference too
+            elif launch["flight"] == "spawned" and _worker_threads() == 1:
+                # (a forked flight the launcher did not see end has none: the difference would
+                # hold the launcher's reaped flights; with more threads, other tasks' flights)
                 record["cpu_s"] = _children_cpu_s() - c0
     except Exception as exc:  # noqa: BLE001 - a run never takes the campaign down
         record["reason"] = f"{type(exc).__name__}: {exc}"

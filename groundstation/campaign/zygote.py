@@ -139,7 +139,8 @@ class Zygote:
         self._buf = b""
 
     def _answer(self, timeout_s: float) -> dict[str, Any] | None:
-        """The launcher's next answer, None after ``timeout_s``; ZygoteError if it ended."""
+        """The launcher's next answer (a JSON object), None after ``timeout_s``; ZygoteError if
+        it ended, ValueError if it said something else."""
         assert self.proc is not None and self.proc.stdout is not None
         fd = self.proc.stdout.fileno()
         poller = select.poll()  # not select.select: a worker may hold fds past 1024
@@ -155,21 +156,34 @@ class Zygote:
                                   f"{self.log_path}")
             self._buf += chunk
         line, self._buf = self._buf.split(b"\n", 1)
-        answer: dict[str, Any] = json.loads(line)
+        answer = json.loads(line)
+        if not isinstance(answer, dict):
+            raise ValueError(f"not an answer: {line[:200]!r}")
         return answer
 
     def fly(self, args: list[str], log: Path, cpus: set[int] | None,
             guard_s: float) -> tuple[int | None, float | None, bool]:
         """(exit code, CPU s of the flight and its children, whether it outlived ``guard_s``);
         the code and the CPU are None when the launcher did not see the flight end. Raises
-        ZygoteError when no flight process ran."""
+        ZygoteError when no flight process ran (the attempt may fly another way)."""
         with self.busy:
             try:
                 pid = self._start_flight(args, log, cpus)
-            except BaseException:
+            except BaseException as exc:
                 self.failures += 1
-                self.close()  # whatever it was doing: a new one for the next flight
-                raise
+                forked = self._abandon()  # it may have forked all the same: then it flies
+                if forked is None:
+                    if isinstance(exc, ZygoteError | ValueError | OSError):
+                        raise ZygoteError(str(exc)) from exc
+                    raise
+                pidfd = _pidfd(forked)
+                try:
+                    if not isinstance(exc, ZygoteError | ValueError | OSError):
+                        _end_group(pidfd, forked, 0.0)
+                        raise
+                    return None, None, not _end_group(pidfd, forked, guard_s)
+                finally:
+                    _close(pidfd)
             return self._wait_flight(pid, guard_s)
 
     def _start_flight(self, args: list[str], log: Path, cpus: set[int] | None) -> int:
@@ -182,37 +196,73 @@ class Zygote:
             self.proc.stdin.flush()
         except OSError as exc:
             raise ZygoteError(f"the launcher is gone: {exc}") from exc
-        try:
-            first = self._answer(self.START_S)
-        except ValueError as exc:  # not JSON
-            raise ZygoteError(f"the launcher said something else: {exc}") from exc
-        if first is None or not isinstance(first.get("pid"), int):
+        first = self._answer(self.START_S)
+        if first is None or not isinstance(first.get("pid"), int) or "exit" in first:
             raise ZygoteError(f"the launcher did not fork: {first or 'no answer'}")
         return int(first["pid"])
 
+    def _abandon(self) -> int | None:
+        """Kill the launcher, then read what it had said: the pid of a flight it forked and did
+        not see end, or None."""
+        p, self.proc = self.proc, None
+        if p is None:
+            return None
+        p.kill()
+        p.wait()
+        said = self._buf + (p.stdout.read() if p.stdout is not None else b"")
+        self._buf = b""
+        if p.stdout is not None:
+            p.stdout.close()
+        if p.stdin is not None:
+            with contextlib.suppress(OSError):
+                p.stdin.close()
+        forked: set[int] = set()
+        for line in said.splitlines():
+            with contextlib.suppress(ValueError):
+                a = json.loads(line)
+                if isinstance(a, dict) and isinstance(a.get("pid"), int):
+                    (forked.discard if "exit" in a else forked.add)(a["pid"])
+        return max(forked) if forked else None
+
     def _wait_flight(self, pid: int, guard_s: float) -> tuple[int | None, float | None, bool]:
         """Wait for flight process ``pid``'s end (ending it past ``guard_s``)."""
+        pidfd = _pidfd(pid)  # now: later checks of a reaped pid cannot reach another process
+        deadline = time.monotonic() + guard_s
         done: dict[str, Any] | None = None
         hung = False
         try:
-            done = self._answer(guard_s)
+            done = self._end_answer(pid, guard_s)
             hung = done is None
             for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
                 if done is not None:
                     break
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(pid, sig)
-                done = self._answer(wait_s)
-        except (ZygoteError, ValueError):  # the launcher died (or garbled) mid-flight
+                _signal_group(pidfd, pid, sig)
+                done = self._end_answer(pid, wait_s)
+        except (ZygoteError, ValueError, OSError):  # the launcher died or garbled mid-flight
             self.failures += 1
             self.close()
-            hung = not _wait_orphan(pid, guard_s) or hung
-        if done is None or not isinstance(done.get("exit"), int):
-            if self.alive():  # it never saw the flight end: no answer of it is to be trusted
-                self.failures += 1
-                self.close()
+            left = 0.0 if hung else max(0.0, deadline - time.monotonic())
+            return None, None, not _end_group(pidfd, pid, left) or hung
+        except BaseException:
+            self.failures += 1
+            self.close()
+            _end_group(pidfd, pid, 0.0)
+            raise
+        finally:
+            _close(pidfd)
+        if done is None:  # it never saw the flight end, even after SIGKILL
+            self.failures += 1
+            self.close()
             return None, None, hung
+        self.failures = 0  # a working launcher again
         return int(done["exit"]), float(done["cpu_s"]), hung
+
+    def _end_answer(self, pid: int, timeout_s: float) -> dict[str, Any] | None:
+        a = self._answer(timeout_s)
+        if a is not None and not (a.get("pid") == pid and isinstance(a.get("exit"), int)
+                                  and isinstance(a.get("cpu_s"), int | float)):
+            raise ValueError(f"not flight {pid}'s end: {a}")
+        return a
 
     def close_idle(self) -> bool:
         """End the launcher unless a flight is flying from it; True if it was running and is
@@ -243,36 +293,66 @@ class Zygote:
             p.stdout.close()
 
 
-def _wait_orphan(pid: int, guard_s: float) -> bool:
-    """Wait for a flight process whose launcher died (not this process's child: a pidfd) for
-    ``guard_s``, then end it as ``Zygote.fly`` does; True if it ended within ``guard_s``."""
-    from groundstation.forking import wait_pidfd
+def _pidfd(pid: int) -> int | None:
+    try:
+        return os.pidfd_open(pid)
+    except (AttributeError, OSError):  # no pidfd here, or it has been reaped already
+        return None
 
-    def gone() -> bool:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:
-            return False
-        try:  # a zombie (its parent died too, nobody reaped it yet) has ended
-            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
-        except (OSError, IndexError):
-            return True
 
-    if not wait_pidfd(pid, guard_s):  # no pidfd: poll
-        end = time.monotonic() + guard_s
-        while not gone() and time.monotonic() < end:
-            time.sleep(0.05)
-    if gone():
+def _close(fd: int | None) -> None:
+    if fd is not None:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def _running(pidfd: int | None, pid: int) -> bool:
+    """Whether flight process ``pid`` still runs (its pidfd when there is one: a pid reused
+    after it was reaped is not it)."""
+    if pidfd is not None:
+        return not _poll_in(pidfd)  # readable once it has exited
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
         return True
-    for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+    try:  # a zombie (its parent died too, nobody reaped it yet) has ended
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True  # kill(pid, 0) found it
+
+
+def _poll_in(fd: int, timeout_s: float = 0.0) -> bool:
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
+    return bool(poller.poll(timeout_s * 1000.0))
+
+
+def _signal_group(pidfd: int | None, pid: int, sig: int) -> None:
+    if _running(pidfd, pid):
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(pid, sig)
-        end = time.monotonic() + wait_s
-        while not gone() and time.monotonic() < end:
+
+
+def _end_group(pidfd: int | None, pid: int, timeout_s: float) -> bool:
+    """Wait up to ``timeout_s`` for a flight process this process cannot reap (its launcher
+    died), then end it as ``Zygote.fly`` does; True if it ended within ``timeout_s``."""
+    def wait(t: float) -> None:
+        if pidfd is not None:
+            _poll_in(pidfd, t)
+            return
+        end = time.monotonic() + t
+        while _running(pidfd, pid) and time.monotonic() < end:
             time.sleep(0.05)
-        if gone():
+
+    wait(timeout_s)
+    if not _running(pidfd, pid):
+        return True
+    for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+        _signal_group(pidfd, pid, sig)
+        wait(wait_s)
+        if not _running(pidfd, pid):
             break
     return False
 

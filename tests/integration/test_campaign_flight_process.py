@@ -132,15 +132,21 @@ def test_a_launcher_flying_is_not_closed(tmp_path: Path) -> None:
     assert close_launchers() == 1 and not z.alive()
 
 
-def test_a_launcher_dying_mid_flight_leaves_the_flight_its_attempt(tmp_path: Path) -> None:
-    """The flight process runs on (an orphan): it is waited for and its outcome read, and the
-    attempt does not fly it a second time."""
+def test_a_launcher_dying_mid_flight_leaves_the_flight_its_attempt(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The flight process runs on (an orphan): it is waited for and its outcome read, the
+    attempt does not fly it a second time, and nothing of it is left running."""
+    mark = uuid.uuid4().hex
+    monkeypatch.setenv("QBALL_TEST_MARK", mark)
     got: list[worker.FlightOutcome] = []
+    launcher: list[Zygote] = []
 
     def fly_square() -> None:
-        got.append(fly_in_process(_request(tmp_path, "square"), tmp_path, fork=True))
+        got.append(fly_in_process(_request(tmp_path, "square"), tmp_path, guard_s=60.0,
+                                  fork=True))
+        launcher.append(worker._launcher())  # this thread's
 
-    t = threading.Thread(target=fly_square)
+    t = threading.Thread(target=fly_square, daemon=True)
     t.start()
     try:
         deadline = time.monotonic() + 20.0
@@ -160,3 +166,9 @@ def test_a_launcher_dying_mid_flight_leaves_the_flight_its_attempt(tmp_path: Pat
     assert result is not None and result["valid"] is True
     assert cpu_s is None  # nobody waited for it to tell
     assert children == {"sim-vehicle": "forked", "onboard": "forked"}  # not flown again
+    assert launcher[0].failures == 1 and not launcher[0].broken
+    launcher[0].close()
+    deadline = time.monotonic() + 5.0
+    while _ours(mark) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _ours(mark), [p.cmdline() for p in _ours(mark)]

@@ -172,9 +172,9 @@ class _Spy:
             self.links.append(link)
             return link
 
-        def start(children, name, argv):
+        def start(children, name, argv, **kw):
             self.argv[name] = list(argv)
-            real_start(children, name, argv)
+            real_start(children, name, argv, **kw)
 
         monkeypatch.setattr(scenario_mod, "UdpLink", make_link)
         monkeypatch.setattr(scenario_mod._Children, "start", start)

@@ -7,10 +7,13 @@ The forks run in a script of their own (one thread: a pytest-xdist worker has mo
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+
+import pytest
 
 from groundstation.forking import entry_of
 from groundstation.launch import child_env
@@ -85,6 +88,29 @@ SCRIPT = textwrap.dedent('''
     p.terminate()
     out["terminated"] = p.wait(timeout=5)
 
+    # a child whose parent is killed ends too (no orphan of a SIGKILLed runner)
+    r, w = os.pipe()
+    mid = os.fork()
+    if mid == 0:
+        child = forking.fork_program("fake", ["sleep"], work / "orphan.log")
+        os.write(w, str(child.pid).encode())
+        os.kill(os.getpid(), signal.SIGKILL)
+    os.waitpid(mid, 0)
+    orphan = int(os.read(r, 64))
+
+    def running(pid):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return False
+        return stat.rsplit(")", 1)[1].split()[0] != "Z"
+    end = time.monotonic() + 10
+    while running(orphan) and time.monotonic() < end:
+        time.sleep(0.05)
+    out["orphan_ended"] = not running(orphan)
+    if not out["orphan_ended"]:
+        os.kill(orphan, signal.SIGKILL)
+
     stop = threading.Event()
     t = threading.Thread(target=stop.wait)
     t.start()
@@ -134,6 +160,7 @@ def test_a_forked_program_is_a_process_of_its_own(tmp_path: Path) -> None:
     assert (tmp_path / "parent-atexit").read_text().split() == [str(out["pid"])]
     # a running child: wait(timeout) raises, poll is None; SIGTERM ends it (-15)
     assert (out["timeout"], out["poll_running"], out["terminated"]) == ("raised", None, -15)
+    assert out["orphan_ended"] is True  # its parent SIGKILLed, it got SIGTERM
 
 
 def test_a_process_with_a_second_thread_spawns_instead(tmp_path: Path) -> None:
@@ -154,6 +181,8 @@ def test_a_blas_thread_pool_is_a_thread(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=60, env={**env, "OPENBLAS_NUM_THREADS": "2"})
     n, ok = r.stdout.split()
+    if len(os.sched_getaffinity(0)) < 2:  # OpenBLAS makes no pool for one core
+        pytest.skip("one core: no BLAS pool to count")
     assert int(n) > 1 and ok == "False", r.stdout + r.stderr
 
 

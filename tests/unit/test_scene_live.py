@@ -18,7 +18,12 @@ import pytest
 import groundstation
 from groundstation.live import LiveView
 from groundstation.recorder import McapRecorder
-from groundstation.scene import SceneDeriver, mission_from_wpl, scene_schema_bytes
+from groundstation.scene import (
+    SceneDeriver,
+    mission_from_wpl,
+    scene_channels,
+    scene_schema_bytes,
+)
 from groundstation.schemas import FOXGLOVE_SCHEMAS, schema_bytes_for
 from qball_common.link import mavlink
 
@@ -81,6 +86,44 @@ def test_scene_messages_follow_the_link() -> None:
             k, 0.005 * k, 0, -1, 0, 0, 0), 25), T0 + 20 + k)  # 5 mm steps: every 4th counts
     trail = _by_topic(out)["/scene/trail"][-1]["entities"][0]["lines"][0]["points"]
     assert [p["x"] for p in trail] == pytest.approx([0.0, 0.02, 0.04])
+
+
+def test_scene_channels_name_every_channel_the_deriver_writes() -> None:
+    """What a live view makes before its first client (scene_channels) is what the deriver
+    writes, schema for schema: else a channel would be made twice, or mid-connection."""
+    d = SceneDeriver(mission_from_wpl(WPL), repeat_s=100.0, trail_period_s=0.0)
+    out = d.feed(_from(mavlink.MAVLink_position_target_local_ned_message(
+        0, 1, 0, 1.0, 0.5, -0.8, 0, 0, 0, 0, 0, 0, 0.0, 0), 1), T0)
+    for k in range(3):
+        out += d.feed(_from(mavlink.MAVLink_local_position_ned_message(
+            k, 0.1 * k, 0, -1, 0, 0, 0), 25), T0 + 1 + k)
+    written = {(topic, name, schema) for topic, name, schema, _data in out}
+    assert {t for t, _n, _s in written} == {"/scene/mission", "/scene/fence", "/scene/trail",
+                                            "/reference/pose"}
+    assert written == set(scene_channels())
+
+
+def test_a_live_view_advertises_its_scene_channels_before_any_message() -> None:
+    from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
+
+    view = LiveView(0).start(scene_channels())
+    try:
+        with connect(f"ws://127.0.0.1:{view.port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
+                     open_timeout=5, close_timeout=1) as ws:
+            topics: set[str] = set()
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and len(topics) < 4:
+                try:
+                    m = ws.recv(timeout=0.5)
+                except TimeoutError:
+                    continue
+                if isinstance(m, str) and json.loads(m)["op"] == "advertise":
+                    topics |= {c["topic"] for c in json.loads(m)["channels"]}
+    finally:
+        view.stop()
+    assert topics == {t for t, _n, _s in scene_channels()}
+    assert view.logged == 0  # made, nothing logged on them yet
 
 
 def test_a_scene_message_missing_a_field_fails_the_schema() -> None:
