@@ -2,9 +2,9 @@
 
 The small campaign (2 short scenarios x 2 controllers x 2 seeds, the plant's mass dispersed)
 flies on a LocalCluster of 2 workers, then again through ``--scheduler`` against a
-``dask scheduler`` + ``dask worker`` started here on free loopback ports; the two must agree
-run id by run id (determinism), the first's processes forked from each worker's launcher and
-the second's spawned (``QBALL_CAMPAIGN_FORK=0``).
+``dask scheduler`` + two ``dask worker`` started here on free loopback ports; the two must
+agree run id by run id (determinism). The first's processes are forked from each worker's
+launcher; in the second, one worker forks and one spawns (``QBALL_CAMPAIGN_FORK=0``).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import psutil
 import pytest
 
 from groundstation.campaign.spec import load_spec
@@ -164,8 +165,9 @@ def _records_last(out: Path) -> dict[str, dict[str, Any]]:
 
 
 @pytest.fixture()
-def dask_cluster(tmp_path: Path) -> Iterator[str]:
-    """A ``dask scheduler`` and a ``dask worker`` (2 processes, 1 thread each) on loopback."""
+def dask_cluster(tmp_path: Path) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """A ``dask scheduler`` and two ``dask worker``s (a process of 1 thread each) on loopback:
+    (the address, the workers)."""
     port = free_port(socket.SOCK_STREAM)
     address = f"tcp://127.0.0.1:{port}"
     procs: list[subprocess.Popen[bytes]] = []
@@ -175,15 +177,17 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
                 [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                  "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True))
-        with open(tmp_path / "worker.log", "wb") as log:  # started as the README says
-            procs.append(subprocess.Popen(
-                [str(BIN / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
-                 "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
-                stderr=subprocess.STDOUT, start_new_session=True,
-                # spawned flights here, forked ones in local_run: the determinism test below
-                # compares the two launches sample for sample
-                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
-                     FORK_ENV: "0"}))
+        # started as the README says, one a process: the flights of "spawned" are spawned,
+        # those of "forked" forked from its launcher (and local_run's all forked): the
+        # determinism test below compares the launches sample for sample
+        for name, fork in (("spawned", "0"), ("forked", "1")):
+            with open(tmp_path / f"worker-{name}.log", "wb") as log:
+                procs.append(subprocess.Popen(
+                    [str(BIN / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                     "--name", name, "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
+                    stderr=subprocess.STDOUT, start_new_session=True,
+                    env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+                         FORK_ENV: fork}))
         from distributed import Client
 
         deadline = time.monotonic() + 60
@@ -196,7 +200,7 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.5)
-        yield address
+        yield address, procs[1:]
     finally:
         for p in reversed(procs):  # the workers first, then the scheduler
             if p.poll() is None:
@@ -231,21 +235,28 @@ def assert_same_flight(a: Path, b: Path) -> None:
 
 
 def test_same_campaign_through_a_scheduler_and_deterministic(
-        local_run: tuple[Path, Any], dask_cluster: str, tmp_path: Path) -> None:
+        local_run: tuple[Path, Any], dask_cluster: tuple[str, list[Any]],
+        tmp_path: Path) -> None:
+    address, workers = dask_cluster
     out, first = local_run
     assert first.returncode == 0
     other = tmp_path / "via-scheduler"
-    r = _gcs("run", str(SMALL), "--out", str(other), "--scheduler", dask_cluster, "--no-plots",
+    r = _gcs("run", str(SMALL), "--out", str(other), "--scheduler", address, "--no-plots",
              "--keep-logs")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert f"on {dask_cluster}" in r.stderr
+    assert f"on {address}" in r.stderr
     assert "profile their tasks" not in r.stderr
     a, b = _records(out), _records(other)
     assert set(a) == set(b)
     assert all(rec["status"] == "ok" for rec in b.values())
     assert len({rec["worker"] for rec in b.values()}) == 2
-    assert all(rec["launch"] == {"flight": "spawned", "sim-vehicle": "spawned",
-                                 "onboard": "spawned"} for rec in b.values())
+    for rec in b.values():
+        how = "spawned" if rec["worker"].startswith("spawned@") else "forked"
+        assert rec["launch"] == {"flight": how, "sim-vehicle": how, "onboard": how}, rec
+    # the campaign's end closed the forked worker's launcher; the cluster lives on
+    left = [c for w in workers for c in psutil.Process(w.pid).children(recursive=True)
+            if c.name() == "qball-launcher"]
+    assert not left and all(w.poll() is None for w in workers)
     for rid in a:
         # the flight itself: sample for sample where both recordings hold one
         assert_same_flight(out / a[rid]["mcap"], other / b[rid]["mcap"])
