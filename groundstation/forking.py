@@ -38,10 +38,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from qball_common.quick_exit import quick_exit
+from qball_common.quick_exit import flush_stdio, quick_exit
 
 __all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "die_with_parent",
-           "entry_of", "fork_program", "set_process_name", "threads", "wait_pidfd"]
+           "entry_of", "fork_program", "readable", "set_process_name", "threads", "wait_pidfd"]
 
 # ``python -m NAME`` -> (module, function) of the program's main(args) -> exit code
 ENTRIES: dict[str, tuple[str, str]] = {
@@ -82,8 +82,7 @@ def threads() -> int:
 
 def can_fork(program: str) -> bool:
     """Whether this process may fork ``program``: one thread, and its module imported."""
-    return (hasattr(os, "fork") and threads() == 1 and threading.active_count() == 1
-            and ENTRIES[program][0] in sys.modules)
+    return hasattr(os, "fork") and threads() == 1 and ENTRIES[program][0] in sys.modules
 
 
 def _exit_code(exc: SystemExit) -> int:
@@ -149,6 +148,14 @@ def child_main(program: str, args: list[str], log_path: Path, cpus: set[int] | N
     quick_exit(code)
 
 
+def readable(fd: int, timeout_s: float = 0.0) -> bool:
+    """Whether ``fd`` is readable within ``timeout_s`` (poll: any descriptor number; a pidfd
+    is readable once its process has exited)."""
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
+    return bool(poller.poll(max(0.0, timeout_s) * 1000.0))
+
+
 def wait_pidfd(pid: int, timeout_s: float) -> bool:
     """Block until process ``pid`` exits or ``timeout_s`` passes, on a pidfd (Linux 5.3+: the
     exit is seen when it happens); False at once where there is no pidfd. Reaps nothing."""
@@ -157,9 +164,7 @@ def wait_pidfd(pid: int, timeout_s: float) -> bool:
     except (AttributeError, OSError):
         return False
     try:
-        poller = select.poll()
-        poller.register(fd, select.POLLIN)  # readable once it has exited
-        poller.poll(max(0.0, timeout_s) * 1000.0)
+        readable(fd, timeout_s)
     finally:
         os.close(fd)
     return True
@@ -218,15 +223,11 @@ class ForkedProcess:
 
 
 def fork_program(program: str, args: list[str], log_path: Path, cpus: set[int] | None = None,
-                 close_fds: Sequence[int] = ()) -> ForkedProcess:
+                 close_fds: Sequence[int] = (), with_parent: bool = True) -> ForkedProcess:
     """Fork ``program`` (``can_fork`` must hold) with ``args``; its log is ``log_path``; the
-    child closes ``close_fds`` first and ends when this process ends."""
-    parent = os.getpid()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (AttributeError, OSError, ValueError):
-            pass
+    child closes ``close_fds`` first and, ``with_parent``, ends when this process ends."""
+    parent = os.getpid() if with_parent else None
+    flush_stdio()  # nothing of this process's is written twice
     pid = os.fork()
     if pid == 0:
         child_main(program, args, log_path, cpus, close_fds, parent)

@@ -19,7 +19,16 @@ import os
 import sys
 from typing import NoReturn
 
-__all__ = ["quick_exit"]
+__all__ = ["flush_stdio", "quick_exit"]
+
+
+def flush_stdio() -> None:
+    """Flush stdout and stderr (a stream closed, or replaced by None, is left)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
 
 
 def quick_exit(code: int | None) -> NoReturn:
@@ -28,9 +37,5 @@ def quick_exit(code: int | None) -> NoReturn:
     try:
         atexit._run_exitfuncs()
     finally:
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (AttributeError, OSError, ValueError):  # closed, or replaced by None
-                pass
+        flush_stdio()
         os._exit(0 if code is None else int(code))

@@ -28,7 +28,6 @@ import contextlib
 import importlib
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -37,11 +36,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from groundstation.forking import can_fork, child_main, set_process_name
+from groundstation.forking import can_fork, fork_program, readable, set_process_name
 
 __all__ = ["FLIGHT", "PRELOAD", "Zygote", "ZygoteError", "main"]
 
 FLIGHT = "groundstation.campaign.flight"
+# ending a flight past its guard: SIGTERM to its group (the runner ends its children and tells
+# what it had, as for a spawned one), then SIGKILL; each step waits this long
+END_STEPS = ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0))
 # what a flight imports by its end (the default controllers and solver); the others
 # (scipy.signal for the observer design, osqp) are imported by the child that needs them
 PRELOAD = (
@@ -65,10 +67,8 @@ def _fly(req: dict[str, Any]) -> None:
     if not can_fork(FLIGHT):
         _reply({"error": "cannot fork here (more than one thread)"})
         return
-    sys.stdout.flush()
-    pid = os.fork()
-    if pid == 0:
-        child_main(FLIGHT, args, log, cpus)
+    # not with_parent: a flight outlives a launcher that dies (the worker waits for it)
+    pid = fork_program(FLIGHT, args, log, cpus, with_parent=False).pid
     _reply({"pid": pid})
     _, status, usage = os.wait4(pid, 0)
     _reply({"pid": pid, "exit": os.waitstatus_to_exitcode(status),
@@ -92,7 +92,6 @@ def main() -> int:
             continue
         _fly(req)
     return 0
-
 
 
 class ZygoteError(RuntimeError):
@@ -143,12 +142,10 @@ class Zygote:
         it ended, ValueError if it said something else."""
         assert self.proc is not None and self.proc.stdout is not None
         fd = self.proc.stdout.fileno()
-        poller = select.poll()  # not select.select: a worker may hold fds past 1024
-        poller.register(fd, select.POLLIN)
         deadline = time.monotonic() + timeout_s
         while b"\n" not in self._buf:
             left = deadline - time.monotonic()
-            if left <= 0 or not poller.poll(left * 1000.0):
+            if left <= 0 or not readable(fd, left):
                 return None
             chunk = os.read(fd, 65536)
             if not chunk:
@@ -171,14 +168,15 @@ class Zygote:
                 pid = self._start_flight(args, log, cpus)
             except BaseException as exc:
                 self.failures += 1
+                launcher_failed = isinstance(exc, ZygoteError | ValueError | OSError)
                 forked = self._abandon()  # it may have forked all the same: then it flies
                 if forked is None:
-                    if isinstance(exc, ZygoteError | ValueError | OSError):
+                    if launcher_failed:
                         raise ZygoteError(str(exc)) from exc
                     raise
                 pidfd = _pidfd(forked)
                 try:
-                    if not isinstance(exc, ZygoteError | ValueError | OSError):
+                    if not launcher_failed:  # (KeyboardInterrupt, ...): end it, then go on
                         _end_group(pidfd, forked, 0.0)
                         raise
                     return None, None, not _end_group(pidfd, forked, guard_s)
@@ -233,7 +231,7 @@ class Zygote:
         try:
             done = self._end_answer(pid, guard_s)
             hung = done is None
-            for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+            for sig, wait_s in END_STEPS:
                 if done is not None:
                     break
                 _signal_group(pidfd, pid, sig)
@@ -310,7 +308,7 @@ def _running(pidfd: int | None, pid: int) -> bool:
     """Whether flight process ``pid`` still runs (its pidfd when there is one: a pid reused
     after it was reaped is not it)."""
     if pidfd is not None:
-        return not _poll_in(pidfd)  # readable once it has exited
+        return not readable(pidfd)  # readable once it has exited
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -321,12 +319,6 @@ def _running(pidfd: int | None, pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except (OSError, IndexError):
         return True  # kill(pid, 0) found it
-
-
-def _poll_in(fd: int, timeout_s: float = 0.0) -> bool:
-    poller = select.poll()
-    poller.register(fd, select.POLLIN)
-    return bool(poller.poll(timeout_s * 1000.0))
 
 
 def _signal_group(pidfd: int | None, pid: int, sig: int) -> None:
@@ -340,7 +332,7 @@ def _end_group(pidfd: int | None, pid: int, timeout_s: float) -> bool:
     died), then end it as ``Zygote.fly`` does; True if it ended within ``timeout_s``."""
     def wait(t: float) -> None:
         if pidfd is not None:
-            _poll_in(pidfd, t)
+            readable(pidfd, t)
             return
         end = time.monotonic() + t
         while _running(pidfd, pid) and time.monotonic() < end:
@@ -349,7 +341,7 @@ def _end_group(pidfd: int | None, pid: int, timeout_s: float) -> bool:
     wait(timeout_s)
     if not _running(pidfd, pid):
         return True
-    for sig, wait_s in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+    for sig, wait_s in END_STEPS:
         _signal_group(pidfd, pid, sig)
         wait(wait_s)
         if not _running(pidfd, pid):

@@ -7,13 +7,10 @@ The forks run in a script of their own (one thread: a pytest-xdist worker has mo
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
-
-import pytest
 
 from groundstation.forking import entry_of
 from groundstation.launch import child_env
@@ -171,19 +168,16 @@ def test_a_process_with_a_second_thread_spawns_instead(tmp_path: Path) -> None:
     assert out["help"] is True
 
 
-def test_a_blas_thread_pool_is_a_thread(tmp_path: Path) -> None:
-    """numpy with OpenBLAS's pool of a thread per core: the process has more than one thread,
-    and a fork would copy none of them."""
-    code = ("import numpy; "
-            "import groundstation.forking as f, sim_vehicle.__main__; "
-            "print(f.threads(), f.can_fork('sim_vehicle'))")
-    env = {k: v for k, v in child_env().items() if k != "OPENBLAS_NUM_THREADS"}
+def test_a_thread_python_does_not_know_of_stops_the_fork(tmp_path: Path) -> None:
+    """A kernel thread outside ``threading`` (as OpenBLAS's pool is: one a core at numpy's
+    import unless OPENBLAS_NUM_THREADS=1) counts: a fork would copy none of them."""
+    code = ("import _thread, threading, time; import groundstation.forking as f, "
+            "sim_vehicle.__main__; before = f.can_fork('sim_vehicle'); "
+            "_thread.start_new_thread(time.sleep, (5,)); time.sleep(0.2); "
+            "print(before, threading.active_count(), f.threads(), f.can_fork('sim_vehicle'))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=60, env={**env, "OPENBLAS_NUM_THREADS": "2"})
-    n, ok = r.stdout.split()
-    if len(os.sched_getaffinity(0)) < 2:  # OpenBLAS makes no pool for one core
-        pytest.skip("one core: no BLAS pool to count")
-    assert int(n) > 1 and ok == "False", r.stdout + r.stderr
+                       timeout=60, env=child_env())
+    assert r.stdout.split() == ["True", "1", "2", "False"], r.stdout + r.stderr
 
 
 def test_entry_of_knows_only_the_programs_it_can_fork() -> None:
