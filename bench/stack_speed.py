@@ -260,17 +260,18 @@ def _thread_cpu() -> dict[str, float]:
 
 def child_budget(out: str, process: str, module: str, args: list[str]) -> None:
     """Run ``python -m module args`` with its stages timed (see :data:`BUDGET_STAGES`)."""
+    import atexit
     import runpy
 
     times = install_budget(process)
     sys.argv = [module, *args]
     cpu0 = time.process_time()
+    # the programs end with quick_exit (os._exit after the atexit callbacks): no finally runs
+    atexit.register(_budget_dump, out, times, cpu0)
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit:
         pass
-    finally:
-        _budget_dump(out, times, cpu0)
 
 
 def _export(ref: str) -> Path:

@@ -9,7 +9,8 @@ with ``attempts`` and the first attempt's ``retry_reason``. ``resume`` skips the
 already in the file. Only the final outcome of a run is written, so every run id is there once.
 
 Each flight's ground runs in a process of its own (``groundstation.campaign.flight``), and
-Dask's task profiler is off on the LocalCluster's workers (``PROFILE_KEY``). When the ground ran
+Dask's task profiler is off on the LocalCluster's workers (``PROFILE_KEY``), and its periodic
+housekeeping runs less often (``LOCAL_CLUSTER_CONFIG``). When the ground ran
 in the task itself, the worker's event-loop thread (the profiler walks the running task's stack
 every 10 ms, under the GIL; heartbeats, the memory monitor) starved it for seconds with two
 flights on two cores: 5 s without a ground heartbeat and the autopilot's link failsafe landed
@@ -41,6 +42,26 @@ RESULTS = "results.jsonl"
 PROFILE_KEY = "distributed.worker.profile.enabled"
 PROFILE_ENV = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "ws://", "wss://")
+# The LocalCluster's settings (a cluster given by --scheduler keeps its own). Beside the
+# profiler, Dask's periodic housekeeping held the cores a campaign's flights need: a LocalCluster
+# of 2 idle workers took 0.95 CPU s per 10 s (scheduler, client and nannies in this process
+# 0.5-0.64, each worker 0.2-0.28), about 0.2 s of each run's core in a 2-worker campaign; with
+# these 0.18 s per 10 s (the event-loop check alone: 0.44).
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    PROFILE_KEY: False,
+    # the event-loop health check, 50 times a second in every server (it only warns of a loop
+    # blocked for over 3 s, which a 500 ms tick still sees)
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.tick.cycle": "5s",
+    # the dashboard's system plots (CPU, memory, I/O of each process), twice a second
+    "distributed.admin.system-monitor.interval": "2s",
+    # a worker's memory thresholds (pause, spill, restart): a run's memory is its flight
+    # process's, not the worker's
+    "distributed.worker.memory.monitor-interval": "1s",
+    # a run is a root task, which the scheduler queues and hands to a worker that is free
+    # (worker-saturation): none waits on a busy worker for stealing to move it
+    "distributed.scheduler.work-stealing": False,
+}
 MAX_ATTEMPTS = 2  # a failed run is tried once more, never dropped
 
 
@@ -127,17 +148,19 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     import dask
 
     n = workers or usable_cores()
-    with dask.config.set({PROFILE_KEY: False}):  # the nannies hand it to their workers
+    # (the nannies hand the configuration to their workers; the scheduler and the client live
+    # in this process and read it as they run)
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
-    try:
-        client = Client(cluster)
         try:
-            yield client
+            client = Client(cluster)
+            try:
+                yield client
+            finally:
+                client.close()
         finally:
-            client.close()
-    finally:
-        cluster.close()
+            cluster.close()
 
 
 def usable_cores() -> int:

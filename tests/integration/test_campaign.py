@@ -330,3 +330,31 @@ def test_a_bad_scheduler_address_or_both_engines_is_exit_2(tmp_path: Path) -> No
         assert r.returncode == 2 and expect in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "out").exists()
+
+
+def test_the_local_cluster_runs_with_the_campaigns_dask_settings() -> None:
+    """Every server of the LocalCluster a campaign starts (the workers, the scheduler) runs with
+    engine.LOCAL_CLUSTER_CONFIG, not Dask's defaults: the quieter housekeeping and no stealing."""
+    import dask
+
+    from groundstation.campaign.engine import LOCAL_CLUSTER_CONFIG, dask_client
+
+    keys = sorted(LOCAL_CLUSTER_CONFIG)
+    defaults = {k: dask.config.get(k) for k in keys}
+    assert all(defaults[k] != LOCAL_CLUSTER_CONFIG[k] for k in keys), "a setting Dask has anyway"
+
+    def settings() -> dict[str, Any]:
+        import dask
+
+        return {k: dask.config.get(k) for k in keys}
+
+    with dask_client(2, None) as client:
+        on_workers = client.run(settings)
+        stealing = client.run_on_scheduler(
+            lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
+        in_here = settings()
+    assert len(on_workers) == 2
+    for got in (*on_workers.values(), in_here):
+        assert got == LOCAL_CLUSTER_CONFIG
+    assert stealing is False
+    assert settings() == defaults  # and this process's own configuration is left as it was
