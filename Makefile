@@ -18,7 +18,8 @@ venv: $(BIN)/python
 demo: venv
 	$(BIN)/gcs scenario run square
 
-# The CPU-bound tests on every core (pytest-xdist), then the wall-clock (realtime) ones alone:
+# The CPU-bound tests on every core (pytest-xdist), then the wall-clock (realtime) ones two at a
+# time, then the realtime ones that load the machine (marked alone) one at a time:
 # tools/run_tests.py. Plain `pytest -q tests` runs the same tests in one session.
 test: venv
 	$(BIN)/python tools/run_tests.py

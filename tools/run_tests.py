@@ -1,4 +1,4 @@
-"""The suite (``make test``): the CPU-bound tests on every core, then the wall-clock ones alone.
+"""The suite (``make test``): the CPU-bound tests on every core, then the wall-clock ones.
 
     python tools/run_tests.py [PYTEST ARGS...]
 
@@ -6,27 +6,31 @@ Most of the suite is CPU-bound (lockstep flights, unit tests) and does not care 
 takes or what runs beside it: it runs first, spread over the machine's cores by pytest-xdist
 (``-n CORES --dist loadgroup``: a module whose module-scoped flights are shared by its tests
 is one ``xdist_group``, flown once on one worker; each worker picks its free ports in a lane of
-its own, ``tests/conftest.py``). The tests marked ``realtime`` assert on wall-clock time (a stack in
-real time, a stock client, a timeout, pacing) and spend most of their time waiting: they run
-after, in one plain session with the machine to themselves, as on a quiet machine. (Run beside
-the CPU-bound tests, even with those at a lower priority, they were starved now and then on a
-shared 2-core VM: four fresh-clone runs, four different real-time failures.)
+its own, ``tests/conftest.py``). The tests marked ``realtime`` assert on wall-clock time (a stack
+in real time, a stock client, a timeout, pacing) and spend most of their time waiting: they run
+after, with the machine to themselves. (Run beside the CPU-bound tests, even with those at a
+lower priority, they were starved now and then on a shared 2-core VM: four fresh-clone runs,
+four different real-time failures.) They run two at a time (``-n 2 --dist loadfile``: a module
+and its module-scoped stack on one worker), since each of them keeps a core far from busy: a
+stack in real time takes a few per cent of a core. Those also marked ``alone`` load the machine
+on purpose (a 10x flood, the fuzzers, a browser): they run last, one at a time.
 
-Arguments go to both sessions, except:
+Arguments go to every session, except:
 
 - ``-m EXPR`` narrows each session's own selection: ``(not realtime) and (EXPR)``, then
-  ``realtime and (EXPR)``;
+  ``(realtime and not alone) and (EXPR)``, then ``(realtime and alone) and (EXPR)``;
 - ``-n N`` / ``--numprocesses`` and ``--dist`` set the first session's workers
-  (``QBALL_TEST_WORKERS=N`` too; 1 or ``-p no:xdist``: no xdist); the real-time session never
-  has workers;
-- ``--basetemp DIR`` gives each session a directory of its own (``DIR/cpu``, ``DIR/realtime``;
-  pytest empties its basetemp when a session starts; DIR relative to the caller's directory);
+  (``QBALL_TEST_WORKERS=N`` too; 1 or ``-p no:xdist``: no xdist); the shared real-time
+  session has ``min(N, 2)`` workers, the ``alone`` one never any;
+- ``--basetemp DIR`` gives each session a directory of its own (``DIR/cpu``, ``DIR/realtime``,
+  ``DIR/alone``; pytest empties its basetemp when a session starts; DIR relative to the
+  caller's directory);
 - test paths (``tests/unit/test_x.py[::name]``) replace ``tests``.
 
-The exit status is the first session's unless it is 0 or 5 ("no tests collected"), then the
-second's; 5 only when neither session collected a test (a marker typo must not pass). The
-real-time session is skipped after an interrupted run, a usage error, or a failure with ``-x``
-/ ``--maxfail``; an interrupted run never exits 0. Ctrl-C or SIGTERM is passed to the running
+The exit status is the first of the sessions' that is neither 0 nor 5 ("no tests collected"),
+else 0; 5 only when no session collected a test (a marker typo must not pass). The later
+sessions are skipped after an interrupted run, a usage error, or a failure with ``-x`` /
+``--maxfail``; an interrupted run never exits 0. Ctrl-C or SIGTERM is passed to the running
 session as SIGINT (pytest then ends its tests' processes in their ``finally``), and the session
 is killed only if it has not ended 60 s later.
 """
@@ -44,6 +48,8 @@ from types import FrameType
 
 ROOT = Path(__file__).resolve().parents[1]
 MARK = "realtime"
+ALONE = "alone"  # real-time tests that load the machine: last, one at a time
+REALTIME_WORKERS = 2  # real-time tests at once (each keeps a core far from busy)
 WORKERS_ENV = "QBALL_TEST_WORKERS"
 GRACE_S = 60.0  # an interrupted session's time to end its tests' processes
 NO_TESTS = 5  # pytest's exit status when nothing was collected
@@ -111,19 +117,41 @@ def workers(args: Args) -> int:
     return max(1, cores or 1)
 
 
-def command(args: Args, realtime: bool, n: int) -> list[str]:
-    """The pytest command line of one session."""
-    marks = MARK if realtime else f"not {MARK}"
-    if args.marks is not None:
-        marks = f"({marks}) and ({args.marks})"
+@dataclass(frozen=True)
+class Kind:
+    """One session: its marker expression, its ``--basetemp`` part, the most workers it has."""
+
+    name: str
+    marks: str
+    temp: str
+    max_workers: int | None  # None: as many as the first session
+    dist: str
+
+
+SESSIONS = (
+    Kind(f"not {MARK}", f"not {MARK}", "cpu", None, "loadgroup"),
+    Kind(MARK, f"{MARK} and not {ALONE}", "realtime", REALTIME_WORKERS, "loadfile"),
+    Kind(ALONE, f"{MARK} and {ALONE}", "alone", 1, "no"),
+)
+
+
+def session_workers(kind: Kind, n: int) -> int:
+    return n if kind.max_workers is None else min(n, kind.max_workers)
+
+
+def command(args: Args, kind: Kind, n: int) -> list[str]:
+    """The pytest command line of one session (``n``: the first session's workers)."""
+    marks = kind.marks if args.marks is None else f"({kind.marks}) and ({args.marks})"
     cmd = [sys.executable, "-m", "pytest", "-q", *([] if args.paths else ["tests"]),
            "-m", marks]
-    if not realtime and n > 1:
-        cmd += ["-n", str(n), "--dist", args.dist or "loadgroup"]
+    workers_here = session_workers(kind, n)
+    if workers_here > 1:
+        dist = args.dist if args.dist is not None and kind.max_workers is None else kind.dist
+        cmd += ["-n", str(workers_here), "--dist", dist]
     if args.basetemp is not None:  # the caller's relative path; pytest makes only the last part
         base = Path(os.getcwd(), args.basetemp)
         base.mkdir(parents=True, exist_ok=True)
-        cmd.append(f"--basetemp={base / ('realtime' if realtime else 'cpu')}")
+        cmd.append(f"--basetemp={base / kind.temp}")
     return [*cmd, *args.rest]
 
 
@@ -174,36 +202,42 @@ class Session:
                 signal.signal(s, h)
 
 
-def result(first: int, second: int | None) -> int:
-    """The run's exit status from its sessions' (``second`` None: not run)."""
-    if second is None or first not in (0, NO_TESTS):
-        return first
-    if first == NO_TESTS and second == NO_TESTS:
-        return NO_TESTS
-    return second if second != NO_TESTS else 0
+def result(*codes: int) -> int:
+    """The run's exit status from the exit statuses of the sessions that ran, in order."""
+    for rc in codes:
+        if rc not in (0, NO_TESTS):
+            return rc
+    return NO_TESTS if codes and all(rc == NO_TESTS for rc in codes) else 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     n = workers(args)
     t0 = time.monotonic()
+    rt_n = session_workers(SESSIONS[1], n)
     print(f"run_tests: the tests not marked '{MARK}' on {n} worker(s), then the '{MARK}' ones "
-          "alone", flush=True)
-    rest_rc = Session().run(command(args, False, n))
-    rest_s = time.monotonic() - t0
-    rt_rc: int | None = None
-    if Session.interrupted or rest_rc in _STOP_AFTER_FIRST or (args.exitfirst and rest_rc == 1):
-        print(f"\nrun_tests: not {MARK}: exit {rest_rc} in {rest_s:.0f} s; the '{MARK}' "
-              "session not run", flush=True)
-        if Session.interrupted and rest_rc in (0, NO_TESTS):
-            return INTERRUPTED  # never a pass with the real-time tests unrun
-        return result(rest_rc, None)
-    print(f"\n----- the '{MARK}' session -----", flush=True)
-    rt_rc = Session().run(command(args, True, 1))
-    rt_s = time.monotonic() - t0 - rest_s
-    print(f"\nrun_tests: not {MARK}: exit {rest_rc} in {rest_s:.0f} s; {MARK}: exit {rt_rc} "
-          f"in {rt_s:.0f} s; whole suite {rest_s + rt_s:.0f} s", flush=True)
-    return result(rest_rc, rt_rc)
+          f"{rt_n} at a time, then those also marked '{ALONE}' one at a time", flush=True)
+    codes: list[int] = []
+    times: list[float] = []
+    for i, kind in enumerate(SESSIONS):
+        if i:
+            last = codes[-1]
+            if Session.interrupted or last in _STOP_AFTER_FIRST or (args.exitfirst and last == 1):
+                print(f"\nrun_tests: {SESSIONS[i - 1].name}: exit {last}; the later sessions "
+                      "not run", flush=True)
+                if Session.interrupted and result(*codes) in (0, NO_TESTS):
+                    return INTERRUPTED  # never a pass with the real-time tests unrun
+                return result(*codes)
+            print(f"\n----- the '{kind.name}' session -----", flush=True)
+        start = time.monotonic()
+        codes.append(Session().run(command(args, kind, n)))
+        times.append(time.monotonic() - start)
+    rt_rc = result(*codes[1:])
+    print(f"\nrun_tests: not {MARK}: exit {codes[0]} in {times[0]:.0f} s; {MARK}: exit {rt_rc} "
+          f"in {times[1] + times[2]:.0f} s ({rt_n} at a time: exit {codes[1]} in {times[1]:.0f} s, "
+          f"{ALONE}: exit {codes[2]} in {times[2]:.0f} s); whole suite "
+          f"{time.monotonic() - t0:.0f} s", flush=True)
+    return result(*codes)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from html_flight import html_flight  # noqa: E402
 
 CHROMIUM = next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser",
                                                         "google-chrome")) if p), None)
-pytestmark = [pytest.mark.realtime, pytest.mark.skipif(
+pytestmark = [pytest.mark.realtime, pytest.mark.alone, pytest.mark.skipif(  # a browser: alone
     CHROMIUM is None, reason="no Chromium binary (Debian: apt-get install -y chromium)")]
 # Flags of a closed network: no background connections, no sandbox as root, a fresh profile
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -34,7 +34,8 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and a flood that loads the machine: run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 _spec = importlib.util.spec_from_file_location(
     "sec_flood", Path(__file__).resolve().parents[2] / "bench" / "flood.py")

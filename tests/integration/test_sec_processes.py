@@ -24,6 +24,7 @@ _spec.loader.exec_module(fuzz)
 FRAMES = 20_000
 
 
+@pytest.mark.alone  # 4000 frames/s of fuzz: run last, one at a time
 @pytest.mark.timeout(90)
 def test_fuzz_onboard_during_hover(tmp_path: Path) -> None:
     r = fuzz.run_fuzz("onboard", FRAMES, max_s=15.0, seed=1, rate_hz=4000.0, workdir=tmp_path)
@@ -35,6 +36,7 @@ def test_fuzz_onboard_during_hover(tmp_path: Path) -> None:
     assert abs(r["hover_alt_m"] - 0.5) < 0.05
 
 
+@pytest.mark.alone  # 4000 frames/s of fuzz: run last, one at a time
 @pytest.mark.timeout(90)
 def test_fuzz_sim_vehicle(tmp_path: Path) -> None:
     r = fuzz.run_fuzz("sim", FRAMES, max_s=15.0, seed=2, rate_hz=4000.0, workdir=tmp_path)

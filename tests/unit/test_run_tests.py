@@ -1,4 +1,4 @@
-"""tools/run_tests.py (``make test``): the two sessions, their arguments, their exit statuses,
+"""tools/run_tests.py (``make test``): the three sessions, their arguments, their exit statuses,
 and an interrupted run that ends every test process it started."""
 
 from __future__ import annotations
@@ -46,10 +46,12 @@ def test_a_selection_that_collects_nothing_fails_and_both_sessions_report() -> N
 def test_tests_on_one_side_only_pass_and_a_failure_on_either_side_fails() -> None:
     out = _run("tests/unit/test_port_lane.py", "-k", "test_lane_values")  # none are realtime
     assert out.returncode == 0, out.stdout[-2000:]
-    assert "; realtime: exit 5" in out.stdout  # the empty session ran, and does not fail it
-    assert rt.result(0, 5) == rt.result(5, 0) == rt.result(0, 0) == 0
-    assert rt.result(1, 0) == rt.result(0, 1) == rt.result(5, 1) == 1
-    assert rt.result(5, 5) == 5 and rt.result(4, None) == 4
+    assert "; realtime: exit 5" in out.stdout  # the empty sessions ran, and do not fail it
+    assert "----- the 'alone' session" in out.stdout
+    assert rt.result(0, 5) == rt.result(5, 0) == rt.result(0, 0) == rt.result(5, 5, 0) == 0
+    assert rt.result(1, 0) == rt.result(0, 1) == rt.result(5, 1) == rt.result(0, 5, 1) == 1
+    assert rt.result(5, 5) == rt.result(5, 5, 5) == 5 and rt.result(4) == 4
+    assert rt.result(0, 3, 1) == 3  # the first that failed
 
 
 def test_a_bad_worker_count_is_refused_before_any_test_runs() -> None:
@@ -61,21 +63,27 @@ def test_a_bad_worker_count_is_refused_before_any_test_runs() -> None:
     assert out.returncode != 0 and "-n='0'" in out.stderr
 
 
-def test_the_two_command_lines() -> None:
+def test_the_three_command_lines() -> None:
     a = rt.parse(["-x", "-mnot slow", "--basetemp", "/tmp/bt", "-p", "no:cacheprovider"])
     assert a.exitfirst and a.marks == "not slow" and not a.paths
-    first, second = rt.command(a, False, 2), rt.command(a, True, 1)
-    assert first[first.index("-m", 3) + 1] == "(not realtime) and (not slow)"
-    assert second[second.index("-m", 3) + 1] == "(realtime) and (not slow)"
-    assert first[first.index("-n") + 1] == "2" and "loadgroup" in first
-    assert "-n" not in second  # the real-time session never has workers
-    assert "--basetemp=/tmp/bt/cpu" in first and "--basetemp=/tmp/bt/realtime" in second
-    assert "tests" in first and first[-3:] == ["-x", "-p", "no:cacheprovider"]
+    cpu, shared, alone = (rt.command(a, kind, 4) for kind in rt.SESSIONS)
+    assert cpu[cpu.index("-m", 3) + 1] == "(not realtime) and (not slow)"
+    assert shared[shared.index("-m", 3) + 1] == "(realtime and not alone) and (not slow)"
+    assert alone[alone.index("-m", 3) + 1] == "(realtime and alone) and (not slow)"
+    assert cpu[cpu.index("-n") + 1] == "4" and "loadgroup" in cpu
+    # two real-time tests at a time, a module on one worker; the loading ones never beside any
+    assert shared[shared.index("-n"):shared.index("-n") + 4] == ["-n", "2", "--dist", "loadfile"]
+    assert "-n" not in alone
+    assert ("--basetemp=/tmp/bt/cpu" in cpu and "--basetemp=/tmp/bt/realtime" in shared
+            and "--basetemp=/tmp/bt/alone" in alone)
+    assert "tests" in cpu and cpu[-3:] == ["-x", "-p", "no:cacheprovider"]
     p = rt.parse(["tests/unit/test_port_lane.py::test_lane_values", "-n", "3", "--dist=load"])
-    cmd = rt.command(p, False, rt.workers(p))
+    cmd = rt.command(p, rt.SESSIONS[0], rt.workers(p))
     assert p.paths and "tests" not in cmd and cmd[-1].endswith("::test_lane_values")
     assert cmd[cmd.index("-n"):cmd.index("-n") + 4] == ["-n", "3", "--dist", "load"]
-    assert "-n" not in rt.command(rt.parse([]), False, 1)  # one worker: plain pytest
+    assert "load" not in rt.command(p, rt.SESSIONS[1], 3)  # --dist is the first session's
+    for kind in rt.SESSIONS:  # one worker: plain pytest in every session
+        assert "-n" not in rt.command(rt.parse([]), kind, 1)
 
 
 def test_sigterm_ends_the_session_through_its_finally(tmp_path: Path) -> None:
@@ -106,7 +114,7 @@ def test_no_xdist_basetemp_and_marks_edge_cases(tmp_path: Path, monkeypatch: pyt
     assert rt.workers(rt.parse(["-p", "no:xdist"])) == 1  # no -n for a pytest without xdist
     assert rt.parse(["-m", ""]).marks is None and rt.parse(["-m=slow"]).marks == "slow"
     monkeypatch.chdir(tmp_path)
-    cmd = rt.command(rt.parse(["--basetemp", "new/bt"]), True, 1)  # relative, not yet there
+    cmd = rt.command(rt.parse(["--basetemp", "new/bt"]), rt.SESSIONS[1], 1)  # relative, new
     assert f"--basetemp={tmp_path / 'new' / 'bt' / 'realtime'}" in cmd
     assert (tmp_path / "new" / "bt").is_dir()  # pytest makes only the last part itself
 
