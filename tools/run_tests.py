@@ -10,18 +10,20 @@ its own, ``tests/conftest.py``). The tests marked ``realtime`` assert on wall-cl
 in real time, a stock client, a timeout, pacing) and spend most of their time waiting: they run
 after, with the machine to themselves. (Run beside the CPU-bound tests, even with those at a
 lower priority, they were starved now and then on a shared 2-core VM: four fresh-clone runs,
-four different real-time failures.) They run two at a time (``-n 2 --dist loadfile``: a module
-and its module-scoped stack on one worker), since each of them keeps a core far from busy: a
-stack in real time takes a few per cent of a core. Those also marked ``alone`` load the machine
-on purpose (a 10x flood, the fuzzers, a browser): they run last, one at a time.
+four different real-time failures.) The paced ones (a stack at 1-5x real time, a stock client,
+the CLI against a fake vehicle) keep a core far from busy and run two at a time (``-n 2 --dist
+loadfile``: a module and its module-scoped stack on one worker; ``QBALL_REALTIME_WORKERS=1``
+runs them one at a time). Those marked ``alone`` load a core themselves (an unpaced lockstep
+stack, a 10x flood, the fuzzers, a browser) or assert a window too tight to share the machine:
+they run last, one at a time.
 
 Arguments go to every session, except:
 
-- ``-m EXPR`` narrows each session's own selection: ``(not realtime) and (EXPR)``, then
-  ``(realtime and not alone) and (EXPR)``, then ``(realtime and alone) and (EXPR)``;
+- ``-m EXPR`` narrows each session's own selection: ``(not realtime and not alone) and
+  (EXPR)``, then ``(realtime and not alone) and (EXPR)``, then ``(alone) and (EXPR)``;
 - ``-n N`` / ``--numprocesses`` and ``--dist`` set the first session's workers
   (``QBALL_TEST_WORKERS=N`` too; 1 or ``-p no:xdist``: no xdist); the shared real-time
-  session has ``min(N, 2)`` workers, the ``alone`` one never any;
+  session has ``min(N, QBALL_REALTIME_WORKERS or 2)`` workers, the ``alone`` one never any;
 - ``--basetemp DIR`` gives each session a directory of its own (``DIR/cpu``, ``DIR/realtime``,
   ``DIR/alone``; pytest empties its basetemp when a session starts; DIR relative to the
   caller's directory);
@@ -48,9 +50,10 @@ from types import FrameType
 
 ROOT = Path(__file__).resolve().parents[1]
 MARK = "realtime"
-ALONE = "alone"  # real-time tests that load the machine: last, one at a time
-REALTIME_WORKERS = 2  # real-time tests at once (each keeps a core far from busy)
+ALONE = "alone"  # tests that load the machine or need it quiet: last, one at a time
+REALTIME_WORKERS = 2  # paced real-time tests at once (each keeps a core far from busy)
 WORKERS_ENV = "QBALL_TEST_WORKERS"
+REALTIME_WORKERS_ENV = "QBALL_REALTIME_WORKERS"  # 1: the paced real-time tests one at a time too
 GRACE_S = 60.0  # an interrupted session's time to end its tests' processes
 NO_TESTS = 5  # pytest's exit status when nothing was collected
 INTERRUPTED = 2  # pytest's exit status of an interrupted session
@@ -129,14 +132,28 @@ class Kind:
 
 
 SESSIONS = (
-    Kind(f"not {MARK}", f"not {MARK}", "cpu", None, "loadgroup"),
+    Kind(f"not {MARK}", f"not {MARK} and not {ALONE}", "cpu", None, "loadgroup"),
     Kind(MARK, f"{MARK} and not {ALONE}", "realtime", REALTIME_WORKERS, "loadfile"),
-    Kind(ALONE, f"{MARK} and {ALONE}", "alone", 1, "no"),
+    Kind(ALONE, ALONE, "alone", 1, "no"),  # an `alone` test runs alone, realtime or not
 )
 
 
+def realtime_workers() -> int:
+    """The shared real-time session's most workers: ``QBALL_REALTIME_WORKERS``, else 2."""
+    raw = os.environ.get(REALTIME_WORKERS_ENV)
+    if raw is None or raw == "":
+        return REALTIME_WORKERS
+    if not raw.isdigit() or int(raw) < 1:
+        raise SystemExit(f"run_tests: {REALTIME_WORKERS_ENV}={raw!r}: expected a whole number "
+                         ">= 1")
+    return int(raw)
+
+
 def session_workers(kind: Kind, n: int) -> int:
-    return n if kind.max_workers is None else min(n, kind.max_workers)
+    if kind.max_workers is None:
+        return n
+    cap = realtime_workers() if kind.max_workers == REALTIME_WORKERS else kind.max_workers
+    return min(n, cap)
 
 
 def command(args: Args, kind: Kind, n: int) -> list[str]:
@@ -210,33 +227,38 @@ def result(*codes: int) -> int:
     return NO_TESTS if codes and all(rc == NO_TESTS for rc in codes) else 0
 
 
+def summary(codes: list[int], times: list[float], rt_n: int) -> str:
+    """One line: each session that ran, its exit status and wall time."""
+    parts = [f"{kind.name}: exit {rc} in {t:.0f} s"
+             for kind, rc, t in zip(SESSIONS, codes, times, strict=False)]
+    if len(codes) == len(SESSIONS):  # the real-time tests as one, as before the split
+        parts[1:] = [f"{MARK}: exit {result(*codes[1:])} in {sum(times[1:]):.0f} s "
+                     f"({rt_n} at a time: exit {codes[1]} in {times[1]:.0f} s, "
+                     f"{ALONE}: exit {codes[2]} in {times[2]:.0f} s)"]
+    return f"run_tests: {'; '.join(parts)}; whole suite {sum(times):.0f} s"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     n = workers(args)
-    t0 = time.monotonic()
     rt_n = session_workers(SESSIONS[1], n)
     print(f"run_tests: the tests not marked '{MARK}' on {n} worker(s), then the '{MARK}' ones "
-          f"{rt_n} at a time, then those also marked '{ALONE}' one at a time", flush=True)
+          f"{rt_n} at a time, then those marked '{ALONE}' one at a time", flush=True)
     codes: list[int] = []
     times: list[float] = []
     for i, kind in enumerate(SESSIONS):
         if i:
             last = codes[-1]
             if Session.interrupted or last in _STOP_AFTER_FIRST or (args.exitfirst and last == 1):
-                print(f"\nrun_tests: {SESSIONS[i - 1].name}: exit {last}; the later sessions "
-                      "not run", flush=True)
+                print(f"\n{summary(codes, times, rt_n)}; the later sessions not run", flush=True)
                 if Session.interrupted and result(*codes) in (0, NO_TESTS):
-                    return INTERRUPTED  # never a pass with the real-time tests unrun
+                    return INTERRUPTED  # never a pass with the later tests unrun
                 return result(*codes)
             print(f"\n----- the '{kind.name}' session -----", flush=True)
         start = time.monotonic()
         codes.append(Session().run(command(args, kind, n)))
         times.append(time.monotonic() - start)
-    rt_rc = result(*codes[1:])
-    print(f"\nrun_tests: not {MARK}: exit {codes[0]} in {times[0]:.0f} s; {MARK}: exit {rt_rc} "
-          f"in {times[1] + times[2]:.0f} s ({rt_n} at a time: exit {codes[1]} in {times[1]:.0f} s, "
-          f"{ALONE}: exit {codes[2]} in {times[2]:.0f} s); whole suite "
-          f"{time.monotonic() - t0:.0f} s", flush=True)
+    print(f"\n{summary(codes, times, rt_n)}", flush=True)
     return result(*codes)
 
 

@@ -46,21 +46,19 @@ SCHEDULER_SCHEMES = ("tcp://", "tls://", "ws://", "wss://")
 # profiler, Dask's periodic housekeeping held the cores a campaign's flights need: a LocalCluster
 # of 2 idle workers took 0.95 CPU s per 10 s (scheduler, client and nannies in this process
 # 0.5-0.64, each worker 0.2-0.28), about 0.2 s of each run's core in a 2-worker campaign; with
-# these 0.18 s per 10 s (the event-loop check alone: 0.44).
+# these about 0.2 s per 10 s (the event-loop check alone: 0.44).
 LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     PROFILE_KEY: False,
-    # the event-loop health check, 50 times a second in every server (it only warns of a loop
-    # blocked for over 3 s, which a 500 ms tick still sees)
+    # the event-loop health check, 50 times a second in every server (scheduler, nannies,
+    # workers); it feeds the heartbeats' loop-latency figures and a log line for a loop blocked
+    # over 3 s, which a 500 ms tick still gives
     "distributed.admin.tick.interval": "500ms",
     "distributed.admin.tick.cycle": "5s",
-    # the dashboard's system plots (CPU, memory, I/O of each process), twice a second
+    # the dashboard's system plots (CPU, memory, I/O of each server), twice a second
     "distributed.admin.system-monitor.interval": "2s",
-    # a worker's memory thresholds (pause, spill, restart): a run's memory is its flight
-    # process's, not the worker's
+    # a worker's and a nanny's memory thresholds (pause, spill, restart), ten times a second:
+    # a run's memory is its flight process's, not the worker's
     "distributed.worker.memory.monitor-interval": "1s",
-    # a run is a root task, which the scheduler queues and hands to a worker that is free
-    # (worker-saturation): none waits on a busy worker for stealing to move it
-    "distributed.scheduler.work-stealing": False,
 }
 MAX_ATTEMPTS = 2  # a failed run is tried once more, never dropped
 

@@ -333,28 +333,46 @@ def test_a_bad_scheduler_address_or_both_engines_is_exit_2(tmp_path: Path) -> No
 
 
 def test_the_local_cluster_runs_with_the_campaigns_dask_settings() -> None:
-    """Every server of the LocalCluster a campaign starts (the workers, the scheduler) runs with
-    engine.LOCAL_CLUSTER_CONFIG, not Dask's defaults: the quieter housekeeping and no stealing."""
+    """Every server of the LocalCluster a campaign starts (workers, nannies, scheduler) runs its
+    housekeeping at engine.LOCAL_CLUSTER_CONFIG's periods, not at Dask's own defaults, and the
+    workers do not profile their tasks; this process's configuration is left as it was."""
     import dask
+    import distributed
+    import yaml
+    from dask.utils import parse_timedelta
 
     from groundstation.campaign.engine import LOCAL_CLUSTER_CONFIG, dask_client
 
-    keys = sorted(LOCAL_CLUSTER_CONFIG)
-    defaults = {k: dask.config.get(k) for k in keys}
-    assert all(defaults[k] != LOCAL_CLUSTER_CONFIG[k] for k in keys), "a setting Dask has anyway"
+    shipped = yaml.safe_load((Path(distributed.__file__).parent / "distributed.yaml").read_text())
 
-    def settings() -> dict[str, Any]:
-        import dask
+    def default(key: str) -> Any:
+        node = shipped
+        for part in key.split("."):
+            node = node[part]
+        return node
 
-        return {k: dask.config.get(k) for k in keys}
+    assert all(default(k) != v for k, v in LOCAL_CLUSTER_CONFIG.items()), "Dask's own value"
+    ms = {k: 1000.0 * parse_timedelta(v) for k, v in LOCAL_CLUSTER_CONFIG.items()
+          if isinstance(v, str)}
+    want = {"tick": ms["distributed.admin.tick.interval"],
+            "ticks": ms["distributed.admin.tick.cycle"],
+            "monitor": ms["distributed.admin.system-monitor.interval"]}
+    memory = ms["distributed.worker.memory.monitor-interval"]
+    before = {k: dask.config.get(k) for k in LOCAL_CLUSTER_CONFIG}
+
+    def periods(dask_worker: Any = None, dask_scheduler: Any = None) -> dict[str, float]:
+        server = dask_worker if dask_worker is not None else dask_scheduler
+        return {k: float(pc.callback_time) for k, pc in server.periodic_callbacks.items()}
 
     with dask_client(2, None) as client:
-        on_workers = client.run(settings)
-        stealing = client.run_on_scheduler(
-            lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
-        in_here = settings()
-    assert len(on_workers) == 2
-    for got in (*on_workers.values(), in_here):
-        assert got == LOCAL_CLUSTER_CONFIG
-    assert stealing is False
-    assert settings() == defaults  # and this process's own configuration is left as it was
+        workers = client.run(periods)
+        nannies = client.run(periods, nanny=True)
+        scheduler = client.run_on_scheduler(periods)
+    assert len(workers) == len(nannies) == 2
+    for got in (*workers.values(), *nannies.values(), scheduler):
+        assert {k: got.get(k) for k in want} == want
+    for got in (*workers.values(), *nannies.values()):
+        assert got["memory_monitor"] == memory
+    for got in workers.values():
+        assert not any("profile" in k for k in got)  # no task profiler
+    assert {k: dask.config.get(k) for k in LOCAL_CLUSTER_CONFIG} == before

@@ -22,7 +22,9 @@ from test_scene_live import _client_messages  # noqa: E402
 
 # the client must connect and subscribe while a lockstep flight of a few seconds of wall time
 # flies: run apart (tools/run_tests.py); beside the parallel session it once connected too late
-pytestmark = pytest.mark.realtime
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 WANT = {"/mavlink/1/1/LOCAL_POSITION_NED", "/tf", "/scene/trail", "/scene/mission",
         "/scene/fence", "/reference/pose"}
 # The mission and the fence go out at the start and again every 2 s of wall time: a channel's

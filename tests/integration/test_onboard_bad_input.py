@@ -14,7 +14,9 @@ from qball_common.link import mavlink
 
 # the GUIDED set-point stream is timed on the wall clock (FS_SP_TMO_S): starved for a second,
 # the autopilot loiters
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 ALT_M = 0.8
 M = mavlink

@@ -17,7 +17,9 @@ A, DENIED, UNSUP, TEMP = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESU
 MOTOR, OFF, OK = M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_OK
 # each ACK must come within 0.3 s of wall time: run apart (tools/run_tests.py); beside the
 # parallel lockstep session a behind ground read one after its window once
-pytestmark = pytest.mark.realtime
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 
 def one_ack(stack: Stack, cmd: int, *params: float, window_s: float = 0.3, **kw: object) -> int:

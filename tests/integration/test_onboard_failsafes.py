@@ -22,7 +22,9 @@ from test_onboard_harness import Stack
 from qball_common.ids import MODES
 from qball_common.link import mavlink
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 ALT_M = 0.8
 SCHED_S = 0.6  # the latest a failsafe text may reach this test after its timeout

@@ -9,7 +9,9 @@ from test_onboard_harness import Stack
 
 # the GUIDED set-point stream is timed on the wall clock (FS_SP_TMO_S): starved for a second,
 # the autopilot loiters
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 ALT_M = 0.8
 # The thesis's square (Fig. 4.7): 1 m side, 10 s per corner.

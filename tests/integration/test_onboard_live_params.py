@@ -11,7 +11,9 @@ from test_onboard_harness import Stack
 from qball_common.link import mavlink
 
 # the whole parameter list within 1 s of wall time: run apart (tools/run_tests.py)
-pytestmark = pytest.mark.realtime
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 ALT_M = 0.8
 HOLD_S = 3.0  # vehicle seconds flown on each setting
 TOL_M = 0.05

@@ -12,7 +12,9 @@ import pytest
 from test_onboard_harness import PY, Stack
 
 # two 1 Hz heartbeats of wall time within 3.5 s: run apart (tools/run_tests.py)
-pytestmark = pytest.mark.realtime
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

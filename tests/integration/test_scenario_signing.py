@@ -35,7 +35,9 @@ from groundstation.scenario import (
 )
 from qball_common.signing import generate_key_file, load_key
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 SHORT_TOML = hover_scenario_toml("signed-hover", land_s=7.0)
 

@@ -12,7 +12,9 @@ import pytest
 
 from qball_common.link import UdpLink, mavlink
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 _spec = importlib.util.spec_from_file_location(
     "sec_fuzz", Path(__file__).resolve().parents[2] / "bench" / "fuzz.py")
@@ -24,7 +26,6 @@ _spec.loader.exec_module(fuzz)
 FRAMES = 20_000
 
 
-@pytest.mark.alone  # 4000 frames/s of fuzz: run last, one at a time
 @pytest.mark.timeout(90)
 def test_fuzz_onboard_during_hover(tmp_path: Path) -> None:
     r = fuzz.run_fuzz("onboard", FRAMES, max_s=15.0, seed=1, rate_hz=4000.0, workdir=tmp_path)
@@ -36,7 +37,6 @@ def test_fuzz_onboard_during_hover(tmp_path: Path) -> None:
     assert abs(r["hover_alt_m"] - 0.5) < 0.05
 
 
-@pytest.mark.alone  # 4000 frames/s of fuzz: run last, one at a time
 @pytest.mark.timeout(90)
 def test_fuzz_sim_vehicle(tmp_path: Path) -> None:
     r = fuzz.run_fuzz("sim", FRAMES, max_s=15.0, seed=2, rate_hz=4000.0, workdir=tmp_path)

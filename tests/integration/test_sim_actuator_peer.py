@@ -17,7 +17,9 @@ from test_sim_process import STOP, Client, kill, spawn
 
 from qball_common.link import UdpLink, mavlink
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 
 def _stats(proc: Any) -> dict[str, int]:

@@ -19,7 +19,9 @@ import pytest
 from qball_common.link import UdpLink, free_udp_port, mavlink
 from sim_vehicle.sim_params import PARAMS
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run apart (tools/run_tests.py)
+# wall-clock bounds, and an unpaced lockstep stack (a core busy) or a tight wall-clock window:
+# run last, alone (tools/run_tests.py)
+pytestmark = [pytest.mark.realtime, pytest.mark.alone]
 
 PY = sys.executable
 STOP = [0.6] * 4  # duty 0.06 / 0.1

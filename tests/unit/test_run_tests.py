@@ -40,6 +40,7 @@ def test_a_selection_that_collects_nothing_fails_and_both_sessions_report() -> N
     out = _run("tests/unit/test_port_lane.py", "-k", "no_test_has_this_name_xyz")
     assert out.returncode == 5, out.stdout[-2000:] + out.stderr[-2000:]  # pytest: none collected
     assert "not realtime: exit 5" in out.stdout and "; realtime: exit 5" in out.stdout
+    assert "alone: exit 5" in out.stdout
     assert "----- the 'realtime' session" in out.stdout
 
 
@@ -67,9 +68,9 @@ def test_the_three_command_lines() -> None:
     a = rt.parse(["-x", "-mnot slow", "--basetemp", "/tmp/bt", "-p", "no:cacheprovider"])
     assert a.exitfirst and a.marks == "not slow" and not a.paths
     cpu, shared, alone = (rt.command(a, kind, 4) for kind in rt.SESSIONS)
-    assert cpu[cpu.index("-m", 3) + 1] == "(not realtime) and (not slow)"
+    assert cpu[cpu.index("-m", 3) + 1] == "(not realtime and not alone) and (not slow)"
     assert shared[shared.index("-m", 3) + 1] == "(realtime and not alone) and (not slow)"
-    assert alone[alone.index("-m", 3) + 1] == "(realtime and alone) and (not slow)"
+    assert alone[alone.index("-m", 3) + 1] == "(alone) and (not slow)"  # realtime or not
     assert cpu[cpu.index("-n") + 1] == "4" and "loadgroup" in cpu
     # two real-time tests at a time, a module on one worker; the loading ones never beside any
     assert shared[shared.index("-n"):shared.index("-n") + 4] == ["-n", "2", "--dist", "loadfile"]
@@ -143,3 +144,44 @@ def test_a_session_that_ignores_the_interrupt_is_killed_after_the_grace(tmp_path
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_the_later_sessions_stop_where_the_run_must_end(monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """A usage error or a failure with -x in any session skips the ones after it (and says what
+    ran); an interrupt in a later session never passes; QBALL_REALTIME_WORKERS caps the shared
+    real-time session, and a bad value is refused."""
+    def fake(codes: list[int], interrupt_at: int | None = None) -> list[list[str]]:
+        ran: list[list[str]] = []
+
+        def run(self: object, cmd: list[str]) -> int:
+            ran.append(cmd)
+            if interrupt_at is not None and len(ran) == interrupt_at:
+                rt.Session.interrupted = True
+            return codes[len(ran) - 1]
+
+        monkeypatch.setattr(rt.Session, "run", run)
+        monkeypatch.setattr(rt.Session, "interrupted", False)
+        return ran
+
+    ran = fake([0, 1, 0])
+    assert rt.main(["-x"]) == 1 and len(ran) == 2  # the shared real-time session failed: stop
+    out = capsys.readouterr().out
+    assert "realtime: exit 1 in" in out and "the later sessions not run" in out
+    ran = fake([0, 1, 0])
+    assert rt.main([]) == 1 and len(ran) == 3  # without -x every session runs
+    ran = fake([0, 4, 0])
+    assert rt.main([]) == 4 and len(ran) == 2  # a usage error stops the run
+    ran = fake([0, 0, 0], interrupt_at=2)
+    assert rt.main([]) == rt.INTERRUPTED and len(ran) == 2  # interrupted: never a pass
+    ran = fake([5, 0, 1])
+    assert rt.main([]) == 1 and len(ran) == 3  # the alone session's failure fails the run
+    monkeypatch.setenv("QBALL_REALTIME_WORKERS", "1")
+    assert "-n" not in rt.command(rt.parse([]), rt.SESSIONS[1], 4)
+    monkeypatch.setenv("QBALL_REALTIME_WORKERS", "3")
+    shared = rt.command(rt.parse([]), rt.SESSIONS[1], 4)
+    assert shared[shared.index("-n") + 1] == "3"
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv("QBALL_REALTIME_WORKERS", bad)
+        with pytest.raises(SystemExit, match="QBALL_REALTIME_WORKERS"):
+            rt.command(rt.parse([]), rt.SESSIONS[1], 4)
