@@ -238,7 +238,21 @@ def summary(codes: list[int], times: list[float], rt_n: int) -> str:
     return f"run_tests: {'; '.join(parts)}; whole suite {sum(times):.0f} s"
 
 
+def _between(signum: int, _frame: FrameType | None) -> None:
+    """Ctrl-C or SIGTERM while no session runs (between two): the next one is not started."""
+    Session.interrupted = True
+
+
 def main(argv: list[str] | None = None) -> int:
+    before = {s: signal.signal(s, _between) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _main(argv)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     n = workers(args)
     rt_n = session_workers(SESSIONS[1], n)

@@ -185,3 +185,20 @@ def test_the_later_sessions_stop_where_the_run_must_end(monkeypatch: pytest.Monk
         monkeypatch.setenv("QBALL_REALTIME_WORKERS", bad)
         with pytest.raises(SystemExit, match="QBALL_REALTIME_WORKERS"):
             rt.command(rt.parse([]), rt.SESSIONS[1], 4)
+
+
+def test_an_interrupt_between_two_sessions_starts_no_other(monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGINT after a session ended and before the next started: no traceback, no other
+    session, and the run does not pass."""
+    ran: list[list[str]] = []
+
+    def run(self: object, cmd: list[str]) -> int:
+        ran.append(cmd)
+        os.kill(os.getpid(), signal.SIGINT)  # as if it came just after the session ended
+        return 0
+
+    monkeypatch.setattr(rt.Session, "run", run)
+    monkeypatch.setattr(rt.Session, "interrupted", False)
+    before = signal.getsignal(signal.SIGINT)
+    assert rt.main([]) == rt.INTERRUPTED and len(ran) == 1
+    assert signal.getsignal(signal.SIGINT) is before  # the caller's handler back
