@@ -34,7 +34,8 @@ else 0; 5 only when no session collected a test (a marker typo must not pass). T
 sessions are skipped after an interrupted run, a usage error, or a failure with ``-x`` /
 ``--maxfail``; an interrupted run never exits 0. Ctrl-C or SIGTERM is passed to the running
 session as SIGINT (pytest then ends its tests' processes in their ``finally``), and the session
-is killed only if it has not ended 60 s later.
+is killed only if it has not ended 60 s later. A bad worker count (``-n``, ``QBALL_TEST_WORKERS``,
+``QBALL_REALTIME_WORKERS``) is refused in one line before any session starts.
 """
 
 from __future__ import annotations
@@ -227,14 +228,19 @@ def result(*codes: int) -> int:
     return NO_TESTS if codes and all(rc == NO_TESTS for rc in codes) else 0
 
 
+def _status(rc: int) -> str:
+    return f"exit {rc} (none collected)" if rc == NO_TESTS else f"exit {rc}"
+
+
 def summary(codes: list[int], times: list[float], rt_n: int) -> str:
-    """One line: each session that ran, its exit status and wall time."""
-    parts = [f"{kind.name}: exit {rc} in {t:.0f} s"
+    """One line: each session that ran, its exit status and wall time (5: it collected no test,
+    which fails the run only when no session collected one)."""
+    parts = [f"{kind.name}: {_status(rc)} in {t:.0f} s"
              for kind, rc, t in zip(SESSIONS, codes, times, strict=False)]
     if len(codes) == len(SESSIONS):  # the real-time tests as one, as before the split
-        parts[1:] = [f"{MARK}: exit {result(*codes[1:])} in {sum(times[1:]):.0f} s "
-                     f"({rt_n} at a time: exit {codes[1]} in {times[1]:.0f} s, "
-                     f"{ALONE}: exit {codes[2]} in {times[2]:.0f} s)"]
+        parts[1:] = [f"{MARK}: {_status(result(*codes[1:]))} in {times[1] + times[2]:.0f} s "
+                     f"({rt_n} at a time: {_status(codes[1])} in {times[1]:.0f} s, "
+                     f"{ALONE}: {_status(codes[2])} in {times[2]:.0f} s)"]
     return f"run_tests: {'; '.join(parts)}; whole suite {sum(times):.0f} s"
 
 
@@ -256,8 +262,9 @@ def _main(argv: list[str] | None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     n = workers(args)
     rt_n = session_workers(SESSIONS[1], n)
-    print(f"run_tests: the tests not marked '{MARK}' on {n} worker(s), then the '{MARK}' ones "
-          f"{rt_n} at a time, then those marked '{ALONE}' one at a time", flush=True)
+    print(f"run_tests: the tests marked neither '{MARK}' nor '{ALONE}' on {n} worker(s), then "
+          f"the '{MARK}' ones {rt_n} at a time, then those marked '{ALONE}' one at a time",
+          flush=True)
     codes: list[int] = []
     times: list[float] = []
     for i, kind in enumerate(SESSIONS):
@@ -268,7 +275,7 @@ def _main(argv: list[str] | None) -> int:
                 if Session.interrupted and result(*codes) in (0, NO_TESTS):
                     return INTERRUPTED  # never a pass with the later tests unrun
                 return result(*codes)
-            print(f"\n----- the '{kind.name}' session -----", flush=True)
+        print(f"\n----- the '{kind.name}' session -----", flush=True)
         start = time.monotonic()
         codes.append(Session().run(command(args, kind, n)))
         times.append(time.monotonic() - start)

@@ -46,7 +46,7 @@ SCHEDULER_SCHEMES = ("tcp://", "tls://", "ws://", "wss://")
 # profiler, Dask's periodic housekeeping held the cores a campaign's flights need: a LocalCluster
 # of 2 idle workers took 0.95 CPU s per 10 s (scheduler, client and nannies in this process
 # 0.5-0.64, each worker 0.2-0.28), about 0.2 s of each run's core in a 2-worker campaign; with
-# these about 0.2 s per 10 s (the event-loop check alone: 0.44).
+# these 0.17-0.23 s per 10 s (bench/dask_idle.py; the event-loop check alone: 0.44).
 LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     PROFILE_KEY: False,
     # the event-loop health check, 50 times a second in every server (scheduler, nannies,
@@ -271,8 +271,10 @@ def run_campaign(
         dashboard = _dashboard(client)
         n_workers = len(client.scheduler_info()["workers"])
         where = scheduler or "a LocalCluster"
+        # a LocalCluster's dashboard lives as long as the campaign; a cluster's own, longer
+        live = " (while the campaign runs)" if scheduler is None else ""
         say(f"engine: {n_workers} Dask workers on {where}"
-            + (f"; dashboard {dashboard}" if dashboard else ""))
+            + (f"; dashboard{live} {dashboard}" if dashboard else ""))
         profiling = _profiling(client)
         if profiling:
             say(f"warning: {len(profiling)} of {n_workers} workers profile their tasks every "
