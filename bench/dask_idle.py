@@ -36,19 +36,14 @@ def _cpu_s(p: psutil.Process) -> float:
 def idle_cpu(config: dict[str, Any], workers: int, seconds: float) -> tuple[float, float]:
     """(CPU s of this process, CPU s of the worker processes) over ``seconds`` of an idle
     LocalCluster started with ``config`` as the campaign's configuration."""
-    saved = engine.LOCAL_CLUSTER_CONFIG
-    engine.LOCAL_CLUSTER_CONFIG = config
-    try:
-        with engine.dask_client(workers, None):
-            time.sleep(2.0)  # start-up over
-            me = psutil.Process()
-            others = me.children(recursive=True)
-            t0 = _cpu_s(me), [_cpu_s(p) for p in others]
-            time.sleep(seconds)
-            return _cpu_s(me) - t0[0], sum(_cpu_s(p) - c for p, c in zip(others, t0[1],
-                                                                           strict=True))
-    finally:
-        engine.LOCAL_CLUSTER_CONFIG = saved
+    with engine.dask_client(workers, None, config):
+        time.sleep(2.0)  # start-up over
+        me = psutil.Process()
+        others = me.children(recursive=True)
+        t0 = _cpu_s(me), [_cpu_s(p) for p in others]
+        time.sleep(seconds)
+        return _cpu_s(me) - t0[0], sum(_cpu_s(p) - c for p, c in zip(others, t0[1],
+                                                                       strict=True))
 
 
 def main() -> int:

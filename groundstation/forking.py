@@ -41,7 +41,8 @@ from typing import NoReturn
 from qball_common.quick_exit import flush_stdio, quick_exit
 
 __all__ = ["ENTRIES", "NAMES", "ForkedProcess", "can_fork", "child_main", "die_with_parent",
-           "entry_of", "fork_program", "readable", "set_process_name", "threads", "wait_pidfd"]
+           "entry_of", "fork_program", "pidfd", "readable", "set_process_name", "threads",
+           "wait_pidfd"]
 
 # ``python -m NAME`` -> (module, function) of the program's main(args) -> exit code
 ENTRIES: dict[str, tuple[str, str]] = {
@@ -156,12 +157,20 @@ def readable(fd: int, timeout_s: float = 0.0) -> bool:
     return bool(poller.poll(max(0.0, timeout_s) * 1000.0))
 
 
-def wait_pidfd(pid: int, timeout_s: float) -> bool:
-    """Block until process ``pid`` exits or ``timeout_s`` passes, on a pidfd (Linux 5.3+: the
-    exit is seen when it happens); False at once where there is no pidfd. Reaps nothing."""
+def pidfd(pid: int) -> int | None:
+    """A pidfd of process ``pid`` (Linux 5.3+: readable once it has exited, and never another
+    process's), or None: no pidfd here, or the process has been reaped already."""
     try:
-        fd = os.pidfd_open(pid)
+        return os.pidfd_open(pid)
     except (AttributeError, OSError):
+        return None
+
+
+def wait_pidfd(pid: int, timeout_s: float) -> bool:
+    """Block until process ``pid`` exits or ``timeout_s`` passes, on a pidfd (the exit is seen
+    when it happens); False at once where there is no pidfd. Reaps nothing."""
+    fd = pidfd(pid)
+    if fd is None:
         return False
     try:
         readable(fd, timeout_s)

@@ -130,31 +130,30 @@ class Kind:
     temp: str
     max_workers: int | None  # None: as many as the first session
     dist: str
+    workers_env: str | None = None  # a variable that sets max_workers instead
 
 
 SESSIONS = (
     Kind(f"not {MARK}", f"not {MARK} and not {ALONE}", "cpu", None, "loadgroup"),
-    Kind(MARK, f"{MARK} and not {ALONE}", "realtime", REALTIME_WORKERS, "loadfile"),
+    Kind(MARK, f"{MARK} and not {ALONE}", "realtime", REALTIME_WORKERS, "loadfile",
+         REALTIME_WORKERS_ENV),
     Kind(ALONE, ALONE, "alone", 1, "no"),  # an `alone` test runs alone, realtime or not
 )
 
 
-def realtime_workers() -> int:
-    """The shared real-time session's most workers: ``QBALL_REALTIME_WORKERS``, else 2."""
-    raw = os.environ.get(REALTIME_WORKERS_ENV)
+def max_workers(kind: Kind) -> int | None:
+    """The most workers of a session: its variable (``QBALL_REALTIME_WORKERS``), else its own."""
+    raw = os.environ.get(kind.workers_env) if kind.workers_env is not None else None
     if raw is None or raw == "":
-        return REALTIME_WORKERS
+        return kind.max_workers
     if not raw.isdigit() or int(raw) < 1:
-        raise SystemExit(f"run_tests: {REALTIME_WORKERS_ENV}={raw!r}: expected a whole number "
-                         ">= 1")
+        raise SystemExit(f"run_tests: {kind.workers_env}={raw!r}: expected a whole number >= 1")
     return int(raw)
 
 
 def session_workers(kind: Kind, n: int) -> int:
-    if kind.max_workers is None:
-        return n
-    cap = realtime_workers() if kind.max_workers == REALTIME_WORKERS else kind.max_workers
-    return min(n, cap)
+    cap = max_workers(kind)
+    return n if cap is None else min(n, cap)
 
 
 def command(args: Args, kind: Kind, n: int) -> list[str]:

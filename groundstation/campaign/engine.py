@@ -121,9 +121,11 @@ def _fmt_s(s: float) -> str:
 
 
 @contextlib.contextmanager
-def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
-    """A ``distributed.Client`` on a new LocalCluster (``workers`` processes, one thread each)
-    or on the running scheduler at ``scheduler``; closed on the way out."""
+def dask_client(workers: int | None, scheduler: str | None,
+                config: dict[str, Any] | None = None) -> Iterator[Any]:
+    """A ``distributed.Client`` on a new LocalCluster (``workers`` processes, one thread each,
+    Dask configured with ``config``, by default :data:`LOCAL_CLUSTER_CONFIG`) or on the running
+    scheduler at ``scheduler``; closed on the way out."""
     import logging
 
     from distributed import Client, LocalCluster
@@ -148,7 +150,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     n = workers or usable_cores()
     # (the nannies hand the configuration to their workers; the scheduler and the client live
     # in this process and read it as they run)
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG if config is None else config):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
         try:

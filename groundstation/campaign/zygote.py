@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.forking import can_fork, fork_program, readable, set_process_name
+from groundstation.forking import pidfd as open_pidfd
 
 __all__ = ["FLIGHT", "PRELOAD", "Zygote", "ZygoteError", "main"]
 
@@ -174,7 +175,7 @@ class Zygote:
                     if launcher_failed:
                         raise ZygoteError(str(exc)) from exc
                     raise
-                pidfd = _pidfd(forked)
+                pidfd = open_pidfd(forked)
                 try:
                     if not launcher_failed:  # (KeyboardInterrupt, ...): end it, then go on
                         _end_group(pidfd, forked, 0.0)
@@ -224,7 +225,7 @@ class Zygote:
 
     def _wait_flight(self, pid: int, guard_s: float) -> tuple[int | None, float | None, bool]:
         """Wait for flight process ``pid``'s end (ending it past ``guard_s``)."""
-        pidfd = _pidfd(pid)  # now: later checks of a reaped pid cannot reach another process
+        pidfd = open_pidfd(pid)  # now: later checks of a reaped pid cannot reach another process
         deadline = time.monotonic() + guard_s
         done: dict[str, Any] | None = None
         hung = False
@@ -289,13 +290,6 @@ class Zygote:
             p.wait()
         if p.stdout is not None:
             p.stdout.close()
-
-
-def _pidfd(pid: int) -> int | None:
-    try:
-        return os.pidfd_open(pid)
-    except (AttributeError, OSError):  # no pidfd here, or it has been reaped already
-        return None
 
 
 def _close(fd: int | None) -> None:
