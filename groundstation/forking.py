@@ -81,9 +81,22 @@ def threads() -> int:
         return threading.active_count()
 
 
+# A thread that Python has joined may still be in the kernel's list for a moment (join returns
+# once the thread's Python state is gone, before the thread itself has exited): this long, a
+# second thread is taken for one that is ending.
+EXITING_THREAD_S = 0.02
+
+
 def can_fork(program: str) -> bool:
     """Whether this process may fork ``program``: one thread, and its module imported."""
-    return hasattr(os, "fork") and threads() == 1 and ENTRIES[program][0] in sys.modules
+    if not hasattr(os, "fork") or ENTRIES[program][0] not in sys.modules:
+        return False
+    end = time.monotonic() + EXITING_THREAD_S
+    while threads() != 1:
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.001)
+    return True
 
 
 def _exit_code(exc: SystemExit) -> int:
