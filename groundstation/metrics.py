@@ -83,6 +83,7 @@ from numpy.typing import NDArray
 from groundstation.event_metrics import FOUND_RE as FOUND_RE  # re-exported
 from groundstation.event_metrics import descent_metrics, fault_findings
 from groundstation.flight import F, FlightArrays
+from groundstation.flight_columns import FlightColumns, columns_from_rows
 from groundstation.logio import read_messages
 from groundstation.metric_definitions import DEFINITIONS as DEFINITIONS  # re-exported
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N, US_PER_DUTY
@@ -96,6 +97,7 @@ __all__ = [
     "fault_alt_loss_m",
     "fault_findings",
     "fault_recovery_s",
+    "flight_from_columns",
     "flight_from_messages",
     "hover_thrust_std_n",
     "in_windows",
@@ -116,16 +118,14 @@ _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
 TRUTH = (VEHICLE_SYSID, SIM_COMPID)  # the emulator's truth, forwarded by the autopilot
 AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
-
-
-def _arr(rows: list[Any], cols: int | None = None) -> F:
-    if cols is None:
-        return np.asarray(rows, dtype=float).reshape(-1)
-    return np.asarray(rows, dtype=float).reshape(-1, cols)
-
-
-def _f(v: Any) -> float:
-    return math.nan if v is None else float(v)
+# their channels (groundstation.flight_columns.CHANNELS)
+TRUTH_POS = "/mavlink/1/25/LOCAL_POSITION_NED"
+TRUTH_ATT = "/mavlink/1/25/ATTITUDE"
+TARGET = "/mavlink/1/1/POSITION_TARGET_LOCAL_NED"
+SERVO = "/mavlink/1/1/SERVO_OUTPUT_RAW"
+HEARTBEAT = "/mavlink/1/1/HEARTBEAT"
+REACHED = "/mavlink/1/1/MISSION_ITEM_REACHED"
+NAMED = "/mavlink/1/1/NAMED_VALUE_FLOAT/"
 
 
 # The channels load_flight reads: (source, name) per topic, and every STATUSTEXT.
@@ -171,71 +171,47 @@ def flight_from_messages(
 
     ``messages_recorded`` is the number of ``/mavlink/`` rows given.
     """
-    truth_t, truth_p, truth_log = [], [], []
-    ref_t, ref_p = [], []
-    att_t, roll, pitch = [], [], []
-    pwm_t, pwm, pwm_hb = [], [], []  # pwm_hb: armed flag of the last heartbeat read before it
-    armed_now: bool | None = None  # None until the first heartbeat
-    qp, tick = [], []
-    cnt_t, ctl, sat, outer, soft = [], [], [], [], []
-    reached_log: list[tuple[int, int, float | None]] = []
-    raw_events: list[tuple[int, str, str, float | None]] = []
-    ap_t: float | None = None  # the vehicle time of the autopilot's last stamped message
-    truth_last: float | None = None  # and of the emulator's last truth sample
-    n_mav = 0
-    for topic, log_ns, _seq, d in messages:
-        if not topic.startswith("/mavlink/"):
-            continue
-        n_mav += 1
-        parts = topic.split("/")
-        src = (int(parts[2]), int(parts[3]))
-        name = parts[4]
-        if name == "LOCAL_POSITION_NED" and src == TRUTH:
-            truth_last = d["time_boot_ms"] / 1e3
-            truth_t.append(truth_last)
-            truth_p.append((_f(d["x"]), _f(d["y"]), _f(d["z"])))
-            truth_log.append(log_ns)
-        elif name == "POSITION_TARGET_LOCAL_NED" and src == AUTOPILOT:
-            mask = int(d["type_mask"])
-            p = [_f(d[k]) for k in ("x", "y", "z")]
-            p = [math.nan if mask & (1 << i) else v for i, v in enumerate(p)]
-            ap_t = d["time_boot_ms"] / 1e3
-            ref_t.append(ap_t)
-            ref_p.append(p)
-        elif name == "ATTITUDE" and src == TRUTH:
-            att_t.append(d["time_boot_ms"] / 1e3)
-            roll.append(_f(d["roll"]))
-            pitch.append(_f(d["pitch"]))
-        elif name == "SERVO_OUTPUT_RAW" and src == AUTOPILOT:
-            ap_t = d["time_usec"] / 1e6
-            pwm_t.append(ap_t)
-            pwm.append([d[f"servo{i}_raw"] / US_PER_DUTY for i in range(1, 5)])
-            pwm_hb.append(armed_now)
-        elif name == "HEARTBEAT" and src == AUTOPILOT:
-            armed_now = bool(int(d["base_mode"]) & ARMED_FLAG)
-        elif name == "NAMED_VALUE_FLOAT" and src == AUTOPILOT and len(parts) > 5:
-            if "time_boot_ms" in d:
-                ap_t = d["time_boot_ms"] / 1e3
-            if parts[5] == "QP_US":
-                qp.append(_f(d["value"]))
-            elif parts[5] == "TICK_US":
-                tick.append(_f(d["value"]))
-            elif parts[5] == "CTL_N":
-                cnt_t.append(d["time_boot_ms"] / 1e3)
-                ctl.append(_f(d["value"]))
-            elif parts[5] == "SAT_N":
-                sat.append(_f(d["value"]))
-            elif parts[5] == "OUT_N":
-                outer.append(_f(d["value"]))
-            elif parts[5] == "SOFT_N":
-                soft.append(_f(d["value"]))
-        elif name == "MISSION_ITEM_REACHED" and src == AUTOPILOT:
-            reached_log.append((log_ns, int(d["seq"]), ap_t))
-        elif name == "STATUSTEXT":
-            anchor = ap_t if src == AUTOPILOT else truth_last if src == TRUTH else None
-            raw_events.append((log_ns, f"{src[0]}/{src[1]}", str(d["text"]), anchor))
-    tl = np.asarray(truth_log, dtype=float)
-    tt = np.asarray(truth_t, dtype=float)
+    return flight_from_columns(columns_from_rows(messages))
+
+
+def _last_before(order: NDArray[np.int64], at: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index into ``order`` (increasing) of the last entry before each of ``at``; -1 if none."""
+    return np.searchsorted(order, at, side="left").astype(np.int64) - 1
+
+
+def flight_from_columns(fc: FlightColumns) -> FlightArrays:
+    """:class:`FlightArrays` from a flight's channels (:mod:`groundstation.flight_columns`)."""
+    truth = fc.get(TRUTH_POS)
+    tt = truth.fields["time_boot_ms"] / 1e3
+    tl = np.asarray(truth.log_ns, dtype=float)
+    target = fc.get(TARGET)
+    ref_p = np.column_stack([target.fields[k] for k in ("x", "y", "z")])
+    mask = target.fields["type_mask"].astype(np.int64)
+    for i in range(3):
+        ref_p[(mask & (1 << i)) != 0, i] = math.nan
+    att = fc.get(TRUTH_ATT)
+    att_t = att.fields["time_boot_ms"] / 1e3
+    servo = fc.get(SERVO)
+    pwm_t = servo.fields["time_usec"] / 1e6
+    pwm = np.column_stack([servo.fields[f"servo{i}_raw"] for i in range(1, 5)]) / US_PER_DUTY
+    hb = fc.get(HEARTBEAT)
+    # armed flag of each PWM sample: the last heartbeat before it in the log's order (the
+    # autopilot sends a tick's heartbeat before its telemetry); no heartbeat at all: armed
+    if len(hb):
+        hb_armed = (hb.fields["base_mode"].astype(np.int64) & ARMED_FLAG) != 0
+        k = _last_before(hb.order, servo.order)
+        armed = np.where(k >= 0, hb_armed[np.maximum(k, 0)], False)
+    else:
+        armed = np.ones(len(servo), dtype=bool)
+    named = {n: fc.get(NAMED + n) for n in ("QP_US", "TICK_US", "CTL_N", "SAT_N", "OUT_N",
+                                            "SOFT_N")}
+    stamp_order, stamp_t = fc.stamps
+
+    def anchors(order: NDArray[np.int64], stamps: tuple[NDArray[np.int64], F]) -> list[
+            float | None]:
+        """The time of the last stamp before each row of ``order``; None before any."""
+        k = _last_before(stamps[0], order)
+        return [float(stamps[1][j]) if j >= 0 else None for j in k]
 
     def vehicle_time(log_ns: float, anchor: float | None = None) -> float:
         if anchor is not None:  # the sender's last stamped message before it: its tick
@@ -244,44 +220,51 @@ def flight_from_messages(
             return math.nan
         return float(np.interp(log_ns, tl, tt))
 
+    text_order = np.array([t[0] for t in fc.texts], dtype=np.int64)
+    ap_anchor = anchors(text_order, (stamp_order, stamp_t))
+    truth_anchor = anchors(text_order, (truth.order, tt))
     events = []
-    for log_ns, src_s, text, anchor in raw_events:
+    for (_i, log_ns, src_s, text), a_ap, a_tr in zip(fc.texts, ap_anchor, truth_anchor,
+                                                      strict=True):
         # an event that carries its vehicle time (the emulator's, the autopilot's take-off)
         m = _T_RE.search(text) if text.startswith("SIM: ") or src_s == "1/1" else None
+        anchor = a_ap if src_s == "1/1" else a_tr if src_s == "1/25" else None
         t = float(m.group(1)) if m else vehicle_time(log_ns, anchor)
         events.append((t, src_s, text))
+    reached_ch = fc.get(REACHED)
+    reached = tuple(
+        (vehicle_time(float(ns), a), int(seq)) for ns, seq, a in zip(
+            reached_ch.log_ns, reached_ch.fields["seq"],
+            anchors(reached_ch.order, (stamp_order, stamp_t)), strict=True))
+    ctl, sat = named["CTL_N"].fields["value"], named["SAT_N"].fields["value"]
+    outer, soft = named["OUT_N"].fields["value"], named["SOFT_N"].fields["value"]
+    cnt_t = named["CTL_N"].fields["time_boot_ms"] / 1e3
     n_cnt = min(len(ctl), len(sat))  # CTL_N and SAT_N go out together, CTL_N first
     n_out = min(len(outer), len(soft), len(cnt_t))  # OUT_N, SOFT_N: same message group
-    # armed flag of each PWM sample: the last heartbeat before it in the log's order (the
-    # autopilot sends a tick's heartbeat before its telemetry); no heartbeat at all: armed
-    if armed_now is not None:  # there were heartbeats: before the first one, not armed
-        armed = np.array([bool(a) for a in pwm_hb], dtype=bool)
-    else:
-        armed = np.ones(len(pwm_hb), dtype=bool)
     # one sample per instant of vehicle time: a held emulator re-sends its last frame (the
     # scenario's end, SIM_HOLD_AT_S), and those copies are not more flight
-    k_tr, k_att, k_pwm = _later(tt), _later(_arr(att_t)), _later(_arr(pwm_t))
+    k_tr, k_att, k_pwm = _later(tt), _later(att_t), _later(pwm_t)
     return FlightArrays(
         truth_t_s=tt[k_tr],
-        truth_ned_m=_arr(truth_p, 3)[k_tr],
-        ref_t_s=_arr(ref_t),
-        ref_ned_m=_arr(ref_p, 3),
-        att_t_s=_arr(att_t)[k_att],
-        roll_rad=_arr(roll)[k_att],
-        pitch_rad=_arr(pitch)[k_att],
-        pwm_t_s=_arr(pwm_t)[k_pwm],
-        pwm_duty=_arr(pwm, 4)[k_pwm],
+        truth_ned_m=np.column_stack([truth.fields[k] for k in ("x", "y", "z")])[k_tr],
+        ref_t_s=target.fields["time_boot_ms"] / 1e3,
+        ref_ned_m=ref_p,
+        att_t_s=att_t[k_att],
+        roll_rad=att.fields["roll"][k_att],
+        pitch_rad=att.fields["pitch"][k_att],
+        pwm_t_s=pwm_t[k_pwm],
+        pwm_duty=pwm[k_pwm],
         pwm_armed=np.asarray(armed, dtype=bool)[k_pwm],
-        qp_us=_arr(qp),
-        tick_us=_arr(tick),
+        qp_us=named["QP_US"].fields["value"],
+        tick_us=named["TICK_US"].fields["value"],
         events=tuple(events),
-        messages_recorded=n_mav,
-        reached=tuple((vehicle_time(ns, anchor), seq) for ns, seq, anchor in reached_log),
-        counters_t_s=_arr(cnt_t[:n_cnt]),
-        ctl_n=_arr(ctl[:n_cnt]),
-        sat_n=_arr(sat[:n_cnt]),
-        out_n=_arr(outer[:n_out]),
-        soft_n=_arr(soft[:n_out]),
+        messages_recorded=fc.mavlink_rows,
+        reached=reached,
+        counters_t_s=cnt_t[:n_cnt],
+        ctl_n=ctl[:n_cnt],
+        sat_n=sat[:n_cnt],
+        out_n=outer[:n_out],
+        soft_n=soft[:n_out],
     )
 
 

@@ -32,6 +32,7 @@ import atexit
 import collections
 import json
 import math
+import operator
 import signal
 import sys
 import threading
@@ -43,9 +44,10 @@ from typing import Any, BinaryIO
 from mcap.writer import CompressionType, Writer
 
 from groundstation.fast_json import wire_fields, wire_json
+from groundstation.flight_columns import CHANNELS, ChannelSamples, FlightColumns, anchor_field
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
-from qball_common.mavlink_internals import wire_values
+from qball_common.mavlink_internals import layout, message_class, wire_values
 
 __all__ = ["FastWriter", "McapRecorder", "MemoryRecorder", "RecorderError",
            "install_signal_handlers", "message_json", "message_topic", "wire_json"]
@@ -119,15 +121,21 @@ class MemoryRecorder:
     ``json.loads`` of :func:`message_json`): a flight's metrics without writing its MCAP
     (``gcs scenario run --no-record``, campaign runs without ``--keep-logs``).
 
+    :meth:`record` keeps a selected message with its payload unpacked (a message the frame
+    decoder built, of a type the dialect knows, so its JSON cannot fail later) or, for any other,
+    its fields at once; :meth:`rows` builds the row dicts from them, :meth:`columns` the metrics'
+    columns without the dicts (:mod:`groundstation.flight_columns`).
+
     ``mavlink_count`` counts every message the MCAP would hold on a ``/mavlink/`` channel,
     selected or not (``messages_recorded``). Same lifecycle as :class:`McapRecorder`; no
-    thread: :meth:`record` encodes a selected message at once, on the caller's thread.
+    thread: :meth:`record` runs on the caller's thread.
     """
 
     def __init__(self, where: Callable[[str], bool]) -> None:
         self._where = where
         self._wanted: dict[tuple[Any, ...], str | None] = {}  # key -> topic if selected
-        self._rows: list[tuple[str, int, int, dict[str, Any]]] = []
+        # (topic, log_time_ns, sequence, message with wire values or the fields of one without)
+        self._rows: list[tuple[str, int, int, Any]] = []
         self.mavlink_count = 0
         self.unrecorded = 0
         self.dropped = 0  # the recorder's counters, for the same checks
@@ -156,24 +164,88 @@ class MemoryRecorder:
             if wanted == "":  # a new channel: its topic, and whether it is selected
                 topic = key_topic(key)
                 wanted = self._wanted[key] = topic if self._where(topic) else None
-            fields = None
-            if wanted is not None:  # the JSON's fields straight from the wire values, or the JSON
-                fields = wire_fields(msg.get_msgId(), wire_values(msg))
-                if fields is None:
-                    fields = json.loads(message_json(msg))
+            kept: Any = None
+            if wanted is not None:  # the message, its payload unpacked; or its JSON's fields
+                kept = msg if wire_values(msg) is not None else json.loads(message_json(msg))
         except (SchemaError, AttributeError, TypeError, ValueError):
             self.unrecorded += 1
             return True
         self.mavlink_count += 1
-        if wanted is not None and fields is not None:
+        if wanted is not None:
             t_ns = time.time_ns() if log_time_ns is None else log_time_ns
-            self._rows.append((wanted, t_ns, msg.get_seq(), fields))
+            self._rows.append((wanted, t_ns, msg.get_seq(), kept))
         return True
 
     def rows(self) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
         """``(topic, log_time_ns, sequence, fields)`` in arrival order, as
         :func:`groundstation.logio.read_messages` gives a file's."""
-        yield from self._rows
+        for topic, t_ns, seq, kept in self._rows:
+            yield topic, t_ns, seq, _fields(kept)
+
+    def columns(self) -> FlightColumns:
+        """The metrics' channels (:data:`~groundstation.flight_columns.CHANNELS`), texts and
+        stamps of the rows, as :func:`~groundstation.flight_columns.columns_from_rows` gives
+        them of :meth:`rows`, read from the wire values (fields of a non-finite float NaN)."""
+        by_topic: dict[str, list[int]] = {}
+        for i, row in enumerate(self._rows):
+            by_topic.setdefault(row[0], []).append(i)
+        rows = self._rows
+        channels: dict[str, ChannelSamples] = {}
+        stamp_rows = []
+        texts: list[tuple[int, int, str, str]] = []
+        for topic, idx in by_topic.items():
+            parts = topic.split("/")
+            if len(parts) > 4 and parts[4] == "STATUSTEXT":
+                src = f"{parts[2]}/{parts[3]}"
+                texts.extend((i, rows[i][1], src, str(_fields(rows[i][3])["text"])) for i in idx)
+                continue
+            names = CHANNELS.get(topic)
+            stamp = anchor_field(topic)
+            if names is None and stamp is None:
+                continue
+            want = list(names or ())
+            if stamp is not None and stamp[0] not in want:
+                want.append(stamp[0])
+            values = [_picked(rows[i][3], want) for i in idx]
+            got = ChannelSamples.of(want, idx, [rows[i][1] for i in idx], values)
+            if names:
+                channels[topic] = ChannelSamples(got.order, got.log_ns,
+                                                 {n: got.fields[n] for n in names})
+            if stamp is not None:
+                stamp_rows.append((got.order, got.fields[stamp[0]] / stamp[1]))
+        texts.sort()
+        return FlightColumns.build(channels, texts, stamp_rows, len(rows))
+
+
+def _fields(kept: Any) -> dict[str, Any]:
+    """The JSON fields of a kept message (see :class:`MemoryRecorder`)."""
+    if isinstance(kept, dict):
+        return kept
+    fields = wire_fields(kept.get_msgId(), wire_values(kept))
+    return json.loads(message_json(kept)) if fields is None else fields
+
+
+_pickers: dict[tuple[int, tuple[str, ...]], Callable[[Any], tuple[Any, ...]]] = {}
+
+
+def _picked(kept: Any, names: list[str]) -> tuple[Any, ...]:
+    """The values of fields ``names`` of a kept message, straight from its wire values (a
+    non-finite float as it is: :func:`~groundstation.flight_columns.column` makes it NaN)."""
+    if isinstance(kept, dict):
+        return tuple(kept.get(n) for n in names)
+    msgid = kept.get_msgId()
+    key = (msgid, tuple(names))
+    pick: Callable[[Any], tuple[Any, ...]] | None = _pickers.get(key)
+    if pick is None:
+        pos = layout(message_class(msgid)).wire_pos
+        get = operator.itemgetter(*[pos[n] for n in names])
+        pick = _pickers[key] = get if len(names) > 1 else _one(get)
+    wire: Any = wire_values(kept)  # a kept message has them (MemoryRecorder.record)
+    return pick(wire)
+
+
+def _one(get: Callable[[Any], Any]) -> Callable[[Any], tuple[Any, ...]]:
+    return lambda w: (get(w),)
 
 
 class McapRecorder:

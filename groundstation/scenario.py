@@ -394,12 +394,12 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         _restore_thread_affinity(affinity_before)
         if term_before is not None:
             signal.signal(signal.SIGTERM, term_before)
-    from groundstation.metrics import flight_from_messages, load_flight
+    from groundstation.metrics import flight_from_columns, load_flight
 
     if memory is None:
         arrays = load_flight(mcap_path)
-    else:  # the rows the file would hold, read as load_flight reads them
-        arrays = dataclasses.replace(flight_from_messages(memory.rows()),
+    else:  # the columns of the rows the file would hold, as load_flight reads them
+        arrays = dataclasses.replace(flight_from_columns(memory.columns()),
                                      messages_recorded=memory.mavlink_count)
     metrics = compute_metrics(
         mcap_path,

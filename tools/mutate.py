@@ -140,6 +140,8 @@ TARGETS = (
             "wanted_topic",
             "load_flight",
             "flight_from_messages",
+            "_last_before",
+            "flight_from_columns",
             "_later",
             "zoh",
             "tracking_errors_m",
@@ -163,6 +165,10 @@ TARGETS = (
     ),
     # The metrics read from the autopilot's announcements: every function of the file.
     Target("groundstation/event_metrics.py", None, METRICS_TESTS),
+    # The metrics' channels in columns, from a recording's rows: every function of the file
+    # (the memory recorder's columns are compared with them by test_memory_recorder).
+    Target("groundstation/flight_columns.py", None,
+           (*METRICS_TESTS, "tests/unit/test_memory_recorder.py")),
     # Scenario validation: every function of the file.
     Target("groundstation/validation.py", None,
            ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py",

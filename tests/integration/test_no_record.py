@@ -3,7 +3,8 @@
 rows the metrics read as the recorder writes them.
 
 The proof flies one flight into both sinks at once (the same messages), then reads the file
-with ``load_flight`` and the memory with the same ``flight_from_messages``: every array equal.
+with ``load_flight``, the memory's rows with the same ``flight_from_messages`` and its columns
+(what the runner reads) with ``flight_from_columns``: every array equal.
 """
 
 from __future__ import annotations
@@ -19,7 +20,12 @@ import numpy as np
 import pytest
 
 import groundstation.scenario as gs
-from groundstation.metrics import flight_from_messages, load_flight, wanted_topic
+from groundstation.metrics import (
+    flight_from_columns,
+    flight_from_messages,
+    load_flight,
+    wanted_topic,
+)
 from groundstation.recorder import MemoryRecorder
 
 HOVER = Path(__file__).resolve().parent / "campaign_data" / "hover-short.toml"
@@ -43,16 +49,20 @@ def test_one_flight_into_both_sinks_gives_the_same_arrays(tmp_path: Path,
     mem.finish()
     assert added, "the runner registered no listener"
     from_file = load_flight(result["mcap_path"])
-    from_memory = dataclasses.replace(flight_from_messages(mem.rows()),
-                                      messages_recorded=mem.mavlink_count)
-    assert from_file.messages_recorded == from_memory.messages_recorded > 1000
+    from_rows = dataclasses.replace(flight_from_messages(mem.rows()),
+                                    messages_recorded=mem.mavlink_count)
+    from_columns = dataclasses.replace(flight_from_columns(mem.columns()),
+                                       messages_recorded=mem.mavlink_count)
+    assert from_file.messages_recorded == from_rows.messages_recorded > 1000
     assert mem.unrecorded == 0
-    for f in dataclasses.fields(from_file):
-        a, b = getattr(from_file, f.name), getattr(from_memory, f.name)
-        if isinstance(a, np.ndarray):
-            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), f.name
-        else:
-            assert a == b, f.name
+    for from_memory in (from_rows, from_columns):
+        for f in dataclasses.fields(from_file):
+            a, b = getattr(from_file, f.name), getattr(from_memory, f.name)
+            if isinstance(a, np.ndarray):
+                assert a.shape == b.shape and a.dtype == b.dtype, f.name
+                assert np.array_equal(a, b, equal_nan=True), f.name
+            else:
+                assert a == b, f.name
     assert len(from_file.truth_t_s) > 500 and from_file.events  # a flight, not empty arrays
 
 

@@ -84,3 +84,93 @@ def test_before_start_and_after_finish_a_message_is_dropped() -> None:
     mem.finish()
     assert mem.record(msg) is False and mem.dropped == 2
     assert len(list(mem.rows())) == 1
+
+
+def _rich_flight() -> list[Any]:
+    """Every channel the metrics read, interleaved as a flight sends them, with a NaN and an
+    Inf, a text that is not UTF-8, texts of both sources, and a named value read only for its
+    time stamp (LATE_US)."""
+    nan, inf = float("nan"), float("inf")
+    m = mavlink
+    return _decoded([
+        (m.MAVLink_heartbeat_message(2, 3, 1, 3, 4, 3), 1, 1),  # disarmed
+        (m.MAVLink_local_position_ned_message(1000, 0.5, -0.25, -0.8, 0, 0, 0), 1, 25),
+        (m.MAVLink_statustext_message(6, b"SIM: fault applied t=1.00 mask=1"), 1, 25),
+        (m.MAVLink_statustext_message(6, b"truth text"), 1, 25),
+        (m.MAVLink_attitude_message(1000, 0.01, -0.02, 0.3, 0, 0, 0), 1, 25),
+        (m.MAVLink_servo_output_raw_message(1_010_000, 0, 1200, 1300, 1400, 1500, 0, 0, 0, 0),
+         1, 1),
+        (m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 1, 1),  # armed
+        (m.MAVLink_position_target_local_ned_message(1020, 1, 0b100, 1.0, inf, -0.7, 0, 0, 0,
+                                                     0, 0, 0, 0, 0), 1, 1),
+        (m.MAVLink_named_value_float_message(1030, b"LATE_US", 9.0), 1, 1),
+        (m.MAVLink_statustext_message(6, b"after late"), 1, 1),
+        (m.MAVLink_mission_item_reached_message(2), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"TICK_US", 250.5), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"QP_US", nan), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"CTL_N", 10.0), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"SAT_N", 1.0), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"OUT_N", 5.0), 1, 1),
+        (m.MAVLink_named_value_float_message(1040, b"SOFT_N", 0.0), 1, 1),
+        (m.MAVLink_statustext_message(6, b"bad \xff utf-8"), 1, 1),
+        (m.MAVLink_servo_output_raw_message(1_050_000, 0, 1210, 1310, 1410, 1510, 0, 0, 0, 0),
+         1, 1),
+        (m.MAVLink_local_position_ned_message(1060, 0.6, -0.2, -0.9, 0, 0, 0), 1, 25),
+    ])
+
+
+def _same_columns(a: Any, b: Any) -> None:
+    import numpy as np
+
+    assert a.mavlink_rows == b.mavlink_rows
+    assert a.texts == b.texts
+    assert set(a.channels) == set(b.channels)
+    for topic, ca in a.channels.items():
+        cb = b.channels[topic]
+        assert ca.order.tolist() == cb.order.tolist() and ca.log_ns.tolist() == cb.log_ns.tolist()
+        assert set(ca.fields) == set(cb.fields), topic
+        for k, v in ca.fields.items():
+            assert v.dtype == cb.fields[k].dtype and np.array_equal(v, cb.fields[k],
+                                                                    equal_nan=True), (topic, k)
+    for x, y in zip(a.stamps, b.stamps, strict=True):
+        assert np.array_equal(x, y, equal_nan=True)
+
+
+@pytest.mark.parametrize("keep", ["metrics", "everything"])
+def test_the_columns_are_those_of_the_rows(keep: str) -> None:
+    """What the runner reads of a flight that is not recorded (``columns``) is what the
+    recording's rows give (``columns_from_rows``), and so are the metrics' arrays: with the
+    metrics' topics kept, and with every topic (a stamp-only named value among them)."""
+    import dataclasses
+
+    import numpy as np
+
+    from groundstation.flight_columns import columns_from_rows
+    from groundstation.metrics import flight_from_columns
+
+    mem = MemoryRecorder(wanted_topic if keep == "metrics" else (lambda t: True)).start()
+    msgs = _rich_flight()
+    # the slow path's pymavlink message (no wire values: its fields kept at once) among them
+    msgs.insert(3, mavlink.MAVLink_local_position_ned_message(1005, 0.1, 0.2, -0.3, 0, 0, 0))
+    msgs[3]._header = mavlink.MAVLink_header(32, srcSystem=1, srcComponent=25)
+    for i, msg in enumerate(msgs):
+        assert mem.record(msg, 1_000_000_000 + 1000 * i)
+    cols, from_rows = mem.columns(), columns_from_rows(mem.rows())
+    _same_columns(cols, from_rows)
+    assert len(cols.get("/mavlink/1/25/LOCAL_POSITION_NED")) == 3
+    assert np.isnan(cols.get("/mavlink/1/1/NAMED_VALUE_FLOAT/QP_US").fields["value"]).all()
+    assert np.isnan(cols.get("/mavlink/1/1/POSITION_TARGET_LOCAL_NED").fields["y"]).all()
+    assert [t[3] for t in cols.texts][-1].startswith("bad ")
+    a, b = flight_from_columns(cols), flight_from_columns(from_rows)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        assert (np.array_equal(x, y, equal_nan=True) if isinstance(x, np.ndarray)
+                else x == y), f.name
+    assert a.pwm_armed.tolist() == [False, True]  # the heartbeat before each duty sample
+    # the texts' times: the emulator's own t=, the truth before the other, the autopilot's
+    # last stamp before its text (LATE_US only when every topic is kept), the reached item's
+    ev = {text: t for t, _src, text in a.events}
+    assert ev["SIM: fault applied t=1.00 mask=1"] == 1.0
+    assert ev["truth text"] == 1.005  # the truth sample just before it (the slow path's)
+    assert ev["after late"] == (1.03 if keep == "everything" else 1.02)
+    assert a.reached == ((1.03 if keep == "everything" else 1.02, 2),)

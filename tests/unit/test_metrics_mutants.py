@@ -75,9 +75,10 @@ def test_flight_from_messages_units_masks_named_values_and_count() -> None:
         _row("/mavlink/9/9/NAMED_VALUE_FLOAT/QP_US", 1.2, value=77.0),  # another source
         _row("/mavlink/1/1/SYS_STATUS", 1.3, load=5),  # an autopilot message nobody reads
         _row("/mavlink/1/1/NAMED_VALUE_FLOAT", 1.3, value=1.0),  # no name in the topic
+        _row("/mavlink/1/1", 1.3, text="x"),  # no message name: counted, nothing read
     ]
     fa = flight_from_messages(rows)
-    assert fa.messages_recorded == 10
+    assert fa.messages_recorded == 11
     np.testing.assert_array_equal(fa.att_t_s, [1.5])
     np.testing.assert_array_equal(fa.pwm_t_s, [2.5])
     np.testing.assert_array_equal(fa.ref_ned_m, [[np.nan, 2.0, -3.0], [1.0, 2.0, np.nan]])

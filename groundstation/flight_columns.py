@@ -1,0 +1,176 @@
+"""The samples a flight's metrics read, channel by channel, in columns.
+
+:func:`groundstation.metrics.flight_from_columns` turns a :class:`FlightColumns` into the
+metrics' :class:`~groundstation.flight.FlightArrays`. Two builders give one, and give the same
+columns for the same messages (``tests/unit/test_flight_columns.py``):
+
+- :func:`columns_from_rows`: a recording's ``(topic, log_time_ns, sequence, fields)`` rows in
+  file order, as :func:`groundstation.logio.read_messages` reads them from an MCAP;
+- :meth:`groundstation.recorder.MemoryRecorder.columns`: the wire values a flight that is not
+  recorded kept in memory (``gcs scenario run --no-record``, campaign runs), without the row
+  dicts between (their building was most of such a flight's ground CPU).
+
+A channel's samples keep their place in the recording (``order``: the row's position among its
+``/mavlink/`` rows), so what depends on the order across channels (the armed flag of the last
+heartbeat before a duty sample, the vehicle time of the sender's last stamped message before a
+text) is found by position. Every field is a float64 column; a non-finite float is NaN (the
+recording writes it as ``null``, which the metrics read as NaN). No I/O here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "CHANNELS",
+    "ChannelSamples",
+    "FlightColumns",
+    "anchor_field",
+    "column",
+    "columns_from_rows",
+]
+
+F = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+_TRUTH, _AUTOPILOT = "/mavlink/1/25/", "/mavlink/1/1/"
+_NAMED = _AUTOPILOT + "NAMED_VALUE_FLOAT/"
+# The channels the metrics read, with the fields they read of each (STATUSTEXT aside: texts)
+CHANNELS: dict[str, tuple[str, ...]] = {
+    _TRUTH + "LOCAL_POSITION_NED": ("time_boot_ms", "x", "y", "z"),
+    _TRUTH + "ATTITUDE": ("time_boot_ms", "roll", "pitch"),
+    _AUTOPILOT + "POSITION_TARGET_LOCAL_NED": ("time_boot_ms", "type_mask", "x", "y", "z"),
+    _AUTOPILOT + "SERVO_OUTPUT_RAW": ("time_usec", "servo1_raw", "servo2_raw", "servo3_raw",
+                                      "servo4_raw"),
+    _AUTOPILOT + "HEARTBEAT": ("base_mode",),
+    _AUTOPILOT + "MISSION_ITEM_REACHED": ("seq",),
+    **{_NAMED + n: ("time_boot_ms", "value")
+       for n in ("QP_US", "TICK_US", "CTL_N", "SAT_N", "OUT_N", "SOFT_N")},
+}
+
+
+def anchor_field(topic: str) -> tuple[str, float] | None:
+    """(time field, its units per s) of a channel whose messages stamp the autopilot's tick,
+    None for any other: its set-point, its duties and every named value it sends. A text or a
+    reached item without a time of its own takes the time of the last of these before it."""
+    if topic.startswith(_NAMED):
+        return "time_boot_ms", 1e3
+    if topic == _AUTOPILOT + "POSITION_TARGET_LOCAL_NED":
+        return "time_boot_ms", 1e3
+    if topic == _AUTOPILOT + "SERVO_OUTPUT_RAW":
+        return "time_usec", 1e6
+    return None
+
+
+def column(values: Sequence[Any]) -> F:
+    """Values as a float64 column, a non-finite one (or None, JSON's ``null``) as NaN."""
+    out = np.array([math.nan if v is None else v for v in values], dtype=float)
+    out[~np.isfinite(out)] = math.nan
+    return out
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ChannelSamples:
+    """One channel's samples in file order: their rows' places, receive times and fields."""
+
+    order: I64
+    log_ns: I64
+    fields: dict[str, F]
+
+    @classmethod
+    def of(cls, names: Sequence[str], order: Sequence[int], log_ns: Sequence[int],
+           values: Sequence[Sequence[Any]]) -> ChannelSamples:
+        """From one ``values`` row per sample (the fields in the order of ``names``)."""
+        cols = list(zip(*values, strict=True)) if values else [() for _ in names]
+        return cls(np.array(order, dtype=np.int64), np.array(log_ns, dtype=np.int64),
+                   {n: column(c) for n, c in zip(names, cols, strict=True)})
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FlightColumns:
+    """The metrics' channels of one flight (:data:`CHANNELS`, a missing one empty), its texts
+    ``(order, log_ns, "sysid/compid", text)``, the autopilot's stamps ``(order, t_s)`` (see
+    :func:`anchor_field`) and the number of ``/mavlink/`` rows."""
+
+    channels: dict[str, ChannelSamples]
+    texts: tuple[tuple[int, int, str, str], ...]
+    stamps: tuple[I64, F]
+    mavlink_rows: int
+
+    def get(self, topic: str) -> ChannelSamples:
+        found = self.channels.get(topic)
+        if found is None:
+            names = CHANNELS[topic]
+            found = ChannelSamples.of(names, [], [], [])
+        return found
+
+    @classmethod
+    def build(cls, channels: dict[str, ChannelSamples],
+              texts: Iterable[tuple[int, int, str, str]],
+              stamp_rows: Iterable[tuple[I64, F]], mavlink_rows: int) -> FlightColumns:
+        """With the stamps of every stamping channel merged in file order."""
+        parts = list(stamp_rows)
+        order = np.concatenate([np.zeros(0, np.int64), *[p[0] for p in parts]])
+        t_s = np.concatenate([np.zeros(0), *[p[1] for p in parts]])
+        k = np.argsort(order, kind="stable")
+        return cls(channels, tuple(texts), (order[k], t_s[k]), mavlink_rows)
+
+
+# what a topic is to columns_from_rows: ("channel", fields, stamp), ("text", source, None) or
+# _SKIP (not MAVLink: not a row)
+_Kind = tuple[str, Any, Any]
+_SKIP: _Kind = ("skip", None, None)
+
+
+def _kind(topic: str) -> _Kind:
+    if not topic.startswith("/mavlink/"):
+        return _SKIP
+    parts = topic.split("/")
+    if len(parts) > 4 and parts[4] == "STATUSTEXT":
+        return ("text", f"{parts[2]}/{parts[3]}", None)
+    return ("channel", CHANNELS.get(topic, ()), anchor_field(topic))  # (), None: only counted
+
+
+def columns_from_rows(rows: Iterable[tuple[str, int, int, dict[str, Any]]]) -> FlightColumns:
+    """The columns of a recording's rows in file order (``(topic, log_time_ns, sequence,
+    fields)``, as :func:`groundstation.logio.read_messages` gives them)."""
+    kinds: dict[str, _Kind] = {}
+    got: dict[str, tuple[list[int], list[int], list[tuple[Any, ...]]]] = {}
+    stamps: dict[str, tuple[list[int], list[float]]] = {}
+    texts: list[tuple[int, int, str, str]] = []
+    n = 0
+    for topic, log_ns, _seq, d in rows:
+        kind = kinds.get(topic)
+        if kind is None:
+            kind = kinds[topic] = _kind(topic)
+        if kind[0] == "skip":
+            continue
+        i = n
+        n += 1
+        if kind[0] == "text":
+            texts.append((i, log_ns, kind[1], str(d["text"])))
+        elif kind[0] == "channel":
+            names, stamp = kind[1], kind[2]
+            if names:
+                o, t, v = got.setdefault(topic, ([], [], []))
+                o.append(i)
+                t.append(log_ns)
+                v.append(tuple(d.get(k) for k in names))  # a field missing: NaN
+            if stamp is not None and stamp[0] in d:
+                so, st = stamps.setdefault(topic, ([], []))
+                so.append(i)
+                st.append(d[stamp[0]])
+    channels = {topic: ChannelSamples.of(CHANNELS[topic], o, t, v)
+                for topic, (o, t, v) in got.items()}
+    stamp_rows = [(np.array(so, dtype=np.int64), column(st) / anchor_field(topic)[1])  # type: ignore[index]
+                  for topic, (so, st) in stamps.items()]
+    return FlightColumns.build(channels, texts, stamp_rows, n)
