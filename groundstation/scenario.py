@@ -30,6 +30,7 @@ by :mod:`groundstation.launch`; this module is the run (and offers those modules
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import signal
@@ -302,6 +303,7 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     wall_timeout = opts.wall_timeout_s or (
         sc.duration_s * 1.5 + 30.0 if opts.realtime else max(60.0, sc.duration_s * 3.0)
     )
+    unfreeze = False  # the flight loop's gc.freeze, given back in the finally
     term_before = raise_on_sigterm()
     try:
         link.open()
@@ -346,6 +348,14 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
         )
         next_say = 10.0
         next_dead_check = 0.0
+        # What exists now (the modules, the scenario, the configured client) outlives the
+        # flight: kept out of the cycle collector's passes, which otherwise walk it again on
+        # each full collection while the recorder's messages pile up (no-record square:
+        # 0.10 -> 0.05 CPU s in the collector); given back after the flight (finally) unless
+        # the process held frozen objects before (a campaign's flight, forked from the launcher,
+        # which froze its imports: one flight, then it ends)
+        unfreeze = gc.get_freeze_count() == 0
+        gc.freeze()
         while True:
             client.pump(0.05)
             raise_if_terminated()
@@ -386,6 +396,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
                     failure = f"fault notice failed: {children.dead() or exc}"
                     break
     finally:
+        if unfreeze:
+            gc.unfreeze()
         wall_s = time.monotonic() - wall0
         children.close()
         link.close()

@@ -25,6 +25,7 @@ waits for each flight process itself (``os.wait4``), which gives the flight's CP
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import json
 import os
@@ -80,6 +81,11 @@ def main() -> int:
     set_process_name("qball-launcher")
     for name in PRELOAD:
         importlib.import_module(name)
+    # The imports live as long as every process forked from here: out of the cycle
+    # collector's passes (a full collection in a flight or its children would walk them, and
+    # write to their pages, which fork shares until written)
+    gc.collect()
+    gc.freeze()
     for line in sys.stdin:
         if not line.strip():
             continue

@@ -10,6 +10,7 @@ with ``load_flight``, the memory's rows with the same ``flight_from_messages`` a
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import subprocess
 import sys
@@ -44,10 +45,22 @@ def test_one_flight_into_both_sinks_gives_the_same_arrays(tmp_path: Path,
             orig(self, mem.record)
 
     monkeypatch.setattr(gs.GroundClient, "add_listener", add_listener)
+    gc.unfreeze()  # whatever an earlier test in this process froze
+    frozen: list[int] = []
+    real_freeze = gc.freeze
+
+    def freeze() -> None:  # the runner's, before its flight loop
+        real_freeze()
+        frozen.append(gc.get_freeze_count())
+
+    monkeypatch.setattr(gs.gc, "freeze", freeze)
     result = gs.run_scenario(str(HOVER), gs.RunOptions(controller="pid", out_dir=tmp_path,
                                                        report=False))
     mem.finish()
     assert added, "the runner registered no listener"
+    # the flight ran with the start-up's objects frozen, and the runner gave them back
+    assert len(frozen) == 1 and frozen[0] > 1000
+    assert gc.get_freeze_count() == 0
     from_file = load_flight(result["mcap_path"])
     from_rows = dataclasses.replace(flight_from_messages(mem.rows()),
                                     messages_recorded=mem.mavlink_count)
