@@ -70,9 +70,13 @@ def anchor_field(topic: str) -> tuple[str, float] | None:
 
 def column(values: Sequence[Any]) -> F:
     """Values as a float64 column, a non-finite one (or None, JSON's ``null``) as NaN."""
-    out = np.array([math.nan if v is None else v for v in values], dtype=float)
-    out[~np.isfinite(out)] = math.nan
-    return out
+    return _finite(np.array(values, dtype=float).reshape(-1))
+
+
+def _finite(a: F) -> F:
+    """``a`` with its non-finite entries NaN (in place)."""
+    a[~np.isfinite(a)] = math.nan
+    return a
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -87,9 +91,9 @@ class ChannelSamples:
     def of(cls, names: Sequence[str], order: Sequence[int], log_ns: Sequence[int],
            values: Sequence[Sequence[Any]]) -> ChannelSamples:
         """From one ``values`` row per sample (the fields in the order of ``names``)."""
-        cols = list(zip(*values, strict=True)) if values else [() for _ in names]
+        table = _finite(np.array(values, dtype=float).reshape(len(values), len(names)))
         return cls(np.array(order, dtype=np.int64), np.array(log_ns, dtype=np.int64),
-                   {n: column(c) for n, c in zip(names, cols, strict=True)})
+                   {n: np.ascontiguousarray(table[:, i]) for i, n in enumerate(names)})
 
     def __len__(self) -> int:
         return len(self.order)

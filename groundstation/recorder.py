@@ -48,6 +48,7 @@ from groundstation.flight_columns import CHANNELS, ChannelSamples, FlightColumns
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import layout, message_class, wire_values
+from qball_common.mavraw import WireMessage
 
 __all__ = ["FastWriter", "McapRecorder", "MemoryRecorder", "RecorderError",
            "install_signal_handlers", "message_json", "message_topic", "wire_json"]
@@ -134,6 +135,7 @@ class MemoryRecorder:
     def __init__(self, where: Callable[[str], bool]) -> None:
         self._where = where
         self._wanted: dict[tuple[Any, ...], str | None] = {}  # key -> topic if selected
+        self._by_source: dict[tuple[Any, ...], str | None] = {}  # WireMessage.source() -> same
         # (topic, log_time_ns, sequence, message with wire values or the fields of one without)
         self._rows: list[tuple[str, int, int, Any]] = []
         self.mavlink_count = 0
@@ -155,15 +157,17 @@ class MemoryRecorder:
             self.dropped += 1
             return False
         try:
-            name = msg.get_type()
-            if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
-                self.unrecorded += 1  # what McapRecorder cannot encode either
-                return True
-            key = channel_key(msg, name)
-            wanted = self._wanted.get(key, "")
-            if wanted == "":  # a new channel: its topic, and whether it is selected
-                topic = key_topic(key)
-                wanted = self._wanted[key] = topic if self._where(topic) else None
+            if isinstance(msg, WireMessage):  # the frame decoder's: filed by its frame
+                source = msg.source()
+                wanted = self._by_source.get(source, "")
+                if wanted == "":
+                    wanted = self._by_source[source] = self._topic(msg, msg.get_type())
+            else:
+                name = msg.get_type()
+                if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
+                    self.unrecorded += 1  # what McapRecorder cannot encode either
+                    return True
+                wanted = self._topic(msg, name)
             kept: Any = None
             if wanted is not None:  # the message, its payload unpacked; or its JSON's fields
                 kept = msg if wire_values(msg) is not None else json.loads(message_json(msg))
@@ -175,6 +179,15 @@ class MemoryRecorder:
             t_ns = time.time_ns() if log_time_ns is None else log_time_ns
             self._rows.append((wanted, t_ns, msg.get_seq(), kept))
         return True
+
+    def _topic(self, msg: Any, name: str) -> str | None:
+        """The topic of ``msg``'s channel if ``where`` selects it, else None (once a channel)."""
+        key = channel_key(msg, name)
+        wanted = self._wanted.get(key, "")
+        if wanted == "":  # a new channel: its topic, and whether it is selected
+            topic = key_topic(key)
+            wanted = self._wanted[key] = topic if self._where(topic) else None
+        return wanted
 
     def rows(self) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
         """``(topic, log_time_ns, sequence, fields)`` in arrival order, as
@@ -206,7 +219,7 @@ class MemoryRecorder:
             want = list(names or ())
             if stamp is not None and stamp[0] not in want:
                 want.append(stamp[0])
-            values = [_picked(rows[i][3], want) for i in idx]
+            values = _values([rows[i][3] for i in idx], want)
             got = ChannelSamples.of(want, idx, [rows[i][1] for i in idx], values)
             if names:
                 channels[topic] = ChannelSamples(got.order, got.log_ns,
@@ -228,20 +241,31 @@ def _fields(kept: Any) -> dict[str, Any]:
 _pickers: dict[tuple[int, tuple[str, ...]], Callable[[Any], tuple[Any, ...]]] = {}
 
 
-def _picked(kept: Any, names: list[str]) -> tuple[Any, ...]:
-    """The values of fields ``names`` of a kept message, straight from its wire values (a
-    non-finite float as it is: :func:`~groundstation.flight_columns.column` makes it NaN)."""
-    if isinstance(kept, dict):
-        return tuple(kept.get(n) for n in names)
-    msgid = kept.get_msgId()
+def _values(kept: list[Any], names: list[str]) -> list[tuple[Any, ...]]:
+    """The values of fields ``names`` of one channel's kept messages (one message type),
+    straight from their wire values (a non-finite float as it is: ``ChannelSamples.of`` makes
+    it NaN), or from the fields kept of a message without them."""
+    pick: Callable[[Any], tuple[Any, ...]] | None = None
+    out: list[tuple[Any, ...]] = []
+    for k in kept:
+        if isinstance(k, dict):
+            out.append(tuple(k.get(n) for n in names))
+            continue
+        if pick is None:
+            pick = _picker(k.get_msgId(), names)
+        out.append(pick(wire_values(k)))
+    return out
+
+
+def _picker(msgid: int, names: list[str]) -> Callable[[Any], tuple[Any, ...]]:
+    """The values of fields ``names`` from a message's wire values (cached per id and names)."""
     key = (msgid, tuple(names))
-    pick: Callable[[Any], tuple[Any, ...]] | None = _pickers.get(key)
+    pick = _pickers.get(key)
     if pick is None:
         pos = layout(message_class(msgid)).wire_pos
         get = operator.itemgetter(*[pos[n] for n in names])
         pick = _pickers[key] = get if len(names) > 1 else _one(get)
-    wire: Any = wire_values(kept)  # a kept message has them (MemoryRecorder.record)
-    return pick(wire)
+    return pick
 
 
 def _one(get: Callable[[Any], Any]) -> Callable[[Any], tuple[Any, ...]]:

@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from qball_common.ids import MODE_NAMES, SIM_COMPID
+from qball_common.mavraw import WireMessage
 
 __all__ = ["LinkQuality", "TelemetryState", "format_status", "snapshot"]
 
@@ -66,14 +67,18 @@ class TelemetryState:
     statustext: list[tuple[float, int, str]] = dataclasses.field(default_factory=list)
 
     def update(self, msg: Any, now_s: float) -> None:
-        sysid, compid, name = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+        if isinstance(msg, WireMessage):  # the client's decoder: its header in one call
+            sysid, compid, name, seq = msg.head()
+        else:
+            sysid, compid, name = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+            seq = msg.get_seq()
         key = (sysid, compid, name)
         self.latest[key] = msg
         self.rx_time_s[key] = now_s
         link = self.links.get((sysid, compid))
         if link is None:
             link = self.links[(sysid, compid)] = LinkQuality()
-        link.observe(msg.get_seq())
+        link.observe(seq)
         self.messages += 1
         if self.first_rx_s is None:
             self.first_rx_s = now_s

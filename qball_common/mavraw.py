@@ -292,6 +292,12 @@ def _char_text(raw: bytes) -> str:
     return raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
 
+# where a named value's name (its last field, char[10]) starts in its payload
+_NAME_LEN = 10
+_NAME_AT = {lay.msgid: lay.unpacker.size - _NAME_LEN for lay in (
+    layout(_MAP[251]), layout(_MAP[252])) if lay.wire_fields[-1] == "name"}
+
+
 class WireMessage:
     """A received message kept as its frame, for a reader that needs little of most messages.
 
@@ -333,6 +339,24 @@ class WireMessage:
 
     def get_seq(self) -> int:
         return self._data[self._frame.start + 4]
+
+    def head(self) -> tuple[int, int, str, int]:
+        """(system, component, type, sequence) in one call: what a reader of every message's
+        header (the ground's telemetry state) reads."""
+        fr = self._frame
+        return fr.sysid, fr.compid, self._kind.name, self._data[fr.start + 4]
+
+    def source(self) -> tuple[Any, ...]:
+        """(message id, system, component), and for a named value (``NAMED_VALUE_FLOAT`` /
+        ``_INT``) its name's bytes as received: what a recorder files the message under, read
+        off the frame without unpacking it (a name is its own channel; a recorder maps each of
+        these to its channel once)."""
+        fr = self._frame
+        at = _NAME_AT.get(fr.msgid)
+        if at is None:
+            return fr[:3]
+        s = fr.start + HEADER_LEN
+        return (*fr[:3], self._data[s + at:min(s + at + _NAME_LEN, fr.end - 2)])
 
     def payload_values(self) -> tuple[Any, ...]:
         """The payload unpacked in wire order (unpacked once; also :data:`~qball_common.

@@ -197,6 +197,35 @@ def test_a_wire_message_stands_for_its_message() -> None:
         hash(lazy)  # as pymavlink's messages: they define equality, not a hash
 
 
+def test_a_wire_messages_head_and_source_are_its_header_and_channel() -> None:
+    """``head`` is the header's four getters in one call; ``source`` tells the channels a
+    recorder files messages under apart (a named value's name is part of it, whatever its
+    length; other messages by id and source only)."""
+    m = mavlink
+    dec = FrameDecoder()
+
+    def one(msg: Any, sysid: int = 1, compid: int = 1) -> Any:
+        got = dec.decode_lazy(bytes(msg.pack(m.MAVLink(None, srcSystem=sysid,
+                                                        srcComponent=compid))))
+        assert got is not None and len(got) == 1
+        return got[0]
+
+    hb = one(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 7, 9)
+    assert hb.head() == (7, 9, "HEARTBEAT", hb.get_seq())
+    assert hb.source() == (0, 7, 9) == one(m.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3),
+                                            7, 9).source()
+    assert hb.source() != one(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 7, 8).source()
+    names = [b"QP_US", b"QP_US", b"TICK_US", b"ABCDEFGHIJ", b"", b"A"]
+    nvf = [one(m.MAVLink_named_value_float_message(5 + i, n, float(i))) for i, n in
+           enumerate(names)]
+    srcs = [w.source() for w in nvf]
+    assert srcs[0] == srcs[1] == (251, 1, 1, b"QP_US")  # one name, one channel
+    assert len(set(srcs[1:])) == len(names) - 1  # each other name its own
+    assert srcs[3] == (251, 1, 1, b"ABCDEFGHIJ") and srcs[4] == (251, 1, 1, b"")
+    nvi = one(m.MAVLink_named_value_int_message(5, b"QP_US", 3))
+    assert nvi.source() == (252, 1, 1, b"QP_US")  # not the float channel of that name
+
+
 def test_a_truncated_payload_reads_its_trailing_zeros() -> None:
     """MAVLink 2 drops a payload's trailing zero bytes; the fields read them back as zeros."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
