@@ -33,6 +33,7 @@ __all__ = [
     "FlightColumns",
     "anchor_field",
     "column",
+    "finite",
     "columns_from_rows",
 ]
 
@@ -70,10 +71,10 @@ def anchor_field(topic: str) -> tuple[str, float] | None:
 
 def column(values: Sequence[Any]) -> F:
     """Values as a float64 column, a non-finite one (or None, JSON's ``null``) as NaN."""
-    return _finite(np.array(values, dtype=float).reshape(-1))
+    return finite(np.array(values, dtype=float).reshape(-1))
 
 
-def _finite(a: F) -> F:
+def finite(a: F) -> F:
     """``a`` with its non-finite entries NaN (in place)."""
     a[~np.isfinite(a)] = math.nan
     return a
@@ -91,7 +92,7 @@ class ChannelSamples:
     def of(cls, names: Sequence[str], order: Sequence[int], log_ns: Sequence[int],
            values: Sequence[Sequence[Any]]) -> ChannelSamples:
         """From one ``values`` row per sample (the fields in the order of ``names``)."""
-        table = _finite(np.array(values, dtype=float).reshape(len(values), len(names)))
+        table = finite(np.array(values, dtype=float).reshape(len(values), len(names)))
         return cls(np.array(order, dtype=np.int64), np.array(log_ns, dtype=np.int64),
                    {n: np.ascontiguousarray(table[:, i]) for i, n in enumerate(names)})
 

@@ -41,14 +41,21 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from groundstation.fast_json import wire_fields, wire_json
-from groundstation.flight_columns import CHANNELS, ChannelSamples, FlightColumns, anchor_field
+from groundstation.flight_columns import (
+    CHANNELS,
+    ChannelSamples,
+    FlightColumns,
+    anchor_field,
+    finite,
+)
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import layout, message_class, wire_values
-from qball_common.mavraw import WireMessage
+from qball_common.mavraw import WireMessage, payload_table
 
 __all__ = ["FastWriter", "McapRecorder", "MemoryRecorder", "RecorderError",
            "install_signal_handlers", "message_json", "message_topic", "wire_json"]
@@ -122,10 +129,12 @@ class MemoryRecorder:
     ``json.loads`` of :func:`message_json`): a flight's metrics without writing its MCAP
     (``gcs scenario run --no-record``, campaign runs without ``--keep-logs``).
 
-    :meth:`record` keeps a selected message with its payload unpacked (a message the frame
-    decoder built, of a type the dialect knows, so its JSON cannot fail later) or, for any other,
-    its fields at once; :meth:`rows` builds the row dicts from them, :meth:`columns` the metrics'
-    columns without the dicts (:mod:`groundstation.flight_columns`).
+    :meth:`record` keeps a selected message as it is when the frame decoder built it (a checked
+    frame of a type the dialect knows: unpacking it and its JSON cannot fail later) or carries
+    its payload's wire values, else its fields at once; :meth:`rows` builds the row dicts from
+    them, :meth:`columns` the metrics' columns without the dicts
+    (:mod:`groundstation.flight_columns`), a channel of the frame decoder's messages unpacked in
+    one call (:func:`~qball_common.mavraw.payload_table`).
 
     ``mavlink_count`` counts every message the MCAP would hold on a ``/mavlink/`` channel,
     selected or not (``messages_recorded``). Same lifecycle as :class:`McapRecorder`; no
@@ -135,8 +144,9 @@ class MemoryRecorder:
     def __init__(self, where: Callable[[str], bool]) -> None:
         self._where = where
         self._wanted: dict[tuple[Any, ...], str | None] = {}  # key -> topic if selected
-        self._by_source: dict[tuple[Any, ...], str | None] = {}  # WireMessage.source() -> same
-        # (topic, log_time_ns, sequence, message with wire values or the fields of one without)
+        # WireMessage.frame_source() -> topic if selected
+        self._by_source: dict[tuple[Any, ...], str | None] = {}
+        # (topic, log_time_ns, sequence, the message (see record) or the fields of one)
         self._rows: list[tuple[str, int, int, Any]] = []
         self.mavlink_count = 0
         self.unrecorded = 0
@@ -157,8 +167,9 @@ class MemoryRecorder:
             self.dropped += 1
             return False
         try:
-            if isinstance(msg, WireMessage):  # the frame decoder's: filed by its frame
-                source = msg.source()
+            kept: Any = msg
+            if isinstance(msg, WireMessage):  # the frame decoder's: filed by its frame, kept
+                source = msg.frame_source()       # as it is (a known type, a checked frame)
                 wanted = self._by_source.get(source, "")
                 if wanted == "":
                     wanted = self._by_source[source] = self._topic(msg, msg.get_type())
@@ -168,9 +179,8 @@ class MemoryRecorder:
                     self.unrecorded += 1  # what McapRecorder cannot encode either
                     return True
                 wanted = self._topic(msg, name)
-            kept: Any = None
-            if wanted is not None:  # the message, its payload unpacked; or its JSON's fields
-                kept = msg if wire_values(msg) is not None else json.loads(message_json(msg))
+                if wanted is not None and wire_values(msg) is None:  # its JSON's fields now
+                    kept = json.loads(message_json(msg))
         except (SchemaError, AttributeError, TypeError, ValueError):
             self.unrecorded += 1
             return True
@@ -219,8 +229,10 @@ class MemoryRecorder:
             want = list(names or ())
             if stamp is not None and stamp[0] not in want:
                 want.append(stamp[0])
-            values = _values([rows[i][3] for i in idx], want)
-            got = ChannelSamples.of(want, idx, [rows[i][1] for i in idx], values)
+            kept = [rows[i][3] for i in idx]
+            log_ns = [rows[i][1] for i in idx]
+            got = _wire_samples(kept, want, idx, log_ns) or ChannelSamples.of(
+                want, idx, log_ns, _values(kept, want))
             if names:
                 channels[topic] = ChannelSamples(got.order, got.log_ns,
                                                  {n: got.fields[n] for n in names})
@@ -239,6 +251,20 @@ def _fields(kept: Any) -> dict[str, Any]:
 
 
 _pickers: dict[tuple[int, tuple[str, ...]], Callable[[Any], tuple[Any, ...]]] = {}
+
+
+def _wire_samples(kept: list[Any], names: list[str], order: list[int],
+                  log_ns: list[int]) -> ChannelSamples | None:
+    """One channel's samples unpacked at once from the payloads of its messages
+    (:func:`~qball_common.mavraw.payload_table`), when every one is a frame decoder's
+    message; else None."""
+    if not kept or not all(isinstance(k, WireMessage) for k in kept):
+        return None
+    table = payload_table(kept[0].get_msgId(), [k.frame_payload() for k in kept])
+    if table is None:
+        return None
+    return ChannelSamples(np.array(order, dtype=np.int64), np.array(log_ns, dtype=np.int64),
+                          {n: finite(table[n].astype(float)) for n in names})
 
 
 def _values(kept: list[Any], names: list[str]) -> list[tuple[Any, ...]]:

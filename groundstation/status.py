@@ -68,7 +68,7 @@ class TelemetryState:
 
     def update(self, msg: Any, now_s: float) -> None:
         if isinstance(msg, WireMessage):  # the client's decoder: its header in one call
-            sysid, compid, name, seq = msg.head()
+            sysid, compid, name, seq = msg.frame_head()
         else:
             sysid, compid, name = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
             seq = msg.get_seq()

@@ -18,6 +18,7 @@ import struct
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+import numpy as np
 from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
 from qball_common.mavlink_internals import (
@@ -30,7 +31,8 @@ from qball_common.mavlink_internals import (
 )
 
 __all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "RawFrame", "WireMessage", "crc_ok",
-           "field_index", "mcrf4xx", "one_payload", "payload_fields", "split_frames"]
+           "field_index", "mcrf4xx", "one_payload", "payload_dtype", "payload_fields",
+           "payload_table", "split_frames"]
 
 HEADER_LEN = 10
 STX = 0xFD
@@ -292,6 +294,56 @@ def _char_text(raw: bytes) -> str:
     return raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
 
+# numpy's type of each MAVLink field type (little-endian, as the wire)
+_NP_TYPES = {"uint8_t": "<u1", "uint8_t_mavlink_version": "<u1", "int8_t": "<i1",
+             "uint16_t": "<u2", "int16_t": "<i2", "uint32_t": "<u4", "int32_t": "<i4",
+             "uint64_t": "<u8", "int64_t": "<i8", "float": "<f4", "double": "<f8"}
+_dtypes: dict[int, np.dtype[Any] | None] = {}
+
+
+def payload_dtype(msgid: int) -> np.dtype[Any] | None:
+    """The numpy structured type of a whole payload of ``msgid`` (wire order, no padding; a
+    ``char[n]`` as ``S{n}``, an array as a sub-array), None for an unknown id or one whose
+    layout it would not match byte for byte."""
+    if msgid in _dtypes:
+        return _dtypes[msgid]
+    cls = _MAP.get(msgid)
+    dt: np.dtype[Any] | None = None
+    if cls is not None:
+        lay = layout(cls)
+        types = dict(zip(lay.fields, lay.types, strict=True))
+        parts: list[tuple[Any, ...]] = []
+        for name, n in zip(lay.wire_fields, lay.wire_lengths, strict=True):
+            t = types[name]
+            if t == "char":
+                parts.append((name, f"S{max(n, 1)}"))
+            elif t in _NP_TYPES:
+                parts.append((name, _NP_TYPES[t], (n,)) if n else (name, _NP_TYPES[t]))
+            else:
+                parts = []
+                break
+        if parts:
+            dt = np.dtype(parts)
+            if dt.itemsize != lay.unpacker.size:
+                dt = None
+    _dtypes[msgid] = dt
+    return dt
+
+
+def payload_table(msgid: int, payloads: Sequence[bytes]) -> np.ndarray | None:
+    """Payloads of ``msgid`` as received (:meth:`WireMessage.frame_payload`) unpacked at once: one
+    record of :func:`payload_dtype` each (trailing zeros restored), None where that type is
+    None. The same values as :func:`payload_fields` of each (``tests/unit/
+    test_ground_fast_decode.py``)."""
+    dt = payload_dtype(msgid)
+    if dt is None:
+        return None
+    size = dt.itemsize
+    zeros = bytes(size)
+    buf = b"".join(p if len(p) == size else p + zeros[len(p):] for p in payloads)
+    return np.frombuffer(buf, dtype=dt)
+
+
 # where a named value's name (its last field, char[10]) starts in its payload
 _NAME_LEN = 10
 _NAME_AT = {lay.msgid: lay.unpacker.size - _NAME_LEN for lay in (
@@ -340,13 +392,19 @@ class WireMessage:
     def get_seq(self) -> int:
         return self._data[self._frame.start + 4]
 
-    def head(self) -> tuple[int, int, str, int]:
+    def frame_payload(self) -> bytes:
+        """The payload's bytes as received (MAVLink 2 may have cut its trailing zeros):
+        :func:`payload_table` unpacks many of one message id at once."""
+        fr = self._frame
+        return self._data[fr.start + HEADER_LEN:fr.end - 2]
+
+    def frame_head(self) -> tuple[int, int, str, int]:
         """(system, component, type, sequence) in one call: what a reader of every message's
         header (the ground's telemetry state) reads."""
         fr = self._frame
         return fr.sysid, fr.compid, self._kind.name, self._data[fr.start + 4]
 
-    def source(self) -> tuple[Any, ...]:
+    def frame_source(self) -> tuple[Any, ...]:
         """(message id, system, component), and for a named value (``NAMED_VALUE_FLOAT`` /
         ``_INT``) its name's bytes as received: what a recorder files the message under, read
         off the frame without unpacking it (a name is its own channel; a recorder maps each of

@@ -177,6 +177,39 @@ def test_every_message_id_reads_lazily_like_pymavlink(special: bool) -> None:
     assert dec.decoded == len(frames)
 
 
+@pytest.mark.parametrize("special", [False, True])
+def test_every_message_id_unpacks_at_once_as_one_by_one(special: bool) -> None:
+    """``payload_table`` of a message id's payloads as received (truncated ones among them)
+    holds the values ``payload_fields`` unpacks of each (NaN, Inf, arrays, text bytes)."""
+    from qball_common.mavraw import layout, payload_table
+
+    by_id: dict[int, list[Any]] = {}
+    dec = FrameDecoder()
+    for frame in _frames(23 if special else 9, special, per_id=4):
+        got = dec.decode_lazy(frame)
+        assert got is not None and len(got) == 1
+        by_id.setdefault(got[0].get_msgId(), []).append(got[0])
+    truncated = 0
+    for msgid, msgs in by_id.items():
+        table = payload_table(msgid, [m.frame_payload() for m in msgs])
+        assert table is not None and len(table) == len(msgs)
+        lay = layout(msgs[0]._kind.cls)  # noqa: SLF001 - its class
+        truncated += sum(len(m.frame_payload()) < lay.unpacker.size for m in msgs)
+        for rec, m in zip(table, msgs, strict=True):
+            wire = m.payload_values()
+            for name, n in zip(lay.wire_fields, lay.wire_lengths, strict=True):
+                pos = lay.wire_pos[name]
+                want = wire[pos] if not n or isinstance(wire[pos], bytes) else wire[pos:pos + n]
+                got = rec[name]
+                if isinstance(want, bytes):  # numpy's S{n} drops trailing NULs
+                    assert bytes(got) == want.rstrip(b"\x00"), (msgid, name)
+                else:
+                    assert np.array_equal(np.asarray(got, dtype=float),
+                                          np.asarray(want, dtype=float), equal_nan=True), (
+                        msgid, name)
+    assert len(by_id) == len(mavlink.mavlink_map) and truncated > 50
+
+
 def test_a_wire_message_stands_for_its_message() -> None:
     mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
     ref = mavlink.MAVLink_named_value_float_message(1234, b"QP_US", 2.5)
@@ -197,6 +230,14 @@ def test_a_wire_message_stands_for_its_message() -> None:
         hash(lazy)  # as pymavlink's messages: they define equality, not a hash
 
 
+def test_no_field_of_the_dialect_hides_a_wire_message_method() -> None:
+    """A WireMessage reads its fields as properties of its type's subclass: a field named as
+    one of the base class's methods would hide it (``payload`` and ``source`` are fields)."""
+    methods = {n for n in dir(WireMessage) if not n.startswith("__")}
+    fields = {f for cls in mavlink.mavlink_map.values() for f in cls.fieldnames}
+    assert methods and not methods & fields, methods & fields
+
+
 def test_a_wire_messages_head_and_source_are_its_header_and_channel() -> None:
     """``head`` is the header's four getters in one call; ``source`` tells the channels a
     recorder files messages under apart (a named value's name is part of it, whatever its
@@ -211,19 +252,20 @@ def test_a_wire_messages_head_and_source_are_its_header_and_channel() -> None:
         return got[0]
 
     hb = one(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 7, 9)
-    assert hb.head() == (7, 9, "HEARTBEAT", hb.get_seq())
-    assert hb.source() == (0, 7, 9) == one(m.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3),
-                                            7, 9).source()
-    assert hb.source() != one(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 7, 8).source()
+    assert hb.frame_head() == (7, 9, "HEARTBEAT", hb.get_seq())
+    other = one(m.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), 7, 9)
+    assert hb.frame_source() == (0, 7, 9) == other.frame_source()
+    elsewhere = one(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), 7, 8)
+    assert hb.frame_source() != elsewhere.frame_source()
     names = [b"QP_US", b"QP_US", b"TICK_US", b"ABCDEFGHIJ", b"", b"A"]
     nvf = [one(m.MAVLink_named_value_float_message(5 + i, n, float(i))) for i, n in
            enumerate(names)]
-    srcs = [w.source() for w in nvf]
+    srcs = [w.frame_source() for w in nvf]
     assert srcs[0] == srcs[1] == (251, 1, 1, b"QP_US")  # one name, one channel
     assert len(set(srcs[1:])) == len(names) - 1  # each other name its own
     assert srcs[3] == (251, 1, 1, b"ABCDEFGHIJ") and srcs[4] == (251, 1, 1, b"")
     nvi = one(m.MAVLink_named_value_int_message(5, b"QP_US", 3))
-    assert nvi.source() == (252, 1, 1, b"QP_US")  # not the float channel of that name
+    assert nvi.frame_source() == (252, 1, 1, b"QP_US")  # not the float channel of that name
 
 
 def test_a_truncated_payload_reads_its_trailing_zeros() -> None:
