@@ -28,12 +28,23 @@ from qball_common.frames import quat_from_euler
 from qball_common.geo import geodetic_from_ned
 from qball_common.ids import HIL_FLAG_LOCKSTEP, HIL_MODE_ARMED, MODES
 from qball_common.link import mavlink
+from qball_common.mavraw import OutMessage
 from qball_common.statustext import statustext_chunks
 
 BATTERY_PERIOD_S = 0.5  # BATTERY_STATUS to the ground at 2 Hz of vehicle time
 SLOW_PERIOD_S = 0.2  # horizons and MISSION_CURRENT at 5 Hz of vehicle time
 MIN_STREAM_PERIOD_S = 0.01  # SET_MESSAGE_INTERVAL: at most 100 Hz (the default tick rate)
 M = mavlink
+# The per-tick telemetry's classes (sent as OutMessage: packed from their arguments)
+_SERVO_OUTPUT_RAW = M.MAVLink_servo_output_raw_message
+_NAMED_FLOAT = M.MAVLink_named_value_float_message
+_LOCAL_POSITION_NED = M.MAVLink_local_position_ned_message
+_ATTITUDE = M.MAVLink_attitude_message
+_ATTITUDE_QUATERNION = M.MAVLink_attitude_quaternion_message
+_POSITION_TARGET_LOCAL_NED = M.MAVLink_position_target_local_ned_message
+_DEBUG_FLOAT_ARRAY = M.MAVLink_debug_float_array_message
+_U_NAMES = tuple(f"U_{axis[:3].upper()}".encode() for axis in AXES)  # U_NOR, U_EAS, U_ALT
+_HZN_NAMES = tuple(f"HZN_{c}".encode() for c in "NEA"[:len(AXES)])
 # The streams SET_MESSAGE_INTERVAL may change, with their default periods (s, vehicle time).
 STREAM_PERIODS_S: dict[int, float] = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
@@ -116,14 +127,16 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 def actuator_message(duty: np.ndarray | None, servo: float, armed: bool, time_usec: int,
                      lockstep: bool) -> Any:
-    """HIL_ACTUATOR_CONTROLS: duty / DUTY_MAX per motor (stop without duties), the servo."""
+    """HIL_ACTUATOR_CONTROLS: duty / DUTY_MAX per motor (stop without duties), the servo
+    (an :class:`~qball_common.mavraw.OutMessage`, packed from its arguments)."""
     controls = [0.0] * 16
     d = duty if duty is not None else np.full(4, DUTY_DEADBAND)
     for i in range(4):
         controls[i] = float(d[i]) / DUTY_MAX
     controls[4] = servo
-    return mavlink.MAVLink_hil_actuator_controls_message(
-        time_usec, controls, HIL_MODE_ARMED if armed else 0, HIL_FLAG_LOCKSTEP if lockstep else 0
+    return OutMessage(
+        M.MAVLink_hil_actuator_controls_message, time_usec, controls,
+        HIL_MODE_ARMED if armed else 0, HIL_FLAG_LOCKSTEP if lockstep else 0,
     )
 
 
@@ -460,14 +473,8 @@ class Telemetry:
         self._next_ctl_telem_s = max(self._next_ctl_telem_s + 1.0 / rate_hz, t)
         pwm = [int(round(d * US_PER_DUTY)) for d in _floats(duty)]
         pwm += [int(round(1500 + 500 * self.state.servo))] + [0] * 3
-        out.append(
-            mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
-        )
-        out.append(
-            mavlink.MAVLink_named_value_float_message(
-                int(round(t * 1000)), b"TICK_US", float(self.tick_us)
-            )
-        )
+        out.append(OutMessage(_SERVO_OUTPUT_RAW, int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8)))
+        out.append(OutMessage(_NAMED_FLOAT, int(round(t * 1000)), b"TICK_US", float(self.tick_us)))
         self.tick_us = 0.0  # TICK_US is the slowest tick of each of its periods
 
     def send(self, now: Now, est: Estimate, duty: np.ndarray, out: list[Any]) -> None:
@@ -487,30 +494,30 @@ class Telemetry:
             _floats(est.euler_rad),
             _floats(est.rates_rad_s),
         )
-        out.append(mavlink.MAVLink_local_position_ned_message(ms, *p, *v))
-        out.append(mavlink.MAVLink_attitude_message(ms, *e, *w))
+        out.append(OutMessage(_LOCAL_POSITION_NED, ms, *p, *v))
+        out.append(OutMessage(_ATTITUDE, ms, *e, *w))
         q = quat_from_euler(*e)
-        out.append(mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q), *w, [0.0] * 4))
+        out.append(OutMessage(_ATTITUDE_QUATERNION, ms, *map(float, q), *w, [0.0] * 4))
         s, st = self.state, self.stack
         tg = s.target
         out.append(
-            mavlink.MAVLink_position_target_local_ned_message(
-                ms, mavlink.MAV_FRAME_LOCAL_NED, TARGET_MASK_POS_VEL_YAW,
-                tg.north_m, tg.east_m, -s.ref_alt_m, *tg.vel_ned_m_s,
+            OutMessage(
+                _POSITION_TARGET_LOCAL_NED, ms, mavlink.MAV_FRAME_LOCAL_NED,
+                TARGET_MASK_POS_VEL_YAW, tg.north_m, tg.east_m, -s.ref_alt_m, *tg.vel_ned_m_s,
                 0.0, 0.0, 0.0, s.yaw_sp_rad, 0.0,
             )
         )
         for name, value in (
-            ("QP_US", st.qp_us),
-            ("QP_IT", float(st.qp_it)),
-            ("LATE_US", self.late_us_max),
-            ("OUT_US", self.outer_tick_us),
-            ("CTL_N", float(st.ctl_ticks)),
-            ("SAT_N", float(st.sat_ticks)),
-            ("OUT_N", float(st.outer_steps)),
-            ("SOFT_N", float(st.soft_steps)),
+            (b"QP_US", st.qp_us),
+            (b"QP_IT", st.qp_it),
+            (b"LATE_US", self.late_us_max),
+            (b"OUT_US", self.outer_tick_us),
+            (b"CTL_N", st.ctl_ticks),
+            (b"SAT_N", st.sat_ticks),
+            (b"OUT_N", st.outer_steps),
+            (b"SOFT_N", st.soft_steps),
         ):
-            out.append(mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(value)))
+            out.append(OutMessage(_NAMED_FLOAT, ms, name, float(value)))
         self.late_us_max = 0.0
         self.outer_tick_us = 0.0  # OUT_US is the slowest outer-step tick of each period
         if s.flying:
@@ -520,7 +527,7 @@ class Telemetry:
         reached = self.mission.reached
         if reached >= 0 and reached != self._reached_sent:
             self._reached_sent = reached
-            out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+            out.append(OutMessage(mavlink.MAVLink_mission_item_reached_message, reached))
 
     def _axes(self, t: float, ms: int, out: list[Any]) -> None:
         """U_NOR/U_EAS/U_ALT, and at 5 Hz the predicted horizons HZN_N/E/A."""
@@ -529,11 +536,7 @@ class Telemetry:
             cmd = st.last_cmd.get(axis)
             if cmd is None:
                 continue
-            out.append(
-                mavlink.MAVLink_named_value_float_message(
-                    ms, f"U_{axis[:3].upper()}".encode(), cmd.u
-                )
-            )
+            out.append(OutMessage(_NAMED_FLOAT, ms, _U_NAMES[i], cmd.u))
             if t + 1e-9 < self._next_slow_s:
                 continue
             pred = cmd.predicted
@@ -544,8 +547,4 @@ class Telemetry:
                 data = [float(st.controllers[axis].ts_s)]
                 data += np.asarray(pred[:57], dtype=float).tolist()
                 data += [0.0] * (58 - len(data))
-                out.append(
-                    mavlink.MAVLink_debug_float_array_message(
-                        int(t * 1e6), f"HZN_{'NEA'[i]}".encode(), i, data
-                    )
-                )
+                out.append(OutMessage(_DEBUG_FLOAT_ARRAY, int(t * 1e6), _HZN_NAMES[i], i, data))

@@ -30,8 +30,8 @@ from qball_common.mavlink_internals import (
     layout,
 )
 
-__all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "RawFrame", "WireMessage", "crc_ok",
-           "field_index", "mcrf4xx", "one_payload", "payload_dtype", "payload_fields",
+__all__ = ["HEADER_LEN", "FastEncoder", "FrameDecoder", "OutMessage", "RawFrame", "WireMessage",
+           "crc_ok", "field_index", "mcrf4xx", "one_payload", "payload_dtype", "payload_fields",
            "payload_table", "split_frames"]
 
 HEADER_LEN = 10
@@ -200,15 +200,19 @@ class FastEncoder:
         return body + _CRC.pack(_mcrf4xx(body[1:] + crc_extra))
 
     def encode_msg(self, msg: Any) -> bytes:
-        """``msg.pack(mav)`` for an unsigned link, from the message object's fields.
+        """``msg.pack(mav)`` for an unsigned link, from the message object's fields (an
+        :class:`OutMessage` from its arguments, a :class:`WireMessage` from its message).
 
         A char field is packed from its raw bytes (:func:`~qball_common.mavlink_internals.
         char_attr`, what pymavlink packs), so the bytes are pymavlink's for any content. The
         fields are read in wire order by one getter (no constructor-order tuple between).
         """
+        cls = type(msg)
+        if cls is OutMessage:  # packed from its constructor arguments
+            return self.encode(msg.cls, msg.args)
         if isinstance(msg, WireMessage):  # a received message sent on: its pymavlink message
             msg = msg.message()
-        cls = type(msg)
+            cls = type(msg)
         plan = self._getters.get(cls)
         if plan is None:
             spec = self._specs.get(cls) or self._spec(cls)
@@ -334,13 +338,15 @@ def payload_table(msgid: int, payloads: Sequence[bytes]) -> np.ndarray | None:
     """Payloads of ``msgid`` as received (:meth:`WireMessage.frame_payload`) unpacked at once: one
     record of :func:`payload_dtype` each (trailing zeros restored), None where that type is
     None. The same values as :func:`payload_fields` of each (``tests/unit/
-    test_ground_fast_decode.py``)."""
+    test_ground_fast_decode.py``): a payload longer than the layout (a sender with a newer
+    dialect's extension fields) is read up to the layout's size, as pymavlink reads it."""
     dt = payload_dtype(msgid)
     if dt is None:
         return None
     size = dt.itemsize
     zeros = bytes(size)
-    buf = b"".join(p if len(p) == size else p + zeros[len(p):] for p in payloads)
+    buf = b"".join(p if len(p) == size else p + zeros[len(p):] if len(p) < size else p[:size]
+                   for p in payloads)
     return np.frombuffer(buf, dtype=dt)
 
 
@@ -453,6 +459,58 @@ class WireMessage:
 
 setattr(WireMessage, WIRE_ATTR, property(WireMessage.payload_values))  # what wire_values reads
 _WIRE_SLOTS = frozenset(WireMessage.__slots__)
+
+
+class OutMessage:
+    """A message to send, kept as its pymavlink class and constructor arguments.
+
+    ``OutMessage(cls, *args)`` stands for ``cls(*args)``: :meth:`FastEncoder.encode_msg` packs
+    it straight from ``args`` (the same bytes, no message object built), and anything that
+    reads it beyond its type (a field, ``pack`` on a signed link, ``to_dict``) reads the
+    pymavlink message, built once (:meth:`message`). The autopilot's per-tick telemetry is
+    made of these: building a pymavlink message and reading its fields back cost about 3 us a
+    message, six or seven a frame. Arguments are as the constructor takes them (pymavlink's
+    constructors only assign); a ``char[n]`` may be ``bytes`` or ``str``.
+    """
+
+    __slots__ = ("cls", "args", "_msg")
+
+    def __init__(self, cls: Any, *args: Any) -> None:
+        self.cls, self.args = cls, args
+        self._msg: Any = None
+
+    def get_type(self) -> str:
+        return str(self.cls.msgname)
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        return int(self.cls.id)
+
+    def message(self) -> Any:
+        """``cls(*args)``, built once."""
+        m = self._msg
+        if m is None:
+            m = self._msg = self.cls(*self.args)
+        return m
+
+    def __getattr__(self, name: str) -> Any:  # a field, pack, to_dict: the message's
+        if name.startswith("__") or name in _OUT_SLOTS:
+            raise AttributeError(name)
+        return getattr(self.message(), name)
+
+    def __eq__(self, other: object) -> bool:
+        return bool(self.message() == (other.message() if isinstance(other, OutMessage)
+                                       else other))
+
+    __hash__ = None  # type: ignore[assignment]  # as pymavlink's messages
+
+    def __str__(self) -> str:
+        return str(self.message())
+
+    def __repr__(self) -> str:
+        return f"OutMessage({self.message()!r})"
+
+
+_OUT_SLOTS = frozenset(OutMessage.__slots__)
 
 
 class FrameDecoder:

@@ -108,3 +108,38 @@ def test_the_runner_refuses_a_report_or_live_view_without_a_recording(tmp_path: 
                  gs.RunOptions(out_dir=tmp_path, record=False, report=False, live_port=0)):
         with pytest.raises(gs.ScenarioError, match="not recorded"):
             gs.run_scenario(str(HOVER), opts)
+
+
+def test_a_flight_that_raises_gives_its_frozen_objects_back(tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch
+                                                             ) -> None:
+    """The flight loop's gc.freeze is undone on the way out of an error too (a process that
+    flies again would otherwise keep each flight's start-up objects out of the collector);
+    and it is left alone in a process that held frozen objects before (a campaign's forked
+    flight: the launcher's imports stay frozen)."""
+    calls: list[int] = []
+    real = gs._vehicle_time_s  # noqa: SLF001
+
+    def boom(client: Any) -> float:
+        calls.append(gc.get_freeze_count())
+        if len(calls) > 1 and calls[-1] > calls[0]:  # in the flight loop, past the freeze
+            raise RuntimeError("boom in the flight loop")
+        return real(client)
+
+    monkeypatch.setattr(gs, "_vehicle_time_s", boom)
+    gc.unfreeze()
+    with pytest.raises(RuntimeError, match="boom"):
+        gs.run_scenario(str(HOVER), gs.RunOptions(controller="pid", out_dir=tmp_path / "a",
+                                                  record=False, report=False))
+    assert calls[0] == 0 and calls[-1] > 1000  # it raised inside the frozen loop
+    assert gc.get_freeze_count() == 0
+    calls.clear()
+    gc.freeze()  # as the campaign's launcher does before it forks a flight
+    try:
+        held = gc.get_freeze_count()
+        with pytest.raises(RuntimeError, match="boom"):  # frozen more once in the loop
+            gs.run_scenario(str(HOVER), gs.RunOptions(controller="pid", out_dir=tmp_path / "b",
+                                                      record=False, report=False))
+        assert gc.get_freeze_count() >= held
+    finally:
+        gc.unfreeze()

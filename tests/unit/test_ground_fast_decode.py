@@ -60,6 +60,11 @@ def _chars(rng: np.random.Generator, n: int, special: bool) -> bytes:
 
 def random_message(cls: type[Any], rng: np.random.Generator, special: bool) -> Any:
     """A message of pymavlink class ``cls`` with random field values (pymavlink is untyped)."""
+    return cls(*random_args(cls, rng, special))
+
+
+def random_args(cls: type[Any], rng: np.random.Generator, special: bool) -> list[object]:
+    """Random constructor arguments of pymavlink class ``cls`` (``cls.fieldnames`` order)."""
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     args: list[object] = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
@@ -70,7 +75,7 @@ def random_message(cls: type[Any], rng: np.random.Generator, special: bool) -> A
             args.append([_value(rng, ftype, special) for _ in range(n)])
         else:
             args.append(_value(rng, ftype, special))
-    return cls(*args)
+    return args
 
 
 def _frames(seed: int, special: bool, per_id: int = 3) -> list[bytes]:
@@ -208,6 +213,39 @@ def test_every_message_id_unpacks_at_once_as_one_by_one(special: bool) -> None:
                                           np.asarray(want, dtype=float), equal_nan=True), (
                         msgid, name)
     assert len(by_id) == len(mavlink.mavlink_map) and truncated > 50
+
+
+def longer_frame(msg: Any, extra: bytes, sysid: int = 1, compid: int = 1) -> bytes:
+    """``msg``'s MAVLink 2 frame with ``extra`` bytes after its payload and a good CRC: what a
+    sender whose dialect has more extension fields sends."""
+    from qball_common.mavraw import HEADER_LEN, mcrf4xx
+
+    frame = bytes(msg.pack(mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)))
+    payload = frame[HEADER_LEN:-2] + extra
+    body = bytes((frame[0], len(payload))) + frame[2:HEADER_LEN] + payload
+    crc = mcrf4xx(body[1:] + bytes((msg.crc_extra,)))
+    return body + crc.to_bytes(2, "little")
+
+
+@pytest.mark.parametrize("extra", [1, 9, 40])
+def test_a_payload_longer_than_its_layout_unpacks_as_pymavlink_reads_it(extra: int) -> None:
+    """A payload longer than the layout (a newer dialect's extension fields) is read up to the
+    layout's size, one by one, at once (``payload_table``: no shifted records, whatever the
+    extra length) and by pymavlink."""
+    from qball_common.mavraw import payload_table
+
+    msgs = [mavlink.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3),
+            mavlink.MAVLink_heartbeat_message(2, 3, 1, 5, 4, 3)]
+    frames = [longer_frame(msgs[0], bytes(range(1, extra + 1))), bytes(msgs[1].pack(
+        mavlink.MAVLink(None, srcSystem=1, srcComponent=1)))]
+    dec = FrameDecoder()
+    got = [dec.decode_lazy(f)[0] for f in frames]  # type: ignore[index]
+    assert len(got[0].frame_payload()) > len(got[1].frame_payload())
+    ref = [_reference(f)[0] for f in frames]
+    assert [r.base_mode for r in ref] == [m.base_mode for m in got] == [129, 1]
+    table = payload_table(0, [m.frame_payload() for m in got])
+    assert table is not None and table["base_mode"].tolist() == [129, 1]
+    assert table["custom_mode"].tolist() == [3, 5]
 
 
 def test_a_wire_message_stands_for_its_message() -> None:

@@ -136,6 +136,28 @@ def _same_columns(a: Any, b: Any) -> None:
         assert np.array_equal(x, y, equal_nan=True)
 
 
+def test_a_longer_payload_gives_the_columns_of_the_rows() -> None:
+    """A heartbeat longer than the dialect's (extra bytes, good CRC) among normal ones: the
+    columns read it as the rows do, up to the layout's size (one record per sample)."""
+    from test_ground_fast_decode import longer_frame
+
+    from groundstation.flight_columns import columns_from_rows
+
+    m = mavlink
+    dec = FrameDecoder()
+    mem = MemoryRecorder(wanted_topic).start()
+    frames = [longer_frame(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), bytes(range(1, 10))),
+              bytes(m.MAVLink_heartbeat_message(2, 3, 1, 3, 4, 3).pack(m.MAVLink(None, 1, 1))),
+              longer_frame(m.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3), b"\x07")]
+    for i, frame in enumerate(frames):
+        (msg,) = dec.decode_lazy(frame)  # type: ignore[misc]
+        assert mem.record(msg, 1_000_000_000 + 1000 * i)
+    cols = mem.columns()
+    _same_columns(cols, columns_from_rows(mem.rows()))
+    hb = cols.get("/mavlink/1/1/HEARTBEAT")
+    assert len(hb) == 3 and hb.fields["base_mode"].tolist() == [129, 1, 129]
+
+
 @pytest.mark.parametrize("keep", ["metrics", "everything"])
 def test_the_columns_are_those_of_the_rows(keep: str) -> None:
     """What the runner reads of a flight that is not recorded (``columns``) is what the
