@@ -71,7 +71,7 @@ def anchor_field(topic: str) -> tuple[str, float] | None:
 
 def column(values: Sequence[Any]) -> F:
     """Values as a float64 column, a non-finite one (or None, JSON's ``null``) as NaN."""
-    return finite(np.array(values, dtype=float).reshape(-1))
+    return finite(np.array(values, dtype=float).ravel())
 
 
 def finite(a: F) -> F:
