@@ -207,12 +207,16 @@ def report(
                     ] = True,
 ) -> None:
     """Plots, the metrics table and an HTML page of a recording (exit 1 if it holds no flight)."""
+    from groundstation.flight_series import metric_windows, read_metadata
     from groundstation.metrics import compute_metrics
     from groundstation.report import write_report
 
     out_dir = out if out is not None else file.with_name(file.stem + "-report")
-    metrics = compute_metrics(file)
-    paths = write_report(file, out_dir, metrics=metrics, html=html, allow_empty=False)
+    # a scenario's recording names its hold windows and tilt limit: the runner's metrics
+    windows = metric_windows(read_metadata(file))
+    metrics = compute_metrics(file, **windows)
+    tilt = {k: v for k, v in windows.items() if k == "tilt_limit_rad"}
+    paths = write_report(file, out_dir, metrics=metrics, html=html, allow_empty=False, **tilt)
     if json_path == "-":
         echo_json(metrics)
     else:

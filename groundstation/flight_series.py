@@ -39,6 +39,7 @@ __all__ = [
     "Track",
     "attitude_setpoint_rad",
     "load_series",
+    "metric_windows",
     "read_metadata",
 ]
 
@@ -325,6 +326,26 @@ def metadata_number(meta: dict[str, dict[str, str]], name: str) -> float | None:
         except (TypeError, ValueError):
             continue
     return None
+
+
+def metric_windows(meta: dict[str, dict[str, str]]) -> dict[str, Any]:
+    """The arguments of :func:`~groundstation.metrics.compute_metrics` a scenario's recording
+    names in its ``scenario`` metadata (``hold_windows_s``, ``tilt_limit_rad``): what the
+    runner computed its metrics with. Empty for a recording without them (``gcs record``)."""
+    scen = meta.get("scenario", {})
+    out: dict[str, Any] = {}
+    try:
+        holds = json.loads(scen["hold_windows_s"])
+        out["hold_windows_s"] = [(float(a), float(b)) for a, b in holds]
+    except (KeyError, TypeError, ValueError):
+        pass
+    try:
+        tilt = float(json.loads(scen["tilt_limit_rad"]))
+        if math.isfinite(tilt):
+            out["tilt_limit_rad"] = tilt
+    except (KeyError, TypeError, ValueError):
+        pass
+    return out
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

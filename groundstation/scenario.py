@@ -275,6 +275,9 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
             "seed": opts.seed,
             "mode": "realtime" if opts.realtime else "lockstep",
             "signing": signing is not None,  # that it was signed, never the key
+            # what its metrics were computed with: `gcs report FILE` computes the same
+            "hold_windows_s": [list(w) for w in sc.hold_windows_s],
+            "tilt_limit_rad": sc.tilt_limit_rad,
         },
         "parameters": {**{k: v for k, v in onboard_params.items()}, **sc.sim_params},
         "mission": {"qgc_wpl": (work / "mission.waypoints").read_text()},

@@ -79,23 +79,30 @@ def campaign_run(
         raise KeyboardInterrupt  # SIGTERM as Ctrl-C: the cluster closes, the flights end
 
     term_before = signal.signal(signal.SIGTERM, _term)
+    reporting = False
     try:
         outcome = run_campaign(spec, out_dir, workers=workers, scheduler=scheduler,
                                keep_logs=keep_logs, resume=resume,
                                say=lambda s: typer.echo(s, err=True))
+        reporting = True
+        summary = write_report(out_dir, plots=not no_plots)
     except SpecError as exc:
         raise _fail("run", str(exc), 2) from None
     except CampaignError as exc:
         raise _fail("run", str(exc), 1) from None
     except KeyboardInterrupt:
+        if reporting:
+            raise _fail("run", f"interrupted while writing the report: every run is in "
+                        f"{out_dir / 'results.jsonl'}; `gcs campaign report {out_dir}` writes "
+                        "it", 130) from None
         raise _fail("run", f"interrupted: the finished runs are in {out_dir / 'results.jsonl'}; "
                     "--resume goes on", 130) from None
     finally:
         signal.signal(signal.SIGTERM, term_before)
-    summary = write_report(out_dir, plots=not no_plots)
     r = summary["runs"]
+    n_workers = f"{outcome.workers} worker" + ("" if outcome.workers == 1 else "s")
     typer.echo(f"campaign {spec.name}: flew {outcome.flown} runs in {outcome.wall_time_s:.1f} s "
-               f"on {outcome.workers} workers ({outcome.skipped} already done); "
+               f"on {n_workers} ({outcome.skipped} already done); "
                f"{r['recorded']} of {r['planned']} recorded: {r['ok']} ok, {r['invalid']} "
                f"invalid, {r['failed']} failed")
     typer.echo(f"report: {out_dir / 'summary.md'}")

@@ -97,6 +97,15 @@ def read_results(path: Path) -> list[dict[str, Any]]:
     return list(by_id.values())
 
 
+def _held_by(out_dir: Path) -> str:
+    """Which campaign a folder's ``campaign.json`` says flew its runs, for a message."""
+    try:
+        meta = json.loads((out_dir / "campaign.json").read_text())
+        return f"flown by campaign {meta['name']!r} of {meta['source']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "no readable campaign.json beside them"
+
+
 def campaign_meta(spec: CampaignSpec, runs: list[RunSpec]) -> dict[str, Any]:
     """What the report needs besides the results: names in spec order and the dispersions."""
     return {
@@ -244,11 +253,19 @@ def run_campaign(
     if placement not in ("shares", "kernel"):
         raise ValueError(f"placement: {placement!r} is not 'shares' or 'kernel'")
     out_dir = Path(out_dir).resolve()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CampaignError(f"--out {out_dir}: exists and is not a folder")
     results = out_dir / RESULTS
     runs = spec.runs()
     done_ids = {r["run_id"] for r in read_results(results)} if resume else set()
     if not resume and results.is_file() and results.stat().st_size > 0:
         raise CampaignError(f"{results} exists: --resume to go on with it, or another --out")
+    foreign = done_ids - {r.run_id for r in runs}
+    if foreign:  # another spec's runs (or this spec changed): resuming would mix two campaigns
+        raise CampaignError(
+            f"{results} holds {len(foreign)} of {len(done_ids)} runs that are not in the plan of "
+            f"{spec.name!r} ({_held_by(out_dir)}): --resume goes on with the spec that flew "
+            "them; another --out for this one")
     meta = campaign_meta(spec, runs)
     meta["command"] = sys.argv
     todo = [r for r in runs if r.run_id not in done_ids]

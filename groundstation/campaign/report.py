@@ -101,14 +101,15 @@ def summarize(records: list[dict[str, Any]], meta: dict[str, Any] | None = None,
             c = Counter(r["status"] for r in recs)
             out["groups"].append({"scenario": sc, "arm": arm, "runs": len(recs),
                                   **{s: c.get(s, 0) for s in STATUSES}})
-            reasons: dict[tuple[str, str], list[str]] = defaultdict(list)
+            # each reason with the runs that gave it (a run may give several reasons)
+            reasons: dict[tuple[str, str], dict[str, str]] = defaultdict(dict)
             for r in recs:
                 if r["status"] != "ok":
                     for part in _reason_parts(r):
-                        reasons[(r["status"], _head(part))].append(part)
+                        reasons[(r["status"], _head(part))].setdefault(r["run_id"], part)
             for (st, head), texts in sorted(reasons.items(), key=lambda kv: -len(kv[1])):
                 out["reasons"].append({"scenario": sc, "arm": arm, "status": st, "reason": head,
-                                       "count": len(texts), "example": texts[0]})
+                                       "count": len(texts), "example": next(iter(texts.values()))})
             ok = [r for r in recs if r["status"] == "ok"]
             for m in METRICS:
                 vals = [v for v in (_num((r.get("metrics") or {}).get(m)) for r in ok)
@@ -166,7 +167,9 @@ def summary_markdown(s: dict[str, Any], plots: list[str]) -> str:
               f"{g['failed']} |" for g in s["groups"]]
     if s["reasons"]:
         lines += ["", "## Invalid and failed runs", "",
-                  "| scenario | arm | status | reason | count | example |",
+                  "Runs is how many runs gave the reason; a run may give several, so the rows "
+                  "of a cell can add up to more than its invalid and failed runs.", "",
+                  "| scenario | arm | status | reason | runs | example |",
                   "|---|---|---|---|---|---|"]
         lines += [f"| {r['scenario']} | {r['arm']} | {r['status']} | {r['reason']} | {r['count']} "
                   f"| {r['example'][:200].replace('|', '/')} |" for r in s["reasons"]]

@@ -355,9 +355,13 @@ def spec_dir() -> Path:
 
 
 def load_spec(name_or_path: str | Path) -> CampaignSpec:
-    """A shipped spec by name (``smoke``) or a TOML file; raises SpecError."""
+    """A shipped spec by name (``smoke``) or a TOML file; raises SpecError.
+
+    A name without a suffix is a file only if such a file exists: a folder of that name (the
+    campaign's own ``--out smoke``, say) does not hide the shipped spec.
+    """
     path = Path(name_or_path)
-    if not path.suffix and not path.exists():
+    if not path.suffix and not path.is_file():
         path = spec_dir() / f"{name_or_path}.toml"
     if not path.is_file():
         known = ", ".join(p.stem for p in sorted(spec_dir().glob("*.toml")))

@@ -358,3 +358,77 @@ def test_workers_that_profile_their_tasks_are_named() -> None:
     got = _profiling(_Client({"tcp://b:2": True, "tcp://a:1": None, "tcp://c:3": False}))
     assert got == ["tcp://a:1", "tcp://b:2"]  # None: Dask's own default, which is on
     assert _profiling(_Client({"tcp://c:3": False})) == []
+
+
+def test_a_folder_named_as_a_shipped_spec_does_not_hide_it(tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """``gcs campaign run smoke --out smoke`` run again from the same folder: ``./smoke`` is the
+    campaign's out folder, and ``smoke`` is still the shipped spec; a file of that name (no
+    suffix) is read as the spec it is."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "smoke").mkdir()
+    assert load_spec("smoke").name == load_spec(spec_dir() / "smoke.toml").name
+    own = tmp_path / "mine"
+    own.write_text((spec_dir() / "smoke.toml").read_text().replace('name = "smoke"',
+                                                                   'name = "mine"'))
+    assert load_spec("mine").name == "mine"
+
+
+def test_resume_refuses_another_campaigns_runs(tmp_path: Path) -> None:
+    """--resume into a folder whose results are not this spec's runs (another spec, or this one
+    changed) is refused before anything starts, naming the campaign that flew them; the
+    folder is left as it was. Runs of this spec's own plan resume (nothing to fly here)."""
+    from groundstation.campaign.engine import CampaignError, run_campaign
+
+    spec = load_spec("smoke")
+    out = tmp_path / "tiny"
+    out.mkdir()
+    (out / "results.jsonl").write_text(json.dumps({"run_id": "0123abcd", "status": "ok"}) + "\n")
+    (out / "campaign.json").write_text(json.dumps({"name": "tiny", "source": "tiny.toml"}))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(CampaignError, match=r"holds 1 of 1 runs that are not in the plan of "
+                                            r"'smoke' \(flown by campaign 'tiny' of tiny.toml\)"):
+        run_campaign(spec, out, resume=True, say=lambda s: None)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    own = tmp_path / "own"
+    own.mkdir()
+    (own / "results.jsonl").write_text("".join(
+        json.dumps({"run_id": r.run_id, "status": "ok"}) + "\n" for r in spec.runs()))
+    outcome = run_campaign(spec, own, resume=True, say=lambda s: None)
+    assert outcome.flown == 0 and outcome.skipped == len(spec.runs())
+
+
+def test_an_out_that_is_a_file_is_one_clear_error(tmp_path: Path) -> None:
+    from groundstation.campaign.engine import CampaignError, run_campaign
+
+    f = tmp_path / "notadir"
+    f.write_text("mine\n")
+    with pytest.raises(CampaignError, match="exists and is not a folder"):
+        run_campaign(load_spec("smoke"), f, say=lambda s: None)
+    assert f.read_text() == "mine\n"
+
+
+def test_an_interrupt_while_reporting_says_the_runs_are_kept(tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """Ctrl-C or SIGTERM while the report is written: exit 130, and the line says every run is
+    recorded and which command writes the report (not the flying phase's --resume)."""
+    from typer.testing import CliRunner
+
+    import groundstation.campaign.engine as engine
+    import groundstation.campaign.report as report
+    from groundstation.cli import app
+
+    def flown(spec: Any, out_dir: Path, **kw: Any) -> Any:
+        return engine.CampaignOutcome(8, 0, 8, {"ok": 8}, 1.0, 2, None)
+
+    def interrupted(out_dir: Path, plots: bool = True) -> Any:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(engine, "run_campaign", flown)
+    monkeypatch.setattr(report, "write_report", interrupted)
+    r = CliRunner().invoke(app, ["campaign", "run", "smoke", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 130, r.output
+    assert "interrupted while writing the report" in r.output
+    assert f"gcs campaign report {tmp_path / 'c'}" in r.output

@@ -92,6 +92,20 @@ def _rec(sc: str, ctl: str, seed: int, status: str = "ok", **metrics: Any) -> di
             "status": status, "reason": reason, "metrics": m}
 
 
+def test_a_reasons_count_is_the_runs_that_gave_it() -> None:
+    """Two invalid runs give "take-off not reached", one of them twice (the runner's check and
+    the autopilot's own words share the head): 2 runs, not 3 reasons; the table says so."""
+    recs = [_rec("square", "pid", 1, "invalid"), _rec("square", "pid", 2, "invalid")]
+    recs[1]["metrics"]["invalid_reasons"].append("take-off not reached: by the autopilot")
+    meta = {"name": "t", "scenarios": ["square"], "arms": ["pid"], "solvers": ["auto"],
+            "planned_runs": 2, "run_ids": [r["run_id"] for r in recs]}
+    s = summarize(recs, meta)
+    counts = {r["reason"]: r["count"] for r in s["reasons"]}
+    assert counts["take-off not reached"] == 2 and counts["mission not completed"] == 2
+    md = summary_markdown(s, [])
+    assert "| reason | runs | example |" in md and "a run may give several" in md
+
+
 def test_summary_counts_stats_and_pairs() -> None:
     mpc = [0.30, 0.32, 0.35, 0.31, 0.40]
     pid = [0.36, 0.33, 0.41, 0.37]  # seed 5: pid invalid
