@@ -52,4 +52,7 @@ DEFINITIONS: dict[str, str] = {
     "takeoff_command_s": "vehicle time of the autopilot's take-off text (start of the windows)",
     "sim_time_s": "the last vehicle time in the recording",
     "messages_recorded": "messages in the recording",
+    "wall_time_s": "the run's wall time, the children's start-up included",
+    "speed_x_realtime": "vehicle time flown / wall_time_s: how fast this machine flew it (a "
+    "timing figure, not a property of the flight)",
 }

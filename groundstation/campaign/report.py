@@ -28,6 +28,7 @@ from typing import Any
 from groundstation.campaign.engine import RESULTS, read_results
 from groundstation.campaign.spec import arm_label
 from groundstation.campaign.stats import bootstrap_mean_ci, describe, paired_differences
+from groundstation.metric_definitions import DEFINITIONS
 from groundstation.scenario import METRIC_KEYS
 
 NOT_METRICS = frozenset({
@@ -41,6 +42,7 @@ METRICS = tuple(k for k in METRIC_KEYS if k not in NOT_METRICS)
 FLIGHT_METRICS = tuple(k for k in METRICS if k not in TIMING_METRICS)
 STATUSES = ("ok", "invalid", "failed")
 BOOTSTRAP_SEED = 0
+FEW_PAIRS = 5  # a paired interval from fewer pairs is marked: it is about their range
 
 
 def _num(v: Any) -> float | None:
@@ -188,13 +190,23 @@ def summary_markdown(s: dict[str, Any], plots: list[str]) -> str:
     if s["paired"]:
         lines += ["", "## Paired differences (same seed and sampled vehicle, both valid)", "",
                   "Mean of (first arm - second arm) over the pairs, with a percentile-bootstrap "
-                  "95 % interval of that mean (seeded; none below 2 pairs).", "",
+                  "95 % interval of that mean (seeded; none below 2 pairs). With few pairs the "
+                  "interval is about their range (2 pairs: exactly their two values) and says "
+                  "little: intervals from fewer than 5 pairs are marked †.", "",
                   "| scenario | difference | metric | pairs | mean | 95 % CI |",
                   "|---|---|---|---|---|---|"]
         for p in s["paired"]:
             ci = "-" if p["ci95"] is None else f"[{_g(p['ci95'][0])}, {_g(p['ci95'][1])}]"
+            if p["ci95"] is not None and p["n"] < FEW_PAIRS:
+                ci += " †"
             lines.append(f"| {p['scenario']} | {p['a']} minus {p['b']} | {p['metric']} | "
                          f"{p['n']} | {_g(p['mean'])} | {ci} |")
+    shown = list(dict.fromkeys(m["metric"] for m in s["metrics"]))
+    if shown:
+        lines += ["", "## Metric definitions", "",
+                  "As `groundstation/metrics.py` computes them, over every sample of their "
+                  "window (the same text as each flight's report).", ""]
+        lines += [f"- `{m}`: {DEFINITIONS.get(m, '(no definition recorded)')}" for m in shown]
     if plots:
         lines += ["", "## Plots", ""] + [f"- [{p}]({p})" for p in plots]
     return "\n".join(lines) + "\n"

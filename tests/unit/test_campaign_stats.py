@@ -141,5 +141,17 @@ def test_summary_counts_stats_and_pairs() -> None:
     md = summary_markdown(s, ["plots/box-square.png"])
     assert "12 of 14 planned runs recorded (2 missing): 9 ok, 1 invalid, 2 failed" in md
     assert "| square | mpc minus pid | rms_tracking_error_m | 4 |" in md
+    row = next(ln for ln in md.splitlines() if "| rms_tracking_error_m | 4 |" in ln)
+    assert row.endswith("] † |")  # 4 pairs: an interval that is about their range, marked
+    s5 = summarize(recs + [_rec("square", "mpc", 7, rms_tracking_error_m=0.3),
+                           _rec("square", "pid", 7, rms_tracking_error_m=0.3)], meta)
+    row = next(ln for ln in summary_markdown(s5, []).splitlines()
+               if "| rms_tracking_error_m | 5 |" in ln)
+    assert row.endswith("] |")  # 5 pairs: not marked
+    from groundstation.metric_definitions import DEFINITIONS
+
+    defs = md.split("## Metric definitions", 1)[1]  # each metric shown, defined where it is read
+    assert f"- `rms_tracking_error_m`: {DEFINITIONS['rms_tracking_error_m']}" in defs
+    assert "(no definition recorded)" not in defs
     assert "/tmp/x.mcap" not in md  # paths of removed files left out of the reasons
     assert "/tmp/scenario-square-x" not in md and "not recorded" not in md
