@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.campaign.params import known_params, param_defaults
+from groundstation.campaign.params import RUNNER_OWNED, known_params, param_defaults
 from groundstation.scenario import (
     CONTROLLERS,
     RUNNER_ONBOARD_DEFAULTS,
@@ -271,6 +271,11 @@ def _seeds(doc: dict[str, Any], where: str) -> tuple[int, ...]:
 def _dispersion(name: str, entry: Any, where: str) -> Dispersion:
     key = f"{where}: dispersions.{name}"
     known = known_params()
+    if name in RUNNER_OWNED:
+        why = ("the controller and solver are chosen by name: list them in controllers = [...] "
+               "and solvers = [...]" if name in ("CTRL_TYPE", "MPC_SOLVER") else
+               "the runner holds the emulator's time itself (scenario notices)")
+        raise SpecError(f"{key}: set by the scenario runner, not dispersible: {why}")
     if name not in known:
         import difflib
 
