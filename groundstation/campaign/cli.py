@@ -101,8 +101,9 @@ def campaign_run(
         signal.signal(signal.SIGTERM, term_before)
     r = summary["runs"]
     n_workers = f"{outcome.workers} worker" + ("" if outcome.workers == 1 else "s")
-    typer.echo(f"campaign {spec.name}: flew {outcome.flown} runs in {outcome.wall_time_s:.1f} s "
-               f"on {n_workers} ({outcome.skipped} already done); "
+    flew = (f"flew {outcome.flown} runs in {outcome.wall_time_s:.1f} s on {n_workers}"
+            if outcome.flown else "flew nothing")
+    typer.echo(f"campaign {spec.name}: {flew} ({outcome.skipped} already done); "
                f"{r['recorded']} of {r['planned']} recorded: {r['ok']} ok, {r['invalid']} "
                f"invalid, {r['failed']} failed")
     typer.echo(f"report: {out_dir / 'summary.md'}")

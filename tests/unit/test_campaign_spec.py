@@ -435,3 +435,25 @@ def test_an_interrupt_while_reporting_says_the_runs_are_kept(tmp_path: Path,
     assert r.exit_code == 130, r.output
     assert "interrupted while writing the report" in r.output
     assert f"gcs campaign report {tmp_path / 'c'}" in r.output
+
+
+@pytest.mark.parametrize(("flown", "workers", "says"), [
+    (0, 0, "campaign smoke: flew nothing (8 already done); 8 of 8 recorded"),
+    (8, 1, "campaign smoke: flew 8 runs in 1.0 s on 1 worker (0 already done)"),
+    (8, 2, "campaign smoke: flew 8 runs in 1.0 s on 2 workers (0 already done)"),
+])
+def test_the_closing_line_says_what_was_flown(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              flown: int, workers: int, says: str) -> None:
+    from typer.testing import CliRunner
+
+    import groundstation.campaign.engine as engine
+    import groundstation.campaign.report as report
+    from groundstation.cli import app
+
+    monkeypatch.setattr(engine, "run_campaign", lambda spec, out_dir, **kw: engine.CampaignOutcome(
+        8, 8 - flown, flown, {"ok": flown}, 1.0, workers, None))
+    monkeypatch.setattr(report, "write_report", lambda out_dir, plots=True: {"runs": {
+        "recorded": 8, "planned": 8, "ok": 8, "invalid": 0, "failed": 0}})
+    r = CliRunner().invoke(app, ["campaign", "run", "smoke", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    assert says in r.output
