@@ -450,7 +450,8 @@ def run_scenario(name: str, opts: RunOptions | None = None) -> dict[str, Any]:
     if opts.report:
         from groundstation.report import write_report
 
-        write_report(mcap_path, out_dir / base, metrics=result)
+        write_report(mcap_path, out_dir / base, metrics=result,
+                     tilt_limit_rad=sc.tilt_limit_rad)
     if failure is not None:
         raise FlightFailed(
             f"{sc.name} with {opts.controller}: {failure} ({log_note}, "

@@ -470,7 +470,9 @@ class OutMessage:
     pymavlink message, built once (:meth:`message`). The autopilot's per-tick telemetry is
     made of these: building a pymavlink message and reading its fields back cost about 3 us a
     message, six or seven a frame. Arguments are as the constructor takes them (pymavlink's
-    constructors only assign); a ``char[n]`` may be ``bytes`` or ``str``.
+    constructors only assign): a ``char[n]`` as ``bytes``, as pymavlink's constructor wants it.
+    Equality is one-way, as :class:`WireMessage`'s: ``out == message`` compares the built
+    message, while pymavlink's ``message == out`` is False (compare :meth:`message`).
     """
 
     __slots__ = ("cls", "args", "_msg")

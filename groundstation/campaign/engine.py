@@ -101,9 +101,11 @@ def _held_by(out_dir: Path) -> str:
     """Which campaign a folder's ``campaign.json`` says flew its runs, for a message."""
     try:
         meta = json.loads((out_dir / "campaign.json").read_text())
-        return f"flown by campaign {meta['name']!r} of {meta['source']}"
+        name = meta["name"]
     except (OSError, ValueError, KeyError, TypeError):
         return "no readable campaign.json beside them"
+    source = meta.get("source")
+    return f"flown by campaign {name!r}" + (f" of {source}" if source else "")
 
 
 def campaign_meta(spec: CampaignSpec, runs: list[RunSpec]) -> dict[str, Any]:
@@ -253,8 +255,11 @@ def run_campaign(
     if placement not in ("shares", "kernel"):
         raise ValueError(f"placement: {placement!r} is not 'shares' or 'kernel'")
     out_dir = Path(out_dir).resolve()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CampaignError(f"--out {out_dir}: exists and is not a folder")
+    for p in (out_dir, *out_dir.parents):  # the nearest that exists must be a folder
+        if p.exists():
+            if not p.is_dir():
+                raise CampaignError(f"--out {out_dir}: {p} exists and is not a folder")
+            break
     results = out_dir / RESULTS
     runs = spec.runs()
     done_ids = {r["run_id"] for r in read_results(results)} if resume else set()

@@ -378,12 +378,18 @@ def test_a_folder_named_as_a_shipped_spec_does_not_hide_it(tmp_path: Path,
     assert load_spec("mine").name == "mine"
 
 
-def test_resume_refuses_another_campaigns_runs(tmp_path: Path) -> None:
+def test_resume_refuses_another_campaigns_runs(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """--resume into a folder whose results are not this spec's runs (another spec, or this one
     changed) is refused before anything starts, naming the campaign that flew them; the
     folder is left as it was. Runs of this spec's own plan resume (nothing to fly here)."""
+    import groundstation.campaign.engine as engine
     from groundstation.campaign.engine import CampaignError, run_campaign
 
+    def no_cluster(*a: Any, **kw: Any) -> Any:
+        raise AssertionError("a cluster was started: the refusal came too late")
+
+    monkeypatch.setattr(engine, "dask_client", no_cluster)
     spec = load_spec("smoke")
     out = tmp_path / "tiny"
     out.mkdir()
@@ -407,8 +413,9 @@ def test_an_out_that_is_a_file_is_one_clear_error(tmp_path: Path) -> None:
 
     f = tmp_path / "notadir"
     f.write_text("mine\n")
-    with pytest.raises(CampaignError, match="exists and is not a folder"):
-        run_campaign(load_spec("smoke"), f, say=lambda s: None)
+    for out in (f, f / "sub" / "dir"):  # the file itself, or a folder below it
+        with pytest.raises(CampaignError, match="notadir exists and is not a folder"):
+            run_campaign(load_spec("smoke"), out, say=lambda s: None)
     assert f.read_text() == "mine\n"
 
 

@@ -52,6 +52,7 @@ def test_an_out_message_reads_as_the_message_it_stands_for() -> None:
     assert out.message() is out.message()
     assert out == cls(1234, b"TICK_US", 151.5) and out == OutMessage(cls, 1234, b"TICK_US", 151.5)
     assert out != cls(1234, b"TICK_US", 151.0)
+    assert not cls(1234, b"TICK_US", 151.5) == out  # noqa: SIM201 - one-way, as documented
     assert str(out) == str(cls(1234, b"TICK_US", 151.5))
     with pytest.raises(AttributeError):
         _ = out.no_such_field
