@@ -133,12 +133,23 @@ def replay(
     out: Annotated[str, typer.Option(callback=endpoint, help="Where to send.")] = (
         "udpout:127.0.0.1:14550"
     ),
+    pace: Annotated[str, typer.Option(
+        "--pace", help="What --rate scales: 'log' (the receive times, as recorded) or "
+        "'vehicle' (the vehicle time the messages carry: a lockstep flight at the vehicle's "
+        "pace).")] = "log",
 ) -> None:
     """Re-send a recording's MAVLink onto a link at the recorded pace (signed with the global
     --signing-key, if given)."""
     import threading
 
     from groundstation import replay as replay_mod
+
+    if pace not in replay_mod.PACES:
+        raise typer.BadParameter(f"{pace!r}: one of {', '.join(replay_mod.PACES)}",
+                                 param_hint="--pace")
+    if pace == "log" and _lockstep(file):
+        typer.echo("replay: a lockstep recording, received faster than real time; --pace "
+                   "vehicle replays it at the vehicle's pace", err=True)
 
     key_file = options(ctx).signing_key
     if key_file is not None:
@@ -175,7 +186,7 @@ def replay(
         try:
             result = replay_mod.replay(
                 file, out, rate=rate, loop=loop, topics=patterns, start_offset_s=start_offset,
-                progress=progress, **kwargs,
+                progress=progress, pace=pace, **kwargs,
             )
         finally:
             watcher_done.set()
@@ -184,6 +195,13 @@ def replay(
         f"{summary['skipped']} skipped" if summary.get("skipped") else "")
     typer.echo(f"replay: {summary.get('sent', '?')} messages sent to {out}"
                + (f", {left_out}" if left_out else ""))
+
+
+def _lockstep(file: Path) -> bool:
+    """The recording is a lockstep flight's (its scenario metadata says so)."""
+    from groundstation.flight_series import read_metadata
+
+    return read_metadata(file).get("scenario", {}).get("mode") == "lockstep"
 
 
 def _flatten(prefix: str, obj: Any, out: list[tuple[str, Any]]) -> None:

@@ -6,6 +6,13 @@ sysid, compid and seq, so its payload is byte-identical to the recorded one. Der
 (Foxglove) channels are not sent. Pacing uses absolute deadlines on ``time.monotonic``
 (``start + (log_time - t0) / rate``), so timing errors do not accumulate.
 
+``pace="vehicle"`` paces by vehicle time instead of receive time: a lockstep flight (a
+scenario's, a campaign's) was received at 15-25x real time, and replayed as received it flies
+past a ground station in seconds. The vehicle clock is the time stamp of the channels that
+carry the vehicle's time (the autopilot's set-point, duties and named values, the emulator's
+truth position and attitude: :func:`vehicle_time_s`); every other message goes out at the
+vehicle time of the last stamped one before it, in the recorded order.
+
 With a signing key (``signing=``, ``gcs --signing-key FILE replay``) each frame is signed
 afresh on the way out (same ids, seq and payload; a new timestamp), so a signed ``onboard``
 takes it; the recording itself never holds a signature or the key.
@@ -14,18 +21,23 @@ takes it; the recording itself never holds a signature or the key.
 from __future__ import annotations
 
 import fnmatch
+import math
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from groundstation.flight_columns import anchor_field
 from groundstation.logio import read_messages
 from groundstation.schemas import SchemaError, encode_frame, json_to_message
 from qball_common.ids import GCS_COMPID, GCS_SYSID
 from qball_common.link import SigningConfig, UdpLink
 
-__all__ = ["ReplayError", "describe_skipped", "parse_topic", "replay"]
+__all__ = ["PACES", "ReplayError", "describe_skipped", "parse_topic", "replay", "vehicle_time_s"]
+
+PACES = ("log", "vehicle")
+_TRUTH_STAMPED = ("/mavlink/1/25/LOCAL_POSITION_NED", "/mavlink/1/25/ATTITUDE")
 
 
 class ReplayError(ValueError):
@@ -38,6 +50,20 @@ def parse_topic(topic: str) -> tuple[int, int, str] | None:
     if len(parts) < 5 or parts[1] != "mavlink" or not parts[2].isdigit() or not parts[3].isdigit():
         return None
     return int(parts[2]), int(parts[3]), parts[4]
+
+
+def vehicle_time_s(topic: str, fields: dict[str, Any]) -> float | None:
+    """The vehicle time (s) a recorded message carries, None for a channel that does not carry
+    it (texts, heartbeats, the mission protocol, streams stamped otherwise)."""
+    anchor = anchor_field(topic)
+    if anchor is None and topic in _TRUTH_STAMPED:
+        anchor = ("time_boot_ms", 1e3)
+    if anchor is None:
+        return None
+    v = fields.get(anchor[0])
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return None
+    return float(v) / anchor[1]
 
 
 def replay(
@@ -54,6 +80,7 @@ def replay(
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     signing: SigningConfig | None = None,
+    pace: str = "log",
 ) -> dict[str, Any]:
     """Send the recorded MAVLink of ``path`` to ``out`` at the recorded pace.
 
@@ -79,6 +106,10 @@ def replay(
     signing : SigningConfig, optional
         Sign every frame sent (only when ``out`` is an endpoint string; an open link signs
         with its own configuration, if it has one).
+    pace : {"log", "vehicle"}
+        What ``rate`` scales: the receive times (``log``, as recorded) or the vehicle time the
+        messages carry (``vehicle``, see the module's docstring); ``start_offset_s`` is log
+        time either way.
 
     Returns
     -------
@@ -91,6 +122,10 @@ def replay(
     """
     if not rate >= 0:
         raise ReplayError(f"rate must be >= 0, got {rate}")
+    if pace not in PACES:
+        raise ReplayError(f"pace must be one of {', '.join(PACES)}, got {pace!r}")
+    by_vehicle = pace == "vehicle"
+    per_s = 1.0 if by_vehicle else 1e9  # units of the message time per second
     if start_offset_s < 0:
         raise ReplayError(f"start_offset_s must be >= 0, got {start_offset_s}")
     if max_loops is not None and max_loops < 1:
@@ -106,9 +141,10 @@ def replay(
     t_wall0 = clock()
     try:
         while True:
-            t0_log: int | None = None
+            t0_log: float | None = None
             t0_wall = clock()
             first_ns: int | None = None
+            t_vehicle: float | None = None  # the vehicle clock: the last stamp seen
             for topic, log_ns, seq, fields in read_messages(path):
                 if first_ns is None:
                     first_ns = log_ns
@@ -129,10 +165,16 @@ def replay(
                 except SchemaError:
                     counts["bad"] += 1
                     continue
-                if rate > 0:
+                if by_vehicle:
+                    tv = vehicle_time_s(topic, fields)
+                    if tv is not None and (t_vehicle is None or tv > t_vehicle):
+                        t_vehicle = tv  # it only moves on (a late stamp waits for nothing)
+                # the message's time: vehicle s, or log ns (integers: exact differences)
+                t_msg: float | None = t_vehicle if by_vehicle else log_ns
+                if rate > 0 and t_msg is not None:
                     if t0_log is None:
-                        t0_log, t0_wall = log_ns, clock()
-                    deadline = t0_wall + (log_ns - t0_log) / 1e9 / rate
+                        t0_log, t0_wall = t_msg, clock()
+                    deadline = t0_wall + (t_msg - t0_log) / per_s / rate
                     delay = deadline - clock()
                     if delay > 0:
                         sleep(delay)
