@@ -42,15 +42,19 @@ I64 = NDArray[np.int64]
 
 _TRUTH, _AUTOPILOT = "/mavlink/1/25/", "/mavlink/1/1/"
 _NAMED = _AUTOPILOT + "NAMED_VALUE_FLOAT/"
+# the metrics' channels: the emulator's truth (forwarded by the autopilot), the autopilot's own
+TRUTH_POS, TRUTH_ATT = _TRUTH + "LOCAL_POSITION_NED", _TRUTH + "ATTITUDE"
+TARGET, SERVO = _AUTOPILOT + "POSITION_TARGET_LOCAL_NED", _AUTOPILOT + "SERVO_OUTPUT_RAW"
+HEARTBEAT, REACHED = _AUTOPILOT + "HEARTBEAT", _AUTOPILOT + "MISSION_ITEM_REACHED"
+NAMED = _NAMED  # + the value's name
 # The channels the metrics read, with the fields they read of each (STATUSTEXT aside: texts)
 CHANNELS: dict[str, tuple[str, ...]] = {
-    _TRUTH + "LOCAL_POSITION_NED": ("time_boot_ms", "x", "y", "z"),
-    _TRUTH + "ATTITUDE": ("time_boot_ms", "roll", "pitch"),
-    _AUTOPILOT + "POSITION_TARGET_LOCAL_NED": ("time_boot_ms", "type_mask", "x", "y", "z"),
-    _AUTOPILOT + "SERVO_OUTPUT_RAW": ("time_usec", "servo1_raw", "servo2_raw", "servo3_raw",
-                                      "servo4_raw"),
-    _AUTOPILOT + "HEARTBEAT": ("base_mode",),
-    _AUTOPILOT + "MISSION_ITEM_REACHED": ("seq",),
+    TRUTH_POS: ("time_boot_ms", "x", "y", "z"),
+    TRUTH_ATT: ("time_boot_ms", "roll", "pitch"),
+    TARGET: ("time_boot_ms", "type_mask", "x", "y", "z"),
+    SERVO: ("time_usec", "servo1_raw", "servo2_raw", "servo3_raw", "servo4_raw"),
+    HEARTBEAT: ("base_mode",),
+    REACHED: ("seq",),
     **{_NAMED + n: ("time_boot_ms", "value")
        for n in ("QP_US", "TICK_US", "CTL_N", "SAT_N", "OUT_N", "SOFT_N")},
 }
@@ -62,9 +66,9 @@ def anchor_field(topic: str) -> tuple[str, float] | None:
     reached item without a time of its own takes the time of the last of these before it."""
     if topic.startswith(_NAMED):
         return "time_boot_ms", 1e3
-    if topic == _AUTOPILOT + "POSITION_TARGET_LOCAL_NED":
+    if topic == TARGET:
         return "time_boot_ms", 1e3
-    if topic == _AUTOPILOT + "SERVO_OUTPUT_RAW":
+    if topic == SERVO:
         return "time_usec", 1e6
     return None
 
@@ -130,13 +134,15 @@ class FlightColumns:
         return cls(channels, tuple(texts), (order[k], t_s[k]), mavlink_rows)
 
 
-# what a topic is to columns_from_rows: ("channel", fields, stamp), ("text", source, None) or
-# _SKIP (not MAVLink: not a row)
+# what a topic is to the columns: ("channel", fields, stamp), ("text", source, None) or _SKIP
+# (not MAVLink: not a row)
 _Kind = tuple[str, Any, Any]
 _SKIP: _Kind = ("skip", None, None)
 
 
-def _kind(topic: str) -> _Kind:
+def topic_kind(topic: str) -> _Kind:
+    """``("channel", CHANNELS' fields or (), anchor_field)``, ``("text", "sysid/compid", None)``
+    for a STATUSTEXT channel, or ``("skip", None, None)`` for a topic that is not MAVLink."""
     if not topic.startswith("/mavlink/"):
         return _SKIP
     parts = topic.split("/")
@@ -156,7 +162,7 @@ def columns_from_rows(rows: Iterable[tuple[str, int, int, dict[str, Any]]]) -> F
     for topic, log_ns, _seq, d in rows:
         kind = kinds.get(topic)
         if kind is None:
-            kind = kinds[topic] = _kind(topic)
+            kind = kinds[topic] = topic_kind(topic)
         if kind[0] == "skip":
             continue
         i = n

@@ -83,7 +83,17 @@ from numpy.typing import NDArray
 from groundstation.event_metrics import FOUND_RE as FOUND_RE  # re-exported
 from groundstation.event_metrics import descent_metrics, fault_findings
 from groundstation.flight import F, FlightArrays
-from groundstation.flight_columns import FlightColumns, columns_from_rows
+from groundstation.flight_columns import (
+    HEARTBEAT,
+    NAMED,
+    REACHED,
+    SERVO,
+    TARGET,
+    TRUTH_ATT,
+    TRUTH_POS,
+    FlightColumns,
+    columns_from_rows,
+)
 from groundstation.logio import read_messages
 from groundstation.metric_definitions import DEFINITIONS as DEFINITIONS  # re-exported
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, K_MOTOR_N, US_PER_DUTY
@@ -118,14 +128,6 @@ _IGNORE_POS = 0b111  # POSITION_TARGET_TYPEMASK_X/Y/Z_IGNORE
 _T_RE = re.compile(r"t=([-+0-9.eE]+)")
 TRUTH = (VEHICLE_SYSID, SIM_COMPID)  # the emulator's truth, forwarded by the autopilot
 AUTOPILOT = (VEHICLE_SYSID, AUTOPILOT_COMPID)
-# their channels (groundstation.flight_columns.CHANNELS)
-TRUTH_POS = "/mavlink/1/25/LOCAL_POSITION_NED"
-TRUTH_ATT = "/mavlink/1/25/ATTITUDE"
-TARGET = "/mavlink/1/1/POSITION_TARGET_LOCAL_NED"
-SERVO = "/mavlink/1/1/SERVO_OUTPUT_RAW"
-HEARTBEAT = "/mavlink/1/1/HEARTBEAT"
-REACHED = "/mavlink/1/1/MISSION_ITEM_REACHED"
-NAMED = "/mavlink/1/1/NAMED_VALUE_FLOAT/"
 
 
 # The channels load_flight reads: (source, name) per topic, and every STATUSTEXT.

@@ -45,13 +45,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from groundstation.fast_json import wire_fields, wire_json
-from groundstation.flight_columns import (
-    CHANNELS,
-    ChannelSamples,
-    FlightColumns,
-    anchor_field,
-    finite,
-)
+from groundstation.flight_columns import ChannelSamples, FlightColumns, finite, topic_kind
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import layout, message_class, wire_values
@@ -217,16 +211,14 @@ class MemoryRecorder:
         stamp_rows = []
         texts: list[tuple[int, int, str, str]] = []
         for topic, idx in by_topic.items():
-            parts = topic.split("/")
-            if len(parts) > 4 and parts[4] == "STATUSTEXT":
-                src = f"{parts[2]}/{parts[3]}"
-                texts.extend((i, rows[i][1], src, str(_fields(rows[i][3])["text"])) for i in idx)
+            kind, names, stamp = topic_kind(topic)
+            if kind == "text":
+                texts.extend((i, rows[i][1], names, str(_fields(rows[i][3])["text"]))
+                             for i in idx)
                 continue
-            names = CHANNELS.get(topic)
-            stamp = anchor_field(topic)
-            if names is None and stamp is None:
+            if kind != "channel" or (not names and stamp is None):
                 continue
-            want = list(names or ())
+            want = list(names)
             if stamp is not None and stamp[0] not in want:
                 want.append(stamp[0])
             kept = [rows[i][3] for i in idx]

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from groundstation.flight_columns import anchor_field
+from groundstation.flight_columns import TRUTH_ATT, TRUTH_POS, anchor_field
 from groundstation.logio import read_messages
 from groundstation.schemas import SchemaError, encode_frame, json_to_message
 from qball_common.ids import GCS_COMPID, GCS_SYSID
@@ -37,7 +37,7 @@ from qball_common.link import SigningConfig, UdpLink
 __all__ = ["PACES", "ReplayError", "describe_skipped", "parse_topic", "replay", "vehicle_time_s"]
 
 PACES = ("log", "vehicle")
-_TRUTH_STAMPED = ("/mavlink/1/25/LOCAL_POSITION_NED", "/mavlink/1/25/ATTITUDE")
+_TRUTH_STAMPED = (TRUTH_POS, TRUTH_ATT)
 
 
 class ReplayError(ValueError):
