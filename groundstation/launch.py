@@ -63,9 +63,14 @@ def cpu_plan(available: set[int] | None = None) -> tuple[set[int], set[int]] | N
 
     Lockstep is a serial chain (the emulator waits for the autopilot and back), so one core
     carries both; a hand-off between two processes on one core is a context switch, while one
-    across cores must wake the other core (measured on this project's 2-core VMs: ~60 us per
-    hand-off, 100 hand-offs per simulated second). The ground (client + recorder) runs
-    alongside on the other cores. None with fewer than two cores or no affinity support.
+    across cores must wake the other core (``bench/ipc_floor.py`` on this project's 2-core VM,
+    quiet: a bare round trip, two hand-offs, p50 22-23 us on one core and 29-30 us across two,
+    whose p99 reaches milliseconds when the other core has gone to sleep; ~60 us a hand-off
+    under load in the 13th session). The ground (client + recorder) runs alongside on the
+    other cores: recording, it needs about as much CPU as the autopilot, so a core shared with
+    it would slow the chain (16th session: the emulator and the ground on one core, the
+    autopilot on the other, flew the recorded square at 14.0-18.4x against 17.6-18.4x).
+    None with fewer than two cores or no affinity support.
     """
     if available is None:
         if not hasattr(os, "sched_getaffinity"):

@@ -12,7 +12,7 @@ import math
 
 from onboard.control.types import Axis, AxisController
 from onboard.params import ParamStore
-from qball_common.constants import CONSTRAINT_POLICIES, CONTROLLERS, SOLVERS
+from qball_common.constants import CONSTRAINT_POLICIES, CONTROLLERS, QP_CONTROLLERS, SOLVERS
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -61,7 +61,7 @@ def build_axis_controller(params: ParamStore, axis: Axis, mass_kg: float) -> Axi
     ts_s = params["MPC_TS_S"]
     limits = output_limits(params, axis, None)
     xy = axis != "alt"
-    if kind in ("mpc", "mpc-efficient"):
+    if kind in QP_CONTROLLERS:
         from onboard.control.config import EfficientMpcConfig, MpcConfig
         from onboard.control.models import axis_discrete
 

@@ -17,6 +17,8 @@ ConstraintPolicy = Literal["first", "horizon"]
 CONTROLLERS: tuple[ControllerName, ...] = get_args(ControllerName)
 SOLVERS: tuple[SolverName, ...] = get_args(SolverName)
 CONSTRAINT_POLICIES: tuple[ConstraintPolicy, ...] = get_args(ConstraintPolicy)
+# The controllers whose QPs MPC_SOLVER picks; the baselines (PID, GS-PID, LQR) solve none.
+QP_CONTROLLERS: tuple[ControllerName, ...] = ("mpc", "mpc-efficient")
 ENUMS: dict[str, tuple[str, ...]] = {
     "CTRL_TYPE": CONTROLLERS,
     "MPC_SOLVER": SOLVERS,

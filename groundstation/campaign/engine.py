@@ -149,10 +149,12 @@ def dask_client(workers: int | None, scheduler: str | None,
         except (OSError, TimeoutError) as exc:
             raise CampaignError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
         try:
-            client.wait_for_workers(1, timeout=30)
-            yield client
-        except TimeoutError:
-            raise CampaignError(f"--scheduler {scheduler}: no worker joined in 30 s") from None
+            try:
+                client.wait_for_workers(1, timeout=30)
+            except TimeoutError:
+                raise CampaignError(f"--scheduler {scheduler}: no worker joined in 30 s") \
+                    from None
+            yield client  # (a TimeoutError of the campaign itself is not the cluster's)
         finally:
             client.close()
         return
@@ -262,7 +264,8 @@ def run_campaign(
             break
     results = out_dir / RESULTS
     runs = spec.runs()
-    done_ids = {r["run_id"] for r in read_results(results)} if resume else set()
+    done = read_results(results) if resume else []
+    done_ids = {r["run_id"] for r in done}
     if not resume and results.is_file() and results.stat().st_size > 0:
         raise CampaignError(f"{results} exists: --resume to go on with it, or another --out")
     foreign = done_ids - {r.run_id for r in runs}
@@ -283,7 +286,9 @@ def run_campaign(
             f"{len(todo)} to fly")
 
     t0 = time.monotonic()
-    counts: Counter[str] = Counter()
+    counts: Counter[str] = Counter()  # this invocation's runs
+    planned = {r.run_id for r in runs}
+    shown = Counter(str(r.get("status")) for r in done if r["run_id"] in planned)  # and before
     if not todo:
         start()
         return CampaignOutcome(len(runs), skipped, 0, dict(counts), 0.0, 0, None)
@@ -352,15 +357,17 @@ def run_campaign(
                 os.fsync(out.fileno())
                 n_done += 1
                 counts[rec["status"]] += 1
+                shown[rec["status"]] += 1
                 elapsed = time.monotonic() - t0
-                eta = elapsed / n_done * (len(todo) - n_done)
+                # the flights' pace, from the first submission (the cluster's start is not one)
+                eta = (time.monotonic() - t_submit) / n_done * (len(todo) - n_done)
                 wall = rec.get("wall_time_s")
                 say(f"[{n_done + skipped}/{len(runs)}] {rec['status']:<7} {run.scenario} "
                     f"{arm_label(run.controller, run.solver, spec.solvers)} seed {run.seed} "
                     f"({run.run_id}) "
                     + (f"{wall:.1f} s " if isinstance(wall, int | float) else "")
-                    + f"| ok {counts['ok']} invalid {counts['invalid']} "
-                    f"failed {counts['failed']} | {_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)}")
+                    + f"| ok {shown['ok']} invalid {shown['invalid']} "
+                    f"failed {shown['failed']} | {_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)}")
         flight_wall = time.monotonic() - t_submit
         with contextlib.suppress(Exception):  # the workers' launchers: idle in a cluster kept
             client.run(close_launchers)

@@ -31,6 +31,16 @@ def known_params() -> frozenset[str]:
     return frozenset(param_defaults())
 
 
+@functools.cache
+def integer_params() -> frozenset[str]:
+    """The dispersible parameters that take whole numbers only (the programs refuse others)."""
+    from onboard.params import SPECS
+    from sim_vehicle.sim_params import PARAMS
+
+    names = {p.name for p in PARAMS if p.integer} | {s.name for s in SPECS if s.integer}
+    return frozenset(names - RUNNER_OWNED)
+
+
 def is_sim_param(name: str) -> bool:
     """Emulator parameters go to component 25 (the scenario's ``[sim]`` table)."""
     return name.startswith("SIM_")

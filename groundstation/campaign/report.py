@@ -259,17 +259,18 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
         rows = math.ceil(len(metrics) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
         for ax, m in zip(axes.flat, metrics, strict=False):
-            data, names = [], []
-            for a in arms:
+            data, names, hues = [], [], []
+            for k, a in enumerate(arms):
                 vals = [v for v in (_num((r.get("metrics") or {}).get(m)) for r in by_arm[a])
                         if v is not None]
                 if vals:
                     data.append(vals)
                     names.append(a)
+                    hues.append(colors[k % len(colors)])  # the arm's colour in every plot
             ax.boxplot(data, showfliers=False)
-            for i, vals in enumerate(data, start=1):
+            for i, (vals, hue) in enumerate(zip(data, hues, strict=True), start=1):
                 ax.plot(i + rng.uniform(-0.12, 0.12, len(vals)), vals, "o", ms=3, alpha=0.6,
-                        color=colors[(i - 1) % len(colors)])
+                        color=hue)
             ax.set_xticks(range(1, len(names) + 1), names, rotation=30, fontsize=8)
             ax.set_title(m, fontsize=9)
             ax.grid(alpha=0.3)

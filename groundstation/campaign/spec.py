@@ -41,7 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.campaign.params import RUNNER_OWNED, known_params, param_defaults
+from groundstation.campaign.params import (
+    RUNNER_OWNED,
+    integer_params,
+    known_params,
+    param_defaults,
+)
 from groundstation.scenario import (
     CONTROLLERS,
     RUNNER_ONBOARD_DEFAULTS,
@@ -51,6 +56,7 @@ from groundstation.scenario import (
     list_scenarios,
     load_scenario,
 )
+from qball_common.constants import QP_CONTROLLERS
 
 SPEC_KEYS = frozenset({
     "name", "description", "scenarios", "controllers", "solvers", "seeds", "samples",
@@ -133,7 +139,8 @@ class CampaignSpec:
 
     def arms(self) -> list[str]:
         """The compared configurations, in spec order (controller, or controller/solver)."""
-        return [arm_label(c, s, self.solvers) for c in self.controllers for s in self.solvers]
+        return [arm_label(c, s, self.solvers) for c in self.controllers
+                for s in solvers_of(c, self.solvers)]
 
     def runs(self) -> list[RunSpec]:
         """Every flight, seed-major so the runs of a pair finish close together; a draw that
@@ -147,7 +154,7 @@ class CampaignSpec:
                 for k in range(self.samples):
                     params = sample_params(self, sc, seed, k, defaults)
                     for c in self.controllers:
-                        for s in self.solvers:
+                        for s in solvers_of(c, self.solvers):
                             rid = run_id(sc.name, c, s, seed, params)
                             if rid in seen:
                                 continue
@@ -157,8 +164,17 @@ class CampaignSpec:
         return out
 
 
+def solvers_of(controller: str, solvers: tuple[str, ...]) -> tuple[str, ...]:
+    """The solvers ``controller`` is flown with: each listed one for an MPC, the first only for
+    a baseline (PID, GS-PID and LQR solve no QP: the others would fly the same flight again)."""
+    return solvers if controller in QP_CONTROLLERS else solvers[:1]
+
+
 def arm_label(controller: str, solver: str, solvers: tuple[str, ...] | list[str]) -> str:
-    return controller if len(solvers) == 1 else f"{controller}/{solver}"
+    """``controller/solver`` for an MPC of a spec that lists several solvers, else the name."""
+    if len(solvers) == 1 or controller not in QP_CONTROLLERS:
+        return controller
+    return f"{controller}/{solver}"
 
 
 def run_id(scenario: str, controller: str, solver: str, seed: int,
@@ -279,7 +295,7 @@ def _dispersion(name: str, entry: Any, where: str) -> Dispersion:
     if name not in known:
         import difflib
 
-        near = difflib.get_close_matches(name, sorted(known), n=3)
+        near = difflib.get_close_matches(name.upper(), sorted(known), n=3)  # sim_mass_kg too
         hint = f" (did you mean {', '.join(near)}?)" if near else ""
         raise SpecError(f"{key}: not a parameter of the emulator (SIM_*) or the autopilot, or "
                         f"one the runner sets itself{hint}")
@@ -292,7 +308,12 @@ def _dispersion(name: str, entry: Any, where: str) -> Dispersion:
         vals = entry["values"]
         if not isinstance(vals, list) or not vals or not all(_is_num(x) for x in vals):
             raise SpecError(f"{key}: values: must be a non-empty list of finite numbers")
+        if name in integer_params() and not all(x == round(x) for x in vals):
+            raise SpecError(f"{key}: values: {name} takes whole numbers only, got {vals!r}")
         return Dispersion(name, "values", values=tuple(float(x) for x in vals))
+    if name in integer_params():
+        raise SpecError(f"{key}: {name} takes whole numbers only, which a continuous draw "
+                        f"would miss: give values = [...]")
     if "scale_sd" in entry:
         if set(entry) != {"scale_sd"}:
             raise SpecError(f"{key}: scale_sd takes no other key, got {sorted(entry)}")
@@ -339,19 +360,39 @@ def parse_spec(doc: dict[str, Any], where: str, base_dir: Path) -> CampaignSpec:
     disp = doc.get("dispersions", {})
     if not isinstance(disp, dict):
         raise SpecError(f"{where}: dispersions: must be a table of parameter = {{ ... }}")
+    scenarios = _scenarios(doc, where, base_dir)
+    dispersions = tuple(_dispersion(k, v, where) for k, v in disp.items())
+    _check_relative_bases(dispersions, scenarios, where)
     return CampaignSpec(
         name=name,
         description=desc,
-        scenarios=_scenarios(doc, where, base_dir),
+        scenarios=scenarios,
         controllers=_names(doc, "controllers", CONTROLLERS, where),
         solvers=_names(doc, "solvers", SOLVERS, where, default=["auto"]),
         seeds=_seeds(doc, where),
         samples=_int(doc, "samples", where, 1, 1),
         sampling_seed=_int(doc, "sampling_seed", where, 0, 0),
         timeout_s=None if timeout is None else float(timeout),
-        dispersions=tuple(_dispersion(k, v, where) for k, v in disp.items()),
+        dispersions=dispersions,
         source=where,
     )
+
+
+def _check_relative_bases(dispersions: tuple[Dispersion, ...], scenarios: tuple[str, ...],
+                          where: str) -> None:
+    """A relative dispersion around a value of 0 would fly 0 on every run: refused."""
+    relative = [d for d in dispersions if d.kind == "scale_sd"]
+    if not relative:
+        return
+    defaults = param_defaults()
+    for ref in scenarios:
+        sc = load_scenario(ref)
+        for d in relative:
+            if base_value(sc, d.name, defaults) == 0.0:
+                raise SpecError(
+                    f"{where}: dispersions.{d.name}: scale_sd is relative to the value in "
+                    f"{sc.name!r}, which is 0, so every run would fly 0: give "
+                    f"{{ dist = \"normal\", mean, sd }} or values = [...]")
 
 
 def spec_dir() -> Path:

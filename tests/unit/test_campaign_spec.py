@@ -50,9 +50,16 @@ def test_a_valid_spec() -> None:
                            "SIM_KMOT_N": {"dist": "normal", "mean": 120, "sd": 6},
                            "MDL_PAYLOAD_KG": {"values": [0.25, 0.3]}})
     assert s.seeds == (1, 2, 3) and s.samples == 2 and s.sampling_seed == 7
-    assert s.arms() == ["mpc/auto", "mpc/daqp", "pid/auto", "pid/daqp"]
+    # PID solves no QP: it flies once per seed and sample, not once per solver
+    assert s.arms() == ["mpc/auto", "mpc/daqp", "pid"]
     assert [d.kind for d in s.dispersions] == ["scale_sd", "uniform", "normal", "values"]
-    assert len(s.runs()) == 1 * 3 * 2 * 4  # scenario x seeds x samples x arms
+    assert len(s.runs()) == 1 * 3 * 2 * 3  # scenario x seeds x samples x arms
+    assert {(r.controller, r.solver) for r in s.runs()} == {
+        ("mpc", "auto"), ("mpc", "daqp"), ("pid", "auto")}
+    assert _spec(controllers=["mpc-efficient", "lqr", "gs-pid"], solvers=["osqp", "daqp"]).arms(
+        ) == ["mpc-efficient/osqp", "mpc-efficient/daqp", "lqr", "gs-pid"]
+    assert _spec(dispersions={"FTC_EST_EN": {"values": [0, 1.0]}}).dispersions[
+        0].values == (0.0, 1.0)  # whole numbers written as floats are whole
     assert _spec(seeds=[4, 9]).seeds == (4, 9)
     assert _spec(controllers="all").controllers == ("mpc", "mpc-efficient", "pid", "gs-pid", "lqr")
     assert len(_spec(scenarios="all").scenarios) == len(list_scenarios())
@@ -86,6 +93,8 @@ def test_a_valid_spec() -> None:
         ({"dispersions": [1]}, "dispersions: must be a table"),
         ({"dispersions": {"SIM_MAS_KG": {"scale_sd": 0.1}}},
          "SIM_MAS_KG.*did you mean SIM_MASS_KG"),
+        ({"dispersions": {"sim_mass_kg": {"scale_sd": 0.1}}},
+         "sim_mass_kg.*did you mean SIM_MASS_KG"),
         ({"dispersions": {"CTRL_TYPE": {"values": [0, 2]}}},
          "dispersions.CTRL_TYPE: set by the scenario runner.*controllers = "),
         ({"dispersions": {"SIM_HOLD": {"values": [0, 1]}}},
@@ -111,6 +120,17 @@ def test_a_valid_spec() -> None:
          "low .* must be below high"),
         ({"dispersions": {"SIM_MASS_KG": {"dist": "uniform", "low": "a", "high": 2}}},
          "low: must be a finite"),
+        # whole-number parameters (the programs refuse 0.28): values of whole numbers only
+        ({"dispersions": {"FTC_EST_EN": {"dist": "uniform", "low": 0, "high": 1}}},
+         "dispersions.FTC_EST_EN: FTC_EST_EN takes whole numbers only.*values = "),
+        ({"dispersions": {"MPC_NP_XY": {"dist": "normal", "mean": 80, "sd": 5}}},
+         "MPC_NP_XY takes whole numbers only"),
+        ({"dispersions": {"SIM_FLT_MASK": {"scale_sd": 0.1}}}, "SIM_FLT_MASK takes whole"),
+        ({"dispersions": {"FTC_EST_EN": {"values": [0, 0.5]}}},
+         "FTC_EST_EN: values: FTC_EST_EN takes whole numbers only"),
+        # a relative form around 0 would fly 0 on every run
+        ({"dispersions": {"SIM_MOCAP_DROP": {"scale_sd": 0.1}}},
+         "dispersions.SIM_MOCAP_DROP: scale_sd is relative to the value in 'square', which is 0"),
     ],
 )
 def test_each_check_names_the_key(change: dict, expect: str) -> None:
@@ -464,3 +484,126 @@ def test_the_closing_line_says_what_was_flown(tmp_path: Path, monkeypatch: pytes
     r = CliRunner().invoke(app, ["campaign", "run", "smoke", "--out", str(tmp_path / "c")])
     assert r.exit_code == 0, r.output
     assert says in r.output
+
+
+# -- the engine's progress, on a fake cluster ------------------------------------------------
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def monotonic(self) -> float:
+        return self.t
+
+
+class _Future:
+    def __init__(self, key: str, rec: dict[str, Any], clock: _Clock) -> None:
+        self.key, self._rec, self._clock = key, rec, clock
+
+    def result(self) -> dict[str, Any]:
+        self._clock.t += 1.0  # each flight takes a second
+        return self._rec
+
+    def release(self) -> None:
+        pass
+
+
+class _AsCompleted:
+    def __init__(self, futures: list[_Future]) -> None:
+        self._todo = list(futures)
+
+    def __iter__(self):  # noqa: ANN204 - an iterator of futures
+        while self._todo:
+            yield self._todo.pop(0)
+
+    def add(self, fut: _Future) -> None:
+        self._todo.append(fut)
+
+
+class _Client:
+    """What run_campaign uses of a distributed.Client: one worker, flights that end ok."""
+
+    def __init__(self, clock: _Clock) -> None:
+        self.clock = clock
+        self.dashboard_link = None
+
+    def scheduler_info(self) -> dict[str, Any]:
+        return {"workers": {"tcp://127.0.0.1:1": {"nthreads": 1}}}
+
+    def run(self, fn: Any) -> dict[str, Any]:
+        return {}
+
+    def register_plugin(self, plugin: Any) -> None:
+        pass
+
+    def submit(self, fn: Any, task: Any, **kw: Any) -> _Future:
+        rec = {"run_id": task.run_id, "status": "ok", "reason": None, "wall_time_s": 1.0}
+        return _Future(kw["key"], rec, self.clock)
+
+
+def test_progress_counts_every_recorded_run_and_its_eta_starts_with_the_flights(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On --resume the ok / invalid / failed counts cover the runs already recorded too (as
+    [n/N] does), and the ETA is paced by the flights, not by the cluster's start-up."""
+    import contextlib
+
+    import distributed
+
+    import groundstation.campaign.engine as engine
+
+    clock = _Clock()
+
+    @contextlib.contextmanager
+    def slow_cluster(workers: Any, scheduler: Any, config: Any = None) -> Any:
+        clock.t += 100.0  # a cluster that takes 100 s to start
+        yield _Client(clock)
+
+    monkeypatch.setattr(engine, "dask_client", slow_cluster)
+    monkeypatch.setattr(distributed, "as_completed", _AsCompleted)
+    monkeypatch.setattr(engine, "time", clock)
+    spec = load_spec("smoke")
+    runs = spec.runs()
+    out = tmp_path / "c"
+    out.mkdir()
+    before = [{"run_id": runs[0].run_id, "status": "ok"},
+              {"run_id": runs[1].run_id, "status": "failed", "reason": "x"}]
+    (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in before))
+    said: list[str] = []
+    outcome = engine.run_campaign(spec, out, resume=True, say=said.append)
+    lines = [s for s in said if s.startswith("[")]
+    assert len(lines) == 6 and outcome.flown == 6 and outcome.counts == {"ok": 6}
+    assert lines[0].startswith("[3/8] ok")
+    assert "| ok 2 invalid 0 failed 1 |" in lines[0]  # the two recorded runs counted
+    assert "| ok 7 invalid 0 failed 1 |" in lines[-1]
+    assert "ETA 0:00:05" in lines[0]  # 1 s a flight, 5 to go (not 101 s a flight)
+    assert "ETA 0:00:00" in lines[-1]
+
+
+def test_a_timeout_in_the_campaign_is_not_called_the_clusters(monkeypatch: pytest.MonkeyPatch
+                                                                ) -> None:
+    """--scheduler: only a wait for workers that times out says "no worker joined"."""
+    import distributed
+
+    import groundstation.campaign.engine as engine
+
+    class Client:
+        joined = True
+
+        def __init__(self, address: str, timeout: float) -> None:
+            pass
+
+        def wait_for_workers(self, n: int, timeout: float) -> None:
+            if not Client.joined:
+                raise TimeoutError("no workers")
+
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(distributed, "Client", Client)
+    with pytest.raises(TimeoutError, match="the campaign's own"):
+        with engine.dask_client(None, "tcp://127.0.0.1:1"):
+            raise TimeoutError("the campaign's own")
+    Client.joined = False
+    with pytest.raises(engine.CampaignError, match="no worker joined in 30 s"):
+        with engine.dask_client(None, "tcp://127.0.0.1:1"):
+            pass

@@ -155,3 +155,32 @@ def test_summary_counts_stats_and_pairs() -> None:
     assert "(no definition recorded)" not in defs
     assert "/tmp/x.mcap" not in md  # paths of removed files left out of the reasons
     assert "/tmp/scenario-square-x" not in md and "not recorded" not in md
+
+
+def test_an_arm_has_one_colour_in_every_plot(tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+                                              ) -> None:
+    """A metric only the second arm has (the first's is None) draws its strip points in the
+    second arm's colour, the one its scatter points have, not the first colour of the cycle."""
+    import matplotlib.axes
+
+    from groundstation.campaign.report import write_plots
+
+    drawn: list[tuple[tuple[float, ...], Any, Any]] = []
+    plot = matplotlib.axes.Axes.plot
+
+    def spy(self: Any, *args: Any, **kw: Any) -> Any:
+        drawn.append((tuple(np.asarray(args[1], dtype=float)), kw.get("color"), kw.get("label")))
+        return plot(self, *args, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", spy)
+    recs = [_rec("square", "mpc", s, rms_tracking_error_m=0.1 + s / 100,
+                 payload_overshoot_pct=None) for s in (1, 2)]
+    recs += [_rec("square", "pid", s, rms_tracking_error_m=0.2 + s / 100,
+                  payload_overshoot_pct=5.0 + s) for s in (1, 2)]
+    write_plots(recs, {"arms": ["mpc", "pid"], "solvers": ["auto"]}, tmp_path)
+    pid_overshoot = (6.0, 7.0)
+    strip = [c for y, c, label in drawn if y == pid_overshoot and label is None]
+    scatter = [c for y, c, label in drawn if y == pid_overshoot and label == "pid"]
+    mpc = {c for y, c, label in drawn if label == "mpc"}
+    assert strip and scatter and mpc
+    assert set(strip) == set(scatter) and not set(strip) & mpc
