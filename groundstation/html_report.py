@@ -153,16 +153,14 @@ def _timeline(page: _Page) -> Any:
     fig.yaxis.ticker = [0.8, 1.8, 3.0]
     fig.yaxis.major_label_overrides = {0.8: "emulator", 1.8: "autopilot", 3.0: "mode"}
     fig.ygrid.visible = False
-    seen: set[str] = set()
     for span in page.s.modes:
         if not span.t1_s > span.t0_s:
             continue
         label = span.mode + ("" if span.armed else " (disarmed)")
+        # the bands of a mode flown twice share one entry (Bokeh groups a repeated label)
         fig.quad(left=span.t0_s, right=span.t1_s, bottom=2.6, top=3.4,
                  fill_color=MODE_COLORS.get(span.mode, "#607d8b"),
-                 fill_alpha=0.8 if span.armed else 0.3, line_color=None,
-                 legend_label=label if label not in seen else None)
-        seen.add(label)
+                 fill_alpha=0.8 if span.armed else 0.3, line_color=None, legend_label=label)
     lanes = {"1/1": 1.5, "1/25": 0.5}
     # stack events closer than 2 % of the span in up to 4 levels, so none hides another
     level: dict[int, int] = {}

@@ -26,6 +26,7 @@ from groundstation.flight_series import (  # noqa: E402
     load_series,
     timing_modes,
 )
+from groundstation.markdown import md_cell  # noqa: E402
 from groundstation.metrics import (  # noqa: E402
     DEFINITIONS,
     FlightArrays,
@@ -64,7 +65,7 @@ def metrics_markdown(metrics: dict[str, Any]) -> str:
             s = "; ".join(str(x) for x in v) or "—"
         else:
             s = str(v)
-        lines.append(f"| {k} | {s} | {DEFINITIONS.get(k, '')} |")
+        lines.append(f"| {k} | {md_cell(s)} | {md_cell(DEFINITIONS.get(k, ''))} |")
     return "\n".join(lines) + "\n"
 
 

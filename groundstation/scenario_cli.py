@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -79,7 +80,7 @@ def scenario_run(
     ],
     controller: Annotated[str, typer.Option(help="Outer loop: " + ", ".join(CONTROLLERS))] = "mpc",
     solver: Annotated[str, typer.Option(help="QP solver: " + ", ".join(SOLVERS))] = "auto",
-    seed: Annotated[int, typer.Option(help="Emulator noise seed.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Emulator noise seed.")] = 1,
     realtime: Annotated[
         bool, typer.Option("--realtime", help="Fly in real time instead of lockstep.")
     ] = False,
@@ -126,6 +127,8 @@ def scenario_run(
         raise typer.BadParameter("--live serves the recording: not with --no-record",
                                  param_hint="--no-record")
     no_report = no_report or no_record
+    if metrics_json is not None:  # before the flight: a flight is not flown for nothing
+        _check_writable(metrics_json, "--metrics-json")
     if signing_key is None:  # `gcs --signing-key FILE scenario run ...` signs as well
         root_key = getattr(ctx.find_root().obj, "signing_key", None)
         signing_key = None if root_key is None else Path(root_key)
@@ -153,8 +156,6 @@ def scenario_run(
     except (ScenarioError, OSError) as exc:  # OSError: e.g. the --live port is taken
         typer.echo(f"gcs scenario run: error: {exc}", err=True)
         raise typer.Exit(1) from None
-    if metrics_json is not None:
-        write_metrics_json(metrics_json, result)
     typer.echo(
         f"scenario {result['scenario']} with {result['controller']} (solver {result['solver']}, "
         f"seed {result['seed']}):"
@@ -164,6 +165,23 @@ def scenario_run(
     if not no_report and result.get("mcap_path"):  # where the plots went, not only the log
         report_dir = Path(str(result["mcap_path"])).with_suffix("")
         typer.echo(f"  {'report':<26} {report_dir / 'report.html'} (PNGs, metrics.md beside)")
+    if metrics_json is not None:  # after the summary: a write that fails loses none of it
+        try:
+            write_metrics_json(metrics_json, result)
+        except OSError as exc:
+            typer.echo(f"gcs scenario run: error: --metrics-json {metrics_json}: {exc}", err=True)
+            raise typer.Exit(1) from None
     if failed is not None:
         typer.echo(f"gcs scenario run: error: {failed}", err=True)
         raise typer.Exit(1)
+
+
+def _check_writable(path: Path, option: str) -> None:
+    """A usage error (exit 2) unless ``path`` can be written: its folder exists and is one."""
+    if path.is_dir():
+        raise typer.BadParameter(f"{path} is a folder, not a file", param_hint=option)
+    parent = path.parent
+    if not parent.is_dir():
+        raise typer.BadParameter(f"{parent}: no such folder", param_hint=option)
+    if not os.access(parent, os.W_OK):
+        raise typer.BadParameter(f"{parent}: not writable", param_hint=option)

@@ -128,13 +128,14 @@ class Autopilot:
         self.health = ActuatorHealth(s, params, ev, self.stack, self.dt_s)
         self.guidance = Guidance(s, params, self.estimator, ev, self.counters)
         self.mission = MissionExec(s, params, ev, self.missions, actions=self)
-        self.modes = Modes(s, params, ev, self.estimator, self.guidance, self.stack, self.mission)
+        self.link = VehicleLinkWatch()
+        self.modes = Modes(s, params, ev, self.estimator, self.guidance, self.stack, self.mission,
+                           self.link)
         self.commands = Commands(s, params, ev, self.modes, payload=self, sysid=sysid)
         self.ground = GroundInput(
             s, params, ev, self.counters, self.commands, self.guidance, self.missions, sysid
         )
         self.failsafes = FailsafeMonitor()
-        self.link = VehicleLinkWatch()
         self.crash = CrashWatch()
         self.telemetry = TelemetryOut(
             s, params, ev, self.stack, self.failsafes, self.link, self.missions, self.mission

@@ -13,7 +13,7 @@ import math
 
 from onboard.control_stack import ControlStack
 from onboard.estimator import Estimate, Estimator
-from onboard.failsafes import fence_violation
+from onboard.failsafes import VehicleLinkWatch, fence_violation
 from onboard.guidance import Guidance
 from onboard.mission_exec import MissionExec
 from onboard.params import ParamStore
@@ -33,6 +33,7 @@ class Modes:
         guidance: Guidance,
         stack: ControlStack,
         mission: MissionExec,
+        link: VehicleLinkWatch | None = None,
     ) -> None:
         self.state = state
         self.params = params
@@ -41,12 +42,15 @@ class Modes:
         self.guidance = guidance
         self.stack = stack
         self.mission = mission
+        self.link = link  # the emulator's frames (wall clock): arming needs them coming
         # the descent rate (m/s) at the first tick below 0.05 m after the authority was lost
         self.touchdown_m_s: float | None = None
 
     def arm_check(self) -> tuple[Result, str | None]:
         """What arming requires (and SYS_STATUS PREARM_CHECK reports): ACCEPTED, or the result
         and the reason."""
+        if self.link is not None and self.link.lost:  # (vehicle time stands without frames)
+            return Result.TEMPORARILY_REJECTED, "vehicle link lost"
         est = self.estimator.estimate()
         if not est.valid or est.mocap_age_s > 0.5:
             return Result.TEMPORARILY_REJECTED, "no position estimate"

@@ -70,6 +70,22 @@ LANDED = (M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_IN_AIR,
           M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
 
 
+def time_reached(t_s: float, next_s: float, period_s: float) -> bool:
+    """Whether a message due at ``next_s`` (s of vehicle time) goes at ``t_s``: its time has
+    come, or the clock went back by more than a period (a new emulator starts again at 0: the
+    streams do not wait for the old clock's time)."""
+    return t_s + 1e-9 >= next_s or t_s + period_s + 1e-9 < next_s
+
+
+def next_due(next_s: float, t_s: float, period_s: float) -> float:
+    """When a message sent at ``t_s`` is next due: a period after the last due time (a late
+    tick catches up, no further than ``t_s``), or a period from ``t_s`` after the clock went
+    back."""
+    if next_s > t_s + period_s + 1e-9:
+        return t_s + period_s
+    return max(next_s + period_s, t_s)
+
+
 class StreamRates:
     """The period of each stream of ``STREAM_PERIODS_S`` (s of vehicle time; None: off) as
     SET_MESSAGE_INTERVAL left it: interval -1 off, 0 the default, > 0 that interval (us), at
@@ -105,9 +121,11 @@ class StreamRates:
         return -1 if period is None else int(round(period * 1e6))
 
     def due(self, msg_id: int, t_s: float) -> bool:
-        """True (once per period) when stream ``msg_id`` is due at vehicle time ``t_s``."""
+        """True (once per period) when stream ``msg_id`` is due at vehicle time ``t_s``; a time
+        more than a period before the last one sent (a new emulator: its clock starts again at
+        0) is due at once, so the streams do not wait for the old clock's time."""
         period = self.period_s[msg_id]
-        if period is None or t_s + 1e-9 < self._next_s[msg_id]:
+        if period is None or not time_reached(t_s, self._next_s[msg_id], period):
             return False
         self._next_s[msg_id] = t_s + period
         return True
@@ -460,9 +478,9 @@ class Telemetry:
     def _due(self, t: float, next_s: float, rate_hz: float) -> bool:
         """Due at ``t``, and not on a tick that ran the outer loops (it waits one tick then,
         same messages, same rate, which keeps the slowest tick short)."""
-        if t + 1e-9 < next_s:
-            return False
         period_s = 1.0 / rate_hz
+        if not time_reached(t, next_s, period_s):
+            return False
         return not (self.stack.outer_ran and period_s >= 2.0 * self.stack.dt_s - 1e-9)
 
     def control_telemetry(self, t: float, duty: np.ndarray, out: list[Any]) -> None:
@@ -470,7 +488,7 @@ class Telemetry:
         rate_hz = self.params["TELEM_CTL_HZ"]
         if not self._due(t, self._next_ctl_telem_s, rate_hz):
             return
-        self._next_ctl_telem_s = max(self._next_ctl_telem_s + 1.0 / rate_hz, t)
+        self._next_ctl_telem_s = next_due(self._next_ctl_telem_s, t, 1.0 / rate_hz)
         pwm = [int(round(d * US_PER_DUTY)) for d in _floats(duty)]
         pwm += [int(round(1500 + 500 * self.state.servo))] + [0] * 3
         out.append(OutMessage(_SERVO_OUTPUT_RAW, int(t * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 8)))
@@ -486,7 +504,7 @@ class Telemetry:
         rate_hz = self.params["TELEM_RATE_HZ"]
         if not self._due(t, self._next_telem_s, rate_hz):
             return
-        self._next_telem_s = max(self._next_telem_s + 1.0 / rate_hz, t)
+        self._next_telem_s = next_due(self._next_telem_s, t, 1.0 / rate_hz)
         ms = int(round(t * 1000))
         p, v, e, w = (
             _floats(est.pos_ned_m),
@@ -522,7 +540,7 @@ class Telemetry:
         self.outer_tick_us = 0.0  # OUT_US is the slowest outer-step tick of each period
         if s.flying:
             self._axes(t, ms, out)
-        if t + 1e-9 >= self._next_slow_s:
+        if time_reached(t, self._next_slow_s, SLOW_PERIOD_S):
             self._next_slow_s = t + SLOW_PERIOD_S
         reached = self.mission.reached
         if reached >= 0 and reached != self._reached_sent:
@@ -537,7 +555,7 @@ class Telemetry:
             if cmd is None:
                 continue
             out.append(OutMessage(_NAMED_FLOAT, ms, _U_NAMES[i], cmd.u))
-            if t + 1e-9 < self._next_slow_s:
+            if not time_reached(t, self._next_slow_s, SLOW_PERIOD_S):
                 continue
             pred = cmd.predicted
             if pred is None:  # the MPCs compute their horizon on demand (predict_horizon off)

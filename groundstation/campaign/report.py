@@ -28,6 +28,7 @@ from typing import Any
 from groundstation.campaign.engine import RESULTS, read_results
 from groundstation.campaign.spec import arm_label
 from groundstation.campaign.stats import bootstrap_mean_ci, describe, paired_differences
+from groundstation.markdown import md_cell
 from groundstation.metric_definitions import DEFINITIONS
 from groundstation.scenario import METRIC_KEYS
 
@@ -173,8 +174,8 @@ def summary_markdown(s: dict[str, Any], plots: list[str]) -> str:
                   "of a cell can add up to more than its invalid and failed runs.", "",
                   "| scenario | arm | status | reason | runs | example |",
                   "|---|---|---|---|---|---|"]
-        lines += [f"| {r['scenario']} | {r['arm']} | {r['status']} | {r['reason']} | {r['count']} "
-                  f"| {r['example'][:200].replace('|', '/')} |" for r in s["reasons"]]
+        lines += [f"| {r['scenario']} | {r['arm']} | {r['status']} | {md_cell(r['reason'])} | "
+                  f"{r['count']} | {md_cell(r['example'][:200])} |" for r in s["reasons"]]
     lines += ["", "## Metrics over the valid runs", "",
               "Timing metrics (marked *) measure the machine, not the flight."]
     order = {m: i for i, m in enumerate(METRICS)}

@@ -113,6 +113,49 @@ def test_setup_signing_refused_while_armed_accepted_disarmed() -> None:
     assert "signing key updated" in lp.events
 
 
+def test_arming_is_refused_while_the_vehicle_link_is_lost() -> None:
+    """Real time, the emulator gone: vehicle time stands with its frames, so the position
+    estimate never ages; arming must wait for frames again (the wall-clock link watch)."""
+    lp = Loop()
+    lp.run(1.0)
+    ap = lp.ap
+    assert not ap.armed and ap.modes.arm_check()[1] is None  # frames coming: arming allowed
+    t_last = lp.sim.t_s - 0.01
+    for k in range(1, 40):  # 0.78 s of housekeeping ticks, no frames: lost after 0.5 s
+        ap.tick(Now(t_last, t_last + 0.02 * k), TickInputs())
+    inputs = TickInputs()
+    inputs.ground.append(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    out = ap.tick(Now(t_last, t_last + 0.8), inputs)
+    acks = [m for m in out.to_ground if m.get_type() == "COMMAND_ACK"]
+    assert [a.result for a in acks] == [mavlink.MAV_RESULT_TEMPORARILY_REJECTED]
+    texts = [str(m.text) for m in out.to_ground if m.get_type() == "STATUSTEXT"]
+    assert any("arm refused: vehicle link lost" in t for t in texts), texts
+    assert not ap.armed
+    lp.run(0.5)  # frames again: the link is back, and arming with it
+    assert ap.modes.arm_check()[1] is None
+
+
+def test_telemetry_streams_go_on_with_a_new_emulator() -> None:
+    """An emulator started again counts vehicle time from 0: the streams are due at once, not
+    when the new clock reaches the old one (2 s here; an hour after an hour's flight)."""
+    from sim_vehicle.params import VehicleParams
+    from sim_vehicle.simulator import Simulator
+
+    lp = Loop()
+    lp.run(1.5)
+    n0 = len(lp.out_msgs)
+    lp.run(0.5)
+    before = [m.get_type() for m in lp.out_msgs[n0:]]  # the last 0.5 s of the first emulator
+    lp.sim = Simulator(VehicleParams.load(), seed=2)  # a new emulator: its time from 0
+    n = len(lp.out_msgs)
+    lp.run(0.5)
+    after = [m.get_type() for m in lp.out_msgs[n:]]
+    for name in ("LOCAL_POSITION_NED", "ATTITUDE", "SERVO_OUTPUT_RAW", "GLOBAL_POSITION_INT"):
+        assert before.count(name) >= 5  # (20 Hz, 100 Hz and 10 Hz streams)
+        assert after.count(name) >= before.count(name) - 1, (name, before.count(name),
+                                                            after.count(name))
+
+
 def test_vehicle_link_loss_reported_within_timeout_and_disarms() -> None:
     lp = Loop()
     lp.arm_and_takeoff(0.5)

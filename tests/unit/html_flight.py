@@ -17,9 +17,11 @@ def _from(msg, comp: int):
 
 
 def html_flight(path: Path, *, qp_it_peak: float = 40.0, solver: str = "hildreth",
-                u_nor: float = 0.02, yaw_rad: float = 0.0, seconds: float = 6.0) -> None:
+                u_nor: float = 0.02, yaw_rad: float = 0.0, seconds: float = 6.0,
+                mode_until_s: float = math.inf) -> None:
     """``seconds`` of flight at 20 Hz: truth and estimate, target, duties, the outer loops'
-    commands, timing (one QP_IT sample at ``qp_it_peak``), battery, modes and events."""
+    commands, timing (one QP_IT sample at ``qp_it_peak``), battery, modes and events; the
+    mode goes back to the first one at ``mode_until_s`` (a mode flown twice)."""
     n = int(seconds * 20)
     meta = {"scenario": {"name": "synthetic", "controller": "mpc", "solver": solver},
             "parameters": {"ENV_TILT_RAD": "0.2618"}}
@@ -49,7 +51,7 @@ def html_flight(path: Path, *, qp_it_peak: float = 40.0, solver: str = "hildreth
                     ms, name.encode(), value), 1), log)
             if i % 10 == 0:
                 armed = 128 if t >= 1.0 else 0
-                mode = 3 if t >= 2.0 else 0
+                mode = 3 if 2.0 <= t < mode_until_s else 0
                 rec.record(_from(mavlink.MAVLink_heartbeat_message(2, 0, 1 | armed, mode, 4, 3),
                                  1), log)
                 rec.record(_from(mavlink.MAVLink_battery_status_message(

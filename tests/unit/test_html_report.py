@@ -47,6 +47,18 @@ def test_page_is_offline_and_holds_every_plot(tmp_path: Path) -> None:
     assert 500_000 < page.stat().st_size < 5_000_000
 
 
+def test_a_mode_flown_twice_is_one_legend_entry(tmp_path: Path) -> None:
+    """Bokeh refuses a legend_label of None: a mode entered a second time (LOITER after a goto,
+    twice) shares the first band's legend entry instead."""
+    log = tmp_path / "f.mcap"
+    html_flight(log, mode_until_s=4.0)  # armed in the first mode, then 3, then the first again
+    text = write_html_report(log, tmp_path / "r.html", {}).read_text()
+    assert "Flight modes and events" in text
+    r = CliRunner().invoke(app, ["report", str(log), "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "rep" / "report.html").is_file()
+
+
 def test_iteration_cap_flagged_only_when_reached(tmp_path: Path) -> None:
     hit, below = tmp_path / "hit.mcap", tmp_path / "below.mcap"
     html_flight(hit, qp_it_peak=5000.0)  # Hildreth's per-axis cap

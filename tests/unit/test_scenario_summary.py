@@ -24,3 +24,42 @@ def test_summary_names_the_report(monkeypatch: pytest.MonkeyPatch) -> None:
     assert line.split()[1] == str(Path("/logs/square-mpc-1") / "report.html")
     r = CliRunner().invoke(app, ["scenario", "run", "square", "--quiet", "--no-report"])
     assert r.exit_code == 0 and "report.html" not in r.output  # no report, no report line
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--metrics-json", "/nonexistent/dir/x.json"], "/nonexistent/dir: no such folder"),
+    (["--metrics-json", "."], "is a folder"),
+    (["--seed", "-1"], "--seed"),
+])
+def test_a_bad_option_is_refused_before_anything_flies(monkeypatch: pytest.MonkeyPatch,
+                                                        args: list[str], says: str) -> None:
+    flown: list[str] = []
+
+    def run(name: str, opts: object) -> dict:
+        flown.append(name)
+        return _fake_run(name, opts)
+
+    monkeypatch.setattr(scenario_cli, "run_scenario", run)
+    r = CliRunner().invoke(app, ["scenario", "run", "square", "--quiet", *args])
+    assert r.exit_code == 2, r.output
+    assert says in r.output and not flown
+
+
+def test_a_metrics_file_that_cannot_be_written_keeps_the_summary(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A write that fails after the flight (the folder went away) is one line, exit 1, and the
+    summary is printed before it."""
+    target = tmp_path / "gone" / "m.json"
+    target.parent.mkdir()
+
+    def run(name: str, opts: object) -> dict:
+        target.parent.rmdir()  # the folder goes while the vehicle flies
+        return {**_fake_run(name, opts), "rms_tracking_error_m": 0.25}
+
+    monkeypatch.setattr(scenario_cli, "run_scenario", run)
+    r = CliRunner().invoke(app, ["scenario", "run", "square", "--quiet", "--metrics-json",
+                                 str(target)])
+    assert r.exit_code == 1, r.output
+    assert "rms_tracking_error_m" in r.output and "0.25" in r.output
+    assert f"error: --metrics-json {target}:" in r.output
+    assert "Traceback" not in r.output
