@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli_base import guard, say, session
-from groundstation.client import GroundClient, format_param_value
+from groundstation.client import ClientError, GroundClient, format_param_value
 from qball_common.ids import SIM_COMPID
 from qball_common.link import mavlink
 
@@ -44,17 +44,24 @@ def fault_motor(
     instance: Annotated[str, typer.Option(callback=_instances, help="Motor 1..4 or all.")],
     effectiveness: Annotated[float, typer.Option(callback=_effectiveness,
                                                  help="Remaining thrust fraction 0..1.")],
-    at_s: Annotated[float | None, typer.Option("--at-s", min=0.0,
-                                               help="Schedule at this simulation time, s.")] = None,
+    at_s: Annotated[float | None, typer.Option(
+        "--at-s", min=0.0, help="Schedule at this vehicle time, s (`gcs status` shows it).")
+    ] = None,
+    in_s: Annotated[float | None, typer.Option(
+        "--in-s", min=0.0, help="Schedule this many seconds of vehicle time from now.")] = None,
     inject: Annotated[bool, typer.Option(
         help="With --effectiveness 0 and no --at-s: use INJECT_FAILURE MOTOR OFF instead.")
     ] = False,
 ) -> None:
     """Reduce motor effectiveness now (SIM_MOTn_EFF) or at --at-s (SIM_FLT_*)."""
     motors = [1, 2, 3, 4] if instance == "all" else [int(instance)]
-    if inject and (effectiveness != 0.0 or at_s is not None):
-        raise typer.BadParameter("--inject needs --effectiveness 0 and no --at-s")
+    if at_s is not None and in_s is not None:
+        raise typer.BadParameter("one of --at-s (a vehicle time) or --in-s (from now)")
+    if inject and (effectiveness != 0.0 or at_s is not None or in_s is not None):
+        raise typer.BadParameter("--inject needs --effectiveness 0 and no --at-s / --in-s")
     with session(ctx) as client:
+        if at_s is not None or in_s is not None:
+            at_s = _fault_time(client, at_s, in_s)
         if inject:
             result = client.command_ok(
                 mavlink.MAV_CMD_INJECT_FAILURE,
@@ -69,11 +76,37 @@ def fault_motor(
                 _set(client, f"SIM_MOT{n}_EFF", effectiveness)
             typer.echo(f"fault motor {instance}: effectiveness {effectiveness:g} now")
         else:
-            mask = sum(1 << (n - 1) for n in motors)
-            _set(client, "SIM_FLT_EFF", effectiveness)
-            _set(client, "SIM_FLT_MASK", float(mask))
-            _set(client, "SIM_FLT_T_S", at_s)  # last: arms the schedule with the plan above
+            _schedule(client, at_s, effectiveness, sum(1 << (n - 1) for n in motors))
             typer.echo(f"fault motor {instance}: effectiveness {effectiveness:g} at t = {at_s:g} s")
+
+
+def _fault_time(client: GroundClient, at_s: float | None, in_s: float | None) -> float:
+    """The vehicle time a scheduled fault fires: ``at_s``, or ``in_s`` from the vehicle's
+    time now (its telemetry's stamp)."""
+    if in_s is None:
+        assert at_s is not None
+        return at_s
+    now = client.vehicle_time_s()
+    if now is None:
+        raise ClientError("--in-s: no LOCAL_POSITION_NED from the vehicle to count from "
+                          "(is the autopilot streaming?); --at-s takes a vehicle time")
+    return round(now + in_s, 3)
+
+
+def _schedule(client: GroundClient, at_s: float, effectiveness: float, mask: int) -> None:
+    """SIM_FLT_EFF and SIM_FLT_MASK (the plan), then SIM_FLT_T_S, which arms it; a time the
+    emulator refuses (already past) puts the plan back as it was, and its reason goes on."""
+    before = {n: client.param_get(n, component=SIM_COMPID) for n in ("SIM_FLT_EFF",
+                                                                     "SIM_FLT_MASK")}
+    _set(client, "SIM_FLT_EFF", effectiveness)
+    _set(client, "SIM_FLT_MASK", float(mask))
+    try:
+        _set(client, "SIM_FLT_T_S", at_s)
+    except ClientError:
+        for name, value in before.items():
+            client.param_set(name, value, component=SIM_COMPID)
+        typer.echo("SIM_FLT_EFF and SIM_FLT_MASK put back: nothing scheduled", err=True)
+        raise
 
 
 @fault_app.command("clear")

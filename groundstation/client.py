@@ -482,6 +482,19 @@ class GroundClient:
         )
         return self.send(msg)
 
+    def vehicle_time_s(self, wait_s: float = 1.0) -> float | None:
+        """The vehicle time (s) of the target's latest LOCAL_POSITION_NED (the autopilot stamps
+        its telemetry with it), waiting up to ``wait_s`` for one; None if none came."""
+        end = self.clock() + wait_s
+        while True:
+            pos = self.state.get(self.target_sysid, self.target_compid, "LOCAL_POSITION_NED")
+            if pos is not None:
+                return float(pos.time_boot_ms) / 1000.0
+            remaining = end - self.clock()
+            if remaining <= 0:
+                return None
+            self.pump(min(0.05, remaining))
+
     def position_ned(self) -> tuple[float, float, float] | None:
         """Latest LOCAL_POSITION_NED of the target (the autopilot's estimate, never the
         emulator's forwarded truth) as (north_m, east_m, alt_m)."""

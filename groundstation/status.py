@@ -142,6 +142,8 @@ def snapshot(state: TelemetryState, sysid: int, compid: int, now_s: float) -> di
     else:
         out.update(mode=None, custom_mode=None, armed=None, system_status=None)
     pos = state.get(sysid, compid, "LOCAL_POSITION_NED")
+    # the vehicle's own clock (what `gcs fault motor --at-s` counts in): its telemetry's stamp
+    out["vehicle_time_s"] = None if pos is None else _num(pos.time_boot_ms / 1000.0, 2)
     if pos is not None:
         out["position"] = {
             "north_m": _num(pos.x),
@@ -223,7 +225,7 @@ def format_status(snap: dict[str, Any]) -> str:
     armed = {True: "ARMED", False: "disarmed", None: "-"}[snap["armed"]]
     lines = [
         f"vehicle {snap['sysid']}/{snap['compid']}  mode {snap['mode'] or '-'}  {armed}  "
-        f"state {snap['system_status'] or '-'}"
+        f"state {snap['system_status'] or '-'}  t {_f(snap.get('vehicle_time_s'), '{:.2f}')} s"
     ]
     pos = snap["position"] or {}
     lines.append(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -280,6 +281,43 @@ def test_fault_motor_now_scheduled_and_clear(fake) -> None:
     result = runner.invoke(app, [*base, "fault", "clear"])
     assert result.exit_code == 0, result.output
     assert vehicle.params[25]["SIM_MOT2_EFF"] == 1.0 and vehicle.params[25]["SIM_FLT_T_S"] == -1.0
+
+
+def test_fault_motor_in_s_counts_from_the_vehicles_time(fake) -> None:
+    vehicle, base = fake
+    result = runner.invoke(app, [*base, "fault", "motor", "--instance", "1",
+                                 "--effectiveness", "0.8", "--in-s", "10"])
+    assert result.exit_code == 0, result.output
+    # the fake stamps its telemetry with its monotonic clock, as a vehicle with its own time
+    assert vehicle.params[25]["SIM_FLT_T_S"] == pytest.approx(time.monotonic() + 10, abs=2.0)
+    result = runner.invoke(app, [*base, "fault", "motor", "--instance", "1",
+                                 "--effectiveness", "0.8", "--in-s", "1", "--at-s", "5"])
+    assert result.exit_code == 2 and "one of --at-s" in result.output
+
+
+def test_a_refused_fault_time_puts_the_plan_back(fake) -> None:
+    """The emulator refuses SIM_FLT_T_S (e.g. a time already past): SIM_FLT_EFF and
+    SIM_FLT_MASK, set first, get their values back; the refusal is the command's error."""
+    vehicle, base = fake
+    before = vehicle.params[25]["SIM_FLT_EFF"], vehicle.params[25]["SIM_FLT_MASK"]
+    vehicle.reject_params.add("SIM_FLT_T_S")
+    result = runner.invoke(app, [*base, "fault", "motor", "--instance", "all",
+                                 "--effectiveness", "0.5", "--at-s", "25"])
+    assert result.exit_code == 1, result.output
+    assert "put back: nothing scheduled" in result.output
+    assert (vehicle.params[25]["SIM_FLT_EFF"], vehicle.params[25]["SIM_FLT_MASK"]) == before
+    assert before != (0.5, 15.0)
+
+
+def test_status_shows_the_vehicle_time(fake) -> None:
+    vehicle, base = fake
+    result = runner.invoke(app, [*base, "status", "--json"])
+    assert result.exit_code == 0, result.output
+    t = json.loads(result.output)["vehicle_time_s"]
+    assert t == pytest.approx(time.monotonic(), abs=2.0)
+    first = runner.invoke(app, [*base, "status"]).output.splitlines()[0]
+    m = re.search(r"  t (\d+\.\d\d) s$", first)
+    assert m is not None and float(m.group(1)) == pytest.approx(time.monotonic(), abs=2.0), first
 
 
 def test_goto_streams_setpoints_and_reaches(fake) -> None:
