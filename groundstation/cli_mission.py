@@ -9,6 +9,7 @@ import typer
 
 from groundstation.cli_base import JsonOpt, echo_json, guard, say, session
 from groundstation.missions import load_mission, save_qgc_wpl
+from qball_common.link import mavlink
 
 mission_app = typer.Typer(help="Missions: upload QGC WPL 110 or .plan files, download WPL, "
                                 "start, clear.",
@@ -60,9 +61,9 @@ def mission_download(
 @mission_app.command("start")
 @guard("mission start")
 def mission_start(ctx: typer.Context) -> None:
-    """Start the uploaded mission (switch to AUTO)."""
+    """Start the uploaded mission from its first item (MISSION_START: AUTO, or again in AUTO)."""
     with session(ctx) as client:
-        say("mission start (mode AUTO)", client.set_mode("AUTO"))
+        say("mission start", client.command_ok(mavlink.MAV_CMD_MISSION_START, [0, 0]))
 
 
 @mission_app.command("clear")

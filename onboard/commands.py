@@ -156,7 +156,7 @@ class Commands:
         if cmd == R.MAV_CMD_NAV_LAND:
             return m.land()
         if cmd == R.MAV_CMD_MISSION_START:
-            return m.set_mode(MODES["AUTO"], "command")
+            return m.start_mission()
         if cmd == R.MAV_CMD_DO_GRIPPER:
             if p[1] not in (0.0, 1.0):
                 return Result.DENIED

@@ -133,6 +133,19 @@ class Modes:
         self.events.note(Severity.INFO, f"mode {MODE_NAMES[mode]} ({why})")
         return Result.ACCEPTED
 
+    def start_mission(self) -> Result:
+        """MISSION_START: AUTO from the first item; in AUTO already (a mission that ended with
+        its landing, say), the mission starts again from its first item."""
+        s = self.state
+        if s.mode != MODES["AUTO"] or not (s.armed and self.mission.has_items()):
+            return self.set_mode(MODES["AUTO"], "command")
+        if s.authority_lost is not None and s.flying:
+            self.events.note(Severity.WARNING, "mission start refused: authority lost, landing")
+            return Result.DENIED
+        self.mission.begin()
+        self.events.note(Severity.INFO, "mission started again from its first item")
+        return Result.ACCEPTED
+
     def land(self) -> Result:
         """NAV_LAND: LAND from here (armed only)."""
         if not self.state.armed:

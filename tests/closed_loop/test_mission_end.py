@@ -100,3 +100,26 @@ def test_takeoff_that_cannot_reach_its_altitude_aborts_with_a_reason() -> None:
     t_pos = [m.time_boot_ms for m in loop.out_msgs[:t_abort]
              if m.get_type() == "LOCAL_POSITION_NED"][-1] / 1e3
     assert 9.0 <= t_pos <= 10.5
+
+
+def test_mission_start_in_auto_flies_the_mission_again_from_its_first_item() -> None:
+    """A mission that ended with its landing leaves the vehicle disarmed in AUTO; MISSION_START
+    (`gcs mission start`) then starts the (new) mission from its first item. It used to be
+    ACCEPTED as a switch to the mode already in force, and nothing flew."""
+    loop = Loop()
+    _fly(loop, [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.6),
+                _item(1, mavlink.MAV_CMD_NAV_LAND)], 20.0)
+    assert loop.ap.mode == MODES["AUTO"] and not loop.ap.armed, loop.events
+    loop.ap.missions.items = [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                              _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, n=1.0, p2=0.1)]
+    n_reached, n_acks = len(_reached(loop)), len(loop.acks)
+    loop.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    loop.run(0.05)
+    loop.send(command(mavlink.MAV_CMD_MISSION_START, 0, 0))
+    loop.run(15.0)
+    acks = [(a.command, a.result) for a in loop.acks[n_acks:]]
+    assert (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_RESULT_ACCEPTED) in acks
+    assert "mission started again from its first item" in loop.events
+    assert _reached(loop)[n_reached:] == [0, 1]
+    _, pos, _, _ = loop.arrays()
+    assert np.linalg.norm(pos[-1] - np.array([1.0, 0.0, -0.8])) < 0.1

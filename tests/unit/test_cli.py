@@ -157,6 +157,8 @@ def test_mode_payload_and_mission_start(fake) -> None:
     assert cmd == mavlink.MAV_CMD_DO_GRIPPER and params[1] == 0.0
     assert runner.invoke(app, [*base, "mission", "start"]).exit_code == 0
     assert vehicle.custom_mode == 3
+    cmd, _c, _t, params = vehicle.commands[-1]
+    assert cmd == mavlink.MAV_CMD_MISSION_START and params[:2] == (0.0, 0.0)
 
 
 def test_status_json_and_text(fake) -> None:

@@ -160,6 +160,8 @@ class FakeVehicle:
                     self.armed = msg.param1 == 1
                 if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
                     self.custom_mode = int(msg.param2)
+                if msg.command == mavlink.MAV_CMD_MISSION_START:
+                    self.custom_mode = 3  # AUTO
             self._send(mavlink.MAVLink_command_ack_message(
                 msg.command, action, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
                 compid=msg.target_component)
