@@ -13,7 +13,16 @@ from typing import Annotated, Any
 
 import typer
 
-from groundstation.cli_base import JsonOpt, echo_json, endpoint, guard, options, rate, session
+from groundstation.cli_base import (
+    JsonOpt,
+    echo_json,
+    endpoint,
+    fail,
+    guard,
+    options,
+    rate,
+    session,
+)
 from groundstation.client import ClientError
 from qball_common.ids import AUTOPILOT_COMPID, SIM_COMPID
 
@@ -147,6 +156,7 @@ def replay(
     if pace not in replay_mod.PACES:
         raise typer.BadParameter(f"{pace!r}: one of {', '.join(replay_mod.PACES)}",
                                  param_hint="--pace")
+    _warn_unfinished("replay", file)
     if pace == "log" and _lockstep(file):
         typer.echo("replay: a lockstep recording, received faster than real time; --pace "
                    "vehicle replays it at the vehicle's pace", err=True)
@@ -197,6 +207,16 @@ def replay(
                + (f", {left_out}" if left_out else ""))
 
 
+def _warn_unfinished(cmd: str, file: Path) -> None:
+    """One line on stderr when ``file`` is not a finished MCAP (what is read may end early)."""
+    from groundstation import logio
+
+    why = logio.unfinished(file)
+    if why is not None:
+        typer.echo(f"{cmd}: warning: {why}; `gcs log recover {file}` writes a finished copy",
+                   err=True)
+
+
 def _lockstep(file: Path) -> bool:
     """The recording is a lockstep flight's (its scenario metadata says so)."""
     from groundstation.flight_series import read_metadata
@@ -230,6 +250,7 @@ def report(
     from groundstation.report import write_report
 
     out_dir = out if out is not None else file.with_name(file.stem + "-report")
+    _warn_unfinished("report", file)
     # a scenario's recording names its hold windows and tilt limit: the runner's metrics
     windows = metric_windows(read_metadata(file))
     metrics = compute_metrics(file, **windows)
@@ -287,6 +308,10 @@ def log_recover(
     out_path = out if out is not None else file.with_name(file.stem + ".recovered.mcap")
     rep = logio.recover(file, out_path)
     kept = rep.get("messages", rep.get("message_count", "?")) if isinstance(rep, dict) else "?"
+    if kept == 0:
+        reason = rep.get("reason", "") if isinstance(rep, dict) else ""
+        raise fail("log recover", f"no message to recover in {file}"
+                   + (f" ({reason})" if reason else "") + f"; {out_path} holds none")
     typer.echo(f"log recover: {kept} messages kept in {out_path}")
 
 
@@ -299,6 +324,8 @@ def log_convert(
     """Convert between MCAP and tlog, by extension (MAVLink frames with receive times)."""
     from groundstation.tlog import convert
 
+    if src.suffix.lower() == ".mcap":
+        _warn_unfinished("log convert", src)
     rep = convert(src, dst)
     extra = ", ".join(f"{v} {k}" for k, v in rep.items() if k not in ("frames", "recorded") and v)
     typer.echo(f"log convert: {rep['frames']} MAVLink frames to {dst}"

@@ -63,6 +63,17 @@ def _is_finished(path: Path, size: int) -> bool:
         return f.read(8) == MAGIC
 
 
+def unfinished(path: str | Path) -> str | None:
+    """None for a finished recording; else why it is not one, in a phrase for a warning (its
+    messages are read up to the last complete record). Raises LogError if not an MCAP file."""
+    path = Path(path)
+    size = _check_magic(path)
+    if _is_finished(path, size):
+        return None
+    return (f"{path} has no MCAP footer ({size} bytes): an unfinished or truncated recording, "
+            "read up to its last complete record")
+
+
 def scan_records(path: str | Path) -> tuple[list[Any], dict[str, Any]]:
     """Read the records of ``path`` from the start until the first incomplete/corrupt one.
 

@@ -87,3 +87,32 @@ def test_not_mcap_and_corrupt(tmp_path: Path) -> None:
         list(logio.read_messages(bad))
     info = logio.log_info(bad)  # the scan stops at the damaged record
     assert info["finished"] is False and info["message_count"] < 300
+
+
+def test_the_commands_warn_of_an_unfinished_file(tmp_path: Path) -> None:
+    """report, replay and log convert read an unfinished file up to its last complete record
+    and say so; log recover of a file with nothing to keep fails instead of 'kept 0'."""
+    from typer.testing import CliRunner
+
+    from groundstation.cli import app
+
+    p = tmp_path / "a.mcap"
+    _write(p, 500)
+    assert logio.unfinished(p) is None
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    assert "no MCAP footer" in (logio.unfinished(cut) or "")
+    runner = CliRunner()
+    warn = f"warning: {cut} has no MCAP footer"
+    r = runner.invoke(app, ["log", "convert", str(cut), str(tmp_path / "cut.tlog")])
+    assert r.exit_code == 0 and warn in r.output and "gcs log recover" in r.output, r.output
+    r = runner.invoke(app, ["replay", str(cut), "--rate", "0", "--out", "udpout:127.0.0.1:9"])
+    assert warn in r.output, r.output
+    r = runner.invoke(app, ["report", str(cut), "--out", str(tmp_path / "rep")])
+    assert warn in r.output, r.output  # (and then: no flight in it, exit 1)
+    r = runner.invoke(app, ["log", "convert", str(p), str(tmp_path / "a.tlog")])
+    assert r.exit_code == 0 and "warning" not in r.output  # a finished file: no warning
+    stub = tmp_path / "stub.mcap"
+    stub.write_bytes(p.read_bytes()[:100])
+    r = runner.invoke(app, ["log", "recover", str(stub)])
+    assert r.exit_code == 1 and "no message to recover" in r.output, r.output
