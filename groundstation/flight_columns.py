@@ -27,14 +27,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from qball_common.statustext import CHUNK
+
 __all__ = [
     "CHANNELS",
     "ChannelSamples",
     "FlightColumns",
+    "TextRow",
     "anchor_field",
     "column",
-    "finite",
     "columns_from_rows",
+    "finite",
+    "join_text_chunks",
+    "text_row",
 ]
 
 F = NDArray[np.float64]
@@ -123,15 +128,42 @@ class FlightColumns:
         return found
 
     @classmethod
-    def build(cls, channels: dict[str, ChannelSamples],
-              texts: Iterable[tuple[int, int, str, str]],
+    def build(cls, channels: dict[str, ChannelSamples], texts: Iterable[TextRow],
               stamp_rows: Iterable[tuple[I64, F]], mavlink_rows: int) -> FlightColumns:
-        """With the stamps of every stamping channel merged in file order."""
+        """With the stamps of every stamping channel merged in file order and the chunks of
+        each long text joined (:func:`join_text_chunks`)."""
         parts = list(stamp_rows)
         order = np.concatenate([np.zeros(0, np.int64), *[p[0] for p in parts]])
         t_s = np.concatenate([np.zeros(0), *[p[1] for p in parts]])
         k = np.argsort(order, kind="stable")
-        return cls(channels, tuple(texts), (order[k], t_s[k]), mavlink_rows)
+        return cls(channels, join_text_chunks(texts), (order[k], t_s[k]), mavlink_rows)
+
+
+# a STATUSTEXT row: (order, log_ns, "sysid/compid", text, id, chunk_seq)
+TextRow = tuple[int, int, str, str, int, int]
+
+
+def join_text_chunks(texts: Iterable[TextRow]) -> tuple[tuple[int, int, str, str], ...]:
+    """``(order, log_ns, source, text)`` in file order, a long text's chunks (MAVLink 2: the
+    same nonzero ``id``, ``chunk_seq`` from 0, a chunk shorter than 50 bytes the last) joined
+    into one at its first chunk's place; a text whose last chunk never came is kept as far as
+    it came. As the ground's client joins what it prints (``qball_common.statustext``)."""
+    out: list[list[Any]] = []
+    open_at: dict[tuple[str, int], int] = {}
+    for order, log_ns, src, text, text_id, seq in sorted(texts):
+        if not text_id:
+            out.append([order, log_ns, src, text])
+            continue
+        key = (src, text_id)
+        j = open_at.get(key)
+        if j is None or seq == 0:
+            open_at[key] = len(out)
+            out.append([order, log_ns, src, text])
+        else:
+            out[j][3] += text
+        if len(text.encode()) < CHUNK:
+            open_at.pop(key, None)
+    return tuple((int(o), int(ns), str(src), str(t)) for o, ns, src, t in out)
 
 
 # what a topic is to the columns: ("channel", fields, stamp), ("text", source, None) or _SKIP
@@ -151,13 +183,19 @@ def topic_kind(topic: str) -> _Kind:
     return ("channel", CHANNELS.get(topic, ()), anchor_field(topic))  # (), None: only counted
 
 
+def text_row(order: int, log_ns: int, src: str, d: dict[str, Any]) -> TextRow:
+    """The :data:`TextRow` of a STATUSTEXT's fields."""
+    return (order, log_ns, src, str(d["text"]), int(d.get("id") or 0),
+            int(d.get("chunk_seq") or 0))
+
+
 def columns_from_rows(rows: Iterable[tuple[str, int, int, dict[str, Any]]]) -> FlightColumns:
     """The columns of a recording's rows in file order (``(topic, log_time_ns, sequence,
     fields)``, as :func:`groundstation.logio.read_messages` gives them)."""
     kinds: dict[str, _Kind] = {}
     got: dict[str, tuple[list[int], list[int], list[tuple[Any, ...]]]] = {}
     stamps: dict[str, tuple[list[int], list[float]]] = {}
-    texts: list[tuple[int, int, str, str]] = []
+    texts: list[TextRow] = []
     n = 0
     for topic, log_ns, _seq, d in rows:
         kind = kinds.get(topic)
@@ -168,7 +206,7 @@ def columns_from_rows(rows: Iterable[tuple[str, int, int, dict[str, Any]]]) -> F
         i = n
         n += 1
         if kind[0] == "text":
-            texts.append((i, log_ns, kind[1], str(d["text"])))
+            texts.append(text_row(i, log_ns, kind[1], d))
         elif kind[0] == "channel":
             names, stamp = kind[1], kind[2]
             if names:

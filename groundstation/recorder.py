@@ -45,7 +45,14 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from groundstation.fast_json import wire_fields, wire_json
-from groundstation.flight_columns import ChannelSamples, FlightColumns, finite, topic_kind
+from groundstation.flight_columns import (
+    ChannelSamples,
+    FlightColumns,
+    TextRow,
+    finite,
+    text_row,
+    topic_kind,
+)
 from groundstation.mcap_internals import FastWriter
 from groundstation.schemas import FOXGLOVE_SCHEMAS, SchemaError, message_to_json, schema_bytes_for
 from qball_common.mavlink_internals import layout, message_class, wire_values
@@ -209,12 +216,11 @@ class MemoryRecorder:
         rows = self._rows
         channels: dict[str, ChannelSamples] = {}
         stamp_rows = []
-        texts: list[tuple[int, int, str, str]] = []
+        texts: list[TextRow] = []
         for topic, idx in by_topic.items():
             kind, names, stamp = topic_kind(topic)
             if kind == "text":
-                texts.extend((i, rows[i][1], names, str(_fields(rows[i][3])["text"]))
-                             for i in idx)
+                texts.extend(text_row(i, rows[i][1], names, _fields(rows[i][3])) for i in idx)
                 continue
             if kind != "channel" or (not names and stamp is None):
                 continue

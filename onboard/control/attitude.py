@@ -70,7 +70,10 @@ class AttitudeConfig:
         steady tilt that a torque disturbance the model does not know (a weak motor, an offset
         payload) leaves against the proportional LQR.
     int_limit_n_m : (roll, pitch, yaw)
-        Bound on the integral torque (N m), >= 0: anti-windup.
+        Bound on the integral torque (N m), >= 0: anti-windup. Yaw 2.0: a motor that has lost
+        20 % of its thrust without the loop being told needs 1.7 N m of it in hover (the
+        torque estimate still counts that motor whole); 0.15 before held 10 % only to a
+        standing 16 deg yaw error and 20 % to 41 deg.
     int_band_rad, int_rest_rad_s : (roll, pitch, yaw)
         Conditional integration: the integral runs while the wrapped angle error is within
         ``int_band_rad`` (rad) or the body rate within ``int_rest_rad_s`` (rad/s); both > 0,
@@ -92,7 +95,7 @@ class AttitudeConfig:
     q_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
     r_torque: tuple[float, float, float] = (16.0, 16.0, 16.0)
     ki_angle: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 0.15)
+    int_limit_n_m: tuple[float, float, float] = (0.3, 0.3, 2.0)
     int_band_rad: tuple[float, float, float] = (math.inf, math.inf, 0.1)
     int_rest_rad_s: tuple[float, float, float] = (math.inf, math.inf, 0.1)
 

@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 from loop import Loop, ground
 
 from qball_common.ids import MODES
@@ -125,3 +126,21 @@ def test_yaw_error_is_wrapped_the_vehicle_turns_the_short_way() -> None:
     assert abs(math.degrees(L.ap.state.yaw_sp_rad) + 170.0) < 1e-4  # float32 on the wire
     # the estimate's yaw stayed in [-pi, pi] through the wrap
     assert abs(L.ap.estimator.estimate().euler_rad[2]) <= math.pi
+
+
+@pytest.mark.parametrize(("effectiveness", "within_deg"), [(0.9, 1.5), (0.8, 4.0)])
+def test_an_untold_motor_loss_leaves_no_standing_yaw_error(effectiveness: float,
+                                                           within_deg: float) -> None:
+    """One motor weaker than the loop knows (no fault estimator, no notice) turns the vehicle;
+    the yaw integral brings it back. With the integral bounded at 0.15 N m (before) a 10 %
+    loss stood at 16 deg and 20 % at 41 deg."""
+    L = Loop()
+    L.arm_and_takeoff(0.8)
+    L.run(8.0)
+    L.sim.set_motor_effectiveness(1, effectiveness)
+    L.run(15.0)
+    t, pos, eul, _ = L.arrays()
+    last = t >= t[-1] - 1.0
+    yaw_deg = np.degrees(np.abs(eul[last, 2]))
+    assert float(yaw_deg.max()) < within_deg, float(yaw_deg.max())
+    assert float(np.abs(pos[last, 2] + 0.8).max()) < 0.05  # and the hover holds

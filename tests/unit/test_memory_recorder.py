@@ -196,3 +196,37 @@ def test_the_columns_are_those_of_the_rows(keep: str) -> None:
     assert ev["truth text"] == 1.005  # the truth sample just before it (the slow path's)
     assert ev["after late"] == (1.03 if keep == "everything" else 1.02)
     assert a.reached == ((1.03 if keep == "everything" else 1.02, 2),)
+
+
+def test_a_long_text_is_one_event_on_both_paths(tmp_path: Path) -> None:
+    """A STATUSTEXT sent in chunks (MAVLink 2: id, chunk_seq) is one text in the flight's
+    columns, as the ground prints it, whether read from the MCAP or kept in memory; the
+    metrics' events (the report's event list) then hold it whole, with the first chunk's time."""
+    from groundstation.flight_columns import join_text_chunks
+
+    long = "param refused: FS_GCS_TMO_S: value -5.0 outside [0.5, 600.0]"
+    assert len(long) > 50
+    msgs = _decoded([
+        (mavlink.MAVLink_statustext_message(4, long[:50].encode(), 9, 0), 1, 1),
+        (mavlink.MAVLink_statustext_message(6, b"SIM: payload released t=1.00", 0, 0), 1, 25),
+        (mavlink.MAVLink_statustext_message(4, long[50:].encode(), 9, 1), 1, 1),
+        (mavlink.MAVLink_statustext_message(6, b"mission complete"), 1, 1),
+    ])
+    path = tmp_path / "f.mcap"
+    rec = McapRecorder(path, derived=False).start()
+    mem = MemoryRecorder(wanted_topic).start()
+    for i, m in enumerate(msgs):
+        rec.record(m, 1_000_000_000 + i)
+        mem.record(m, 1_000_000_000 + i)
+    rec.finish()
+    mem.finish()
+    from groundstation.flight_columns import columns_from_rows
+
+    want = ((0, 1_000_000_000, "1/1", long), (1, 1_000_000_001, "1/25",
+                                               "SIM: payload released t=1.00"),
+            (3, 1_000_000_003, "1/1", "mission complete"))
+    assert columns_from_rows(read_messages(path, where=wanted_topic)).texts == want
+    assert mem.columns().texts == want
+    # a text whose last chunk never came is kept as far as it came; a chunk 0 starts anew
+    rows = [(0, 0, "1/1", "a" * 50, 3, 0), (1, 1, "1/1", "b" * 50, 3, 0), (2, 2, "1/1", "c", 3, 1)]
+    assert join_text_chunks(rows) == ((0, 0, "1/1", "a" * 50), (1, 1, "1/1", "b" * 50 + "c"))
