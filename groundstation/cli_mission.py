@@ -32,7 +32,7 @@ def mission_upload(
     items = load_mission(file)
     with session(ctx) as client:
         n = client.mission_upload(items)
-    typer.echo(f"mission upload: {n} items ACCEPTED")
+    typer.echo(f"mission upload: {n} item{'' if n == 1 else 's'} ACCEPTED")
 
 
 @mission_app.command("download")

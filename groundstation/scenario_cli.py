@@ -129,6 +129,11 @@ def scenario_run(
     no_report = no_report or no_record
     if metrics_json is not None:  # before the flight: a flight is not flown for nothing
         _check_writable(metrics_json, "--metrics-json")
+    for p in (out, *out.parents):  # the nearest that exists must be a folder
+        if p.exists():
+            if not p.is_dir():
+                raise typer.BadParameter(f"{p} exists and is not a folder", param_hint="--out")
+            break
     if signing_key is None:  # `gcs --signing-key FILE scenario run ...` signs as well
         root_key = getattr(ctx.find_root().obj, "signing_key", None)
         signing_key = None if root_key is None else Path(root_key)

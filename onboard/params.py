@@ -52,7 +52,10 @@ class ParamStore:
     def from_toml(cls, path: str | Path) -> ParamStore:
         """Load ``NAME = value`` pairs (top level or under ``[params]``) from a TOML file."""
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as exc:  # (a ValueError, which names no file)
+                raise ParamError(f"{path}: not a TOML parameter file: {exc}") from None
         table = data.get("params", data)
         values: dict[str, float] = {}
         for name, value in table.items():

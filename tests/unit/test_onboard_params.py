@@ -2,6 +2,7 @@
 
 import ast
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -51,6 +52,9 @@ def test_toml_loads_enums_by_name(tmp_path):
     assert store["MDL_MASS_KG"] == pytest.approx(1.54)
     p.write_text('CTRL_TYPE = "fuzzy"\n')
     with pytest.raises(ParamError, match="fuzzy"):
+        ParamStore.from_toml(p)
+    p.write_text("# a README given by mistake\nThis is not TOML.\n")
+    with pytest.raises(ParamError, match=f"^{re.escape(str(p))}: not a TOML parameter file"):
         ParamStore.from_toml(p)
 
 

@@ -63,3 +63,16 @@ def test_a_metrics_file_that_cannot_be_written_keeps_the_summary(
     assert "rms_tracking_error_m" in r.output and "0.25" in r.output
     assert f"error: --metrics-json {target}:" in r.output
     assert "Traceback" not in r.output
+
+
+def test_an_out_that_is_a_file_is_refused_before_anything_flies(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    flown: list[str] = []
+    monkeypatch.setattr(scenario_cli, "run_scenario", lambda n, o: flown.append(n))
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    for out in (f, f / "below"):
+        r = CliRunner().invoke(app, ["scenario", "run", "square", "--quiet", "--out", str(out)])
+        text = " ".join(r.output.replace("│", " ").split())  # typer's box wraps the line
+        assert r.exit_code == 2 and "exists and is not a folder" in text, r.output
+    assert not flown
