@@ -98,14 +98,20 @@ def _schedule(client: GroundClient, at_s: float, effectiveness: float, mask: int
     emulator refuses (already past) puts the plan back as it was, and its reason goes on."""
     before = {n: client.param_get(n, component=SIM_COMPID) for n in ("SIM_FLT_EFF",
                                                                      "SIM_FLT_MASK")}
-    _set(client, "SIM_FLT_EFF", effectiveness)
-    _set(client, "SIM_FLT_MASK", float(mask))
     try:
+        _set(client, "SIM_FLT_EFF", effectiveness)
+        _set(client, "SIM_FLT_MASK", float(mask))
         _set(client, "SIM_FLT_T_S", at_s)
     except ClientError:
+        put_back = []
         for name, value in before.items():
-            client.param_set(name, value, component=SIM_COMPID)
-        typer.echo("SIM_FLT_EFF and SIM_FLT_MASK put back: nothing scheduled", err=True)
+            try:
+                client.param_set(name, value, component=SIM_COMPID)
+                put_back.append(name)
+            except ClientError as exc:  # the first refusal is the error the user sees
+                typer.echo(f"{name} not put back: {exc}", err=True)
+        if put_back:
+            typer.echo(f"{' and '.join(put_back)} put back: nothing scheduled", err=True)
         raise
 
 

@@ -478,4 +478,6 @@ def _signing_config(key_file: str | Path | None) -> SigningConfig | None:
 
 
 def write_metrics_json(path: str | Path, result: dict[str, Any]) -> None:
+    """The metrics JSON at ``path``, its folders made as needed (e.g. inside --out)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps({k: result.get(k) for k in METRIC_KEYS}, indent=2) + "\n")

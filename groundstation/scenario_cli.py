@@ -182,11 +182,14 @@ def scenario_run(
 
 
 def _check_writable(path: Path, option: str) -> None:
-    """A usage error (exit 2) unless ``path`` can be written: its folder exists and is one."""
+    """A usage error (exit 2) unless ``path`` can be written: not a folder, and the nearest of
+    its folders that exists is a writable folder (the rest are made, as --out's are)."""
     if path.is_dir():
         raise typer.BadParameter(f"{path} is a folder, not a file", param_hint=option)
-    parent = path.parent
-    if not parent.is_dir():
-        raise typer.BadParameter(f"{parent}: no such folder", param_hint=option)
-    if not os.access(parent, os.W_OK):
-        raise typer.BadParameter(f"{parent}: not writable", param_hint=option)
+    for p in path.parents:
+        if p.exists():
+            if not p.is_dir():
+                raise typer.BadParameter(f"{p} exists and is not a folder", param_hint=option)
+            if not os.access(p, os.W_OK):
+                raise typer.BadParameter(f"{p}: not writable", param_hint=option)
+            return

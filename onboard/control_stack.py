@@ -24,6 +24,7 @@ from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Severity
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX, G_M_S2, K_MOTOR_N
 
+MIN_ALT_M = 0.1  # below it the floor may carry the vehicle (the monitors of onboard.health rest)
 LIFT_CAP = 0.8  # share of the lift headroom the altitude loop may plan with, authority lost
 OUTER_PREFIXES = ("CTRL_", "MPC_", "EMPC_", "MDL_", "FTC_")  # parameters of the outer loops
 VEHICLE_DEFAULTS = {  # Table 3.1
@@ -130,8 +131,11 @@ class ControlStack:
         self.next_outer_s = vehicle_s
 
     def stop(self) -> None:
-        """Disarmed: no controllers until the next take-off."""
+        """Disarmed: no controllers until the next take-off, and the attitude loop's integrals
+        and thrust estimate forgotten (a next flight must not start with this one's torques:
+        after a 20 % motor loss the yaw integral holds 1.7 N m)."""
         self.controllers = {}
+        self.attitude.reset()
 
     def build(self, est: Estimate, fresh: bool) -> None:
         """Build the three axis controllers; ``fresh`` False hands over from the ones flying."""
@@ -299,6 +303,8 @@ class ControlStack:
         thrust_n = (mass * G_M_S2 + self.u["alt"]) / tilt_comp
         # The yaw command is the NED yaw set-point; the attitude loop wraps its error to
         # [-pi, pi), so the vehicle turns the short way.
+        # on the floor (below MIN_ALT_M) an error outside the integral's band does not wind it up
+        self.attitude.rest_integration = est.alt_m > MIN_ALT_M
         mc = self.attitude.update(
             est.euler_rad, est.rates_rad_s, (roll_c, pitch_c, self.state.yaw_sp_rad), thrust_n
         )

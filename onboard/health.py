@@ -43,12 +43,12 @@ from dataclasses import dataclass
 from onboard.control.authority import Authority, authority_loss, thrust_authority
 from onboard.control.fault_estimator import MotorChange, MotorFaultEstimator
 from onboard.control.thrust_ratio import RatioChange, ThrustRatioMonitor
-from onboard.control_stack import ControlStack
+from onboard.control_stack import MIN_ALT_M, ControlStack
 from onboard.params import ParamStore
 from onboard.state import Events, FlightState, Severity
 from qball_common.constants import DUTY_DEADBAND, DUTY_MAX
 
-MIN_ALT_M = 0.1  # below it the floor may carry the vehicle: the monitors rest
+# below MIN_ALT_M the floor may carry the vehicle: the monitors rest (control_stack's too)
 THRESHOLD = 0.05  # a 5 % step of the ratio, 5 points of a motor's effectiveness
 ANNOUNCE_S = 0.5  # a finding's refinements within it are one fault, announced once
 

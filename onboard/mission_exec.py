@@ -48,6 +48,7 @@ class ItemSource(Protocol):
     """Where the uploaded items are (the mission protocol)."""
 
     items: list[Item]
+    version: int  # bumps on every completed upload or clear
 
 
 class FlightActions(Protocol):
@@ -78,9 +79,11 @@ class MissionExec:
         self.actions = actions
         self.seq = -1
         self.reached = -1  # the last item done (MISSION_ITEM_REACHED)
+        self.reached_n = 0  # items done so far: an item done again (a mission restarted) counts
         self._hold_until: float | None = None
         self._item_started = False
         self._item_t0 = 0.0
+        self._version = source.version  # the upload begin() started (a newer one waits)
 
     def has_items(self) -> bool:
         return bool(self.source.items)
@@ -89,6 +92,8 @@ class MissionExec:
         """AUTO entered: from the first item (after a home placeholder at seq 0)."""
         items = self.source.items
         self.seq = 1 if items and getattr(items[0], "home_placeholder", False) else 0
+        self.reached = -1
+        self._version = self.source.version
         self._hold_until = None
         self._item_started = False
         self._item_t0 = self.state.vehicle_s
@@ -102,6 +107,15 @@ class MissionExec:
     def run(self, est: Estimate) -> None:
         """One control tick of the mission (AUTO and armed only)."""
         s = self.state
+        if self.source.version != self._version:
+            # a mission uploaded (or cleared) since begin(): none of its items runs until the
+            # mission is started (MISSION_START, or AUTO entered again), not from where the
+            # one before it was (arming in AUTO would otherwise fly its item `seq` at once)
+            self._version = self.source.version
+            if 0 <= self.seq:
+                self.seq = -1
+                if s.mode == MODES["AUTO"] and s.armed:
+                    self.events.note(Severity.INFO, "new mission: holding until mission start")
         if s.mode != MODES["AUTO"] or not s.armed:
             return
         items = self.source.items
@@ -170,6 +184,7 @@ class MissionExec:
     def advance(self) -> None:
         """The current item is done: on to the next, or the mission is complete."""
         self.reached = self.seq
+        self.reached_n += 1
         self.seq += 1
         self._hold_until = None
         self._item_started = False

@@ -137,8 +137,14 @@ class Modes:
         """MISSION_START: AUTO from the first item; in AUTO already (a mission that ended with
         its landing, say), the mission starts again from its first item."""
         s = self.state
-        if s.mode != MODES["AUTO"] or not (s.armed and self.mission.has_items()):
+        if s.mode != MODES["AUTO"]:
             return self.set_mode(MODES["AUTO"], "command")
+        if not self.mission.has_items():  # (in AUTO already: set_mode would just say yes)
+            self.events.note(Severity.WARNING, "mission start refused: no mission")
+            return Result.DENIED
+        if not s.armed:
+            self.events.note(Severity.WARNING, "mission start refused: arm first")
+            return Result.TEMPORARILY_REJECTED
         if s.authority_lost is not None and s.flying:
             self.events.note(Severity.WARNING, "mission start refused: authority lost, landing")
             return Result.DENIED

@@ -206,7 +206,7 @@ class Telemetry:
         self._next_hb_wall = -math.inf
         self._hb_state: tuple[bool, int] | None = None  # (armed, mode) of the last heartbeat
         self._next_slow_s = 0.0
-        self._reached_sent = -1
+        self._reached_n_sent = 0
         self._text_id = 0  # the last STATUSTEXT id of a chunked text (1..65535)
         self.prearm_ok: Callable[[], bool] = lambda: False  # the core's arming check
         self.rates = StreamRates(MIN_STREAM_PERIOD_S)
@@ -542,10 +542,11 @@ class Telemetry:
             self._axes(t, ms, out)
         if time_reached(t, self._next_slow_s, SLOW_PERIOD_S):
             self._next_slow_s = t + SLOW_PERIOD_S
-        reached = self.mission.reached
-        if reached >= 0 and reached != self._reached_sent:
-            self._reached_sent = reached
-            out.append(OutMessage(mavlink.MAVLink_mission_item_reached_message, reached))
+        m = self.mission
+        if m.reached_n != self._reached_n_sent and m.reached >= 0:
+            # (counted, not compared: a mission started again reports its items again)
+            self._reached_n_sent = m.reached_n
+            out.append(OutMessage(mavlink.MAVLink_mission_item_reached_message, m.reached))
 
     def _axes(self, t: float, ms: int, out: list[Any]) -> None:
         """U_NOR/U_EAS/U_ALT, and at 5 Hz the predicted horizons HZN_N/E/A."""

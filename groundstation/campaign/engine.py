@@ -37,6 +37,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
 from groundstation.campaign.worker import FlightTask, close_launchers, fly
+from qball_common.constants import CONTROLLERS, QP_CONTROLLERS
 
 RESULTS = "results.jsonl"
 PROFILE_KEY = "distributed.worker.profile.enabled"
@@ -270,6 +271,14 @@ def run_campaign(
         raise CampaignError(f"{results} exists: --resume to go on with it, or another --out")
     foreign = done_ids - {r.run_id for r in runs}
     if foreign:  # another spec's runs (or this spec changed): resuming would mix two campaigns
+        extra = [r for r in done if r["run_id"] in foreign]
+        baselines = set(CONTROLLERS) - set(QP_CONTROLLERS)
+        if all(r.get("controller") in baselines and r.get("solver") != spec.solvers[0]
+               for r in extra):
+            raise CampaignError(
+                f"{results} holds {len(foreign)} runs of PID, GS-PID or LQR with a solver other "
+                f"than {spec.solvers[0]!r}: they solve no QP, so this version flies them once "
+                "(with the first solver); remove those lines to --resume, or another --out")
         raise CampaignError(
             f"{results} holds {len(foreign)} of {len(done_ids)} runs that are not in the plan of "
             f"{spec.name!r} ({_held_by(out_dir)}): --resume goes on with the spec that flew "

@@ -21,6 +21,7 @@ import json
 import math
 import re
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from itertools import combinations
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from groundstation.campaign.stats import bootstrap_mean_ci, describe, paired_dif
 from groundstation.markdown import md_cell
 from groundstation.metric_definitions import DEFINITIONS
 from groundstation.scenario import METRIC_KEYS
+from qball_common.constants import QP_CONTROLLERS
 
 NOT_METRICS = frozenset({
     "scenario", "controller", "solver", "seed", "completed", "valid", "invalid_reasons",
@@ -72,13 +74,25 @@ def _head(reason: str) -> str:
     return re.sub(r"\s+", " ", re.sub(r"-?\d+(\.\d+)?", "N", head)).strip()
 
 
+def labeler(records: list[dict[str, Any]], meta: dict[str, Any]) -> Callable[[dict[str, Any]], str]:
+    """A run's arm label, as its campaign named the arms: a campaign flown before the baselines
+    flew once per seed (its campaign.json lists e.g. "pid/osqp") keeps controller/solver for
+    every arm, so its PID runs of two solvers stay two arms instead of one of twice the n."""
+    solvers = meta.get("solvers") or sorted({r["solver"] for r in records})
+    legacy = len(solvers) > 1 and any(
+        "/" in a and a.split("/", 1)[0] not in QP_CONTROLLERS for a in meta.get("arms", []))
+    if legacy:
+        return lambda r: f"{r['controller']}/{r['solver']}"
+    return lambda r: arm_label(r["controller"], r["solver"], solvers)
+
+
 def summarize(records: list[dict[str, Any]], meta: dict[str, Any] | None = None,
               n_resamples: int | None = None) -> dict[str, Any]:
     """The summary (what summary.json holds) of ``records`` (one per run id)."""
     meta = meta or {}
-    solvers = meta.get("solvers") or sorted({r["solver"] for r in records})
+    label = labeler(records, meta)
     for r in records:
-        r["_arm"] = arm_label(r["controller"], r["solver"], solvers)
+        r["_arm"] = label(r)
     scenarios = list(dict.fromkeys(meta.get("scenarios", []) + [r["scenario"] for r in records]))
     arms = list(dict.fromkeys(meta.get("arms", []) + [r["_arm"] for r in records]))
     status = Counter(r["status"] for r in records)
@@ -240,10 +254,9 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
 
     plot_dir = out_dir / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)
-    solvers = meta.get("solvers") or sorted({r["solver"] for r in records})
+    label = labeler(records, meta)
     ok = [r for r in records if r["status"] == "ok"]
-    arms = list(dict.fromkeys(meta.get("arms", []) + [
-        arm_label(r["controller"], r["solver"], solvers) for r in ok]))
+    arms = list(dict.fromkeys(meta.get("arms", []) + [label(r) for r in ok]))
     params = list(dict.fromkeys(list((meta.get("dispersions") or {}).keys())
                                 + [k for r in ok for k in r.get("params", {})]))
     rng = np.random.default_rng(0)  # jitter of the strip points: the same picture every time
@@ -251,8 +264,7 @@ def write_plots(records: list[dict[str, Any]], meta: dict[str, Any], out_dir: Pa
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for sc in dict.fromkeys(r["scenario"] for r in ok):
         recs = [r for r in ok if r["scenario"] == sc]
-        by_arm = {a: [r for r in recs if arm_label(r["controller"], r["solver"], solvers) == a]
-                  for a in arms}
+        by_arm = {a: [r for r in recs if label(r) == a] for a in arms}
         metrics = [m for m in FLIGHT_METRICS if _varies(recs, m)]  # a flat line says nothing
         if not metrics:
             continue

@@ -191,6 +191,10 @@ class AttitudeController:
         self._lim = MotorLimits.build(None, cfg.k_motor_n, cfg.deadband, cfg.duty_max)
         self._thrust_hat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._int = [0.0, 0.0, 0.0]  # integral torque (N m) per axis
+        # whether an error outside int_band_rad integrates at rest (int_rest_rad_s): not on the
+        # floor, where a heading the vehicle cannot turn to (yaw held by the ground) would wind
+        # the integral up to its bound (the onboard's control stack clears it below 0.1 m)
+        self.rest_integration = True
         # the allocation's priority: roll/pitch, thrust, yaw (False); roll/pitch, yaw, thrust
         # (True: authority lost, see mixer.allocate_yaw_first)
         self.yaw_first = False
@@ -282,8 +286,9 @@ class AttitudeController:
         if ki[0] or ki[1] or ki[2]:
             dt, lim_i, acc = self.config.dt_s, self.config.int_limit_n_m, self._int
             band, rest = self.config.int_band_rad, self.config.int_rest_rad_s
+            at_rest_ok = self.rest_integration
             for i, (e, w) in enumerate(((e_r, w0), (e_p, w1), (e_y, w2))):
-                if -band[i] <= e <= band[i] or -rest[i] <= w <= rest[i]:
+                if -band[i] <= e <= band[i] or (at_rest_ok and -rest[i] <= w <= rest[i]):
                     acc[i] = max(-lim_i[i], min(lim_i[i], acc[i] - ki[i] * e * dt))
             tau_r += acc[0]
             tau_p += acc[1]

@@ -110,16 +110,39 @@ def test_mission_start_in_auto_flies_the_mission_again_from_its_first_item() -> 
     _fly(loop, [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.6),
                 _item(1, mavlink.MAV_CMD_NAV_LAND)], 20.0)
     assert loop.ap.mode == MODES["AUTO"] and not loop.ap.armed, loop.events
+    n_acks = len(loop.acks)
+    loop.send(command(mavlink.MAV_CMD_MISSION_START, 0, 0))  # disarmed: refused, with why
+    loop.run(0.05)
+    assert [(a.command, a.result) for a in loop.acks[n_acks:]] == [
+        (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)]
+    assert "mission start refused: arm first" in loop.events
+    # a new upload (three items: the old mission's position, 2, is one of them) ...
     loop.ap.missions.items = [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.8),
-                              _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, n=1.0, p2=0.1)]
+                              _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, n=1.0, p2=0.1),
+                              _item(2, mavlink.MAV_CMD_NAV_TAKEOFF, alt=1.2)]
+    loop.ap.missions.version += 1  # (as a completed MISSION_COUNT/ITEM exchange bumps it)
     n_reached, n_acks = len(_reached(loop)), len(loop.acks)
     loop.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-    loop.run(0.05)
+    loop.run(1.0)  # ... is not flown from there on arming in AUTO: it waits for its start
+    _, pos, _, _ = loop.arrays()
+    assert loop.ap.armed and -pos[-1][2] < 0.05
+    assert "new mission: holding until mission start" in loop.events
     loop.send(command(mavlink.MAV_CMD_MISSION_START, 0, 0))
     loop.run(15.0)
     acks = [(a.command, a.result) for a in loop.acks[n_acks:]]
     assert (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_RESULT_ACCEPTED) in acks
     assert "mission started again from its first item" in loop.events
-    assert _reached(loop)[n_reached:] == [0, 1]
+    assert _reached(loop)[n_reached:] == [0, 1, 2]
     _, pos, _, _ = loop.arrays()
-    assert np.linalg.norm(pos[-1] - np.array([1.0, 0.0, -0.8])) < 0.1
+    assert np.linalg.norm(pos[-1] - np.array([1.0, 0.0, -1.2])) < 0.1  # its last item
+
+
+def test_a_mission_started_again_in_flight_reports_its_items_again() -> None:
+    """MISSION_START in flight, after item 0 only: item 0 is reached (and reported) again."""
+    loop = Loop()
+    _fly(loop, [_item(0, mavlink.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                _item(1, mavlink.MAV_CMD_NAV_WAYPOINT, n=1.0, p1=20.0, p2=0.05)], 8.0)
+    assert _reached(loop) == [0], _reached(loop)
+    loop.send(command(mavlink.MAV_CMD_MISSION_START, 0, 0))
+    loop.run(6.0)
+    assert _reached(loop) == [0, 0], _reached(loop)

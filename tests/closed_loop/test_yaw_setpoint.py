@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from loop import Loop, ground
+from loop import Loop, command, ground
 
 from qball_common.ids import MODES
 from qball_common.link import mavlink
@@ -144,3 +144,28 @@ def test_an_untold_motor_loss_leaves_no_standing_yaw_error(effectiveness: float,
     yaw_deg = np.degrees(np.abs(eul[last, 2]))
     assert float(yaw_deg.max()) < within_deg, float(yaw_deg.max())
     assert float(np.abs(pos[last, 2] + 0.8).max()) < 0.05  # and the hover holds
+
+
+def test_a_next_flight_starts_without_the_last_ones_integral() -> None:
+    """After a flight whose yaw integral held a 20 % motor loss (1.7 N m), landed with the motor
+    whole again: the disarm forgets the integral, and the next flight, which starts from the
+    heading the landing left (about 34 deg off) and on the floor, turns to its set-point and
+    holds it (the integral carried over, it stood 3.6 deg off)."""
+    L = Loop()
+    L.arm_and_takeoff(0.8)
+    L.run(5.0)
+    L.sim.set_motor_effectiveness(1, 0.8)
+    L.run(15.0)
+    assert L.ap.stack.attitude._int[2] < -1.5  # the loss is held by the integral
+    L.send(command(mavlink.MAV_CMD_NAV_LAND))
+    L.run(0.1)
+    L.sim.set_motor_effectiveness(1, 1.0)
+    L.run(12.0)
+    assert not L.ap.armed and L.ap.stack.attitude._int == [0.0, 0.0, 0.0]
+    n = len(L.log)
+    L.arm_and_takeoff(0.8)
+    L.run(10.0)
+    _, _, eul, _ = L.arrays()
+    yaw_deg = np.degrees(eul[n:, 2])
+    assert abs(yaw_deg[0]) > 20.0  # it did start off its heading
+    assert abs(yaw_deg[-100:]).max() < 1.0, yaw_deg[-1]

@@ -19,6 +19,7 @@ class Source:
 
     def __init__(self, items: list[Item] | None = None) -> None:
         self.items: list[Item] = items or []
+        self.version = 0  # no upload ever completes here
 
 
 class Actions:

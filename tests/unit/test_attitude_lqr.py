@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -210,3 +211,37 @@ def test_yaw_integral_is_held_while_turning_far_from_the_command() -> None:
         AttitudeController(int_band_rad=(1.0, 0.0, 0.1))
     with pytest.raises(ValueError, match="int_rest_rad_s"):
         AttitudeController(int_rest_rad_s=(1.0, 1.0, math.nan))
+
+
+def test_on_the_floor_an_error_outside_the_band_does_not_integrate_at_rest() -> None:
+    """rest_integration False (the onboard's stack below 0.1 m: the floor holds the yaw): a
+    0.5 rad yaw error at rest leaves the integral alone, an error inside the band still
+    integrates; with it True (airborne) the same error at rest integrates."""
+    f0 = np.full(4, 3.4)
+    c = AttitudeController(ki_angle=(1.0, 1.0, 0.5))
+    c.reset(f0)
+    c.rest_integration = False
+    for _ in range(200):
+        c.update((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
+    assert c._int[2] == 0.0
+    c.update((0.0, 0.0, 0.05), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
+    assert c._int[2] == pytest.approx(-0.5 * 0.05 * 0.01)
+    c.rest_integration = True
+    c.update((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 13.7)
+    assert c._int[2] == pytest.approx(-0.5 * 0.05 * 0.01 - 0.5 * 0.5 * 0.01)
+
+
+def test_the_stack_stops_rest_integration_below_the_floor_height() -> None:
+    """ControlStack.inner tells the attitude loop whether it is off the floor (MIN_ALT_M)."""
+    from onboard.control_stack import MIN_ALT_M, ControlStack
+    from onboard.estimator import Estimator
+    from onboard.params import ParamStore
+    from onboard.state import Events, FlightState
+
+    est_src = Estimator(0.01)
+    stack = ControlStack(FlightState(), ParamStore(), est_src, Events(), 100.0)
+    est = est_src.estimate()
+    for alt, expect in ((0.0, False), (MIN_ALT_M, False), (MIN_ALT_M + 0.01, True)):
+        stack.inner(dataclasses.replace(est, pos_ned_m=np.array([0.0, 0.0, -alt])),
+                    recovering=False)
+        assert stack.attitude.rest_integration is expect, alt

@@ -426,6 +426,18 @@ def test_resume_refuses_another_campaigns_runs(tmp_path: Path,
         json.dumps({"run_id": r.run_id, "status": "ok"}) + "\n" for r in spec.runs()))
     outcome = run_campaign(spec, own, resume=True, say=lambda s: None)
     assert outcome.flown == 0 and outcome.skipped == len(spec.runs())
+    # a campaign flown before the baselines flew once: its PID runs with a second solver
+    two = _spec(solvers=["auto", "osqp"])
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    recs = [{"run_id": r.run_id, "status": "ok", "controller": r.controller,
+             "solver": r.solver} for r in two.runs()]
+    recs += [{"run_id": f"pid-osqp-{seed}", "status": "ok", "controller": "pid",
+              "solver": "osqp"} for seed in two.seeds]
+    (legacy / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    with pytest.raises(CampaignError, match=r"holds 3 runs of PID, GS-PID or LQR with a solver "
+                                            r"other than 'auto'.*remove those lines"):
+        run_campaign(two, legacy, resume=True, say=lambda s: None)
 
 
 def test_an_out_that_is_a_file_is_one_clear_error(tmp_path: Path) -> None:

@@ -184,3 +184,23 @@ def test_an_arm_has_one_colour_in_every_plot(tmp_path: Any, monkeypatch: pytest.
     mpc = {c for y, c, label in drawn if label == "mpc"}
     assert strip and scatter and mpc
     assert set(strip) == set(scatter) and not set(strip) & mpc
+
+
+def test_a_campaign_flown_with_baselines_per_solver_keeps_its_arms() -> None:
+    """Results from before the baselines flew once per seed (campaign.json arms 'pid/osqp'):
+    PID's two solvers stay two arms of 2 runs each, not one arm of 4; a campaign of today
+    (arms 'mpc/auto', 'mpc/osqp', 'pid') labels PID by its name."""
+    recs = []
+    for solver in ("auto", "osqp"):
+        for ctl in ("mpc", "pid"):
+            for seed in (1, 2):
+                r = _rec("square", ctl, seed, rms_tracking_error_m=0.3 + seed / 100)
+                r["solver"], r["run_id"] = solver, f"{ctl}-{solver}-{seed}"
+                recs.append(r)
+    old = {"arms": ["mpc/auto", "mpc/osqp", "pid/auto", "pid/osqp"], "solvers": ["auto", "osqp"]}
+    groups = {g["arm"]: g["runs"] for g in summarize([dict(r) for r in recs], old)["groups"]}
+    assert groups == {"mpc/auto": 2, "mpc/osqp": 2, "pid/auto": 2, "pid/osqp": 2}
+    new = {"arms": ["mpc/auto", "mpc/osqp", "pid"], "solvers": ["auto", "osqp"]}
+    today = [dict(r) for r in recs if r["controller"] == "mpc" or r["solver"] == "auto"]
+    groups = {g["arm"]: g["runs"] for g in summarize(today, new)["groups"]}
+    assert groups == {"mpc/auto": 2, "mpc/osqp": 2, "pid": 2}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -27,7 +28,7 @@ def test_summary_names_the_report(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.mark.parametrize(("args", "says"), [
-    (["--metrics-json", "/nonexistent/dir/x.json"], "/nonexistent/dir: no such folder"),
+    (["--metrics-json", "/proc/version/x.json"], "/proc/version exists and is not a folder"),
     (["--metrics-json", "."], "is a folder"),
     (["--seed", "-1"], "--seed"),
 ])
@@ -45,15 +46,25 @@ def test_a_bad_option_is_refused_before_anything_flies(monkeypatch: pytest.Monke
     assert says in r.output and not flown
 
 
+def test_a_metrics_file_in_folders_the_run_makes_is_written(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--out runs/a --metrics-json runs/a/m.json: the folders do not exist before the run."""
+    monkeypatch.setattr(scenario_cli, "run_scenario", _fake_run)
+    target = tmp_path / "runs" / "a" / "m.json"
+    r = CliRunner().invoke(app, ["scenario", "run", "square", "--quiet", "--out",
+                                 str(tmp_path / "runs" / "a"), "--metrics-json", str(target)])
+    assert r.exit_code == 0, r.output
+    assert json.loads(target.read_text())["scenario"] == "square"
+
+
 def test_a_metrics_file_that_cannot_be_written_keeps_the_summary(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A write that fails after the flight (the folder went away) is one line, exit 1, and the
-    summary is printed before it."""
-    target = tmp_path / "gone" / "m.json"
-    target.parent.mkdir()
+    """A write that fails after the flight (a folder of that name appeared meanwhile) is one
+    line, exit 1, and the summary is printed before it."""
+    target = tmp_path / "m.json"
 
     def run(name: str, opts: object) -> dict:
-        target.parent.rmdir()  # the folder goes while the vehicle flies
+        target.mkdir()  # something made a folder there while the vehicle flew
         return {**_fake_run(name, opts), "rms_tracking_error_m": 0.25}
 
     monkeypatch.setattr(scenario_cli, "run_scenario", run)
