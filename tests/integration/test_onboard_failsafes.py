@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from test_onboard_harness import Stack
+from test_onboard_harness import Stack, text_of
 
 from qball_common.ids import MODES
 from qball_common.link import mavlink
@@ -46,7 +46,10 @@ def test_setpoint_loss_loiter_1_s_and_ground_loss_land_5_s_wall(stack: Stack) ->
     fs = stack.texts_matching("setpoint stream lost")[0]
     assert 1.0 - 0.02 <= fs.wall_s - t_stop <= 1.0 + SCHED_S, fs.wall_s - t_stop
     assert fs.vt_s - vt_stop > 2.0  # fast lockstep: > 2 vehicle s in that 1 wall s
-    assert stack.texts_matching("mode LOITER (failsafe)")
+    # the mode's own text comes from the same tick, but may leave in the next ground datagram
+    assert stack.spin_until(lambda: bool(stack.texts_matching("mode LOITER (failsafe)")),
+                            wall_timeout_s=1.0), [text_of(r.msg) for r in stack.texts]
+    assert stack.texts_matching("mode LOITER (failsafe)")[0].vt_s - fs.vt_s < 0.05
     # 2. Ground heartbeats stop; a foreign sysid's heartbeats (5 Hz) must not keep the link
     # (not a ground station's: any GCS heartbeat is an admitted station unless GCS_STRICT).
     client.remove_periodic("heartbeat")
