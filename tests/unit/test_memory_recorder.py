@@ -230,10 +230,12 @@ def test_a_long_text_is_one_event_on_both_paths(tmp_path: Path) -> None:
     # from rows: a chunk 0 of an id whose text never ended starts a new text, and rows
     # without the MAVLink 2 fields (an older recording) are texts of their own
     topic = "/mavlink/1/1/STATUSTEXT"
-    rows = [(topic, 1, 0, {"text": "a" * 50, "id": 3, "chunk_seq": 0}),
-            (topic, 2, 0, {"text": "x", "id": 3, "chunk_seq": 0}),
-            (topic, 3, 0, {"text": "b" * 50}), (topic, 4, 0, {"text": "y"})]
+    rows: list[tuple[str, int, int, dict[str, Any]]] = [
+        (topic, 1, 0, {"text": "a" * 50, "id": 3, "chunk_seq": 0}),
+        (topic, 2, 0, {"text": "x", "id": 3, "chunk_seq": 0}),
+        (topic, 3, 0, {"text": "b" * 50}), (topic, 4, 0, {"text": "y"})]
     assert [t[3] for t in columns_from_rows(rows).texts] == ["a" * 50, "x", "b" * 50, "y"]
     # a text whose last chunk never came is kept as far as it came; a chunk 0 starts anew
-    rows = [(0, 0, "1/1", "a" * 50, 3, 0), (1, 1, "1/1", "b" * 50, 3, 0), (2, 2, "1/1", "c", 3, 1)]
-    assert join_text_chunks(rows) == ((0, 0, "1/1", "a" * 50), (1, 1, "1/1", "b" * 50 + "c"))
+    text_rows = [(0, 0, "1/1", "a" * 50, 3, 0), (1, 1, "1/1", "b" * 50, 3, 0),
+                 (2, 2, "1/1", "c", 3, 1)]
+    assert join_text_chunks(text_rows) == ((0, 0, "1/1", "a" * 50), (1, 1, "1/1", "b" * 50 + "c"))
