@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qball_common.statustext import CHUNK
+from qball_common.statustext import TextJoiner
 
 __all__ = [
     "CHANNELS",
@@ -147,22 +147,23 @@ def join_text_chunks(texts: Iterable[TextRow]) -> tuple[tuple[int, int, str, str
     """``(order, log_ns, source, text)`` in file order, a long text's chunks (MAVLink 2: the
     same nonzero ``id``, ``chunk_seq`` from 0, a chunk shorter than 50 bytes the last) joined
     into one at its first chunk's place; a text whose last chunk never came is kept as far as
-    it came. As the ground's client joins what it prints (``qball_common.statustext``)."""
+    it came. Joined by the ground client's own joiner (``qball_common.statustext``)."""
     out: list[list[Any]] = []
-    open_at: dict[tuple[str, int], int] = {}
+    open_at: dict[tuple[str, int], int] = {}  # a text not complete yet: its place in out
+    joiners: dict[str, TextJoiner] = {}
     for order, log_ns, src, text, text_id, seq in sorted(texts):
         if not text_id:
             out.append([order, log_ns, src, text])
             continue
         key = (src, text_id)
-        j = open_at.get(key)
-        if j is None or seq == 0:
+        if seq == 0 or key not in open_at:
             open_at[key] = len(out)
-            out.append([order, log_ns, src, text])
-        else:
-            out[j][3] += text
-        if len(text.encode()) < CHUNK:
-            open_at.pop(key, None)
+            out.append([order, log_ns, src, ""])
+        joiner = joiners.setdefault(src, TextJoiner())
+        done = joiner.add_chunk(text, text_id, seq)
+        out[open_at[key]][3] = joiner.so_far(text_id) if done is None else done
+        if done is not None:
+            del open_at[key]
     return tuple((int(o), int(ns), str(src), str(t)) for o, ns, src, t in out)
 
 

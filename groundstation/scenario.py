@@ -166,8 +166,8 @@ class RunOptions:
 
 
 def _vehicle_time_s(client: GroundClient) -> float:
-    msg = client.state.get(1, 1, "LOCAL_POSITION_NED")
-    return -1.0 if msg is None else msg.time_boot_ms / 1000.0
+    t = client.vehicle_time_s(wait_s=0.0)  # (the runner's client targets the autopilot, 1/1)
+    return -1.0 if t is None else t
 
 
 def _give_fault_notice(client: GroundClient, eff: float, notice_at: float, end_at: float,

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from groundstation.paths import nearest_existing
 from groundstation.scenario import (
     CONTROLLERS,
     METRIC_KEYS,
@@ -129,11 +130,9 @@ def scenario_run(
     no_report = no_report or no_record
     if metrics_json is not None:  # before the flight: a flight is not flown for nothing
         _check_writable(metrics_json, "--metrics-json")
-    for p in (out, *out.parents):  # the nearest that exists must be a folder
-        if p.exists():
-            if not p.is_dir():
-                raise typer.BadParameter(f"{p} exists and is not a folder", param_hint="--out")
-            break
+    there = nearest_existing(out)  # it must be a folder, to make the rest in
+    if not there.is_dir():
+        raise typer.BadParameter(f"{there} exists and is not a folder", param_hint="--out")
     if signing_key is None:  # `gcs --signing-key FILE scenario run ...` signs as well
         root_key = getattr(ctx.find_root().obj, "signing_key", None)
         signing_key = None if root_key is None else Path(root_key)
@@ -186,10 +185,8 @@ def _check_writable(path: Path, option: str) -> None:
     its folders that exists is a writable folder (the rest are made, as --out's are)."""
     if path.is_dir():
         raise typer.BadParameter(f"{path} is a folder, not a file", param_hint=option)
-    for p in path.parents:
-        if p.exists():
-            if not p.is_dir():
-                raise typer.BadParameter(f"{p} exists and is not a folder", param_hint=option)
-            if not os.access(p, os.W_OK):
-                raise typer.BadParameter(f"{p}: not writable", param_hint=option)
-            return
+    there = nearest_existing(path.parent)
+    if not there.is_dir():
+        raise typer.BadParameter(f"{there} exists and is not a folder", param_hint=option)
+    if not os.access(there, os.W_OK):
+        raise typer.BadParameter(f"{there}: not writable", param_hint=option)

@@ -39,14 +39,22 @@ class TextJoiner:
         self._parts: dict[int, list[str]] = {}
 
     def add(self, msg: Any) -> str | None:
-        text = _text(msg)
-        text_id = int(getattr(msg, "id", 0) or 0)
+        return self.add_chunk(_text(msg), int(getattr(msg, "id", 0) or 0),
+                              int(getattr(msg, "chunk_seq", 0)))
+
+    def add_chunk(self, text: str, text_id: int, chunk_seq: int) -> str | None:
+        """One chunk's text: the whole text once complete (at once for ``text_id`` 0), else
+        None; a chunk 0 starts its id's text again."""
         if text_id == 0:
             return text
         parts = self._parts.setdefault(text_id, [])
-        if int(getattr(msg, "chunk_seq", 0)) == 0:
+        if chunk_seq == 0:
             parts.clear()
         parts.append(text)
         if len(text.encode()) < CHUNK:
             return "".join(self._parts.pop(text_id))
         return None
+
+    def so_far(self, text_id: int) -> str:
+        """What came of ``text_id``'s text that is not complete yet ("" if nothing)."""
+        return "".join(self._parts.get(text_id, ()))

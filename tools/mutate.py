@@ -169,6 +169,9 @@ TARGETS = (
     # (the memory recorder's columns are compared with them by test_memory_recorder).
     Target("groundstation/flight_columns.py", None,
            (*METRICS_TESTS, "tests/unit/test_memory_recorder.py")),
+    # The chunk rule of long STATUSTEXTs, which the columns' texts are joined by.
+    Target("qball_common/statustext.py", ("TextJoiner.add_chunk", "TextJoiner.so_far"),
+           ("tests/unit/test_statustext.py", "tests/unit/test_memory_recorder.py")),
     # Scenario validation: every function of the file.
     Target("groundstation/validation.py", None,
            ("tests/unit/test_validation_mutants.py", "tests/unit/test_validation.py",

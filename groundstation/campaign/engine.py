@@ -37,6 +37,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from groundstation.campaign.spec import CampaignSpec, RunSpec, arm_label
 from groundstation.campaign.worker import FlightTask, close_launchers, fly
+from groundstation.paths import nearest_existing
 from qball_common.constants import CONTROLLERS, QP_CONTROLLERS
 
 RESULTS = "results.jsonl"
@@ -258,11 +259,9 @@ def run_campaign(
     if placement not in ("shares", "kernel"):
         raise ValueError(f"placement: {placement!r} is not 'shares' or 'kernel'")
     out_dir = Path(out_dir).resolve()
-    for p in (out_dir, *out_dir.parents):  # the nearest that exists must be a folder
-        if p.exists():
-            if not p.is_dir():
-                raise CampaignError(f"--out {out_dir}: {p} exists and is not a folder")
-            break
+    there = nearest_existing(out_dir)  # it must be a folder, to make the rest in
+    if not there.is_dir():
+        raise CampaignError(f"--out {out_dir}: {there} exists and is not a folder")
     results = out_dir / RESULTS
     runs = spec.runs()
     done = read_results(results) if resume else []
