@@ -50,7 +50,10 @@ def test_two_picks_before_either_is_bound_differ(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setenv(PORT_LANE_ENV, _small_lane(5))  # 128 ports: repeats would come up
     picks = [free_udp_port() for _ in range(64)]
     assert len(set(picks)) == 64
-    assert all(free_udp_port() not in picks[-64:] for _ in range(3))
+    for _ in range(3):  # never one of the 64 handed out just before it (the memory's size)
+        port = free_udp_port()
+        assert port not in picks[-64:], (port, picks.index(port), len(picks))
+        picks.append(port)
 
 
 def test_a_taken_port_is_never_given(monkeypatch: pytest.MonkeyPatch) -> None:
